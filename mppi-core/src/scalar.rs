@@ -1,0 +1,40 @@
+//! The scalar type the core is generic over.
+//!
+//! `f32` is the default everywhere (GPUs and the Cortex-M4F have no fast `f64`); the same code
+//! instantiated with `f64` is the reference the tests compare against.
+
+use nalgebra::RealField;
+
+/// A real scalar usable by the core: `f32` or `f64`.
+///
+/// Blanket-implemented for every `Copy` nalgebra [`RealField`]; with nalgebra's `libm` feature the
+/// transcendental functions work without `std`.
+pub trait Real: RealField + Copy {
+    /// Converts an `f64` constant (exactly for `f64`, rounded to nearest for `f32`).
+    #[inline]
+    fn c(v: f64) -> Self {
+        nalgebra::convert(v)
+    }
+    /// Converts a `usize` count (rounded for very large counts in `f32`).
+    #[inline]
+    fn from_usize(v: usize) -> Self {
+        // Counts in this crate are rollouts and steps, far below 2^53.
+        nalgebra::convert(v as f64)
+    }
+    /// Lossless widening to `f64` (used by diagnostics and tests).
+    fn to_f64(self) -> f64;
+}
+
+impl Real for f32 {
+    #[inline]
+    fn to_f64(self) -> f64 {
+        f64::from(self)
+    }
+}
+
+impl Real for f64 {
+    #[inline]
+    fn to_f64(self) -> f64 {
+        self
+    }
+}

@@ -1,0 +1,1 @@
+//! Rollout engines for a host computer.
