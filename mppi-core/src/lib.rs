@@ -13,8 +13,32 @@
     )
 )]
 
-pub mod model;
-pub mod scalar;
+#[cfg(test)]
+#[macro_use]
+extern crate std;
 
+pub mod controller;
+pub mod engine;
+pub mod error;
+pub mod likelihood;
+pub mod model;
+pub mod noise;
+pub mod params;
+pub mod plan;
+pub mod rollout;
+pub mod scalar;
+pub mod team;
+pub mod theorem1;
+pub mod update;
+
+pub use controller::{Mppi, StepOutput, Ticket};
+pub use engine::{ReferenceEngine, RolloutEngine};
+pub use error::{FeedError, LikelihoodError, ParamError};
 pub use model::{Cost, Dynamics};
+pub use params::{Config, MppiParams, Weighting};
+pub use plan::Plan;
 pub use scalar::Real;
+pub use update::{Accumulator, UpdateStatus};
+
+/// Re-export of the nalgebra version the public API uses.
+pub use nalgebra;

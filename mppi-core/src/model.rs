@@ -143,7 +143,7 @@ mod tests {
         assert!((next[0] - 1.2).abs() < 1e-15);
         assert!((next[1] - 2.3).abs() < 1e-15);
         // Through a reference the same methods are used.
-        let by_ref = (&DoubleIntegrator).step(&x, &u, 0.0, 0.1);
+        let by_ref = Dynamics::<f64, 2, 1>::step(&&DoubleIntegrator, &x, &u, 0.0, 0.1);
         assert_eq!(next, by_ref);
         assert_eq!(
             <&DoubleIntegrator as Dynamics<f64, 2, 1>>::ACTUATED_START,

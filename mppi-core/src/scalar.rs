@@ -17,9 +17,15 @@ pub trait Real: RealField + Copy {
     }
     /// Converts a `usize` count (rounded for very large counts in `f32`).
     #[inline]
-    fn from_usize(v: usize) -> Self {
+    fn of_usize(v: usize) -> Self {
         // Counts in this crate are rollouts and steps, far below 2^53.
         nalgebra::convert(v as f64)
+    }
+    /// Whether the value is NaN.
+    #[inline]
+    #[allow(clippy::eq_op)]
+    fn is_nan_value(self) -> bool {
+        self != self
     }
     /// Lossless widening to `f64` (used by diagnostics and tests).
     fn to_f64(self) -> f64;

@@ -1,0 +1,204 @@
+//! The receding-horizon controller (Algorithm 1), with an all-in-one step and a split API for
+//! offloaded sampling.
+//!
+//! All in one: [`Mppi::step`] runs an engine's iteration, returns `u_0` and shifts.
+//!
+//! Split (the firmware keeps the plan, a host does the rollouts):
+//! 1. [`Mppi::begin`] returns the [`Ticket`] `(seed, iteration)` to send with the state and plan;
+//! 2. [`Mppi::feed_total`] / [`Mppi::feed_cost_to_go`] take rollout costs back in any order, and
+//!    regenerate each rollout's perturbations from the seed, so the noise never crosses the link;
+//! 3. [`Mppi::finish`] applies the update; [`Mppi::advance`] executes `u_0` and shifts.
+//!
+//! If a host's answer never comes, calling [`Mppi::advance`] without `finish` keeps flying the
+//! shifted plan. Both paths give the same plan for the same seed and rollout order.
+
+use nalgebra::SVector;
+
+use crate::noise::PerturbationStream;
+use crate::update::Accumulator;
+use crate::{
+    Config, FeedError, MppiParams, ParamError, Plan, Real, RolloutEngine, UpdateStatus, Weighting,
+};
+
+/// What the sampling side needs to reproduce an iteration's noise.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Ticket {
+    /// The noise seed.
+    pub seed: u64,
+    /// The iteration counter (also the plan version the costs must be computed against).
+    pub iteration: u64,
+    /// The number of rollouts `K`.
+    pub rollouts: u32,
+}
+
+/// The outcome of one control step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepOutput<T: Real, const NU: usize> {
+    /// The control to send to the actuators, `u_0` (Algorithm 1 line 16).
+    pub control: SVector<T, NU>,
+    /// How the update ended.
+    pub status: UpdateStatus<T>,
+}
+
+/// An MPPI controller with `NX` states, `NU` controls and horizon `N`.
+#[derive(Clone, Debug)]
+pub struct Mppi<T: Real, const NX: usize, const NU: usize, const N: usize> {
+    config: Config<T, NU>,
+    plan: Plan<T, NU, N>,
+    iteration: u64,
+    acc: Accumulator<T, NU, N>,
+}
+
+impl<T: Real, const NX: usize, const NU: usize, const N: usize> Mppi<T, NX, NU, N> {
+    /// A controller with a plan of `u_init` everywhere.
+    pub fn new(params: MppiParams<T, NU>) -> Result<Self, ParamError> {
+        let config = params.validate(N)?;
+        Ok(Self {
+            plan: Plan::filled(params.u_init),
+            iteration: 0,
+            acc: Accumulator::for_config(&config),
+            config,
+        })
+    }
+
+    /// The validated configuration.
+    pub fn config(&self) -> &Config<T, NU> {
+        &self.config
+    }
+
+    /// Changes the exploration factor `nu` from the next iteration on.
+    pub fn set_nu(&mut self, nu: T) -> Result<(), ParamError> {
+        self.config.set_nu(nu)
+    }
+
+    /// The current plan.
+    pub fn plan(&self) -> &Plan<T, NU, N> {
+        &self.plan
+    }
+
+    /// Replaces the plan (clamped into the bounds; non-finite entries become `u_init`).
+    pub fn set_plan(&mut self, plan: Plan<T, NU, N>) {
+        let u_init = self.config.params().u_init;
+        for (dst, src) in self.plan.iter_mut().zip(plan.iter()) {
+            *dst = if src.iter().all(|v| v.is_finite()) {
+                self.config.clamp(src)
+            } else {
+                u_init
+            };
+        }
+    }
+
+    /// The iteration counter: how many times the plan has been shifted.
+    pub fn iteration(&self) -> u64 {
+        self.iteration
+    }
+
+    /// One full control step: the engine's iteration from state `x0` at time `t0`, then `u_0`
+    /// is returned and the plan shifted.
+    pub fn step<E>(
+        &mut self,
+        engine: &mut E,
+        x0: &SVector<T, NX>,
+        t0: T,
+    ) -> Result<StepOutput<T, NU>, E::Error>
+    where
+        E: RolloutEngine<T, NX, NU, N> + ?Sized,
+    {
+        let status = engine.improve(&self.config, x0, t0, &mut self.plan, self.iteration)?;
+        Ok(StepOutput {
+            control: self.advance(),
+            status,
+        })
+    }
+
+    /// Runs the engine's iteration without executing or shifting (e.g. several optimisation
+    /// passes from the same state before the first control, as a warm-up).
+    pub fn improve<E>(
+        &mut self,
+        engine: &mut E,
+        x0: &SVector<T, NX>,
+        t0: T,
+    ) -> Result<UpdateStatus<T>, E::Error>
+    where
+        E: RolloutEngine<T, NX, NU, N> + ?Sized,
+    {
+        engine.improve(&self.config, x0, t0, &mut self.plan, self.iteration)
+    }
+
+    /// Starts an offloaded iteration: empties the accumulator and returns the ticket.
+    pub fn begin(&mut self) -> Ticket {
+        self.acc.reset();
+        Ticket {
+            seed: self.config.params().seed,
+            iteration: self.iteration,
+            rollouts: self.config.rollouts(),
+        }
+    }
+
+    fn check(&self, iteration: u64, k: u32) -> Result<(), FeedError> {
+        if iteration != self.iteration {
+            return Err(FeedError::StaleIteration {
+                got: iteration,
+                expected: self.iteration,
+            });
+        }
+        let rollouts = self.config.rollouts();
+        if k >= rollouts {
+            return Err(FeedError::RolloutIndex { index: k, rollouts });
+        }
+        Ok(())
+    }
+
+    /// Feeds rollout `k`'s total cost (weighting [`Weighting::Total`]); its perturbations are
+    /// regenerated from the seed. A non-finite cost is counted and gets zero weight.
+    pub fn feed_total(&mut self, iteration: u64, k: u32, cost: T) -> Result<(), FeedError> {
+        self.check(iteration, k)?;
+        if self.config.params().weighting != Weighting::Total {
+            return Err(FeedError::WrongWeighting);
+        }
+        let mut noise = PerturbationStream::new(&self.config, iteration, k);
+        let plan = &self.plan;
+        self.acc
+            .add_total(cost, plan.iter().map(|u| noise.next_clamped(u)));
+        Ok(())
+    }
+
+    /// Feeds rollout `k`'s cost-to-go profile (weighting [`Weighting::CostToGo`]).
+    pub fn feed_cost_to_go(
+        &mut self,
+        iteration: u64,
+        k: u32,
+        cost_to_go: &[T; N],
+    ) -> Result<(), FeedError> {
+        self.check(iteration, k)?;
+        if self.config.params().weighting != Weighting::CostToGo {
+            return Err(FeedError::WrongWeighting);
+        }
+        let mut noise = PerturbationStream::new(&self.config, iteration, k);
+        let plan = &self.plan;
+        self.acc
+            .add_cost_to_go(cost_to_go, plan.iter().map(|u| noise.next_clamped(u)));
+        Ok(())
+    }
+
+    /// The status of the rollouts fed so far, without applying anything.
+    pub fn pending_status(&self) -> UpdateStatus<T> {
+        self.acc.status()
+    }
+
+    /// Applies the update from the rollouts fed since [`begin`](Self::begin). A degenerate
+    /// update (nothing finite was fed) leaves the plan unchanged.
+    pub fn finish(&mut self) -> UpdateStatus<T> {
+        let status = self.acc.apply(&mut self.plan, &self.config);
+        self.acc.reset();
+        status
+    }
+
+    /// Executes `u_0`: returns it, shifts the plan (appending `u_init`) and advances the
+    /// iteration counter (Algorithm 1 lines 16-19).
+    pub fn advance(&mut self) -> SVector<T, NU> {
+        self.iteration = self.iteration.wrapping_add(1);
+        self.plan.shift(self.config.params().u_init)
+    }
+}

@@ -1,0 +1,123 @@
+//! The rollout-engine trait, and the core's single-threaded reference engine.
+//!
+//! An engine runs one MPPI iteration (Algorithm 1, lines 8-15): it samples `K` rollouts around
+//! the plan from the current state with the noise of `(seed, iteration)`, and updates the plan
+//! in place. The CPU and GPU engines of `mppi-host-gpu` implement the same trait, so the
+//! controller and the simulators run unchanged on any of them; for the same seed they agree
+//! with [`ReferenceEngine`] within the tolerances their tests state.
+
+use core::convert::Infallible;
+
+use nalgebra::SVector;
+
+use crate::rollout::{RolloutBuffers, simulate};
+use crate::update::Accumulator;
+use crate::{Config, Cost, Dynamics, Plan, Real, UpdateStatus, Weighting};
+
+/// One MPPI iteration over `K` sampled rollouts.
+pub trait RolloutEngine<T: Real, const NX: usize, const NU: usize, const N: usize> {
+    /// Why an iteration could not run (device lost, ...). A degenerate update is not an error:
+    /// it is reported in the [`UpdateStatus`].
+    type Error;
+
+    /// Samples `config.rollouts()` rollouts of `iteration` from `x0` (at time `t0`) around
+    /// `plan` and applies the importance-weighted update to `plan`.
+    fn improve(
+        &mut self,
+        config: &Config<T, NU>,
+        x0: &SVector<T, NX>,
+        t0: T,
+        plan: &mut Plan<T, NU, N>,
+        iteration: u64,
+    ) -> Result<UpdateStatus<T>, Self::Error>;
+}
+
+impl<T: Real, const NX: usize, const NU: usize, const N: usize, E> RolloutEngine<T, NX, NU, N>
+    for &mut E
+where
+    E: RolloutEngine<T, NX, NU, N> + ?Sized,
+{
+    type Error = E::Error;
+    fn improve(
+        &mut self,
+        config: &Config<T, NU>,
+        x0: &SVector<T, NX>,
+        t0: T,
+        plan: &mut Plan<T, NU, N>,
+        iteration: u64,
+    ) -> Result<UpdateStatus<T>, Self::Error> {
+        (**self).improve(config, x0, t0, plan, iteration)
+    }
+}
+
+/// The reference engine: rollouts one after another on the calling thread, then the streaming
+/// update, in `O(N * NU)` memory. It is what the other engines are tested against.
+#[derive(Clone, Debug)]
+pub struct ReferenceEngine<D, C, T: Real, const NU: usize, const N: usize> {
+    dynamics: D,
+    cost: C,
+    buf: RolloutBuffers<T, NU, N>,
+}
+
+impl<D, C, T: Real, const NU: usize, const N: usize> ReferenceEngine<D, C, T, NU, N> {
+    /// An engine for a model and its cost.
+    pub fn new(dynamics: D, cost: C) -> Self {
+        Self {
+            dynamics,
+            cost,
+            buf: RolloutBuffers::default(),
+        }
+    }
+    /// The model.
+    pub fn dynamics(&self) -> &D {
+        &self.dynamics
+    }
+    /// The cost.
+    pub fn cost(&self) -> &C {
+        &self.cost
+    }
+    /// The cost, mutably (e.g. to move obstacles or the goal between iterations).
+    pub fn cost_mut(&mut self) -> &mut C {
+        &mut self.cost
+    }
+}
+
+impl<D, C, T, const NX: usize, const NU: usize, const N: usize> RolloutEngine<T, NX, NU, N>
+    for ReferenceEngine<D, C, T, NU, N>
+where
+    T: Real,
+    D: Dynamics<T, NX, NU>,
+    C: Cost<T, NX>,
+{
+    type Error = Infallible;
+
+    fn improve(
+        &mut self,
+        config: &Config<T, NU>,
+        x0: &SVector<T, NX>,
+        t0: T,
+        plan: &mut Plan<T, NU, N>,
+        iteration: u64,
+    ) -> Result<UpdateStatus<T>, Infallible> {
+        let mut acc = Accumulator::<T, NU, N>::for_config(config);
+        for k in 0..config.rollouts() {
+            let total = simulate(
+                &self.dynamics,
+                &self.cost,
+                config,
+                x0,
+                t0,
+                plan,
+                iteration,
+                k,
+                &mut self.buf,
+            );
+            let dus = self.buf.perturbations.iter().copied();
+            match config.params().weighting {
+                Weighting::Total => acc.add_total(total, dus),
+                Weighting::CostToGo => acc.add_cost_to_go(&self.buf.cost_to_go, dus),
+            }
+        }
+        Ok(acc.apply(plan, config))
+    }
+}

@@ -1,0 +1,230 @@
+//! Seeded, regenerable exploration noise: one PCG stream per rollout.
+//!
+//! Any party that holds the seed (a GPU shader, a host, the firmware) regenerates rollout `k`'s
+//! perturbations of iteration `it` without storing `K x N x NU` numbers. The derivation is a
+//! contract, specified exactly here and in `docs/noise.md`:
+//!
+//! ```text
+//! splitmix64(z):  z += 0x9E3779B97F4A7C15
+//!                 z  = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9
+//!                 z  = (z ^ (z >> 27)) * 0x94D049BB133111EB
+//!                 return z ^ (z >> 31)                      (all arithmetic mod 2^64)
+//! base(seed, it)  = splitmix64(seed ^ splitmix64(it))
+//! state(seed, it, k) = splitmix64(base(seed, it) ^ k)
+//! stream k        = rand_pcg::Pcg32::new(state(seed, it, k), k)   (PCG-XSH-RR 64/32,
+//!                   increment 2k + 1, multiplier 6364136223846793005)
+//! ```
+//!
+//! Standard normals come from Box-Muller on consecutive pairs of 32-bit outputs `(a, b)`:
+//! `u1 = ((a >> 8) + 1) * 2^-24` in `(0, 1]`, `u2 = (b >> 8) * 2^-24` in `[0, 1)`,
+//! `r = sqrt(-2 ln u1)`, `z0 = r cos(2 pi u2)`, `z1 = r sin(2 pi u2)`; `z0` is used first.
+//! The normals of rollout `k` are consumed in step-major order (step 0 channels `0..NU`, then
+//! step 1, ...), one stream across the whole horizon; a spare `z1` carries over to the next step.
+//! A perturbation is `du_i = sqrt(nu / dt) L eps_i` with `Sigma_u = L L^T` (lower Cholesky).
+
+use nalgebra::SVector;
+use rand_core::Rng;
+use rand_pcg::Pcg32;
+
+use crate::{Config, Real};
+
+/// The splitmix64 finaliser (Steele, Lea, Flood 2014), used to derive stream states.
+#[inline]
+pub const fn splitmix64(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The per-iteration base state `splitmix64(seed ^ splitmix64(iteration))`.
+#[inline]
+pub const fn iteration_base(seed: u64, iteration: u64) -> u64 {
+    splitmix64(seed ^ splitmix64(iteration))
+}
+
+/// The initial PCG state of rollout `k` in `iteration`.
+#[inline]
+pub const fn rollout_state(seed: u64, iteration: u64, k: u32) -> u64 {
+    splitmix64(iteration_base(seed, iteration) ^ k as u64)
+}
+
+/// The 32-bit integer stream of rollout `k` in `iteration`.
+#[inline]
+pub fn rollout_rng(seed: u64, iteration: u64, k: u32) -> Pcg32 {
+    Pcg32::new(rollout_state(seed, iteration, k), u64::from(k))
+}
+
+/// `2^-24`, the spacing of the uniform variates.
+const TWO_POW_M24: f64 = 1.0 / 16_777_216.0;
+
+/// Box-Muller on two 32-bit words: the pair `(z0, z1)` of standard normals.
+#[inline]
+pub fn box_muller<T: Real>(a: u32, b: u32) -> (T, T) {
+    // Both conversions are exact in f32: the integers are below 2^24 + 1.
+    let u1 = T::c(f64::from((a >> 8) + 1) * TWO_POW_M24);
+    let u2 = T::c(f64::from(b >> 8) * TWO_POW_M24);
+    let r = (-(T::c(2.0)) * u1.ln()).sqrt();
+    let theta = T::two_pi() * u2;
+    (r * theta.cos(), r * theta.sin())
+}
+
+/// A stream of standard normal variates for one rollout.
+#[derive(Clone, Debug)]
+pub struct NormalStream<T: Real> {
+    rng: Pcg32,
+    spare: Option<T>,
+}
+
+impl<T: Real> NormalStream<T> {
+    /// The stream of rollout `k` in `iteration` (see the module docs).
+    pub fn new(seed: u64, iteration: u64, k: u32) -> Self {
+        Self {
+            rng: rollout_rng(seed, iteration, k),
+            spare: None,
+        }
+    }
+
+    /// The next standard normal variate.
+    #[inline]
+    pub fn next_normal(&mut self) -> T {
+        if let Some(z) = self.spare.take() {
+            return z;
+        }
+        let a = self.rng.next_u32();
+        let b = self.rng.next_u32();
+        let (z0, z1) = box_muller::<T>(a, b);
+        self.spare = Some(z1);
+        z0
+    }
+
+    /// The next `NU` standard normals (one step's `eps`).
+    #[inline]
+    pub fn next_vector<const NU: usize>(&mut self) -> SVector<T, NU> {
+        SVector::<T, NU>::from_fn(|_, _| self.next_normal())
+    }
+}
+
+/// Generates the (clamped) perturbations of one rollout, step after step.
+///
+/// With control bounds the sampled control `v = clamp(u_i + du_i)` is what the rollout applies,
+/// and the update uses the clamped perturbation `v - u_i` (so every sampled control, and every
+/// convex combination of them, respects the bounds).
+#[derive(Clone, Debug)]
+pub struct PerturbationStream<'a, T: Real, const NU: usize> {
+    config: &'a Config<T, NU>,
+    normals: NormalStream<T>,
+}
+
+impl<'a, T: Real, const NU: usize> PerturbationStream<'a, T, NU> {
+    /// The perturbations of rollout `k` in `iteration`, under `config`'s seed and noise.
+    pub fn new(config: &'a Config<T, NU>, iteration: u64, k: u32) -> Self {
+        Self {
+            config,
+            normals: NormalStream::new(config.params().seed, iteration, k),
+        }
+    }
+
+    /// The raw (unclamped) perturbation of the next step: `sqrt(nu/dt) L eps`.
+    #[inline]
+    pub fn next_raw(&mut self) -> SVector<T, NU> {
+        let eps = self.normals.next_vector::<NU>();
+        self.config.noise_chol() * eps * self.config.sample_scale()
+    }
+
+    /// The next step's perturbation around the plan's control `u`, clamped so that `u + du` is
+    /// inside the bounds. Returns `du` (not `u + du`).
+    #[inline]
+    pub fn next_clamped(&mut self, u: &SVector<T, NU>) -> SVector<T, NU> {
+        let raw = self.next_raw();
+        self.config.clamp(&(u + raw)) - u
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::MppiParams;
+
+    /// The PCG-XSH-RR step written out from the specification, independent of rand_pcg.
+    fn spec_pcg(state0: u64, stream: u64, n: usize) -> std::vec::Vec<u32> {
+        const MUL: u64 = 6_364_136_223_846_793_005;
+        let inc = (stream << 1) | 1;
+        let mut s = state0.wrapping_add(inc).wrapping_mul(MUL).wrapping_add(inc);
+        (0..n)
+            .map(|_| {
+                let old = s;
+                s = s.wrapping_mul(MUL).wrapping_add(inc);
+                let xsh = (((old >> 18) ^ old) >> 27) as u32;
+                xsh.rotate_right((old >> 59) as u32)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn splitmix64_matches_the_reference_vector() {
+        // First outputs of the splitmix64 generator seeded with 0 (Vigna's reference code),
+        // i.e. splitmix64(0), splitmix64(0 + golden) ... computed by the finaliser.
+        assert_eq!(splitmix64(0), 0xE220_A839_7B1D_CDAF);
+        assert_eq!(splitmix64(0x9E37_79B9_7F4A_7C15), 0x6E78_9E6A_A1B9_65F4);
+    }
+
+    #[test]
+    fn rand_pcg_stream_matches_the_written_specification() {
+        for (seed, it, k) in [
+            (0u64, 0u64, 0u32),
+            (42, 7, 3),
+            (u64::MAX, 1 << 40, u32::MAX),
+        ] {
+            let mut rng = rollout_rng(seed, it, k);
+            let spec = spec_pcg(rollout_state(seed, it, k), u64::from(k), 16);
+            let got: std::vec::Vec<u32> = (0..16).map(|_| rng.next_u32()).collect();
+            assert_eq!(got, spec);
+        }
+    }
+
+    #[test]
+    fn box_muller_f32_tracks_f64_and_has_unit_moments() {
+        let mut s32 = NormalStream::<f32>::new(1, 2, 3);
+        let mut s64 = NormalStream::<f64>::new(1, 2, 3);
+        let n = 20_000;
+        let (mut m1, mut m2) = (0.0f64, 0.0f64);
+        for _ in 0..n {
+            let a = s32.next_normal();
+            let b = s64.next_normal();
+            assert!((f64::from(a) - b).abs() < 1e-5 * (1.0 + b.abs()));
+            m1 += b;
+            m2 += b * b;
+        }
+        let mean = m1 / n as f64;
+        let var = m2 / n as f64 - mean * mean;
+        // 5-sigma bands for the sample mean and variance.
+        assert!(mean.abs() < 5.0 / (n as f64).sqrt(), "mean {mean}");
+        assert!(
+            (var - 1.0).abs() < 5.0 * (2.0 / n as f64).sqrt(),
+            "var {var}"
+        );
+    }
+
+    #[test]
+    fn streams_differ_between_rollouts_and_iterations_and_repeat_exactly() {
+        let first = |it, k| NormalStream::<f64>::new(9, it, k).next_normal();
+        assert_eq!(first(0, 0), first(0, 0));
+        assert_ne!(first(0, 0), first(0, 1));
+        assert_ne!(first(0, 0), first(1, 0));
+    }
+
+    #[test]
+    fn clamped_perturbations_keep_the_sample_inside_the_bounds() {
+        let mut p = MppiParams::<f64, 2>::isotropic(1.0, 100.0, 0.01, 4, 1.0);
+        p.u_min = SVector::<f64, 2>::new(-0.5, -1.0);
+        p.u_max = SVector::<f64, 2>::new(0.5, 1.0);
+        let cfg = p.validate(4).unwrap();
+        let mut s = PerturbationStream::new(&cfg, 0, 0);
+        let u = SVector::<f64, 2>::new(0.4, -0.9);
+        for _ in 0..100 {
+            let v = u + s.next_clamped(&u);
+            assert!(v[0] >= -0.5 && v[0] <= 0.5 && v[1] >= -1.0 && v[1] <= 1.0);
+        }
+    }
+}

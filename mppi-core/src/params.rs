@@ -1,0 +1,350 @@
+//! The controller's parameters in one flat struct, validated once into a [`Config`].
+//!
+//! Conventions (Sec. III.C, design notes section 2):
+//! - natural control noise `du ~ N(0, Sigma_u / dt)`;
+//! - exploration `du ~ N(0, nu * Sigma_u / dt)`, i.e. `A = sqrt(nu) I` in Theorem 1;
+//! - the path-integral condition `B B^T = lambda G R^{-1} G^T` fixes the control weight
+//!   `R = lambda * Sigma_u^{-1}`. [`MppiParams`] takes `(lambda, Sigma_u)` and derives `R`;
+//!   [`lambda_from_control_weight`] derives `lambda` from `(R, Sigma_u)` and refuses a pair that
+//!   is not proportional, so the three can never disagree silently.
+
+use nalgebra::{Cholesky, SMatrix, SVector};
+
+use crate::{ParamError, Real};
+
+/// How the rollouts are weighted at time step `i` (Eq. 34).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Weighting {
+    /// The paper's Eq. (34): step `i` is weighted by the cost-to-go of steps `i..N` (plus
+    /// `phi`). Needs `N` costs per rollout.
+    #[default]
+    CostToGo,
+    /// Every step is weighted by the rollout's total cost (most implementations; one cost per
+    /// rollout, which is what an offload link carries).
+    Total,
+}
+
+/// Every parameter of the MPPI controller. The horizon `N` is the controller's const generic.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MppiParams<T: Real, const NU: usize> {
+    /// Temperature `lambda > 0` (Eq. 6).
+    pub lambda: T,
+    /// Exploration factor `nu > 0`: the sampling covariance is `nu` times the natural one
+    /// (Sec. III.C, `A = sqrt(nu) I`).
+    pub nu: T,
+    /// Time step `dt > 0` in seconds.
+    pub dt: T,
+    /// Number of rollouts `K`, in `[1, 2^32 - 1]`.
+    pub rollouts: usize,
+    /// Natural control noise covariance `Sigma_u` (symmetric positive definite):
+    /// `du ~ N(0, Sigma_u / dt)`. The paper uses `(1/rho) I`.
+    pub noise_cov: SMatrix<T, NU, NU>,
+    /// Lower control bounds (may be `-inf`).
+    pub u_min: SVector<T, NU>,
+    /// Upper control bounds (may be `+inf`), `u_min <= u_max`.
+    pub u_max: SVector<T, NU>,
+    /// The control appended by the shift (Algorithm 1 line 19), finite and inside the bounds.
+    pub u_init: SVector<T, NU>,
+    /// Time-step weighting of the update.
+    pub weighting: Weighting,
+    /// Seed of the noise streams (see [`noise`](crate::noise)).
+    pub seed: u64,
+}
+
+impl<T: Real, const NU: usize> MppiParams<T, NU> {
+    /// Parameters with isotropic natural noise `Sigma_u = sigma^2 I`, unbounded controls,
+    /// `u_init = 0`, cost-to-go weighting and seed 0.
+    pub fn isotropic(lambda: T, nu: T, dt: T, rollouts: usize, sigma: T) -> Self {
+        Self {
+            lambda,
+            nu,
+            dt,
+            rollouts,
+            noise_cov: SMatrix::<T, NU, NU>::identity() * (sigma * sigma),
+            u_min: SVector::<T, NU>::repeat(-T::one() / T::zero()),
+            u_max: SVector::<T, NU>::repeat(T::one() / T::zero()),
+            u_init: SVector::<T, NU>::zeros(),
+            weighting: Weighting::CostToGo,
+            seed: 0,
+        }
+    }
+
+    /// Checks every field and derives the quantities the controller needs.
+    ///
+    /// `horizon` is the controller's `N`, checked to be at least 1.
+    pub fn validate(&self, horizon: usize) -> Result<Config<T, NU>, ParamError> {
+        positive_finite("lambda", self.lambda)?;
+        positive_finite("nu", self.nu)?;
+        positive_finite("dt", self.dt)?;
+        count("rollouts", self.rollouts, 1, u64::from(u32::MAX))?;
+        count("horizon", horizon, 1, u64::from(u32::MAX))?;
+        // `NU == 0` would make every plan empty; a controller with no controls is a mistake.
+        count("NU (number of controls)", NU, 1, u64::from(u32::MAX))?;
+
+        let cov = self.noise_cov;
+        let not_spd = ParamError::NotSpd { field: "noise_cov" };
+        if cov.iter().any(|v| !v.is_finite()) {
+            return Err(not_spd);
+        }
+        let scale = cov.iter().fold(T::zero(), |m, v| m.max(v.abs()));
+        let asym = (cov - cov.transpose())
+            .iter()
+            .fold(T::zero(), |m, v| m.max(v.abs()));
+        if asym > scale * T::c(1e-5) {
+            return Err(not_spd);
+        }
+        let chol = Cholesky::new(cov).ok_or(not_spd)?;
+        let cov_inv = chol.inverse();
+        if cov_inv.iter().any(|v| !v.is_finite()) {
+            return Err(not_spd);
+        }
+        let chol_l = chol.l();
+
+        let channels = self
+            .u_min
+            .iter()
+            .zip(self.u_max.iter())
+            .zip(self.u_init.iter());
+        for (ch, ((&lo, &hi), &init)) in channels.enumerate() {
+            if lo.is_nan_value() || hi.is_nan_value() || lo > hi {
+                return Err(ParamError::BoundsOrder { channel: ch });
+            }
+            if !init.is_finite() || init < lo || init > hi {
+                return Err(ParamError::OutsideBounds {
+                    field: "u_init",
+                    channel: ch,
+                });
+            }
+        }
+
+        let control_weight = cov_inv * self.lambda;
+        let half = T::c(0.5);
+        Ok(Config {
+            params: *self,
+            horizon,
+            chol_l,
+            cov_inv,
+            control_weight,
+            sample_scale: (self.nu / self.dt).sqrt(),
+            exploration_coeff: half * (T::one() - T::one() / self.nu),
+        })
+    }
+}
+
+/// Derives `lambda` from a control weight `R` and the natural noise `Sigma_u` through
+/// `R = lambda * Sigma_u^{-1}`, i.e. `lambda I = R Sigma_u`.
+///
+/// Fails with [`ParamError::Inconsistent`] when `R Sigma_u` is not a positive multiple of the
+/// identity within a relative `1e-4`, and with [`ParamError::NotSpd`] for a bad `R`.
+pub fn lambda_from_control_weight<T: Real, const NU: usize>(
+    r: &SMatrix<T, NU, NU>,
+    noise_cov: &SMatrix<T, NU, NU>,
+) -> Result<T, ParamError> {
+    if NU == 0 || r.iter().any(|v| !v.is_finite()) || Cholesky::new(*r).is_none() {
+        return Err(ParamError::NotSpd {
+            field: "control_weight",
+        });
+    }
+    let prod = r * noise_cov;
+    let lambda = prod.trace() / T::of_usize(NU);
+    if lambda <= T::zero() || !lambda.is_finite() {
+        return Err(ParamError::Inconsistent {
+            deviation: f64::INFINITY,
+        });
+    }
+    let dev = (prod - SMatrix::<T, NU, NU>::identity() * lambda)
+        .iter()
+        .fold(T::zero(), |m, v| m.max(v.abs()))
+        / lambda;
+    if dev > T::c(1e-4) {
+        return Err(ParamError::Inconsistent {
+            deviation: dev.to_f64(),
+        });
+    }
+    Ok(lambda)
+}
+
+fn positive_finite<T: Real>(field: &'static str, value: T) -> Result<(), ParamError> {
+    if value.is_finite() && value > T::zero() {
+        Ok(())
+    } else {
+        Err(ParamError::OutOfRange {
+            field,
+            value: value.to_f64(),
+            allowed: "(0, inf), finite",
+        })
+    }
+}
+
+fn count(field: &'static str, value: usize, min: u64, max: u64) -> Result<(), ParamError> {
+    let v = value as u64;
+    if v >= min && v <= max {
+        Ok(())
+    } else {
+        Err(ParamError::CountOutOfRange {
+            field,
+            value: v,
+            min,
+            max,
+        })
+    }
+}
+
+/// Validated parameters and the quantities derived from them once.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Config<T: Real, const NU: usize> {
+    params: MppiParams<T, NU>,
+    horizon: usize,
+    chol_l: SMatrix<T, NU, NU>,
+    cov_inv: SMatrix<T, NU, NU>,
+    control_weight: SMatrix<T, NU, NU>,
+    sample_scale: T,
+    exploration_coeff: T,
+}
+
+impl<T: Real, const NU: usize> Config<T, NU> {
+    /// The validated parameters.
+    #[inline]
+    pub fn params(&self) -> &MppiParams<T, NU> {
+        &self.params
+    }
+    /// The horizon `N` this configuration was validated for.
+    #[inline]
+    pub fn horizon(&self) -> usize {
+        self.horizon
+    }
+    /// Number of rollouts `K` (fits `u32` by validation).
+    #[inline]
+    pub fn rollouts(&self) -> u32 {
+        // Validated to be in [1, u32::MAX].
+        self.params.rollouts as u32
+    }
+    /// Lower Cholesky factor `L` of `Sigma_u` (`Sigma_u = L L^T`).
+    #[inline]
+    pub fn noise_chol(&self) -> &SMatrix<T, NU, NU> {
+        &self.chol_l
+    }
+    /// `Sigma_u^{-1}`.
+    #[inline]
+    pub fn noise_cov_inv(&self) -> &SMatrix<T, NU, NU> {
+        &self.cov_inv
+    }
+    /// The control weight `R = lambda * Sigma_u^{-1}` (path-integral condition).
+    #[inline]
+    pub fn control_weight(&self) -> &SMatrix<T, NU, NU> {
+        &self.control_weight
+    }
+    /// `sqrt(nu / dt)`: a standard normal `eps` becomes `du = sqrt(nu/dt) L eps`.
+    #[inline]
+    pub fn sample_scale(&self) -> T {
+        self.sample_scale
+    }
+    /// `(1 - 1/nu) / 2`, the coefficient of `du^T R du` (Sec. III.C).
+    #[inline]
+    pub fn exploration_coeff(&self) -> T {
+        self.exploration_coeff
+    }
+    /// Clamps a control into `[u_min, u_max]`.
+    #[inline]
+    pub fn clamp(&self, u: &SVector<T, NU>) -> SVector<T, NU> {
+        let p = &self.params;
+        u.zip_zip_map(&p.u_min, &p.u_max, |v, lo, hi| v.max(lo).min(hi))
+    }
+    /// Changes the exploration factor `nu` in place (the rest stays validated).
+    pub fn set_nu(&mut self, nu: T) -> Result<(), ParamError> {
+        positive_finite("nu", nu)?;
+        self.params.nu = nu;
+        self.sample_scale = (nu / self.params.dt).sqrt();
+        self.exploration_coeff = T::c(0.5) * (T::one() - T::one() / nu);
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ok_params() -> MppiParams<f64, 2> {
+        MppiParams::isotropic(0.5, 10.0, 0.02, 64, 0.1)
+    }
+
+    #[test]
+    fn valid_params_derive_r_from_lambda_and_sigma() {
+        let cfg = ok_params().validate(10).unwrap();
+        // Sigma_u = 0.01 I, lambda = 0.5: R = 50 I.
+        assert!((cfg.control_weight()[(0, 0)] - 50.0).abs() < 1e-12);
+        assert!(cfg.control_weight()[(0, 1)].abs() < 1e-12);
+        assert!((cfg.sample_scale() - (10.0f64 / 0.02).sqrt()).abs() < 1e-12);
+        assert!((cfg.exploration_coeff() - 0.45).abs() < 1e-12);
+        let l = cfg.noise_chol();
+        assert!((l * l.transpose() - ok_params().noise_cov).norm() < 1e-15);
+    }
+
+    #[test]
+    fn each_bad_field_is_named() {
+        type Mutation = fn(&mut MppiParams<f64, 2>);
+        let cases: [(Mutation, &str); 6] = [
+            (|p| p.lambda = 0.0, "lambda"),
+            (|p| p.nu = f64::NAN, "nu"),
+            (|p| p.dt = -1.0, "dt"),
+            (|p| p.rollouts = 0, "rollouts"),
+            (|p| p.noise_cov[(0, 0)] = -1.0, "noise_cov"),
+            (|p| p.u_init[1] = f64::INFINITY, "u_init"),
+        ];
+        for (mutate, field) in cases {
+            let mut p = ok_params();
+            mutate(&mut p);
+            let err = p.validate(10).unwrap_err();
+            let text = format!("{err}");
+            assert!(text.contains(field), "{text} should name {field}");
+        }
+        assert!(matches!(
+            ok_params().validate(0),
+            Err(ParamError::CountOutOfRange {
+                field: "horizon",
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn bounds_must_be_ordered_and_contain_u_init() {
+        let mut p = ok_params();
+        p.u_min = SVector::<f64, 2>::new(-1.0, 2.0);
+        p.u_max = SVector::<f64, 2>::new(1.0, 1.0);
+        assert_eq!(p.validate(5), Err(ParamError::BoundsOrder { channel: 1 }));
+        p.u_min[1] = 0.5;
+        assert_eq!(
+            p.validate(5),
+            Err(ParamError::OutsideBounds {
+                field: "u_init",
+                channel: 1
+            })
+        );
+    }
+
+    #[test]
+    fn asymmetric_covariance_is_refused() {
+        let mut p = ok_params();
+        p.noise_cov[(0, 1)] = 0.001;
+        assert_eq!(
+            p.validate(5),
+            Err(ParamError::NotSpd { field: "noise_cov" })
+        );
+    }
+
+    #[test]
+    fn lambda_from_r_accepts_proportional_and_refuses_disagreeing() {
+        // The paper's cart-pole: R = 1, 1/sqrt(rho) = 0.01 => Sigma_u = 1e-4, lambda = 1e-4.
+        let r = SMatrix::<f64, 1, 1>::new(1.0);
+        let cov = SMatrix::<f64, 1, 1>::new(1e-4);
+        assert!((lambda_from_control_weight(&r, &cov).unwrap() - 1e-4).abs() < 1e-18);
+        let r2 = SMatrix::<f64, 2, 2>::new(1.0, 0.0, 0.0, 2.0);
+        let cov2 = SMatrix::<f64, 2, 2>::identity();
+        assert!(matches!(
+            lambda_from_control_weight(&r2, &cov2),
+            Err(ParamError::Inconsistent { .. })
+        ));
+    }
+}

@@ -1,0 +1,335 @@
+//! The importance-weighted update of Eq. (34) as a one-pass streaming accumulator.
+//!
+//! ```text
+//! u_i <- u_i + sum_k w_{i,k} du_{i,k},   w_{i,k} = exp(-S~_{i,k}/lambda) / sum_k' exp(-S~_{i,k'}/lambda)
+//! ```
+//!
+//! Rollouts arrive one at a time, in any order. For every weight slot the accumulator keeps the
+//! smallest cost seen `m`, `s = sum exp(-(S - m)/lambda)`, `s2 = sum exp(-2(S - m)/lambda)` and
+//! the weighted perturbation sum `a = sum exp(-(S - m)/lambda) du`; a new minimum rescales the
+//! sums by `exp(-(m_old - m_new)/lambda)` (online log-sum-exp). The exponent is always of a
+//! difference taken in cost units before dividing by `lambda`: with the paper's
+//! `lambda = 1e-4` and costs near `2e3`, `S/lambda` itself would not even be representable to
+//! integer precision in `f32`. Memory is `O(N * NU)`, independent of `K`.
+//!
+//! Non-finite costs get zero weight and are counted; if no rollout had a finite cost the plan is
+//! left unchanged and [`UpdateStatus::degenerate`] says so.
+
+use nalgebra::SVector;
+
+use crate::{Config, Plan, Real, Weighting};
+
+/// How an update ended.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct UpdateStatus<T> {
+    /// The smallest total cost `S~` among the rollouts (`+inf` when none was finite).
+    pub min_cost: T,
+    /// Effective sample size `1 / sum_k w_k^2` of the total-cost weights, in `[1, K]`
+    /// (`0` when degenerate).
+    pub effective_samples: T,
+    /// Rollouts accepted into the update (finite or not).
+    pub rollouts: u32,
+    /// Rollouts whose total cost was NaN or infinite (they got zero weight).
+    pub non_finite: u32,
+    /// No rollout had a finite cost: the plan was left unchanged.
+    pub degenerate: bool,
+}
+
+impl<T: Real> UpdateStatus<T> {
+    /// The status of an update that received nothing usable.
+    pub fn degenerate(rollouts: u32, non_finite: u32) -> Self {
+        Self {
+            min_cost: T::one() / T::zero(),
+            effective_samples: T::zero(),
+            rollouts,
+            non_finite,
+            degenerate: true,
+        }
+    }
+}
+
+/// One log-sum-exp slot: the running minimum and the shifted sums.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Slot<T> {
+    min: T,
+    sum: T,
+    sum_sq: T,
+}
+
+impl<T: Real> Slot<T> {
+    const fn empty(zero: T) -> Self {
+        Self {
+            min: zero,
+            sum: zero,
+            sum_sq: zero,
+        }
+    }
+
+    /// Adds a finite cost; returns `(weight of the new sample, factor to rescale earlier sums)`
+    /// relative to the (possibly new) minimum.
+    #[inline]
+    fn push(&mut self, cost: T, inv_lambda: T) -> (T, T) {
+        let one = T::one();
+        if self.sum == T::zero() {
+            *self = Self {
+                min: cost,
+                sum: one,
+                sum_sq: one,
+            };
+            (one, one)
+        } else if cost < self.min {
+            let f = (-(self.min - cost) * inv_lambda).exp();
+            self.min = cost;
+            self.sum = self.sum * f + one;
+            self.sum_sq = self.sum_sq * f * f + one;
+            (one, f)
+        } else {
+            let e = (-(cost - self.min) * inv_lambda).exp();
+            self.sum += e;
+            self.sum_sq += e * e;
+            (e, one)
+        }
+    }
+}
+
+/// The streaming accumulator of Eq. (34) for horizon `N` and `NU` controls.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Accumulator<T: Real, const NU: usize, const N: usize> {
+    weighting: Weighting,
+    inv_lambda: T,
+    /// Total weighting uses only `slots[0]`; cost-to-go weighting one slot per step.
+    slots: [Slot<T>; N],
+    /// Total-cost slot, kept in both modes for the status (min cost, ESS).
+    total: Slot<T>,
+    acc: [SVector<T, NU>; N],
+    rollouts: u32,
+    non_finite: u32,
+}
+
+impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
+    /// An empty accumulator for `weighting` and temperature `lambda` (validated by
+    /// [`MppiParams::validate`](crate::MppiParams::validate)).
+    pub fn new(weighting: Weighting, lambda: T) -> Self {
+        Self {
+            weighting,
+            inv_lambda: T::one() / lambda,
+            slots: [Slot::empty(T::zero()); N],
+            total: Slot::empty(T::zero()),
+            acc: [SVector::<T, NU>::zeros(); N],
+            rollouts: 0,
+            non_finite: 0,
+        }
+    }
+
+    /// An empty accumulator with `config`'s weighting and temperature.
+    pub fn for_config(config: &Config<T, NU>) -> Self {
+        Self::new(config.params().weighting, config.params().lambda)
+    }
+
+    /// The weighting this accumulator applies.
+    pub fn weighting(&self) -> Weighting {
+        self.weighting
+    }
+
+    /// Empties the accumulator for the next iteration.
+    pub fn reset(&mut self) {
+        *self = Self {
+            weighting: self.weighting,
+            inv_lambda: self.inv_lambda,
+            ..Self::new(self.weighting, T::one())
+        };
+    }
+
+    /// Adds a rollout weighted by its total cost `S~`.
+    ///
+    /// `perturbations` yields the rollout's (clamped) `du_0 .. du_{N-1}`; it is consumed lazily
+    /// and only when the cost is finite, so a caller that regenerates noise pays nothing for a
+    /// rejected rollout. Under [`Weighting::CostToGo`] this uses the total cost at every step.
+    pub fn add_total<I>(&mut self, cost: T, perturbations: I)
+    where
+        I: IntoIterator<Item = SVector<T, NU>>,
+    {
+        if self.weighting == Weighting::CostToGo {
+            self.add_cost_to_go(&[cost; N], perturbations);
+            return;
+        }
+        self.rollouts = self.rollouts.saturating_add(1);
+        if !cost.is_finite() {
+            self.non_finite = self.non_finite.saturating_add(1);
+            return;
+        }
+        let (w, rescale) = self.total.push(cost, self.inv_lambda);
+        let one = T::one();
+        for (a, du) in self.acc.iter_mut().zip(perturbations) {
+            if rescale != one {
+                *a *= rescale;
+            }
+            *a += du * w;
+        }
+    }
+
+    /// Adds a rollout under the paper's weighting: `cost_to_go[i] = S~_{i,k}`, the cost of
+    /// steps `i..N` plus `phi`, weights step `i` (Eq. 34). `cost_to_go[0]` is the total cost.
+    pub fn add_cost_to_go<I>(&mut self, cost_to_go: &[T; N], perturbations: I)
+    where
+        I: IntoIterator<Item = SVector<T, NU>>,
+    {
+        self.rollouts = self.rollouts.saturating_add(1);
+        match cost_to_go.first() {
+            Some(c) if c.is_finite() => {
+                self.total.push(*c, self.inv_lambda);
+            }
+            _ => self.non_finite = self.non_finite.saturating_add(1),
+        }
+        let one = T::one();
+        let inv_lambda = self.inv_lambda;
+        for ((slot, a), (c, du)) in self
+            .slots
+            .iter_mut()
+            .zip(self.acc.iter_mut())
+            .zip(cost_to_go.iter().zip(perturbations))
+        {
+            if !c.is_finite() {
+                continue;
+            }
+            let (w, rescale) = slot.push(*c, inv_lambda);
+            if rescale != one {
+                *a *= rescale;
+            }
+            *a += du * w;
+        }
+    }
+
+    /// The status the accumulated rollouts give, without changing anything.
+    pub fn status(&self) -> UpdateStatus<T> {
+        if self.total.sum == T::zero() {
+            return UpdateStatus::degenerate(self.rollouts, self.non_finite);
+        }
+        UpdateStatus {
+            min_cost: self.total.min,
+            effective_samples: self.total.sum * self.total.sum / self.total.sum_sq,
+            rollouts: self.rollouts,
+            non_finite: self.non_finite,
+            degenerate: false,
+        }
+    }
+
+    /// The weighted mean perturbation `sum_k w_{i,k} du_{i,k}` of step `i`, or `None` when no
+    /// finite cost reached that step's slot (or `i >= N`).
+    pub fn mean_perturbation(&self, i: usize) -> Option<SVector<T, NU>> {
+        let slot = match self.weighting {
+            Weighting::Total => &self.total,
+            Weighting::CostToGo => self.slots.get(i)?,
+        };
+        let a = self.acc.get(i)?;
+        (slot.sum > T::zero()).then(|| a / slot.sum)
+    }
+
+    /// Applies the update to `plan` (clamped into `config`'s bounds) and returns the status.
+    /// A degenerate update leaves the plan unchanged.
+    pub fn apply(&self, plan: &mut Plan<T, NU, N>, config: &Config<T, NU>) -> UpdateStatus<T> {
+        let status = self.status();
+        if status.degenerate {
+            return status;
+        }
+        for (i, u) in plan.iter_mut().enumerate() {
+            if let Some(du) = self.mean_perturbation(i) {
+                let next = config.clamp(&(*u + du));
+                // A non-finite mean (only possible from non-finite perturbations) never
+                // overwrites a finite plan entry.
+                if next.iter().all(|v| v.is_finite()) {
+                    *u = next;
+                }
+            }
+        }
+        status
+    }
+}
+
+/// The normalised softmin weights `w_k = exp(-(c_k - min)/lambda) / sum` of a slice of costs,
+/// written into `out` (two passes; the reference the streaming update is tested against, and
+/// what a host uses to pick the largest-weight rollouts). Non-finite costs get weight 0.
+///
+/// Returns the number of finite costs; with none, `out` is all zeros. Only the first
+/// `min(costs.len(), out.len())` entries are used.
+pub fn softmin_weights<T: Real>(costs: &[T], lambda: T, out: &mut [T]) -> usize {
+    let min = costs
+        .iter()
+        .filter(|c| c.is_finite())
+        .fold(T::one() / T::zero(), |m, c| m.min(*c));
+    let mut sum = T::zero();
+    let mut finite = 0;
+    for (w, c) in out.iter_mut().zip(costs) {
+        *w = if c.is_finite() {
+            finite += 1;
+            (-(*c - min) / lambda).exp()
+        } else {
+            T::zero()
+        };
+        sum += *w;
+    }
+    if finite > 0 {
+        for w in out.iter_mut().take(costs.len()) {
+            *w /= sum;
+        }
+    }
+    finite
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::MppiParams;
+
+    fn cfg(weighting: Weighting) -> Config<f64, 1> {
+        let mut p = MppiParams::<f64, 1>::isotropic(0.5, 2.0, 0.1, 3, 1.0);
+        p.weighting = weighting;
+        p.validate(2).unwrap()
+    }
+
+    #[test]
+    #[allow(clippy::needless_range_loop)]
+    fn total_weighting_matches_direct_softmin() {
+        let c = cfg(Weighting::Total);
+        let mut acc = Accumulator::<f64, 1, 2>::for_config(&c);
+        let costs = [3.0, 1.0, 2.0];
+        let dus = [[1.0, -1.0], [2.0, 0.5], [-3.0, 4.0]];
+        for (cost, du) in costs.iter().zip(dus) {
+            acc.add_total(*cost, du.map(SVector::<f64, 1>::new));
+        }
+        let mut w = [0.0; 3];
+        softmin_weights(&costs, 0.5, &mut w);
+        for i in 0..2 {
+            let want: f64 = (0..3).map(|k| w[k] * dus[k][i]).sum();
+            assert!((acc.mean_perturbation(i).unwrap()[0] - want).abs() < 1e-12);
+        }
+        let st = acc.status();
+        assert_eq!(st.min_cost, 1.0);
+        let ess = 1.0 / w.iter().map(|x| x * x).sum::<f64>();
+        assert!((st.effective_samples - ess).abs() < 1e-9);
+    }
+
+    #[test]
+    fn all_non_finite_is_degenerate_and_keeps_the_plan() {
+        let c = cfg(Weighting::CostToGo);
+        let mut acc = Accumulator::<f64, 1, 2>::for_config(&c);
+        acc.add_cost_to_go(&[f64::NAN, f64::NAN], [SVector::<f64, 1>::new(9.0); 2]);
+        acc.add_cost_to_go(&[f64::INFINITY, 1.0], [SVector::<f64, 1>::new(9.0); 2]);
+        let mut plan = Plan::<f64, 1, 2>::filled(SVector::<f64, 1>::new(0.25));
+        let st = acc.apply(&mut plan, &c);
+        assert!(st.degenerate);
+        assert_eq!(st.non_finite, 2);
+        assert_eq!(st.rollouts, 2);
+        assert_eq!(plan, Plan::filled(SVector::<f64, 1>::new(0.25)));
+    }
+
+    #[test]
+    fn reset_empties_but_keeps_mode_and_temperature() {
+        let c = cfg(Weighting::Total);
+        let mut acc = Accumulator::<f64, 1, 2>::for_config(&c);
+        acc.add_total(1.0, [SVector::<f64, 1>::new(1.0); 2]);
+        acc.reset();
+        assert_eq!(acc, Accumulator::for_config(&c));
+    }
+}
