@@ -1,0 +1,167 @@
+//! Theorem 1 (Eq. 29-31) against a direct evaluation of the two Gaussian log-densities, and the
+//! special case of Sec. III.C against the general form.
+
+mod common;
+
+use common::*;
+use mppi_core::likelihood::{control_terms, exploration_coeff};
+use mppi_core::theorem1::{
+    ImportanceTerms, general_update, path_integral_sigma, substitution_matrix,
+};
+use mppi_core::update::Accumulator;
+use mppi_core::{Plan, Weighting};
+use nalgebra::{SMatrix, SVector};
+use proptest::prelude::*;
+
+fn to_mat<const N: usize>(v: &[f64]) -> SMatrix<f64, N, N> {
+    SMatrix::<f64, N, N>::from_row_slice(v)
+}
+
+/// `log N(z; 0, Sigma/dt) - log N(z; mu, Lambda/dt)` with `Lambda = A Sigma A^T`, computed with
+/// the plain-Rust reference (no nalgebra).
+fn direct_log_ratio(sigma: &[f64], a: &[f64], z: &[f64], mu: &[f64], dt: f64, n: usize) -> f64 {
+    let lambda = matmul(&matmul(a, sigma, n), &transpose(a, n), n);
+    let p: Vec<f64> = sigma.iter().map(|v| v / dt).collect();
+    let q: Vec<f64> = lambda.iter().map(|v| v / dt).collect();
+    log_normal(z, &vec![0.0; n], &p, n) - log_normal(z, mu, &q, n)
+}
+
+macro_rules! theorem1_for_dim {
+    ($name:ident, $n:literal) => {
+        proptest! {
+            #![proptest_config(config())]
+            #[test]
+            fn $name(
+                m in square($n), am in square($n), ad in vector($n, 1.5),
+                z in vector($n, 3.0), mu in vector($n, 3.0), dt in 0.005f64..0.2,
+            ) {
+                let sigma = spd_from(&m, $n, 0.2);
+                let a = invertible_from(&am, &ad, $n);
+                let terms = ImportanceTerms::new(&to_mat::<$n>(&sigma), &to_mat::<$n>(&a)).unwrap();
+                let zv = SVector::<f64, $n>::from_column_slice(&z);
+                let muv = SVector::<f64, $n>::from_column_slice(&mu);
+                let got = terms.log_ratio(&zv, &muv, dt);
+                let want = direct_log_ratio(&sigma, &a, &z, &mu, dt, $n);
+                // Both sides are sums of terms up to ~1e4 in size; relative 1e-9 of the largest.
+                let scale = 1.0 + want.abs() + (dt * terms.q(&zv, &muv)).abs();
+                prop_assert!((got - want).abs() <= 1e-9 * scale, "dim {}: {got} vs {want}", $n);
+            }
+        }
+    };
+}
+
+theorem1_for_dim!(theorem1_dim1, 1);
+theorem1_for_dim!(theorem1_dim2, 2);
+theorem1_for_dim!(theorem1_dim3, 3);
+theorem1_for_dim!(theorem1_dim4, 4);
+theorem1_for_dim!(theorem1_dim5, 5);
+theorem1_for_dim!(theorem1_dim6, 6);
+
+macro_rules! special_case_for_dim {
+    ($name:ident, $n:literal) => {
+        proptest! {
+            #![proptest_config(config())]
+            /// With A = sqrt(nu) I, Sigma = lambda G_c R^-1 G_c^T, z - mu = G_c du, mu = G_c u:
+            /// (dt/2) Q_i = (dt/lambda) [ (1-1/nu)/2 du^T R du + u^T R du + 1/2 u^T R u ].
+            #[test]
+            fn $name(
+                gm in square($n), gd in vector($n, 1.5), rm in square($n),
+                u in vector($n, 2.0), du in vector($n, 2.0),
+                lambda in 1e-3f64..10.0, nu in 0.2f64..2000.0, dt in 0.005f64..0.2,
+            ) {
+                let g = to_mat::<$n>(&invertible_from(&gm, &gd, $n));
+                let r = to_mat::<$n>(&spd_from(&rm, $n, 0.3));
+                let r_inv = r.try_inverse().unwrap();
+                let sigma = path_integral_sigma(lambda, &g, &r_inv);
+                let a = SMatrix::<f64, $n, $n>::identity() * nu.sqrt();
+                let terms = ImportanceTerms::new(&sigma, &a).unwrap();
+                let uv = SVector::<f64, $n>::from_column_slice(&u);
+                let duv = SVector::<f64, $n>::from_column_slice(&du);
+                let mu = g * uv;
+                let z = mu + g * duv;
+                let general = dt / 2.0 * terms.q(&z, &mu);
+                let special = dt / lambda * control_terms(&uv, &duv, &r, exploration_coeff(nu));
+                let scale = 1.0 + general.abs().max(special.abs())
+                    + dt / lambda * (duv.dot(&(r * duv)) * (1.0 + 1.0 / nu) + uv.dot(&(r * uv)));
+                prop_assert!((general - special).abs() <= 1e-8 * scale,
+                    "dim {}: general {general} special {special}", $n);
+            }
+        }
+    };
+}
+
+special_case_for_dim!(special_case_dim1, 1);
+special_case_for_dim!(special_case_dim2, 2);
+special_case_for_dim!(special_case_dim3, 3);
+special_case_for_dim!(special_case_dim4, 4);
+
+const K: usize = 24;
+const N: usize = 5;
+const NU: usize = 2;
+
+proptest! {
+    #![proptest_config(config())]
+    /// A full update: state costs and perturbations drawn once; the special-case costs with the
+    /// update of Eq. (34) equal the Theorem 1 costs with the general update of Eq. (32).
+    #[test]
+    fn general_sampler_update_equals_special_case_update(
+        gm in square(NU), gd in vector(NU, 1.5), rm in square(NU),
+        plan in prop::collection::vec(vector(NU, 1.0), N),
+        dus in prop::collection::vec(prop::collection::vec(vector(NU, 1.0), N), K),
+        state_costs in prop::collection::vec(vector(N, 5.0), K),
+        lambda in 0.05f64..5.0, nu in 1.0f64..50.0, dt in 0.01f64..0.1,
+        cost_to_go in any::<bool>(),
+    ) {
+        let g = to_mat::<NU>(&invertible_from(&gm, &gd, NU));
+        let r = to_mat::<NU>(&spd_from(&rm, NU, 0.3));
+        let r_inv = r.try_inverse().unwrap();
+        let sigma = path_integral_sigma(lambda, &g, &r_inv);
+        let terms = ImportanceTerms::new(&sigma, &(SMatrix::<f64, NU, NU>::identity() * nu.sqrt())).unwrap();
+        let gcal = substitution_matrix(&g, &r_inv).unwrap();
+        let weighting = if cost_to_go { Weighting::CostToGo } else { Weighting::Total };
+        let mut special = Accumulator::<f64, NU, N>::new(weighting, lambda);
+        // The general update averages the innovation z - mu = G_c du.
+        let mut general = Accumulator::<f64, NU, N>::new(weighting, lambda);
+        let u: Vec<SVector<f64, NU>> = plan.iter().map(|v| SVector::from_column_slice(v)).collect();
+        let coeff = exploration_coeff(nu);
+        for k in 0..K {
+            let du: Vec<SVector<f64, NU>> = dus[k].iter().map(|v| SVector::from_column_slice(v)).collect();
+            let mut cs = [0.0; N];
+            let mut cg = [0.0; N];
+            for i in 0..N {
+                cs[i] = dt * (state_costs[k][i] + control_terms(&u[i], &du[i], &r, coeff));
+                let mu = g * u[i];
+                cg[i] = dt * state_costs[k][i] + terms.running_cost(&(mu + g * du[i]), &mu, dt, lambda);
+            }
+            for i in (0..N - 1).rev() {
+                cs[i] += cs[i + 1];
+                cg[i] += cg[i + 1];
+            }
+            let innov: Vec<SVector<f64, NU>> = du.iter().map(|d| g * d).collect();
+            match weighting {
+                Weighting::Total => {
+                    special.add_total(cs[0], du.iter().copied());
+                    general.add_total(cg[0], innov.iter().copied());
+                }
+                Weighting::CostToGo => {
+                    special.add_cost_to_go(&cs, du.iter().copied());
+                    general.add_cost_to_go(&cg, innov.iter().copied());
+                }
+            }
+        }
+        for i in 0..N {
+            let want = u[i] + special.mean_perturbation(i).unwrap();
+            let got = general_update(&gcal, &g, &u[i], &general.mean_perturbation(i).unwrap());
+            prop_assert!((want - got).norm() <= 1e-7 * (1.0 + want.norm()), "step {i}: {want} vs {got}");
+        }
+        // And through the plan API.
+        let mut p = Plan::<f64, NU, N>::from_steps(core::array::from_fn(|i| u[i]));
+        let cfg = {
+            let mut params = mppi_core::MppiParams::<f64, NU>::isotropic(lambda, nu, dt, K, 1.0);
+            params.weighting = weighting;
+            params.validate(N).unwrap()
+        };
+        special.apply(&mut p, &cfg);
+        prop_assert!((p.steps()[0] - (u[0] + special.mean_perturbation(0).unwrap())).norm() < 1e-12);
+    }
+}
