@@ -1,5 +1,6 @@
 //! The reference controller end to end, the split (offloaded) API, and the multi-vehicle
 //! formulation (Sec. IV).
+#![allow(clippy::needless_range_loop)] // index loops mirror the sums of the paper
 
 mod common;
 

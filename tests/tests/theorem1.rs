@@ -1,5 +1,6 @@
 //! Theorem 1 (Eq. 29-31) against a direct evaluation of the two Gaussian log-densities, and the
 //! special case of Sec. III.C against the general form.
+#![allow(clippy::needless_range_loop)] // index loops mirror the sums of the paper
 
 mod common;
 

@@ -1,0 +1,99 @@
+//! f32 cost accumulation at the paper's temperature (lambda = 1e-4) against an f64 reference.
+//!
+//! Costs near 2e3 (the cart-pole hanging down: 500 (1 + cos 0)^2 = 2000 per second) summed over
+//! N = 50 steps of dt = 0.02 in f32 carry rounding of several lambda, which moves the weights.
+//! This measures three accumulations of the same f64 step costs (plain f32, Kahan f32 as the
+//! core's rollout uses, and f64) by the total-variation distance of the resulting weights from
+//! the f64 weights; `cargo test -p mppi-tests --test numerics -- --nocapture` prints the table
+//! quoted in docs/numerics.md.
+
+mod common;
+
+use common::softmin_ref;
+use mppi_core::rollout::KahanSum;
+use mppi_core::update::softmin_weights;
+
+const K: usize = 1024;
+const N: usize = 50;
+const DT: f64 = 0.02;
+const LAMBDA: f64 = 1e-4;
+
+/// Step costs `dt * q` of K synthetic rollouts: a common swing-down profile near 2e3 plus small
+/// rollout-specific deviations, from a fixed splitmix64 stream.
+fn step_costs(spread: f64) -> Vec<[f64; N]> {
+    let mut s = 12345u64;
+    let mut uniform = || {
+        s = mppi_core::noise::splitmix64(s);
+        (s >> 11) as f64 / (1u64 << 53) as f64
+    };
+    (0..K)
+        .map(|_| {
+            let mut row = [0.0; N];
+            for (i, c) in row.iter_mut().enumerate() {
+                let q = 2000.0 - 10.0 * i as f64 + spread * (uniform() - 0.5);
+                *c = DT * q;
+            }
+            row
+        })
+        .collect()
+}
+
+fn tv(a: &[f64], b: &[f64]) -> f64 {
+    0.5 * a.iter().zip(b).map(|(x, y)| (x - y).abs()).sum::<f64>()
+}
+
+struct Errors {
+    naive: f64,
+    kahan: f64,
+}
+
+fn measure(spread: f64) -> Errors {
+    let rows = step_costs(spread);
+    let exact: Vec<f64> = rows.iter().map(|r| r.iter().sum()).collect();
+    let naive: Vec<f32> = rows
+        .iter()
+        .map(|r| r.iter().fold(0.0f32, |s, c| s + *c as f32))
+        .collect();
+    let kahan: Vec<f32> = rows
+        .iter()
+        .map(|r| {
+            let mut k = KahanSum::new(0.0f32);
+            for c in r {
+                k.add(*c as f32);
+            }
+            k.value()
+        })
+        .collect();
+    let w_ref = softmin_ref(&exact, LAMBDA);
+    let weights = |costs: &[f32]| {
+        let mut w = vec![0.0f32; K];
+        softmin_weights(costs, LAMBDA as f32, &mut w);
+        w.iter().map(|v| f64::from(*v)).collect::<Vec<f64>>()
+    };
+    Errors {
+        naive: tv(&weights(&naive), &w_ref),
+        kahan: tv(&weights(&kahan), &w_ref),
+    }
+}
+
+#[test]
+fn kahan_f32_weights_track_f64_far_better_than_a_plain_sum() {
+    println!("| per-step spread of q | TV(plain f32, f64) | TV(Kahan f32, f64) |");
+    println!("|---|---|---|");
+    for spread in [0.005, 0.02, 0.05, 0.2, 0.5, 5.0] {
+        let e = measure(spread);
+        println!("| {spread} | {:.3e} | {:.3e} |", e.naive, e.kahan);
+        assert!(
+            e.kahan <= e.naive + 1e-12,
+            "spread {spread}: Kahan {} > plain {}",
+            e.kahan,
+            e.naive
+        );
+    }
+    // Where the best rollouts' totals differ by tens of lambda the plain f32 sum moves several
+    // percent of the weight and the compensated sum under 0.1 %. Below that, both are limited by
+    // the final f32 rounding of a ~2e3 total (half an ulp, 6e-5 = 0.6 lambda): use f64 there.
+    let e = measure(0.05);
+    assert!(e.kahan < 1e-3, "Kahan TV {}", e.kahan);
+    assert!(e.naive > 50.0 * e.kahan, "plain {} vs Kahan {}", e.naive, e.kahan);
+}
