@@ -79,17 +79,29 @@ impl<T: Real> Slot<T> {
             };
             (one, one)
         } else if cost < self.min {
-            let f = (-(self.min - cost) * inv_lambda).exp();
+            let f = exp_neg((self.min - cost) * inv_lambda);
             self.min = cost;
             self.sum = self.sum * f + one;
             self.sum_sq = self.sum_sq * f * f + one;
             (one, f)
         } else {
-            let e = (-(cost - self.min) * inv_lambda).exp();
+            let e = exp_neg((cost - self.min) * inv_lambda);
             self.sum += e;
             self.sum_sq += e * e;
             (e, one)
         }
+    }
+}
+
+/// `exp(-d)` for `d >= 0`, returning exactly `0` without evaluating `exp` where the result
+/// underflows to zero in both `f32` and `f64` (`d > 746`). With `lambda = 1e-4` most rollouts
+/// land there, and a zero weight also lets the caller skip regenerating their noise.
+#[inline]
+fn exp_neg<T: Real>(d: T) -> T {
+    if d > T::c(746.0) {
+        T::zero()
+    } else {
+        (-d).exp()
     }
 }
 
@@ -161,6 +173,10 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
         }
         let (w, rescale) = self.total.push(cost, self.inv_lambda);
         let one = T::one();
+        if w == T::zero() {
+            // Contributes nothing (and `rescale` is 1): the noise need not be generated.
+            return;
+        }
         for (a, du) in self.acc.iter_mut().zip(perturbations) {
             if rescale != one {
                 *a *= rescale;
@@ -182,22 +198,39 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
             }
             _ => self.non_finite = self.non_finite.saturating_add(1),
         }
+        // First the weights of every step, then the perturbations only as far as the last step
+        // whose weight is not zero (the rest contribute nothing and need not be generated).
         let one = T::one();
         let inv_lambda = self.inv_lambda;
-        for ((slot, a), (c, du)) in self
+        let mut pushed = [(T::zero(), one); N];
+        let mut needed = 0;
+        for (i, ((slot, c), out)) in self
             .slots
             .iter_mut()
-            .zip(self.acc.iter_mut())
-            .zip(cost_to_go.iter().zip(perturbations))
+            .zip(cost_to_go.iter())
+            .zip(pushed.iter_mut())
+            .enumerate()
         {
-            if !c.is_finite() {
-                continue;
+            if c.is_finite() {
+                *out = slot.push(*c, inv_lambda);
+                if out.0 != T::zero() {
+                    needed = i + 1;
+                }
             }
-            let (w, rescale) = slot.push(*c, inv_lambda);
-            if rescale != one {
-                *a *= rescale;
+        }
+        for ((a, (w, rescale)), du) in self
+            .acc
+            .iter_mut()
+            .zip(pushed.iter())
+            .zip(perturbations)
+            .take(needed)
+        {
+            if *rescale != one {
+                *a *= *rescale;
             }
-            *a += du * w;
+            if *w != T::zero() {
+                *a += du * *w;
+            }
         }
     }
 
