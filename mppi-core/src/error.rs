@@ -3,6 +3,74 @@
 
 use core::fmt;
 
+/// Writes an `f64` with six significant digits (`-1.5e-4`, `2000`, `NaN`, `inf`) without core's
+/// float formatting, whose digit-generation code keeps panic paths that the link-time no-panic
+/// proof would reject.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Sig6(pub f64);
+
+impl fmt::Display for Sig6 {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let v = self.0;
+        if v.is_nan() {
+            return f.write_str("NaN");
+        }
+        if v < 0.0 {
+            f.write_str("-")?;
+        }
+        let a = libm::fabs(v);
+        if a == f64::INFINITY {
+            return f.write_str("inf");
+        }
+        if a == 0.0 {
+            return f.write_str("0");
+        }
+        let mut e = libm::floor(libm::log10(a)) as i32;
+        let mut digits = libm::round(a / libm::pow(10.0, f64::from(e - 5))) as u64;
+        if digits >= 1_000_000 {
+            digits /= 10;
+            e += 1;
+        }
+        if (0..6).contains(&e) {
+            // Plain notation: integer part, then the remaining significant digits.
+            // `max(1)` lets the optimiser see that the division cannot trap.
+            let scale = 10u64.pow(5 - e as u32).max(1);
+            let (int, mut frac, mut width) = (digits / scale, digits % scale, 5 - e as u32);
+            write!(f, "{int}")?;
+            while width > 0 && frac % 10 == 0 {
+                frac /= 10;
+                width -= 1;
+            }
+            if width > 0 {
+                f.write_str(".")?;
+                write_padded(f, frac, width)?;
+            }
+            return Ok(());
+        }
+        let (int, mut frac, mut width) = (digits / 100_000, digits % 100_000, 5u32);
+        while width > 0 && frac % 10 == 0 {
+            frac /= 10;
+            width -= 1;
+        }
+        write!(f, "{int}")?;
+        if width > 0 {
+            f.write_str(".")?;
+            write_padded(f, frac, width)?;
+        }
+        write!(f, "e{e}")
+    }
+}
+
+/// `v` in exactly `width` digits, zero-padded on the left.
+fn write_padded(f: &mut fmt::Formatter<'_>, v: u64, width: u32) -> fmt::Result {
+    let mut p = 10u64.pow(width.saturating_sub(1)).max(1);
+    while p > 1 && v < p {
+        f.write_str("0")?;
+        p /= 10;
+    }
+    write!(f, "{v}")
+}
+
 /// A parameter that failed validation, naming the field and the allowed range.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
@@ -62,7 +130,8 @@ impl fmt::Display for ParamError {
                 allowed,
             } => write!(
                 f,
-                "{field} = {value} is outside the allowed range {allowed}"
+                "{field} = {} is outside the allowed range {allowed}",
+                Sig6(value)
             ),
             Self::CountOutOfRange {
                 field,
@@ -87,7 +156,8 @@ impl fmt::Display for ParamError {
             ),
             Self::Inconsistent { deviation } => write!(
                 f,
-                "R, lambda and Sigma_u disagree: R = lambda * Sigma_u^-1 is off by a relative {deviation:e}"
+                "R, lambda and Sigma_u disagree: R = lambda * Sigma_u^-1 is off by a relative {}",
+                Sig6(deviation)
             ),
         }
     }
@@ -180,3 +250,45 @@ impl fmt::Display for FeedError {
 }
 
 impl core::error::Error for FeedError {}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn six_significant_digits_without_core_float_formatting() {
+        let cases = [
+            (0.0, "0"),
+            (-1.0, "-1"),
+            (2000.0, "2000"),
+            (1e-4, "1e-4"),
+            (-1.5e-4, "-1.5e-4"),
+            (0.02, "2e-2"),
+            (3.14159265, "3.14159"),
+            (123456.7, "123457"),
+            (999999.6, "1e6"),
+            (1.0e300, "1e300"),
+            (f64::NAN, "NaN"),
+            (f64::NEG_INFINITY, "-inf"),
+            (12.5, "12.5"),
+            (10.0, "10"),
+            (1.05, "1.05"),
+        ];
+        for (v, want) in cases {
+            assert_eq!(format!("{}", Sig6(v)), want, "{v}");
+        }
+    }
+
+    #[test]
+    fn messages_name_the_field_value_and_range() {
+        let e = ParamError::OutOfRange {
+            field: "lambda",
+            value: -1.0,
+            allowed: "(0, inf), finite",
+        };
+        assert_eq!(
+            format!("{e}"),
+            "lambda = -1 is outside the allowed range (0, inf), finite"
+        );
+    }
+}

@@ -10,6 +10,7 @@
 
 use nalgebra::{Cholesky, SMatrix, SVector};
 
+use crate::scalar::fixed;
 use crate::{ParamError, Real};
 
 /// How the rollouts are weighted at time step `i` (Eq. 34).
@@ -61,10 +62,10 @@ impl<T: Real, const NU: usize> MppiParams<T, NU> {
             nu,
             dt,
             rollouts,
-            noise_cov: SMatrix::<T, NU, NU>::identity() * (sigma * sigma),
-            u_min: SVector::<T, NU>::repeat(-T::one() / T::zero()),
-            u_max: SVector::<T, NU>::repeat(T::one() / T::zero()),
-            u_init: SVector::<T, NU>::zeros(),
+            noise_cov: fixed::diagonal::<T, NU, NU>(sigma * sigma),
+            u_min: fixed::repeat(-T::one() / T::zero()),
+            u_max: fixed::repeat(T::one() / T::zero()),
+            u_init: fixed::zeros(),
             weighting: Weighting::CostToGo,
             seed: 0,
         }
@@ -153,7 +154,7 @@ pub fn lambda_from_control_weight<T: Real, const NU: usize>(
             deviation: f64::INFINITY,
         });
     }
-    let dev = (prod - SMatrix::<T, NU, NU>::identity() * lambda)
+    let dev = (prod - fixed::diagonal::<T, NU, NU>(lambda))
         .iter()
         .fold(T::zero(), |m, v| m.max(v.abs()))
         / lambda;

@@ -18,6 +18,7 @@ use nalgebra::SVector;
 
 use crate::likelihood::control_terms;
 use crate::noise::PerturbationStream;
+use crate::scalar::fixed;
 use crate::{Config, Cost, Dynamics, Plan, Real};
 
 /// A compensated (Kahan-Babuska-Neumaier) running sum.
@@ -66,7 +67,7 @@ pub struct RolloutBuffers<T: Real, const NU: usize, const N: usize> {
 impl<T: Real, const NU: usize, const N: usize> Default for RolloutBuffers<T, NU, N> {
     fn default() -> Self {
         Self {
-            perturbations: [SVector::<T, NU>::zeros(); N],
+            perturbations: [fixed::zeros(); N],
             cost_to_go: [T::zero(); N],
         }
     }

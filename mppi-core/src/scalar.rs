@@ -44,3 +44,32 @@ impl Real for f64 {
         self
     }
 }
+
+/// Panic-free constructors for fixed-size matrices.
+///
+/// nalgebra's `zeros`, `repeat` and `identity` fill through an iterator guarded by an
+/// `assert!` that the optimiser does not always remove; `from_fn` writes every entry directly,
+/// so these keep the link-time no-panic proof (tests/no-panic) green.
+pub mod fixed {
+    use nalgebra::SMatrix;
+
+    use crate::Real;
+
+    /// The zero matrix.
+    #[inline]
+    pub fn zeros<T: Real, const R: usize, const C: usize>() -> SMatrix<T, R, C> {
+        repeat(T::zero())
+    }
+
+    /// Every entry equal to `v`.
+    #[inline]
+    pub fn repeat<T: Real, const R: usize, const C: usize>(v: T) -> SMatrix<T, R, C> {
+        SMatrix::<T, R, C>::from_fn(|_, _| v)
+    }
+
+    /// `v` on the diagonal, zero elsewhere.
+    #[inline]
+    pub fn diagonal<T: Real, const R: usize, const C: usize>(v: T) -> SMatrix<T, R, C> {
+        SMatrix::<T, R, C>::from_fn(|r, c| if r == c { v } else { T::zero() })
+    }
+}

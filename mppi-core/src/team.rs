@@ -20,6 +20,7 @@
 use nalgebra::{SMatrix, SVector};
 
 use crate::Real;
+use crate::scalar::fixed;
 
 /// The block-diagonal `NU x NU` matrix of `M` blocks of size `NB` (`NU` must be `M * NB`;
 /// `None` otherwise).
@@ -29,9 +30,16 @@ pub fn block_diagonal<T: Real, const M: usize, const NB: usize, const NU: usize>
     if M.checked_mul(NB) != Some(NU) {
         return None;
     }
-    let mut out = SMatrix::<T, NU, NU>::zeros();
+    let mut out = fixed::zeros::<T, NU, NU>();
     for (j, b) in blocks.iter().enumerate() {
-        out.fixed_view_mut::<NB, NB>(j * NB, j * NB).copy_from(b);
+        for (r, c, v) in (0..NB)
+            .flat_map(|r| (0..NB).map(move |c| (r, c)))
+            .map(|(r, c)| (r, c, b.get((r, c))))
+        {
+            if let (Some(v), Some(dst)) = (v, out.get_mut((j * NB + r, j * NB + c))) {
+                *dst = *v;
+            }
+        }
     }
     Some(out)
 }
@@ -45,7 +53,10 @@ pub fn agent_block<T: Real, const NS: usize, const NB: usize>(
     if start.checked_add(NB)? > NS {
         return None;
     }
-    Some(stacked.fixed_rows::<NB>(start).into_owned())
+    // Element-wise (not a view's `into_owned`, whose iterator assert can survive optimisation).
+    Some(SVector::<T, NB>::from_fn(|r, _| {
+        stacked.get(start + r).copied().unwrap_or_else(T::zero)
+    }))
 }
 
 #[cfg(test)]

@@ -17,6 +17,7 @@
 
 use nalgebra::SVector;
 
+use crate::scalar::fixed;
 use crate::{Config, Plan, Real, Weighting};
 
 /// How an update ended.
@@ -128,7 +129,7 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
             inv_lambda: T::one() / lambda,
             slots: [Slot::empty(T::zero()); N],
             total: Slot::empty(T::zero()),
-            acc: [SVector::<T, NU>::zeros(); N],
+            acc: [fixed::zeros(); N],
             rollouts: 0,
             non_finite: 0,
         }
