@@ -1,0 +1,75 @@
+#!/usr/bin/env bash
+# Runs every test of the project on a fresh machine: the README's test command, and what CI runs.
+# Installs what is missing (Mesa lavapipe, QEMU, the Cortex-M target, nightly + cargo-fuzz) and
+# fails loudly if anything it needs cannot be had.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root=$(pwd)
+
+section() { printf '\n==== %s ====\n' "$*"; }
+die() { printf 'test-all: %s\n' "$*" >&2; exit 1; }
+
+# --- what the tests need ------------------------------------------------------------------
+apt_updated=0
+need_deb() {
+  local pkg
+  for pkg in "$@"; do
+    if ! dpkg -s "$pkg" >/dev/null 2>&1; then
+      if [ "$apt_updated" = 0 ]; then
+        apt-get update -qq || die "apt-get update failed (needed for $pkg)"
+        apt_updated=1
+      fi
+      DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "$pkg" >/dev/null \
+        || die "could not install the Debian package $pkg"
+    fi
+  done
+}
+
+section "toolchain and system packages"
+command -v cargo >/dev/null || die "cargo is missing: install Rust with rustup"
+need_deb mesa-vulkan-drivers libvulkan1 qemu-system-arm llvm
+rustup target list --installed | grep -qx thumbv7em-none-eabihf \
+  || rustup target add thumbv7em-none-eabihf || die "rustup target add thumbv7em-none-eabihf failed"
+rustup component list --installed 2>/dev/null | grep -q '^llvm-tools' \
+  || rustup component add llvm-tools || die "rustup component add llvm-tools failed"
+rustup toolchain list | grep -q '^nightly' \
+  || rustup toolchain install nightly --profile minimal || die "could not install nightly (cargo-fuzz needs it)"
+command -v cargo-fuzz >/dev/null || cargo install --locked cargo-fuzz || die "cargo install cargo-fuzz failed"
+
+# GPU tests run on lavapipe through Vulkan; in CI a missing adapter fails them.
+export WGPU_BACKEND=vulkan
+export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
+chmod 0700 "$XDG_RUNTIME_DIR"
+export PROPTEST_CASES="${PROPTEST_CASES:-1000}"
+export RUSTDOCFLAGS="-D warnings"
+
+# --- style, lints, docs -------------------------------------------------------------------
+section "cargo fmt --check"
+cargo fmt --all -- --check
+section "cargo clippy -D warnings"
+cargo clippy --workspace --all-targets -- -D warnings
+section "cargo doc (warnings are errors)"
+cargo doc --workspace --no-deps --quiet
+
+# --- the core on the microcontroller target -----------------------------------------------
+section "mppi-core for thumbv7em-none-eabihf, every feature combination"
+cargo build -p mppi-core --target thumbv7em-none-eabihf --no-default-features
+cargo build -p mppi-core --target thumbv7em-none-eabihf --no-default-features --features defmt
+section "no-panic link proof (the link fails if any panic is reachable)"
+for features in "" "defmt"; do
+  (cd tests/no-panic && cargo build --release --quiet ${features:+--features "$features"}) \
+    || die "a panic is reachable from mppi-core's public API (features: '${features}'); run tests/no-panic/find-panics.sh"
+  echo "no panic reachable (features: '${features:-none}')"
+done
+
+# --- the test suites ----------------------------------------------------------------------
+section "cargo test (workspace: unit, integration, property and doc tests)"
+cargo test --workspace --release
+
+for extra in scripts/ci-*.sh; do
+  [ -e "$extra" ] || continue
+  section "$extra"
+  bash "$extra"
+done
+
+section "all tests passed"
