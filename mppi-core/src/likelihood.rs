@@ -19,6 +19,15 @@ use crate::Real;
 /// The three control terms of `q~` (without `dt`):
 /// `c du^T R du + u^T R du + 1/2 u^T R u`, with `c = (1 - 1/nu)/2`
 /// ([`Config::exploration_coeff`](crate::Config::exploration_coeff)).
+///
+/// ```
+/// use mppi_core::likelihood::{control_terms, exploration_coeff};
+/// use mppi_core::nalgebra::{SMatrix, SVector};
+/// let r = SMatrix::<f64, 1, 1>::new(2.0);
+/// let (u, du) = (SVector::<f64, 1>::new(1.0), SVector::<f64, 1>::new(0.5));
+/// // nu = 2: 1/4 * 2 * 0.25 + 1 * 2 * 0.5 + 1/2 * 2 * 1 = 2.125
+/// assert!((control_terms(&u, &du, &r, exploration_coeff(2.0)) - 2.125).abs() < 1e-12);
+/// ```
 #[inline]
 pub fn control_terms<T: Real, const NU: usize>(
     u: &SVector<T, NU>,

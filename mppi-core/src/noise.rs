@@ -50,6 +50,14 @@ pub const fn rollout_state(seed: u64, iteration: u64, k: u32) -> u64 {
 }
 
 /// The 32-bit integer stream of rollout `k` in `iteration`.
+///
+/// ```
+/// use mppi_core::noise::rollout_rng;
+/// use rand_core::Rng;
+/// // Any holder of the seed regenerates the same stream.
+/// let (mut a, mut b) = (rollout_rng(7, 3, 11), rollout_rng(7, 3, 11));
+/// assert_eq!(a.next_u32(), b.next_u32());
+/// ```
 #[inline]
 pub fn rollout_rng(seed: u64, iteration: u64, k: u32) -> Pcg32 {
     Pcg32::new(rollout_state(seed, iteration, k), u64::from(k))
@@ -59,6 +67,12 @@ pub fn rollout_rng(seed: u64, iteration: u64, k: u32) -> Pcg32 {
 const TWO_POW_M24: f64 = 1.0 / 16_777_216.0;
 
 /// Box-Muller on two 32-bit words: the pair `(z0, z1)` of standard normals.
+///
+/// ```
+/// // u1 = 1 gives r = 0: both variates are zero.
+/// let (z0, z1) = mppi_core::noise::box_muller::<f64>(u32::MAX, 0);
+/// assert_eq!((z0, z1), (0.0, 0.0));
+/// ```
 #[inline]
 pub fn box_muller<T: Real>(a: u32, b: u32) -> (T, T) {
     // Both conversions are exact in f32: the integers are below 2^24 + 1.

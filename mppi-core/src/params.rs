@@ -76,6 +76,13 @@ impl<T: Real, const NU: usize> MppiParams<T, NU> {
     /// `horizon` is the controller's `N`, checked to be at least 1.
     pub fn validate(&self, horizon: usize) -> Result<Config<T, NU>, ParamError> {
         positive_finite("lambda", self.lambda)?;
+        if !(T::one() / self.lambda).is_finite() {
+            return Err(ParamError::OutOfRange {
+                field: "lambda",
+                value: self.lambda.to_f64(),
+                allowed: "(0, inf) with 1/lambda finite",
+            });
+        }
         positive_finite("nu", self.nu)?;
         positive_finite("dt", self.dt)?;
         count("rollouts", self.rollouts, 1, u64::from(u32::MAX))?;
@@ -120,15 +127,22 @@ impl<T: Real, const NU: usize> MppiParams<T, NU> {
         }
 
         let control_weight = cov_inv * self.lambda;
-        let half = T::c(0.5);
+        if control_weight.iter().any(|v| !v.is_finite()) {
+            return Err(ParamError::OutOfRange {
+                field: "lambda",
+                value: self.lambda.to_f64(),
+                allowed: "(0, inf) with lambda * Sigma_u^-1 finite",
+            });
+        }
+        let (sample_scale, exploration_coeff) = derived(self.nu, self.dt)?;
         Ok(Config {
             params: *self,
             horizon,
             chol_l,
             cov_inv,
             control_weight,
-            sample_scale: (self.nu / self.dt).sqrt(),
-            exploration_coeff: half * (T::one() - T::one() / self.nu),
+            sample_scale,
+            exploration_coeff,
         })
     }
 }
@@ -138,6 +152,15 @@ impl<T: Real, const NU: usize> MppiParams<T, NU> {
 ///
 /// Fails with [`ParamError::Inconsistent`] when `R Sigma_u` is not a positive multiple of the
 /// identity within a relative `1e-4`, and with [`ParamError::NotSpd`] for a bad `R`.
+///
+/// ```
+/// use mppi_core::nalgebra::SMatrix;
+/// use mppi_core::params::lambda_from_control_weight;
+/// // The paper's cart-pole: R = 1 and 1/sqrt(rho) = 0.01 give lambda = 1e-4.
+/// let lambda = lambda_from_control_weight(&SMatrix::<f64, 1, 1>::new(1.0), &SMatrix::<f64, 1, 1>::new(1e-4))?;
+/// assert!((lambda - 1e-4).abs() < 1e-15);
+/// # Ok::<(), mppi_core::ParamError>(())
+/// ```
 pub fn lambda_from_control_weight<T: Real, const NU: usize>(
     r: &SMatrix<T, NU, NU>,
     noise_cov: &SMatrix<T, NU, NU>,
@@ -164,6 +187,28 @@ pub fn lambda_from_control_weight<T: Real, const NU: usize>(
         });
     }
     Ok(lambda)
+}
+
+/// `(sqrt(nu/dt), (1 - 1/nu)/2)`, refusing a `nu` or `dt` so small (subnormal) that either
+/// overflows.
+fn derived<T: Real>(nu: T, dt: T) -> Result<(T, T), ParamError> {
+    let coeff = T::c(0.5) * (T::one() - T::one() / nu);
+    if !coeff.is_finite() {
+        return Err(ParamError::OutOfRange {
+            field: "nu",
+            value: nu.to_f64(),
+            allowed: "(0, inf) with 1/nu finite",
+        });
+    }
+    let scale = (nu / dt).sqrt();
+    if !scale.is_finite() {
+        return Err(ParamError::OutOfRange {
+            field: "dt",
+            value: dt.to_f64(),
+            allowed: "(0, inf) with sqrt(nu/dt) finite",
+        });
+    }
+    Ok((scale, coeff))
 }
 
 fn positive_finite<T: Real>(field: &'static str, value: T) -> Result<(), ParamError> {
@@ -255,9 +300,10 @@ impl<T: Real, const NU: usize> Config<T, NU> {
     /// Changes the exploration factor `nu` in place (the rest stays validated).
     pub fn set_nu(&mut self, nu: T) -> Result<(), ParamError> {
         positive_finite("nu", nu)?;
+        let (scale, coeff) = derived(nu, self.params.dt)?;
         self.params.nu = nu;
-        self.sample_scale = (nu / self.params.dt).sqrt();
-        self.exploration_coeff = T::c(0.5) * (T::one() - T::one() / nu);
+        self.sample_scale = scale;
+        self.exploration_coeff = coeff;
         Ok(())
     }
 }

@@ -53,6 +53,14 @@ impl<T: Real, const NU: usize, const N: usize> Plan<T, NU, N> {
 
     /// The warm start: removes `u_0`, moves `u_{i+1}` to `u_i` and appends `u_init`
     /// (Algorithm 1 lines 17-19). Returns the removed `u_0` (`u_init` for an empty horizon).
+    ///
+    /// ```
+    /// use mppi_core::{Plan, nalgebra::SVector};
+    /// let v = |x: f32| SVector::<f32, 1>::new(x);
+    /// let mut plan = Plan::from_steps([v(1.0), v(2.0), v(3.0)]);
+    /// assert_eq!(plan.shift(v(0.0)), v(1.0));
+    /// assert_eq!(plan, Plan::from_steps([v(2.0), v(3.0), v(0.0)]));
+    /// ```
     pub fn shift(&mut self, u_init: SVector<T, NU>) -> SVector<T, NU> {
         let first = self.steps.first().copied().unwrap_or(u_init);
         self.steps.rotate_left(1.min(N));

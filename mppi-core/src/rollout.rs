@@ -22,6 +22,15 @@ use crate::scalar::fixed;
 use crate::{Config, Cost, Dynamics, Plan, Real};
 
 /// A compensated (Kahan-Babuska-Neumaier) running sum.
+///
+/// ```
+/// use mppi_core::rollout::KahanSum;
+/// let mut s = KahanSum::new(1.0e8f32);
+/// for _ in 0..1000 {
+///     s.add(1.0);
+/// }
+/// assert_eq!(s.value(), 1.0e8 + 1000.0); // a plain f32 sum stays at 1e8
+/// ```
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct KahanSum<T> {
     sum: T,

@@ -9,6 +9,15 @@ use nalgebra::RealField;
 ///
 /// Blanket-implemented for every `Copy` nalgebra [`RealField`]; with nalgebra's `libm` feature the
 /// transcendental functions work without `std`.
+///
+/// ```
+/// use mppi_core::Real;
+/// fn half<T: Real>(x: T) -> T {
+///     x * T::c(0.5)
+/// }
+/// assert_eq!(half(3.0f32), 1.5);
+/// assert_eq!(half(3.0f64), 1.5);
+/// ```
 pub trait Real: RealField + Copy {
     /// Converts an `f64` constant (exactly for `f64`, rounded to nearest for `f32`).
     #[inline]

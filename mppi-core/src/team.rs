@@ -24,6 +24,14 @@ use crate::scalar::fixed;
 
 /// The block-diagonal `NU x NU` matrix of `M` blocks of size `NB` (`NU` must be `M * NB`;
 /// `None` otherwise).
+///
+/// ```
+/// use mppi_core::nalgebra::SMatrix;
+/// use mppi_core::team::block_diagonal;
+/// let r: SMatrix<f64, 2, 2> =
+///     block_diagonal(&[SMatrix::<f64, 1, 1>::new(1.0), SMatrix::<f64, 1, 1>::new(2.0)]).unwrap();
+/// assert_eq!(r, SMatrix::<f64, 2, 2>::new(1.0, 0.0, 0.0, 2.0));
+/// ```
 pub fn block_diagonal<T: Real, const M: usize, const NB: usize, const NU: usize>(
     blocks: &[SMatrix<T, NB, NB>; M],
 ) -> Option<SMatrix<T, NU, NU>> {

@@ -33,6 +33,19 @@ impl<T: Real, const NC: usize> ImportanceTerms<T, NC> {
     ///
     /// `sigma` must be symmetric positive definite and `a` invertible (Theorem 1's conditions;
     /// `Gamma^{-1}` itself may be singular, e.g. at `A = I`).
+    ///
+    /// ```
+    /// use mppi_core::nalgebra::{SMatrix, SVector};
+    /// use mppi_core::theorem1::ImportanceTerms;
+    /// // One actuated state, Sigma = 1, A = 2 (four times the natural variance).
+    /// let t = ImportanceTerms::new(&SMatrix::<f64, 1, 1>::new(1.0), &SMatrix::<f64, 1, 1>::new(2.0))?;
+    /// assert!((t.gamma_inv()[(0, 0)] - 0.75).abs() < 1e-12);
+    /// assert!((t.log_det_a() - 2f64.ln()).abs() < 1e-12);
+    /// // mu = 0: Q = (3/4) z^2.
+    /// let q = t.q(&SVector::<f64, 1>::new(2.0), &SVector::<f64, 1>::new(0.0));
+    /// assert!((q - 3.0).abs() < 1e-12);
+    /// # Ok::<(), mppi_core::LikelihoodError>(())
+    /// ```
     pub fn new(
         sigma: &SMatrix<T, NC, NC>,
         a: &SMatrix<T, NC, NC>,
@@ -71,10 +84,14 @@ impl<T: Real, const NC: usize> ImportanceTerms<T, NC> {
         {
             return Err(LikelihoodError::SigmaNotSpd);
         }
+        let gamma_inv = sigma_inv - lambda_inv;
+        if gamma_inv.iter().any(|v| !v.is_finite()) {
+            return Err(LikelihoodError::SigmaNotSpd);
+        }
         Ok(Self {
             sigma_inv,
             lambda_inv,
-            gamma_inv: sigma_inv - lambda_inv,
+            gamma_inv,
             log_det_a,
         })
     }
@@ -131,6 +148,15 @@ pub fn path_integral_sigma<T: Real, const NC: usize, const NU: usize>(
 /// The substitution matrix of Eq. (18), `Gcal = R^{-1} G_c^T (G_c R^{-1} G_c^T)^{-1}`
 /// (`NU x NC`); it is `G_c^{-1}` when `G_c` is square and invertible, and a right inverse of
 /// `G_c` when the system is over-actuated (`NU > NC`).
+///
+/// ```
+/// use mppi_core::nalgebra::SMatrix;
+/// use mppi_core::theorem1::substitution_matrix;
+/// let g = SMatrix::<f64, 2, 2>::new(2.0, 0.0, 1.0, 4.0);
+/// let gcal = substitution_matrix(&g, &SMatrix::<f64, 2, 2>::identity())?;
+/// assert!((gcal * g - SMatrix::<f64, 2, 2>::identity()).norm() < 1e-12);
+/// # Ok::<(), mppi_core::LikelihoodError>(())
+/// ```
 pub fn substitution_matrix<T: Real, const NC: usize, const NU: usize>(
     g_c: &SMatrix<T, NC, NU>,
     r_inv: &SMatrix<T, NU, NU>,

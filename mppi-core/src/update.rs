@@ -107,6 +107,19 @@ fn exp_neg<T: Real>(d: T) -> T {
 }
 
 /// The streaming accumulator of Eq. (34) for horizon `N` and `NU` controls.
+///
+/// ```
+/// use mppi_core::update::Accumulator;
+/// use mppi_core::{Weighting, nalgebra::SVector};
+/// let mut acc = Accumulator::<f64, 1, 2>::new(Weighting::Total, 1.0);
+/// // Two rollouts, costs 0 and ln 3: weights 3/4 and 1/4.
+/// acc.add_total(0.0, [SVector::<f64, 1>::new(1.0); 2]);
+/// acc.add_total(3f64.ln(), [SVector::<f64, 1>::new(-1.0); 2]);
+/// assert!((acc.mean_perturbation(0).unwrap()[0] - 0.5).abs() < 1e-12);
+/// let status = acc.status();
+/// assert_eq!(status.min_cost, 0.0);
+/// assert!((status.effective_samples - 1.6).abs() < 1e-12); // 1 / (9/16 + 1/16)
+/// ```
 #[derive(Clone, Debug, PartialEq)]
 pub struct Accumulator<T: Real, const NU: usize, const N: usize> {
     weighting: Weighting,
@@ -121,12 +134,21 @@ pub struct Accumulator<T: Real, const NU: usize, const N: usize> {
 }
 
 impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
-    /// An empty accumulator for `weighting` and temperature `lambda` (validated by
-    /// [`MppiParams::validate`](crate::MppiParams::validate)).
+    /// An empty accumulator for `weighting` and temperature `lambda`.
+    ///
+    /// `lambda` must be positive with a finite inverse (as
+    /// [`MppiParams::validate`](crate::MppiParams::validate) ensures); otherwise every rollout
+    /// is rejected as non-finite and the update reports itself degenerate.
     pub fn new(weighting: Weighting, lambda: T) -> Self {
+        let inv = T::one() / lambda;
         Self {
             weighting,
-            inv_lambda: T::one() / lambda,
+            // NaN marks an unusable temperature: `usable` then refuses every cost.
+            inv_lambda: if inv.is_finite() && inv > T::zero() {
+                inv
+            } else {
+                T::zero() / T::zero()
+            },
             slots: [Slot::empty(T::zero()); N],
             total: Slot::empty(T::zero()),
             acc: [fixed::zeros(); N],
@@ -168,7 +190,7 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
             return;
         }
         self.rollouts = self.rollouts.saturating_add(1);
-        if !cost.is_finite() {
+        if !self.usable(cost) {
             self.non_finite = self.non_finite.saturating_add(1);
             return;
         }
@@ -194,7 +216,7 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
     {
         self.rollouts = self.rollouts.saturating_add(1);
         match cost_to_go.first() {
-            Some(c) if c.is_finite() => {
+            Some(c) if self.usable(*c) => {
                 self.total.push(*c, self.inv_lambda);
             }
             _ => self.non_finite = self.non_finite.saturating_add(1),
@@ -212,7 +234,7 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
             .zip(pushed.iter_mut())
             .enumerate()
         {
-            if c.is_finite() {
+            if c.is_finite() && inv_lambda.is_finite() {
                 *out = slot.push(*c, inv_lambda);
                 if out.0 != T::zero() {
                     needed = i + 1;
@@ -233,6 +255,12 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
                 *a += du * *w;
             }
         }
+    }
+
+    /// A cost takes part only if it is finite and the temperature is usable.
+    #[inline]
+    fn usable(&self, cost: T) -> bool {
+        cost.is_finite() && self.inv_lambda.is_finite()
     }
 
     /// The status the accumulated rollouts give, without changing anything.
@@ -287,6 +315,13 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
 ///
 /// Returns the number of finite costs; with none, `out` is all zeros. Only the first
 /// `min(costs.len(), out.len())` entries are used.
+///
+/// ```
+/// use mppi_core::update::softmin_weights;
+/// let mut w = [0.0f64; 3];
+/// assert_eq!(softmin_weights(&[1.0, 1.0 + 2f64.ln(), f64::NAN], 1.0, &mut w), 2);
+/// assert!((w[0] - 2.0 / 3.0).abs() < 1e-12 && (w[1] - 1.0 / 3.0).abs() < 1e-12 && w[2] == 0.0);
+/// ```
 pub fn softmin_weights<T: Real>(costs: &[T], lambda: T, out: &mut [T]) -> usize {
     let min = costs
         .iter()

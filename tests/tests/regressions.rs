@@ -1,0 +1,69 @@
+//! Regression tests from fuzzing: each input that once broke an invariant, replayed through the
+//! public API with the invariant that failed. The raw fuzzer inputs are kept in the fuzz seed
+//! corpus (`fuzz/corpus/<target>/`), so every short fuzz run replays them too.
+
+use mppi_core::{MppiParams, ParamError};
+
+/// `fuzz/fuzz_targets/params.rs`: a subnormal `nu` (1.8e-40) passed validation while `1/nu`
+/// overflowed f32, so the exploration coefficient `(1 - 1/nu)/2` was `-inf`.
+#[test]
+fn subnormal_nu_is_refused_with_the_field_named() {
+    let mut p = MppiParams::<f32, 2>::isotropic(1.1754944e-38, 1.83671e-40, 1.78e-43, 16, 1.0);
+    p.lambda = 1.0;
+    let err = p.validate(8).unwrap_err();
+    assert!(
+        matches!(err, ParamError::OutOfRange { field: "nu", .. }),
+        "{err}"
+    );
+    // And through set_nu on a valid configuration.
+    let mut cfg = MppiParams::<f32, 2>::isotropic(1.0, 2.0, 0.02, 16, 1.0)
+        .validate(8)
+        .unwrap();
+    assert!(cfg.set_nu(1.83671e-40).is_err());
+    assert_eq!(
+        cfg.params().nu,
+        2.0,
+        "a refused nu leaves the configuration unchanged"
+    );
+}
+
+/// A tiny `dt` with a normal `nu` makes `sqrt(nu/dt)` overflow: refused, naming `dt`.
+#[test]
+fn overflowing_sample_scale_is_refused() {
+    let p = MppiParams::<f32, 1>::isotropic(1.0, 1e30, 1e-30, 4, 1.0);
+    let err = p.validate(8).unwrap_err();
+    assert!(
+        matches!(err, ParamError::OutOfRange { field: "dt", .. }),
+        "{err}"
+    );
+}
+
+/// `fuzz/fuzz_targets/update.rs`: a subnormal `lambda` (1e-45) has an infinite inverse; the
+/// exponent `(c - min) / lambda` of the minimum itself became `0 * inf = NaN`, and so did the
+/// effective sample size.
+#[test]
+fn subnormal_lambda_is_refused_and_never_yields_nan_weights() {
+    use mppi_core::update::Accumulator;
+    use mppi_core::{Plan, Weighting};
+    use nalgebra::SVector;
+    let p = MppiParams::<f32, 1>::isotropic(1e-45, 2.0, 0.05, 4, 1.0);
+    assert!(matches!(
+        p.validate(4),
+        Err(ParamError::OutOfRange {
+            field: "lambda",
+            ..
+        })
+    ));
+    // Built directly with that temperature, the accumulator refuses every rollout.
+    let mut acc = Accumulator::<f32, 1, 4>::new(Weighting::Total, 1e-45);
+    acc.add_total(7.4e28, [SVector::<f32, 1>::new(1.0); 4]);
+    let status = acc.status();
+    assert!(status.degenerate);
+    assert_eq!(status.non_finite, 1);
+    let cfg = MppiParams::<f32, 1>::isotropic(1.0, 2.0, 0.05, 4, 1.0)
+        .validate(4)
+        .unwrap();
+    let mut plan = Plan::<f32, 1, 4>::filled(SVector::<f32, 1>::new(0.5));
+    acc.apply(&mut plan, &cfg);
+    assert_eq!(plan, Plan::filled(SVector::<f32, 1>::new(0.5)));
+}
