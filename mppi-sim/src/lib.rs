@@ -1,2 +1,21 @@
 #![cfg_attr(not(feature = "std"), no_std)]
+#![cfg_attr(
+    not(test),
+    deny(
+        clippy::unwrap_used,
+        clippy::expect_used,
+        clippy::panic,
+        clippy::todo,
+        clippy::unimplemented
+    )
+)]
 //! The paper's platforms, environments and experiments.
+//!
+//! Without the default `std` feature this crate is `no_std` and heap-free: the models
+//! ([`models`]), the costs ([`costs`]), the obstacle index ([`env::obstacles`]) and the RK4
+//! integrator ([`integrate`]) link into Cortex-M firmware.
+
+pub mod costs;
+pub mod env;
+pub mod integrate;
+pub mod models;

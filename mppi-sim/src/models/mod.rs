@@ -1,0 +1,7 @@
+//! The paper's platforms as control-affine [`mppi_core::Dynamics`] (Eq. 1-2), generic over the
+//! scalar type.
+
+pub mod cartpole;
+pub mod quadrotor;
+pub mod racecar;
+pub mod team;
