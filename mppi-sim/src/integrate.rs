@@ -44,10 +44,10 @@ where
     D: Dynamics<T, NX, NU> + ?Sized,
 {
     let n = substeps.max(1);
-    let h = dt / <T as Real>::from_usize(n);
+    let h = dt / T::of_usize(n);
     let mut state = *x;
     for i in 0..n {
-        state = rk4_step(model, &state, u, t + h * <T as Real>::from_usize(i), h);
+        state = rk4_step(model, &state, u, t + h * T::of_usize(i), h);
     }
     state
 }

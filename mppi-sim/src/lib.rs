@@ -14,8 +14,20 @@
 //! Without the default `std` feature this crate is `no_std` and heap-free: the models
 //! ([`models`]), the costs ([`costs`]), the obstacle index ([`env::obstacles`]) and the RK4
 //! integrator ([`integrate`]) link into Cortex-M firmware.
+//!
+//! With `std` (the default) come the closed-loop simulator (`sim`), rollout engines by name
+//! (`engine`), experiment files, scenarios and sweeps (`experiment`), plots (`plot`) and the
+//! `mppi-sim` binary.
 
 pub mod costs;
+#[cfg(feature = "std")]
+pub mod engine;
 pub mod env;
+#[cfg(feature = "std")]
+pub mod experiment;
 pub mod integrate;
 pub mod models;
+#[cfg(feature = "std")]
+pub mod plot;
+#[cfg(feature = "std")]
+pub mod sim;

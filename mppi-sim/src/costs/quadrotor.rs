@@ -7,7 +7,7 @@
 use mppi_core::{Cost, Real};
 use nalgebra::{SVector, Vector3};
 
-use crate::env::obstacles::ObstacleGrid;
+use crate::env::obstacles::ObstacleIndex;
 use crate::models::quadrotor::QUAD_NX;
 
 /// The weights of the MPPI forest cost (Sec. VI.C), per unit time:
@@ -51,9 +51,10 @@ impl<T: Real> Default for ForestWeights<T> {
 /// What a vehicle's cost needs to know about the world: the obstacle index, the crash geometry
 /// and the clock that maps a rollout step to a time (for moving obstacles).
 #[derive(Clone, Copy, Debug)]
-pub struct ForestScene<'a, T> {
-    /// The obstacles.
-    pub grid: ObstacleGrid<'a, T>,
+pub struct ForestScene<T, G> {
+    /// The obstacle index (a borrowed [`ObstacleGrid`](crate::env::obstacles::ObstacleGrid)
+    /// or, with `std`, an owning grid the simulator re-buckets).
+    pub grid: G,
     /// The cost weights.
     pub weights: ForestWeights<T>,
     /// Radius of the vehicle's bounding cylinder \[m\]: closer than this to a trunk is a crash.
@@ -66,10 +67,10 @@ pub struct ForestScene<'a, T> {
     pub dt: T,
 }
 
-impl<'a, T: Real> ForestScene<'a, T> {
+impl<T: Real, G: ObstacleIndex<T>> ForestScene<T, G> {
     /// A scene over `grid` with the paper's weights, a 0.15 m vehicle radius (0.1 m arms plus
     /// propellers), the ground at zero, the clock at zero and `dt = 0.02 s` (50 Hz).
-    pub fn new(grid: ObstacleGrid<'a, T>) -> Self {
+    pub fn new(grid: G) -> Self {
         Self {
             grid,
             weights: ForestWeights::default(),
@@ -82,7 +83,7 @@ impl<'a, T: Real> ForestScene<'a, T> {
 
     /// Time of the state reached at the end of rollout step `step`.
     pub fn time_of(&self, step: usize) -> T {
-        self.start_time + <T as Real>::from_usize(step + 1) * self.dt
+        self.start_time + T::of_usize(step + 1) * self.dt
     }
 
     /// Distance from horizontal position `(x, y)` to the nearest trunk surface at time `t` \[m\]
@@ -147,14 +148,14 @@ pub(crate) fn body_terms<T: Real, const NX: usize>(
 /// step index, so it checks moving obstacles at their positions at `start_time`; the running
 /// cost (and its `1000 C`) uses the correct time for every step.
 #[derive(Clone, Copy, Debug)]
-pub struct ForestCost<'a, T> {
+pub struct ForestCost<T, G> {
     /// The world.
-    pub scene: ForestScene<'a, T>,
+    pub scene: ForestScene<T, G>,
     /// Desired position `(p_x, p_y, p_z)^des` \[m\].
     pub goal: Vector3<T>,
 }
 
-impl<T: Real> Cost<T, QUAD_NX> for ForestCost<'_, T> {
+impl<T: Real, G: ObstacleIndex<T>> Cost<T, QUAD_NX> for ForestCost<T, G> {
     fn running(&self, x: &SVector<T, QUAD_NX>, step: usize) -> T {
         let (p, v, psi) = body_terms(x, 0);
         self.scene
@@ -190,9 +191,15 @@ impl<T: Real> Default for DdpObstacleTerm<T> {
 
 impl<T: Real> DdpObstacleTerm<T> {
     /// `(value, d value / d x, d value / d y)` at horizontal position `(x, y)` and time `t`.
-    pub fn value_and_gradient(&self, grid: &ObstacleGrid<'_, T>, x: T, y: T, t: T) -> (T, T, T) {
+    pub fn value_and_gradient<G: ObstacleIndex<T> + ?Sized>(
+        &self,
+        grid: &G,
+        x: T,
+        y: T,
+        t: T,
+    ) -> (T, T, T) {
         let (mut value, mut gx, mut gy) = (T::zero(), T::zero(), T::zero());
-        grid.for_each_within(x, y, t, self.cutoff, |k, d| {
+        grid.for_each_within(x, y, t, self.cutoff, &mut |k, d| {
             let Some((ox, oy)) = grid.position_of(k, t) else {
                 return;
             };
@@ -214,7 +221,7 @@ impl<T: Real> DdpObstacleTerm<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::obstacles::{Cylinder, GridLayout, Rect};
+    use crate::env::obstacles::{Cylinder, GridLayout, ObstacleGrid, Rect};
     use crate::models::quadrotor::Quadrotor;
 
     const AREA: Rect<f64> = Rect {

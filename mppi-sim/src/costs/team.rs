@@ -5,6 +5,7 @@ use mppi_core::{Cost, Real};
 use nalgebra::{SVector, Vector3};
 
 use super::quadrotor::{ForestScene, body_terms};
+use crate::env::obstacles::ObstacleIndex;
 use crate::models::quadrotor::{QUAD_NU, QUAD_NX};
 use crate::models::team::{BODY_NX, TeamSizeError};
 
@@ -21,9 +22,9 @@ use crate::models::team::{BODY_NX, TeamSizeError};
 ///
 /// `NX` must be `16 M` ([`TeamForestCost::new`] checks).
 #[derive(Clone, Copy, Debug)]
-pub struct TeamForestCost<'a, T, const M: usize, const NX: usize> {
+pub struct TeamForestCost<T, G, const M: usize, const NX: usize> {
     /// The world, shared by all vehicles.
-    pub scene: ForestScene<'a, T>,
+    pub scene: ForestScene<T, G>,
     /// Each vehicle's desired position \[m\].
     pub goals: [Vector3<T>; M],
     /// Separation penalty weight `w_sep` \[1/m^2\].
@@ -32,9 +33,9 @@ pub struct TeamForestCost<'a, T, const M: usize, const NX: usize> {
     pub separation_distance: T,
 }
 
-impl<'a, T: Real, const M: usize, const NX: usize> TeamForestCost<'a, T, M, NX> {
+impl<T: Real, G: ObstacleIndex<T>, const M: usize, const NX: usize> TeamForestCost<T, G, M, NX> {
     /// The team cost with the default separation penalty; `Err` unless `NX = 16 M`.
-    pub fn new(scene: ForestScene<'a, T>, goals: [Vector3<T>; M]) -> Result<Self, TeamSizeError> {
+    pub fn new(scene: ForestScene<T, G>, goals: [Vector3<T>; M]) -> Result<Self, TeamSizeError> {
         if M == 0 || NX != QUAD_NX * M {
             return Err(TeamSizeError {
                 vehicles: M,
@@ -84,15 +85,23 @@ impl<'a, T: Real, const M: usize, const NX: usize> TeamForestCost<'a, T, M, NX> 
     }
 }
 
-impl<T: Real, const M: usize, const NX: usize> Cost<T, NX> for TeamForestCost<'_, T, M, NX> {
-    fn running(&self, x: &SVector<T, NX>, step: usize) -> T {
-        let t = self.scene.time_of(step);
+impl<T: Real, G: ObstacleIndex<T>, const M: usize, const NX: usize> TeamForestCost<T, G, M, NX> {
+    /// `q(x)` with the obstacles at time `t`.
+    pub fn running_at(&self, x: &SVector<T, NX>, t: T) -> T {
         let mut q = self.separation(x);
         for (i, goal) in self.goals.iter().enumerate() {
             let (p, v, psi) = body_terms(x, BODY_NX * i);
             q += self.scene.vehicle_cost(&p, &v, psi, goal, t);
         }
         q
+    }
+}
+
+impl<T: Real, G: ObstacleIndex<T>, const M: usize, const NX: usize> Cost<T, NX>
+    for TeamForestCost<T, G, M, NX>
+{
+    fn running(&self, x: &SVector<T, NX>, step: usize) -> T {
+        self.running_at(x, self.scene.time_of(step))
     }
 
     fn terminated(&self, x: &SVector<T, NX>) -> bool {
@@ -131,7 +140,7 @@ mod tests {
             Vector3::new(20.0, 0.0, 2.0),
             Vector3::new(20.0, 1.0, 2.0),
         ];
-        let cost = TeamForestCost::<f64, 3, 48>::new(scene, goals).unwrap();
+        let cost = TeamForestCost::<f64, _, 3, 48>::new(scene, goals).unwrap();
         let q = Quadrotor::<f64>::default();
         let team = QuadTeam3::new(q).unwrap();
         let mut vehicles = [
@@ -167,6 +176,6 @@ mod tests {
             })
             .sum();
         assert!((cost.running(&x, 4) - single - 1000.0 * 0.8f64.powi(2) - 1000.0).abs() < 1e-9);
-        assert!(TeamForestCost::<f64, 3, 47>::new(scene, goals).is_err());
+        assert!(TeamForestCost::<f64, _, 3, 47>::new(scene, goals).is_err());
     }
 }

@@ -10,7 +10,9 @@
 use rand_core::Rng;
 use rand_pcg::Pcg32;
 
-use super::obstacles::{Cylinder, GridError, GridLayout, ObstacleGrid, Rect};
+use super::obstacles::{
+    Cylinder, GridError, GridLayout, Nearest, ObstacleGrid, ObstacleIndex, Rect,
+};
 use mppi_core::Real;
 
 /// How to grow a forest. All lengths in metres.
@@ -208,6 +210,18 @@ impl<T: Real> OwnedGrid<T> {
             self.built_at,
             self.bounds,
         )
+    }
+}
+
+impl<T: Real> ObstacleIndex<T> for OwnedGrid<T> {
+    fn nearest(&self, x: T, y: T, t: T) -> Option<Nearest<T>> {
+        self.view().nearest(x, y, t)
+    }
+    fn for_each_within(&self, x: T, y: T, t: T, radius: T, visit: &mut dyn FnMut(usize, T)) {
+        self.view().for_each_within(x, y, t, radius, visit);
+    }
+    fn position_of(&self, index: usize, t: T) -> Option<(T, T)> {
+        self.view().position_of(index, t)
     }
 }
 

@@ -215,6 +215,45 @@ pub struct Nearest<T> {
     pub distance: T,
 }
 
+/// What the costs need from an obstacle set: nearest-surface and range queries at a time.
+///
+/// Implemented by the borrowed [`ObstacleGrid`] (`no_std`) and, with `std`, by the owning
+/// [`OwnedGrid`](crate::env::forest::OwnedGrid), which a simulator can re-bucket as obstacles
+/// move while a cost holds it.
+pub trait ObstacleIndex<T> {
+    /// The obstacle whose surface is closest to `(x, y)` at time `t` (`None` without obstacles).
+    fn nearest(&self, x: T, y: T, t: T) -> Option<Nearest<T>>;
+    /// Calls `visit(index, surface_distance)` for every obstacle whose surface lies within
+    /// `radius` of `(x, y)` at time `t`.
+    fn for_each_within(&self, x: T, y: T, t: T, radius: T, visit: &mut dyn FnMut(usize, T));
+    /// Obstacle `index`'s centre at time `t`.
+    fn position_of(&self, index: usize, t: T) -> Option<(T, T)>;
+}
+
+impl<T: Real> ObstacleIndex<T> for ObstacleGrid<'_, T> {
+    fn nearest(&self, x: T, y: T, t: T) -> Option<Nearest<T>> {
+        ObstacleGrid::nearest(self, x, y, t)
+    }
+    fn for_each_within(&self, x: T, y: T, t: T, radius: T, visit: &mut dyn FnMut(usize, T)) {
+        ObstacleGrid::for_each_within(self, x, y, t, radius, visit);
+    }
+    fn position_of(&self, index: usize, t: T) -> Option<(T, T)> {
+        ObstacleGrid::position_of(self, index, t)
+    }
+}
+
+impl<T, I: ObstacleIndex<T> + ?Sized> ObstacleIndex<T> for &I {
+    fn nearest(&self, x: T, y: T, t: T) -> Option<Nearest<T>> {
+        (**self).nearest(x, y, t)
+    }
+    fn for_each_within(&self, x: T, y: T, t: T, radius: T, visit: &mut dyn FnMut(usize, T)) {
+        (**self).for_each_within(x, y, t, radius, visit);
+    }
+    fn position_of(&self, index: usize, t: T) -> Option<(T, T)> {
+        (**self).position_of(index, t)
+    }
+}
+
 /// A uniform grid over a set of cylinders, borrowing the obstacles and the bucket arrays
 /// (compressed rows: cell `c` holds `items[cell_start[c]..cell_start[c + 1]]`).
 #[derive(Clone, Copy, Debug)]
@@ -428,7 +467,7 @@ impl<'a, T: Real> ObstacleGrid<'a, T> {
         for r in 0..rings {
             // Every centre bucketed in ring r was within the ring's cells at build time, at
             // least (r - 1) cells from the query's clamped cell.
-            let lower = self.layout.cell * <T as Real>::from_usize(r.saturating_sub(1)) - slack;
+            let lower = self.layout.cell * T::of_usize(r.saturating_sub(1)) - slack;
             if best.is_some_and(|b| b.distance <= lower) {
                 break;
             }

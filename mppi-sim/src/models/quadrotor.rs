@@ -11,9 +11,16 @@
 //! | 9..12 | `omega = (p, q, r)` | body angular rates | rad/s |
 //! | 12..16 | `Omega = (w_1, .., w_4)` | rotor speeds | rpm |
 //!
-//! Control (4): desired rotor speeds `Omega_des` \[rpm\]. Only the rotors are directly actuated:
-//! `Omega_dot = k_m (Omega_des - Omega)`, so `G = [0; k_m I_4]`, `x^(c) = Omega`,
-//! [`ACTUATED_START`](Dynamics::ACTUATED_START) `= 12`.
+//! Control (4): desired rotor speeds `Omega_des = u + Omega_0` \[rpm\], where the offset
+//! `Omega_0` ([`Quadrotor::control_offset`]) is 0 by default, i.e. the paper's controls. Only the
+//! rotors are directly actuated: `Omega_dot = k_m (Omega_des - Omega)`, so `G = [0; k_m I_4]`,
+//! `x^(c) = Omega`, [`ACTUATED_START`](Dynamics::ACTUATED_START) `= 12`.
+//!
+//! The offset exists because MPPI's control cost `u^T R u / 2` (Sec. III.C, `R = lambda
+//! Sigma_u^{-1}`) pulls `u` towards zero: with raw rotor speeds (about 3168 rpm at hover) the
+//! term `u^T R du` penalises every perturbation that speeds a rotor up. The simulator's
+//! quadrotor scenarios set `Omega_0 = hover_rpm()`, so the penalty is on the deviation from
+//! hover; the dynamics are the same (the offset moves `k_m Omega_0` into the drift).
 //!
 //! ```text
 //! Phi_dot   = W(Phi)^{-1} omega,   W = [[c(th), 0, -c(ph) s(th)], [0, 1, s(ph)], [s(th), 0, c(ph) c(th)]]
@@ -53,6 +60,8 @@ pub struct Quadrotor<T> {
     pub moment_constant: T,
     /// Gravitational acceleration \[m/s^2\].
     pub gravity: T,
+    /// Control offset `Omega_0` \[rpm\]: the commanded speed is `u + Omega_0` (default 0).
+    pub control_offset: T,
 }
 
 impl<T: Real> Default for Quadrotor<T> {
@@ -65,6 +74,7 @@ impl<T: Real> Default for Quadrotor<T> {
             thrust_constant: T::c(6.11e-8),
             moment_constant: T::c(1.5e-9),
             gravity: T::c(GRAVITY),
+            control_offset: T::zero(),
         }
     }
 }
@@ -128,9 +138,17 @@ impl<T: Real> Quadrotor<T> {
         s
     }
 
-    /// The control that holds the rotors at hover speed.
+    /// The same model with controls measured from hover: `control_offset = hover_rpm()`.
+    pub fn hover_relative(self) -> Self {
+        Self {
+            control_offset: self.hover_rpm(),
+            ..self
+        }
+    }
+
+    /// The control that holds the rotors at hover speed, `hover_rpm() - control_offset`.
     pub fn hover_control(&self) -> SVector<T, QUAD_NU> {
-        SVector::<T, QUAD_NU>::repeat(self.hover_rpm())
+        SVector::<T, QUAD_NU>::repeat(self.hover_rpm() - self.control_offset)
     }
 
     /// Rotational kinetic energy `omega^T I omega / 2` \[J\] of state `x` (conserved when the
@@ -177,7 +195,7 @@ impl<T: Real> Dynamics<T, QUAD_NX, QUAD_NU> for Quadrotor<T> {
         dx[10] = omega_dot.y;
         dx[11] = omega_dot.z;
         for i in 0..4 {
-            dx[12 + i] = -self.motor_gain * x[12 + i];
+            dx[12 + i] = self.motor_gain * (self.control_offset - x[12 + i]);
         }
         dx
     }
@@ -224,6 +242,20 @@ mod tests {
         assert!(q.vector_field(&x0, &u, 0.0).norm() < 1e-9);
         let x = rk4(&q, &x0, &u, 0.0, 5.0, 500);
         assert!((x - x0).norm() < 1e-8);
+    }
+
+    #[test]
+    fn hover_relative_controls_hold_hover_at_zero() {
+        let q = Quadrotor::<f64>::default().hover_relative();
+        assert_eq!(q.hover_control(), SVector::<f64, 4>::zeros());
+        let x = q.hover_state(0.0, 0.0, 2.0);
+        assert!(q.vector_field(&x, &SVector::zeros(), 0.0).norm() < 1e-9);
+        // Same vector field as the raw model for the shifted control.
+        let raw = Quadrotor::<f64>::default();
+        let u = SVector::<f64, 4>::new(10.0, -20.0, 30.0, 0.0);
+        let d =
+            q.vector_field(&x, &u, 0.0) - raw.vector_field(&x, &(u.add_scalar(q.hover_rpm())), 0.0);
+        assert!(d.norm() < 1e-9);
     }
 
     #[test]

@@ -1,0 +1,693 @@
+//! Experiment files: every parameter of a run in TOML, mapped field for field onto
+//! [`MppiParams`], [`SimSettings`] and the scenario's settings.
+//!
+//! A bad file is an error naming the field and the line: syntax errors, unknown fields and
+//! wrong types come from `toml`/`serde` with the span of the offending value; semantic errors
+//! (a negative `nu`, a wrong-length `noise_std`, ...) are located by their key in the file.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use mppi_core::params::lambda_from_control_weight;
+use mppi_core::{MppiParams, Weighting};
+use nalgebra::{SMatrix, SVector};
+use serde::Deserialize;
+
+use crate::engine::EngineKind;
+use crate::env::forest::ForestConfig;
+use crate::env::obstacles::Rect;
+use crate::sim::SimSettings;
+
+/// A problem with an experiment file.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ConfigError {
+    /// The file.
+    pub path: PathBuf,
+    /// 1-based line of the offending field, when known.
+    pub line: Option<usize>,
+    /// The dotted field name, when known (`controller.nu`).
+    pub field: Option<String>,
+    /// What is wrong.
+    pub message: String,
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.path.display())?;
+        if let Some(line) = self.line {
+            write!(f, ":{line}")?;
+        }
+        if let Some(field) = &self.field {
+            write!(f, ": field `{field}`")?;
+        }
+        write!(f, ": {}", self.message)
+    }
+}
+
+impl std::error::Error for ConfigError {}
+
+/// The scenario an experiment runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Scenario {
+    /// Sec. VI.A cart-pole swing-up (velocity-controlled variant).
+    Cartpole,
+    /// Sec. VI.B race car on the elliptical track.
+    Racecar,
+    /// Sec. VI.C quadrotor through a forest.
+    Quadrotor,
+    /// Sec. VI.D team of 3 or 9 quadrotors through a forest.
+    Team,
+}
+
+impl Scenario {
+    /// The name used in files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Cartpole => "cartpole",
+            Self::Racecar => "racecar",
+            Self::Quadrotor => "quadrotor",
+            Self::Team => "team",
+        }
+    }
+}
+
+/// `[controller]`: the MPPI parameters ([`MppiParams`]).
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerToml {
+    /// Number of rollouts `K`.
+    pub rollouts: usize,
+    /// Exploration factor `nu`.
+    pub nu: f64,
+    /// Temperature `lambda`. Give `lambda` or `control_weight` (or both, if they agree).
+    pub lambda: Option<f64>,
+    /// Control weight `R` per channel (diagonal); `lambda = R_j sigma_j^2` must be the same for
+    /// every channel.
+    pub control_weight: Option<Vec<f64>>,
+    /// Natural noise standard deviation per channel: `Sigma_u = diag(noise_std^2)`
+    /// (`1/sqrt(rho)` in the paper).
+    pub noise_std: Vec<f64>,
+    /// Control period and rollout step \[s\] (0.02: 50 Hz).
+    #[serde(default = "default_dt")]
+    pub dt: f64,
+    /// `"cost-to-go"` (Eq. 34, default) or `"total"`.
+    #[serde(default)]
+    pub weighting: WeightingToml,
+    /// Noise seed.
+    #[serde(default)]
+    pub seed: u64,
+    /// Lower control bounds (default: the scenario's).
+    pub u_min: Option<Vec<f64>>,
+    /// Upper control bounds (default: the scenario's).
+    pub u_max: Option<Vec<f64>>,
+    /// Control appended by the shift (default: the scenario's).
+    pub u_init: Option<Vec<f64>>,
+    /// Number of steps the horizon must have; each scenario's horizon is compiled in, and a file
+    /// that expects another one is refused.
+    pub horizon_steps: Option<usize>,
+}
+
+fn default_dt() -> f64 {
+    0.02
+}
+
+/// The update's time weighting in files.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum WeightingToml {
+    /// [`Weighting::CostToGo`].
+    #[default]
+    CostToGo,
+    /// [`Weighting::Total`].
+    Total,
+}
+
+/// `[sim]`: the closed loop ([`SimSettings`]).
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimToml {
+    /// Episode length \[s\].
+    #[serde(default = "default_duration")]
+    pub duration: f64,
+    /// RK4 sub-steps per control period.
+    #[serde(default = "default_substeps")]
+    pub substeps: usize,
+    /// Process-noise standard deviation per state \[unit/sqrt(s)\] (empty: none).
+    #[serde(default)]
+    pub process_noise: Vec<f64>,
+    /// Process-noise seed.
+    #[serde(default)]
+    pub noise_seed: u64,
+    /// Optimisation passes before the first control.
+    #[serde(default)]
+    pub warmup_iterations: usize,
+    /// Initial state (default: the scenario's).
+    pub initial_state: Option<Vec<f64>>,
+}
+
+fn default_duration() -> f64 {
+    10.0
+}
+fn default_substeps() -> usize {
+    10
+}
+
+impl Default for SimToml {
+    fn default() -> Self {
+        Self {
+            duration: default_duration(),
+            substeps: default_substeps(),
+            process_noise: Vec::new(),
+            noise_seed: 0,
+            warmup_iterations: 0,
+            initial_state: None,
+        }
+    }
+}
+
+/// `[forest]`: the quadrotor scenarios' environment ([`ForestConfig`]).
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ForestToml {
+    /// Average trunk spacing \[m\] (3, 4 or 5).
+    #[serde(default = "default_spacing")]
+    pub spacing: f64,
+    /// Forest extent `[x_min, x_max, y_min, y_max]` \[m\].
+    #[serde(default = "default_area")]
+    pub area: [f64; 4],
+    /// Trunk radius range `[min, max]` \[m\].
+    #[serde(default = "default_radius")]
+    pub radius: [f64; 2],
+    /// Trunk speed \[m/s\] (0: static; Sec. VI.D: 3).
+    #[serde(default)]
+    pub speed: f64,
+    /// Forest seed.
+    #[serde(default = "default_forest_seed")]
+    pub seed: u64,
+    /// Start `(x, y, z)` \[m\].
+    #[serde(default = "default_start")]
+    pub start: [f64; 3],
+    /// Goal `(x, y, z)` \[m\].
+    #[serde(default = "default_goal")]
+    pub goal: [f64; 3],
+    /// Distance within which the goal counts as reached \[m\].
+    #[serde(default = "default_goal_radius")]
+    pub goal_radius: f64,
+}
+
+fn default_spacing() -> f64 {
+    4.0
+}
+fn default_area() -> [f64; 4] {
+    [0.0, 40.0, -10.0, 10.0]
+}
+fn default_radius() -> [f64; 2] {
+    [0.25, 0.5]
+}
+fn default_forest_seed() -> u64 {
+    1
+}
+fn default_start() -> [f64; 3] {
+    [-3.0, 0.0, 2.0]
+}
+fn default_goal() -> [f64; 3] {
+    [43.0, 0.0, 2.0]
+}
+fn default_goal_radius() -> f64 {
+    1.0
+}
+
+impl Default for ForestToml {
+    fn default() -> Self {
+        Self {
+            spacing: default_spacing(),
+            area: default_area(),
+            radius: default_radius(),
+            speed: 0.0,
+            seed: default_forest_seed(),
+            start: default_start(),
+            goal: default_goal(),
+            goal_radius: default_goal_radius(),
+        }
+    }
+}
+
+impl ForestToml {
+    /// The generator settings.
+    pub fn forest_config(&self) -> ForestConfig {
+        let [x_min, x_max, y_min, y_max] = self.area;
+        ForestConfig {
+            spacing: self.spacing,
+            area: Rect {
+                x_min,
+                x_max,
+                y_min,
+                y_max,
+            },
+            radius_min: self.radius[0],
+            radius_max: self.radius[1],
+            speed: self.speed,
+            seed: self.seed,
+            start: self.start,
+            goal: self.goal,
+            ..ForestConfig::default()
+        }
+    }
+}
+
+/// `[team]`: the team scenario.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TeamToml {
+    /// Number of vehicles: 3 or 9.
+    #[serde(default = "default_vehicles")]
+    pub vehicles: usize,
+    /// Distance between neighbouring vehicles in the start and goal formations \[m\].
+    #[serde(default = "default_formation")]
+    pub formation_spacing: f64,
+}
+
+fn default_vehicles() -> usize {
+    3
+}
+fn default_formation() -> f64 {
+    1.5
+}
+
+impl Default for TeamToml {
+    fn default() -> Self {
+        Self {
+            vehicles: default_vehicles(),
+            formation_spacing: default_formation(),
+        }
+    }
+}
+
+/// `[output]`.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputToml {
+    /// Directory for the summary, CSV and plots (the CLI's `--out` overrides it).
+    #[serde(default = "default_out")]
+    pub dir: PathBuf,
+    /// Draw plots.
+    #[serde(default = "default_true")]
+    pub plots: bool,
+}
+
+fn default_out() -> PathBuf {
+    PathBuf::from("out")
+}
+fn default_true() -> bool {
+    true
+}
+
+impl Default for OutputToml {
+    fn default() -> Self {
+        Self {
+            dir: default_out(),
+            plots: true,
+        }
+    }
+}
+
+/// A whole experiment file.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Experiment {
+    /// Which scenario.
+    pub scenario: Scenario,
+    /// Engine name: `cpu`, `gpu` or `auto` (the CLI's `--engine` overrides it).
+    #[serde(default)]
+    pub engine: Option<String>,
+    /// Controller parameters.
+    pub controller: ControllerToml,
+    /// Closed-loop settings.
+    #[serde(default)]
+    pub sim: SimToml,
+    /// Forest (quadrotor scenarios).
+    #[serde(default)]
+    pub forest: ForestToml,
+    /// Team (team scenario).
+    #[serde(default)]
+    pub team: TeamToml,
+    /// Output.
+    #[serde(default)]
+    pub output: OutputToml,
+    /// The file's text (for locating fields in later errors).
+    #[serde(skip)]
+    pub source: String,
+    /// The file's path.
+    #[serde(skip)]
+    pub path: PathBuf,
+}
+
+/// 1-based line of the first `key = ...` inside `[section]` (top level for `""`).
+pub fn locate(source: &str, section: &str, key: &str) -> Option<usize> {
+    let mut current = String::new();
+    for (i, raw) in source.lines().enumerate() {
+        let line = raw.trim();
+        if let Some(rest) = line.strip_prefix('[') {
+            current = rest.trim_end_matches(']').trim().to_string();
+            continue;
+        }
+        if current == section && line.split_once('=').is_some_and(|(k, _)| k.trim() == key) {
+            return Some(i + 1);
+        }
+    }
+    None
+}
+
+/// 1-based line of byte `offset` in `source`.
+fn line_of(source: &str, offset: usize) -> usize {
+    source
+        .get(..offset.min(source.len()))
+        .map_or(1, |s| s.bytes().filter(|&b| b == b'\n').count() + 1)
+}
+
+impl Experiment {
+    /// Parses experiment text (`path` is used in messages only).
+    pub fn parse(source: &str, path: &Path) -> Result<Self, ConfigError> {
+        let mut exp: Experiment = toml::from_str(source).map_err(|e| ConfigError {
+            path: path.to_path_buf(),
+            line: e.span().map(|s| line_of(source, s.start)),
+            field: None,
+            message: e.message().trim().to_string(),
+        })?;
+        exp.source = source.to_string();
+        exp.path = path.to_path_buf();
+        Ok(exp)
+    }
+
+    /// Reads and parses an experiment file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let source = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            path: path.to_path_buf(),
+            line: None,
+            field: None,
+            message: e.to_string(),
+        })?;
+        Self::parse(&source, path)
+    }
+
+    /// An error about `section.key`, located in the file.
+    pub fn error(&self, section: &str, key: &str, message: impl Into<String>) -> ConfigError {
+        ConfigError {
+            path: self.path.clone(),
+            line: locate(&self.source, section, key),
+            field: Some(if section.is_empty() {
+                key.to_string()
+            } else {
+                format!("{section}.{key}")
+            }),
+            message: message.into(),
+        }
+    }
+
+    /// The engine to use: `cli` if given, else the file's, else `auto`.
+    pub fn engine_kind(&self, cli: Option<EngineKind>) -> Result<EngineKind, ConfigError> {
+        match (cli, &self.engine) {
+            (Some(k), _) => Ok(k),
+            (None, Some(name)) => name
+                .parse()
+                .map_err(|e: crate::engine::EngineError| self.error("", "engine", e.0)),
+            (None, None) => Ok(EngineKind::Auto),
+        }
+    }
+
+    /// A fixed-length vector from a list field; a single value is repeated `K` times.
+    pub fn vector<const K: usize>(
+        &self,
+        section: &str,
+        key: &str,
+        values: &[f64],
+    ) -> Result<SVector<f64, K>, ConfigError> {
+        if let [v] = values {
+            return Ok(SVector::<f64, K>::repeat(*v));
+        }
+        if values.len() != K {
+            return Err(self.error(
+                section,
+                key,
+                format!("expected {K} values (or one for all), got {}", values.len()),
+            ));
+        }
+        Ok(SVector::<f64, K>::from_column_slice(values))
+    }
+
+    /// The [`MppiParams`] of `[controller]` for a scenario with `NU` controls and horizon `n`,
+    /// with the scenario's defaults for bounds and `u_init`.
+    pub fn mppi_params<const NU: usize>(
+        &self,
+        horizon: usize,
+        u_min: SVector<f64, NU>,
+        u_max: SVector<f64, NU>,
+        u_init: SVector<f64, NU>,
+    ) -> Result<MppiParams<f64, NU>, ConfigError> {
+        let c = &self.controller;
+        if let Some(n) = c.horizon_steps.filter(|&n| n != horizon) {
+            return Err(self.error(
+                "controller",
+                "horizon_steps",
+                format!(
+                    "the {} scenario is compiled with a horizon of {horizon} steps, not {n}",
+                    self.scenario.name()
+                ),
+            ));
+        }
+        let std = self.vector::<NU>("controller", "noise_std", &c.noise_std)?;
+        if std.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+            return Err(self.error(
+                "controller",
+                "noise_std",
+                "every entry must be positive and finite",
+            ));
+        }
+        let cov = SMatrix::<f64, NU, NU>::from_diagonal(&std.component_mul(&std));
+        let lambda = match (&c.lambda, &c.control_weight) {
+            (Some(l), None) => *l,
+            (lambda, Some(r)) => {
+                let r = self.vector::<NU>("controller", "control_weight", r)?;
+                let from_r = lambda_from_control_weight(&SMatrix::from_diagonal(&r), &cov)
+                    .map_err(|e| {
+                        self.error(
+                            "controller",
+                            "control_weight",
+                            format!("R * Sigma_u must be lambda * I (R = lambda Sigma_u^-1): {e}"),
+                        )
+                    })?;
+                if let Some(l) = lambda.filter(|l| ((l - from_r) / from_r).abs() > 1e-6) {
+                    return Err(self.error(
+                        "controller",
+                        "lambda",
+                        format!(
+                            "lambda = {l} disagrees with control_weight * noise_std^2 = {from_r}"
+                        ),
+                    ));
+                }
+                from_r
+            }
+            (None, None) => {
+                return Err(self.error(
+                    "controller",
+                    "lambda",
+                    "give `lambda` or `control_weight`",
+                ));
+            }
+        };
+        let mut p = MppiParams::<f64, NU>::isotropic(lambda, c.nu, c.dt, c.rollouts, 1.0);
+        p.noise_cov = cov;
+        p.u_min = match &c.u_min {
+            Some(v) => self.vector::<NU>("controller", "u_min", v)?,
+            None => u_min,
+        };
+        p.u_max = match &c.u_max {
+            Some(v) => self.vector::<NU>("controller", "u_max", v)?,
+            None => u_max,
+        };
+        p.u_init = match &c.u_init {
+            Some(v) => self.vector::<NU>("controller", "u_init", v)?,
+            None => u_init,
+        };
+        p.weighting = match c.weighting {
+            WeightingToml::CostToGo => Weighting::CostToGo,
+            WeightingToml::Total => Weighting::Total,
+        };
+        p.seed = c.seed;
+        p.validate(horizon).map_err(|e| {
+            let text = e.to_string();
+            // The core names its field; map it to the file's key.
+            let key = [
+                ("noise_cov", "noise_std"),
+                ("u_init", "u_init"),
+                ("lambda", "lambda"),
+                ("nu", "nu"),
+                ("dt", "dt"),
+                ("rollouts", "rollouts"),
+                ("bound", "u_min"),
+            ]
+            .iter()
+            .find(|(core, _)| text.contains(core))
+            .map_or("rollouts", |(_, file)| *file);
+            let key = if key == "lambda" && c.lambda.is_none() {
+                "control_weight"
+            } else {
+                key
+            };
+            self.error("controller", key, text)
+        })?;
+        Ok(p)
+    }
+
+    /// The [`SimSettings`] of `[sim]` for a scenario with `NX` states.
+    pub fn sim_settings<const NX: usize>(&self) -> Result<SimSettings, ConfigError> {
+        let s = &self.sim;
+        if !(s.duration.is_finite() && s.duration > 0.0) {
+            return Err(self.error("sim", "duration", "must be positive and finite"));
+        }
+        if s.substeps == 0 {
+            return Err(self.error("sim", "substeps", "must be at least 1"));
+        }
+        if !s.process_noise.is_empty() && s.process_noise.len() != NX {
+            return Err(self.error(
+                "sim",
+                "process_noise",
+                format!(
+                    "expected {NX} values (one per state) or none, got {}",
+                    s.process_noise.len()
+                ),
+            ));
+        }
+        Ok(SimSettings {
+            duration: s.duration,
+            substeps: s.substeps,
+            process_noise: s.process_noise.clone(),
+            noise_seed: s.noise_seed,
+            warmup_iterations: s.warmup_iterations,
+            stop_at_goal: false,
+        })
+    }
+
+    /// The initial state: `[sim] initial_state` or the scenario's default.
+    pub fn initial_state<const NX: usize>(
+        &self,
+        default: SVector<f64, NX>,
+    ) -> Result<SVector<f64, NX>, ConfigError> {
+        match &self.sim.initial_state {
+            Some(v) => self.vector::<NX>("sim", "initial_state", v),
+            None => Ok(default),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"
+scenario = "cartpole"
+
+[controller]
+rollouts = 100
+nu = 1000.0
+control_weight = [1.0]
+noise_std = [0.01]
+
+[sim]
+duration = 2.0
+"#;
+
+    #[test]
+    fn good_file_derives_lambda_from_r_and_sigma() {
+        let e = Experiment::parse(GOOD, Path::new("x.toml")).unwrap();
+        let p = e
+            .mppi_params::<1>(
+                50,
+                SVector::repeat(-10.0),
+                SVector::repeat(10.0),
+                SVector::zeros(),
+            )
+            .unwrap();
+        assert!((p.lambda - 1e-4).abs() < 1e-15);
+        assert!((p.noise_cov[(0, 0)] - 1e-4).abs() < 1e-18);
+        assert_eq!(e.sim_settings::<4>().unwrap().duration, 2.0);
+    }
+
+    #[test]
+    fn unknown_field_names_field_and_line() {
+        let text = GOOD.replace("nu = 1000.0", "nu = 1000.0\nrolouts = 3");
+        let err = Experiment::parse(&text, Path::new("bad.toml")).unwrap_err();
+        let msg = err.to_string();
+        assert_eq!(err.line, Some(7), "{msg}");
+        assert!(
+            msg.contains("rolouts") && msg.contains("bad.toml:7"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn wrong_type_names_the_line() {
+        let text = GOOD.replace("rollouts = 100", "rollouts = \"many\"");
+        let err = Experiment::parse(&text, Path::new("bad.toml")).unwrap_err();
+        assert_eq!(err.line, Some(5), "{err}");
+    }
+
+    #[test]
+    fn semantic_errors_name_field_and_line() {
+        let cases = [
+            ("nu = 1000.0", "nu = -1.0", "controller.nu", 6),
+            (
+                "noise_std = [0.01]",
+                "noise_std = [0.01, 0.02]",
+                "controller.noise_std",
+                8,
+            ),
+            (
+                "control_weight = [1.0]",
+                "control_weight = [1.0]\nlambda = 0.5",
+                "controller.lambda",
+                8,
+            ),
+            ("duration = 2.0", "duration = 0.0", "sim.duration", 11),
+        ];
+        for (from, to, field, line) in cases {
+            let e = Experiment::parse(&GOOD.replace(from, to), Path::new("f.toml")).unwrap();
+            let err = e
+                .mppi_params::<1>(
+                    50,
+                    SVector::repeat(-10.0),
+                    SVector::repeat(10.0),
+                    SVector::zeros(),
+                )
+                .err()
+                .or_else(|| e.sim_settings::<4>().err())
+                .unwrap();
+            assert_eq!(err.field.as_deref(), Some(field), "{err}");
+            assert_eq!(err.line, Some(line), "{err}");
+        }
+        let e = Experiment::parse(
+            &GOOD.replace("[sim]", "[sim]\nprocess_noise = [1.0]"),
+            Path::new("f.toml"),
+        )
+        .unwrap();
+        assert_eq!(
+            e.sim_settings::<4>().unwrap_err().field.as_deref(),
+            Some("sim.process_noise")
+        );
+        let e = Experiment::parse(
+            &GOOD.replace("rollouts = 100", "rollouts = 100\nhorizon_steps = 10"),
+            Path::new("f.toml"),
+        )
+        .unwrap();
+        let err = e
+            .mppi_params::<1>(
+                50,
+                SVector::repeat(-10.0),
+                SVector::repeat(10.0),
+                SVector::zeros(),
+            )
+            .unwrap_err();
+        assert_eq!(err.field.as_deref(), Some("controller.horizon_steps"));
+    }
+}

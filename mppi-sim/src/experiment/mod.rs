@@ -1,0 +1,69 @@
+//! Experiments (`std`): TOML files ([`config`]), the four scenarios ([`scenarios`]) and
+//! parameter sweeps ([`sweep`]).
+
+pub mod config;
+pub mod scenarios;
+pub mod sweep;
+
+pub use config::{ConfigError, Experiment, Scenario};
+pub use scenarios::{Overrides, RunReport, run};
+pub use sweep::{Sweep, SweepReport, run_sweep};
+
+/// The built-in experiment file of a named scenario (the files under `mppi-sim/experiments/`,
+/// compiled in so the CLI works from any directory).
+pub fn builtin(scenario: Scenario) -> (&'static str, &'static str) {
+    match scenario {
+        Scenario::Cartpole => (
+            "experiments/cartpole.toml",
+            include_str!("../../experiments/cartpole.toml"),
+        ),
+        Scenario::Racecar => (
+            "experiments/racecar.toml",
+            include_str!("../../experiments/racecar.toml"),
+        ),
+        Scenario::Quadrotor => (
+            "experiments/quadrotor.toml",
+            include_str!("../../experiments/quadrotor.toml"),
+        ),
+        Scenario::Team => (
+            "experiments/team.toml",
+            include_str!("../../experiments/team.toml"),
+        ),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    #[test]
+    fn builtin_files_parse_and_validate() {
+        for s in [
+            Scenario::Cartpole,
+            Scenario::Racecar,
+            Scenario::Quadrotor,
+            Scenario::Team,
+        ] {
+            let (name, text) = builtin(s);
+            let e = Experiment::parse(text, Path::new(name)).unwrap();
+            assert_eq!(e.scenario, s);
+        }
+    }
+
+    #[test]
+    fn every_shipped_experiment_file_parses() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments");
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                let text = std::fs::read_to_string(&path).unwrap();
+                if text.contains("[grid]") {
+                    Sweep::load(&path).unwrap();
+                } else {
+                    Experiment::parse(&text, &path).unwrap();
+                }
+            }
+        }
+    }
+}
