@@ -9,7 +9,7 @@
         clippy::unimplemented
     )
 )]
-//! The paper's platforms, environments and experiments.
+#![doc = include_str!("../README.md")]
 //!
 //! Without the default `std` feature this crate is `no_std` and heap-free: the models
 //! ([`models`]), the costs ([`costs`]), the obstacle index ([`env::obstacles`]) and the RK4

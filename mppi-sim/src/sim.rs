@@ -119,8 +119,9 @@ fn normal(rng: &mut Pcg32) -> f64 {
 
 /// Runs one closed-loop episode from `x0`.
 ///
-/// `engine` performs the controller's iterations; `before_replan(engine, t)` runs before each
-/// one (scenarios use it to date time-varying costs). The controller's `dt` is the control
+/// `engine` performs the controller's iterations; `before_replan(engine, t, x)` runs before
+/// each one with the measured state (scenarios use it to date time-varying costs and to move
+/// waypoints). The controller's `dt` is the control
 /// period.
 #[allow(clippy::too_many_arguments)]
 pub fn run_episode<P, E, M, const NX: usize, const NU: usize, const N: usize>(
@@ -130,7 +131,7 @@ pub fn run_episode<P, E, M, const NX: usize, const NU: usize, const N: usize>(
     monitor: &M,
     x0: &SVector<f64, NX>,
     settings: &SimSettings,
-    mut before_replan: impl FnMut(&mut E, f64),
+    mut before_replan: impl FnMut(&mut E, f64, &SVector<f64, NX>),
 ) -> Result<Episode<NX, NU>, E::Error>
 where
     P: Dynamics<f64, NX, NU> + ?Sized,
@@ -165,14 +166,14 @@ where
     ep.times.push(0.0);
     ep.states.push(x);
 
-    before_replan(engine, 0.0);
+    before_replan(engine, 0.0, &x);
     for _ in 0..settings.warmup_iterations {
         mppi.improve(engine, &x, 0.0)?;
     }
 
     for k in 0..steps {
         let t = k as f64 * dt;
-        before_replan(engine, t);
+        before_replan(engine, t, &x);
         let start = Instant::now();
         let out = mppi.step(engine, &x, t)?;
         ep.compute_s.push(start.elapsed().as_secs_f64());
@@ -260,7 +261,7 @@ mod tests {
             &Swing(cost),
             &SVector::zeros(),
             &settings,
-            |_, _| {},
+            |_, _, _| {},
         )
         .unwrap();
         assert_eq!(ep.metrics.steps, 50);
@@ -295,7 +296,7 @@ mod tests {
                 &Swing(cost),
                 &SVector::zeros(),
                 &settings,
-                |_, _| {},
+                |_, _, _| {},
             )
             .unwrap()
         };

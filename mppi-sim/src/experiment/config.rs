@@ -194,6 +194,11 @@ pub struct ForestToml {
     /// Distance within which the goal counts as reached \[m\].
     #[serde(default = "default_goal_radius")]
     pub goal_radius: f64,
+    /// Waypoint distance \[m\]: with `carrot > 0` the cost's desired position is the point this
+    /// far ahead of the vehicle towards the goal (moved every replan), not the goal itself.
+    /// 0 (default): the goal.
+    #[serde(default)]
+    pub carrot: f64,
 }
 
 fn default_spacing() -> f64 {
@@ -229,6 +234,7 @@ impl Default for ForestToml {
             start: default_start(),
             goal: default_goal(),
             goal_radius: default_goal_radius(),
+            carrot: 0.0,
         }
     }
 }

@@ -247,7 +247,7 @@ fn cartpole(
         &CartPoleMonitor(cost),
         &x0,
         &settings,
-        |_, _| {},
+        |_, _, _| {},
     )?;
 
     // Share of the second half of the episode spent within 0.3 rad of upright.
@@ -327,7 +327,7 @@ fn racecar(
         &RaceMonitor(cost),
         &x0,
         &settings,
-        |_, _| {},
+        |_, _, _| {},
     )?;
 
     // Laps: the unwrapped polar angle of the (normalised) position.
@@ -423,6 +423,21 @@ impl ForestSetup {
     }
 }
 
+/// The desired position `p^des` handed to the cost: the goal itself, or with `carrot > 0` the
+/// point `carrot` metres from `p` towards the goal (at the goal's altitude) while the goal is
+/// farther than that.
+fn waypoint(p: &Vector3<f64>, goal: &Vector3<f64>, carrot: f64) -> Vector3<f64> {
+    let to_goal = goal - p;
+    let dist = to_goal.norm();
+    if carrot > 0.0 && dist > carrot {
+        let mut w = p + to_goal * (carrot / dist);
+        w.z = goal.z;
+        w
+    } else {
+        *goal
+    }
+}
+
 /// Dates the rollouts and re-buckets moving trunks before each replan.
 fn date_scene(scene: &mut ForestScene<f64, OwnedGrid<f64>>, t: f64, moving: bool) {
     scene.start_time = t;
@@ -482,6 +497,7 @@ fn quadrotor(
         goal_radius: exp.forest.goal_radius,
     };
     let moving = setup.forest.is_moving();
+    let carrot = exp.forest.carrot;
     let mut mppi = Mppi::<f64, QUAD_NX, 4, QUADROTOR_N>::new(params)?;
     let mut engine = make_engine::<_, _, QUAD_NX, 4, QUADROTOR_N>(kind, model, cost)?;
     let ep = run_episode(
@@ -491,8 +507,10 @@ fn quadrotor(
         &monitor,
         &x0,
         &settings,
-        |e, t| {
-            date_scene(&mut e.cost_mut().scene, t, moving);
+        |e, t, x| {
+            let cost = e.cost_mut();
+            date_scene(&mut cost.scene, t, moving);
+            cost.goal = waypoint(&Vector3::new(x[0], x[1], x[2]), &goal, carrot);
         },
     )?;
 
@@ -607,6 +625,7 @@ fn team<const M: usize, const NX: usize, const NU: usize>(
         goal_radius: exp.forest.goal_radius,
     };
     let moving = setup.forest.is_moving();
+    let carrot = exp.forest.carrot;
     let mut mppi = Mppi::<f64, NX, NU, TEAM_N>::new(params)?;
     let mut engine = make_engine::<_, _, NX, NU, TEAM_N>(kind, model, cost)?;
     let ep = run_episode(
@@ -616,8 +635,12 @@ fn team<const M: usize, const NX: usize, const NU: usize>(
         &monitor,
         &x0,
         &settings,
-        |e, t| {
-            date_scene(&mut e.cost_mut().scene, t, moving);
+        |e, t, x| {
+            let cost = e.cost_mut();
+            date_scene(&mut cost.scene, t, moving);
+            for (i, (g, fin)) in cost.goals.iter_mut().zip(goals.iter()).enumerate() {
+                *g = waypoint(&position(x, i), fin, carrot);
+            }
         },
     )?;
 
@@ -664,4 +687,75 @@ fn team<const M: usize, const NX: usize, const NU: usize>(
         metrics: ep.metrics,
         files,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiment::builtin;
+
+    #[test]
+    fn waypoint_is_carrot_ahead_at_goal_altitude_or_the_goal() {
+        let g = Vector3::new(40.0, 0.0, 2.0);
+        let w = waypoint(&Vector3::new(0.0, 0.0, 1.0), &g, 8.0);
+        assert!((w - Vector3::new(8.0 * 40.0 / 1601f64.sqrt(), 0.0, 2.0)).norm() < 1e-12);
+        assert_eq!(waypoint(&Vector3::new(35.0, 0.0, 2.0), &g, 8.0), g);
+        assert_eq!(waypoint(&Vector3::new(0.0, 0.0, 2.0), &g, 0.0), g);
+    }
+
+    #[test]
+    fn upright_distance_wraps() {
+        assert!(from_upright(std::f64::consts::PI).abs() < 1e-12);
+        assert!((from_upright(0.0) - std::f64::consts::PI).abs() < 1e-12);
+        assert!((from_upright(3.0 * std::f64::consts::PI + 0.1) - 0.1).abs() < 1e-9);
+    }
+
+    /// Every scenario runs end to end (tiny settings) and writes its CSV, plots and summary.
+    #[test]
+    fn every_scenario_runs_and_writes_its_files() {
+        let dir = std::env::temp_dir().join(format!("mppi-sim-scen-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        for (s, extra) in [
+            (Scenario::Cartpole, ""),
+            (Scenario::Racecar, ""),
+            (Scenario::Quadrotor, ""),
+            (Scenario::Team, ""),
+            (Scenario::Team, "vehicles9"),
+        ] {
+            let (name, text) = builtin(s);
+            let mut e = Experiment::parse(text, Path::new(name)).unwrap();
+            e.sim.duration = 0.06;
+            e.sim.substeps = 2;
+            if extra == "vehicles9" {
+                e.team.vehicles = 9;
+                e.forest.speed = 3.0;
+            }
+            let o = Overrides {
+                rollouts: Some(3),
+                nu: None,
+                seed: Some(1),
+            };
+            let out = dir.join(format!("{}{extra}", s.name()));
+            let r = run(&e, EngineKind::Cpu, &o, Some(&out)).unwrap();
+            assert_eq!(r.metrics.steps, 3, "{}", s.name());
+            assert_eq!(r.rollouts, 3);
+            for f in &r.files {
+                assert!(f.exists(), "{}", f.display());
+            }
+            assert!(
+                r.files
+                    .iter()
+                    .any(|f| f.extension().is_some_and(|x| x == "png"))
+            );
+            assert!(r.summary().contains(s.name()));
+        }
+        let (name, text) = builtin(Scenario::Team);
+        let mut e = Experiment::parse(text, Path::new(name)).unwrap();
+        e.team.vehicles = 4;
+        assert!(run(&e, EngineKind::Cpu, &Overrides::default(), None).is_err());
+        let (name, text) = builtin(Scenario::Cartpole);
+        let e = Experiment::parse(text, Path::new(name)).unwrap();
+        assert!(run(&e, EngineKind::Gpu, &Overrides::default(), None).is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

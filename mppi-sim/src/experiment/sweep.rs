@@ -221,6 +221,21 @@ fn write_rows(path: &Path, rows: &[Row]) -> std::io::Result<()> {
     write_atomically(path, text.as_bytes())
 }
 
+/// One `(rollouts, nu)` cell of a sweep, averaged over seeds.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Cell {
+    /// Exploration factor.
+    pub nu: f64,
+    /// Mean over seeds of the mean running cost.
+    pub mean_cost: f64,
+    /// Mean time to goal over the runs that reached it \[s\] (NaN if none did).
+    pub time_to_goal: f64,
+    /// Runs that reached the goal.
+    pub reached: usize,
+    /// Runs.
+    pub runs: usize,
+}
+
 /// What a sweep did.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SweepReport {
@@ -235,32 +250,48 @@ pub struct SweepReport {
 }
 
 impl SweepReport {
-    /// Mean over seeds of each `(rollouts, nu)`: `rollouts -> [(nu, mean cost, successes, runs)]`.
-    pub fn table(&self) -> BTreeMap<usize, Vec<(f64, f64, usize, usize)>> {
-        let mut acc: BTreeMap<(usize, u64), (f64, f64, usize, usize)> = BTreeMap::new();
+    /// Means over seeds for each `(rollouts, nu)`, by rollout count.
+    pub fn table(&self) -> BTreeMap<usize, Vec<Cell>> {
+        let mut acc: BTreeMap<(usize, u64), (Cell, f64)> = BTreeMap::new();
         for r in &self.rows {
+            let empty = Cell {
+                nu: r.nu,
+                mean_cost: 0.0,
+                time_to_goal: f64::NAN,
+                reached: 0,
+                runs: 0,
+            };
             let e = acc
                 .entry((r.rollouts, r.nu.to_bits()))
-                .or_insert((r.nu, 0.0, 0, 0));
-            e.1 += r.mean_cost;
-            e.2 += usize::from(r.time_to_goal.is_finite());
-            e.3 += 1;
+                .or_insert((empty, 0.0));
+            e.0.mean_cost += r.mean_cost;
+            if r.time_to_goal.is_finite() {
+                e.0.reached += 1;
+                e.1 += r.time_to_goal;
+            }
+            e.0.runs += 1;
         }
-        let mut out: BTreeMap<usize, Vec<(f64, f64, usize, usize)>> = BTreeMap::new();
-        for ((k, _), (nu, sum, ok, n)) in acc {
-            out.entry(k).or_default().push((nu, sum / n as f64, ok, n));
+        let mut out: BTreeMap<usize, Vec<Cell>> = BTreeMap::new();
+        for ((k, _), (mut cell, goal_sum)) in acc {
+            cell.mean_cost /= cell.runs.max(1) as f64;
+            if cell.reached > 0 {
+                cell.time_to_goal = goal_sum / cell.reached as f64;
+            }
+            out.entry(k).or_default().push(cell);
         }
         for v in out.values_mut() {
-            v.sort_by(|a, b| a.0.total_cmp(&b.0));
+            v.sort_by(|a, b| a.nu.total_cmp(&b.nu));
         }
         out
     }
 
-    /// The table as Markdown: one row per `nu`, one column per rollout count.
+    /// The table as Markdown: one row per `nu`, one column per rollout count; each cell is the
+    /// mean cost over seeds, then (in parentheses) how many runs reached the goal and their mean
+    /// time to it.
     pub fn markdown(&self) -> String {
         let table = self.table();
         let ks: Vec<usize> = table.keys().copied().collect();
-        let mut nus: Vec<f64> = table.values().flatten().map(|e| e.0).collect();
+        let mut nus: Vec<f64> = table.values().flatten().map(|e| e.nu).collect();
         nus.sort_by(f64::total_cmp);
         nus.dedup();
         let mut s = String::from("| nu |");
@@ -275,9 +306,16 @@ impl SweepReport {
         for nu in nus {
             let _ = write!(s, "| {nu} |");
             for k in &ks {
-                match table.get(k).and_then(|v| v.iter().find(|e| e.0 == nu)) {
-                    Some((_, cost, ok, n)) => {
-                        let _ = write!(s, " {cost:.1} ({ok}/{n} up) |");
+                match table.get(k).and_then(|v| v.iter().find(|e| e.nu == nu)) {
+                    Some(c) if c.reached > 0 => {
+                        let _ = write!(
+                            s,
+                            " {:.1} ({}/{}, {:.2} s) |",
+                            c.mean_cost, c.reached, c.runs, c.time_to_goal
+                        );
+                    }
+                    Some(c) => {
+                        let _ = write!(s, " {:.1} (0/{}) |", c.mean_cost, c.runs);
                     }
                     None => s.push_str(" - |"),
                 }
@@ -365,7 +403,7 @@ pub fn run_sweep(
     let lines: Vec<(usize, Vec<(f64, f64)>)> = report
         .table()
         .into_iter()
-        .map(|(k, v)| (k, v.into_iter().map(|e| (e.0, e.1)).collect()))
+        .map(|(k, v)| (k, v.into_iter().map(|e| (e.nu, e.mean_cost)).collect()))
         .collect();
     if sweep.experiment.output.plots {
         let title = sweep
@@ -409,6 +447,61 @@ mod tests {
         assert!(back.time_to_goal.is_nan());
         assert!((back.mean_cost - 123.4567).abs() < 1e-9);
         assert!(Row::parse("1,2,3").is_none());
+    }
+
+    #[test]
+    fn sweep_writes_rows_and_a_rerun_skips_them() {
+        let dir = std::env::temp_dir().join(format!("mppi-sim-sweep-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let base = r#"
+scenario = "cartpole"
+[controller]
+rollouts = 5
+nu = 10.0
+lambda = 1e-4
+noise_std = [0.01]
+[sim]
+duration = 0.1
+substeps = 1
+[output]
+plots = false
+"#;
+        std::fs::write(dir.join("base.toml"), base).unwrap();
+        std::fs::write(
+            dir.join("sweep.toml"),
+            "experiment = \"base.toml\"\n[grid]\nnu = [1.0, 100.0]\nrollouts = [4]\nseeds = [0, 1]\n",
+        )
+        .unwrap();
+        let sweep = Sweep::load(&dir.join("sweep.toml")).unwrap();
+        let out = dir.join("out");
+        let first = run_sweep(&sweep, EngineKind::Cpu, &out, false).unwrap();
+        assert_eq!((first.ran, first.skipped, first.rows.len()), (4, 0, 4));
+        // Drop one row, as if the sweep had been interrupted: the re-run does only that one.
+        let csv = out.join("results.csv");
+        let mut rows = read_rows(&csv);
+        let dropped = rows.pop().unwrap();
+        write_rows(&csv, &rows).unwrap();
+        let second = run_sweep(&sweep, EngineKind::Cpu, &out, false).unwrap();
+        assert_eq!((second.ran, second.skipped), (1, 3));
+        let again = read_rows(&csv);
+        assert_eq!(again.len(), 4);
+        let redone = again.iter().find(|r| r.key() == dropped.key()).unwrap();
+        assert_eq!(
+            redone.mean_cost.to_bits(),
+            dropped.mean_cost.to_bits(),
+            "runs are deterministic"
+        );
+        assert!(second.markdown().contains("| 100 |"));
+        // A bad grid names its field and line.
+        std::fs::write(
+            dir.join("bad.toml"),
+            "experiment = \"base.toml\"\n[grid]\nnu = [-1.0]\nrollouts = [4]\n",
+        )
+        .unwrap();
+        let err = Sweep::load(&dir.join("bad.toml")).unwrap_err();
+        assert_eq!((err.field.as_deref(), err.line), (Some("grid.nu"), Some(3)));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -152,9 +152,9 @@ impl<T: Real, const M: usize, const NX: usize, const NU: usize> Team<T, M, NX, N
         x
     }
 
-    /// Every vehicle's hover control, stacked.
+    /// Every vehicle's hover control ([`Quadrotor::hover_control`]), stacked.
     pub fn hover_control(&self) -> SVector<T, NU> {
-        SVector::<T, NU>::repeat(self.quad.hover_rpm())
+        SVector::<T, NU>::repeat(self.quad.hover_rpm() - self.quad.control_offset)
     }
 
     fn vehicle_control(u: &SVector<T, NU>, i: usize) -> SVector<T, QUAD_NU> {
@@ -273,6 +273,15 @@ mod tests {
         assert!(
             (team.control_matrix(&x, 0.0) * u - team.control_effect(&x, &u, 0.0)).norm() < 1e-9
         );
+    }
+
+    #[test]
+    fn hover_relative_team_hovers_at_zero_control() {
+        let q = Quadrotor::<f64>::default().hover_relative();
+        let team = QuadTeam3::new(q).unwrap();
+        assert_eq!(team.hover_control(), SVector::<f64, 12>::zeros());
+        let x = team.stack(&[q.hover_state(0.0, 0.0, 2.0); 3]);
+        assert!(team.vector_field(&x, &team.hover_control(), 0.0).norm() < 1e-9);
     }
 
     #[test]
