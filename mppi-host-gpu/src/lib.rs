@@ -1,1 +1,2 @@
 //! Rollout engines for a host computer.
+pub mod gpu;
