@@ -23,7 +23,11 @@ fn device_noise_equals_the_cores_for_the_same_seed() {
             let mut rng = rollout_rng(seed, iteration, k);
             for i in 0..n_words {
                 let want = rng.next_u32();
-                assert_eq!(got.words[(k * n_words + i) as usize], want, "word {i} k {k}");
+                assert_eq!(
+                    got.words[(k * n_words + i) as usize],
+                    want,
+                    "word {i} k {k}"
+                );
             }
             let mut far = rollout_rng(seed, iteration, k);
             for _ in 0..advance {

@@ -80,7 +80,9 @@ impl GpuContext {
                 continue;
             }
             if policy == AdapterPolicy::HardwareOnly && is_software(&info) {
-                tried.push(format!("{d}: a software adapter, refused by the hardware-only policy"));
+                tried.push(format!(
+                    "{d}: a software adapter, refused by the hardware-only policy"
+                ));
                 continue;
             }
             let downlevel = a.get_downlevel_capabilities();

@@ -8,3 +8,10 @@ pub mod noise;
 
 pub use context::{AdapterPolicy, GpuContext, is_software};
 pub use error::GpuError;
+
+mod engine;
+mod model;
+pub mod models;
+
+pub use engine::{GpuEngine, GpuEngineOptions, Launch, RolloutData};
+pub use model::{GpuModel, VehicleBlock};

@@ -42,3 +42,6 @@ fn unsafe_env_set(key: &str, value: &std::path::Path) {
     // binary may race here, but they all write the same value.
     unsafe { std::env::set_var(key, value) }
 }
+
+pub mod agree;
+pub mod mirrors;

@@ -62,13 +62,19 @@ fn pcg_next(g: ptr<function, Pcg>) -> u32 {
     return (xsh >> rot) | (xsh << ((32u - rot) & 31u));
 }
 
-// Advances the stream by `delta` outputs in O(log delta) (Brown, "Random number generation with
-// arbitrary strides", 1994): what lets the vehicles of one rollout read their own channels.
-fn pcg_advance(g: ptr<function, Pcg>, delta: u32) {
+// The LCG map of `delta` steps of a stream, state -> mul * state + add (Brown, "Random number
+// generation with arbitrary strides", 1994): what lets the vehicles of one rollout read their
+// own channels of the rollout's stream.
+struct Jump {
+    mul: vec2<u32>,
+    add: vec2<u32>,
+}
+
+fn lcg_jump(inc: vec2<u32>, delta: u32) -> Jump {
     var acc_mul = vec2<u32>(1u, 0u);
     var acc_add = vec2<u32>(0u, 0u);
     var cur_mul = PCG_MUL;
-    var cur_add = (*g).inc;
+    var cur_add = inc;
     var d = delta;
     while (d > 0u) {
         if ((d & 1u) != 0u) {
@@ -79,7 +85,16 @@ fn pcg_advance(g: ptr<function, Pcg>, delta: u32) {
         cur_mul = mul64(cur_mul, cur_mul);
         d = d >> 1u;
     }
-    (*g).state = add64(mul64(acc_mul, (*g).state), acc_add);
+    return Jump(acc_mul, acc_add);
+}
+
+fn jump_apply(j: Jump, state: vec2<u32>) -> vec2<u32> {
+    return add64(mul64(j.mul, state), j.add);
+}
+
+// Advances the stream by `delta` outputs in O(log delta).
+fn pcg_advance(g: ptr<function, Pcg>, delta: u32) {
+    (*g).state = jump_apply(lcg_jump((*g).inc, delta), (*g).state);
 }
 
 // The stream of rollout k: state = splitmix64(base ^ k), stream k.

@@ -1,0 +1,118 @@
+// Per-vehicle mode (Sec. V.A, a block of threads per rollout): vehicle j of rollout k gets its
+// own invocation; the RPW rollouts of a workgroup share their vehicles' positions and cost
+// shares in workgroup memory. Each vehicle reads its own channels of the rollout's one noise
+// stream by jumping ahead (pcg_advance), so the perturbations are those of the per-rollout
+// mode and of the core, bit for bit in the integer stream.
+
+var<workgroup> team_pos_wg: array<vec3<f32>, WGB>;
+var<workgroup> share_wg: array<f32, WGB>;
+var<workgroup> term_wg: array<u32, WGB>;
+var<private> my_slot: u32;
+
+fn team_position(l: u32) -> vec3<f32> {
+    return team_pos_wg[my_slot * M + l];
+}
+
+@compute @workgroup_size(WGB)
+fn rollout(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let lane = lid.x;
+    let j = lane % M;
+    let slot = lane / M;
+    my_slot = slot;
+    let kk = inb[CFG_K];
+    let k_raw = wid.x * RPW + slot;
+    let active = k_raw < kk;
+    let k = min(k_raw, kk - 1u);
+    let dt = fin(CFG_DT);
+    let scale = fin(CFG_SCALE);
+    let coeff = fin(CFG_COEFF);
+    let base = vec2<u32>(inb[OFF_STEP], inb[OFF_STEP + 1u]);
+    var t = fin(OFF_STEP + 2u);
+    var g = rollout_pcg(base, k);
+    pcg_advance(&g, j * NUV);
+    let jump = lcg_jump(g.inc, NU - NUV);
+    var x: array<f32, NXV>;
+    for (var s = 0u; s < NXV; s++) {
+        x[s] = fin(OFF_X0 + j * NXV + s);
+    }
+    term_wg[lane] = select(0u, 1u, vehicle_terminated(j, &x));
+    workgroupBarrier();
+    var frozen = false;
+    for (var l = 0u; l < M; l++) {
+        frozen = frozen || term_wg[slot * M + l] != 0u;
+    }
+    workgroupBarrier();
+    for (var i = 0u; i < N; i++) {
+        var eps: array<f32, NUV>;
+        for (var c = 0u; c < NUV; c += 2u) {
+            let a = pcg_next(&g);
+            let b = pcg_next(&g);
+            let z = box_muller(a, b);
+            eps[c] = z.x;
+            eps[c + 1u] = z.y;
+        }
+        g.state = jump_apply(jump, g.state);
+        var u: array<f32, NUV>;
+        var du: array<f32, NUV>;
+        var applied: array<f32, NUV>;
+        for (var r = 0u; r < NUV; r++) {
+            let gr = j * NUV + r;
+            var raw = 0.0;
+            for (var c = 0u; c <= r; c++) {
+                raw += fin(CFG_CHOL + gr * NU + j * NUV + c) * eps[c];
+            }
+            raw = raw * scale;
+            let ur = fin(OFF_PLAN + i * NU + gr);
+            let vr = min(max(ur + raw, fin(CFG_UMIN + gr)), fin(CFG_UMAX + gr));
+            u[r] = ur;
+            du[r] = vr - ur;
+            applied[r] = ur + du[r];
+            if (active) {
+                dus[(i * NU + gr) * kk + k] = du[r];
+            }
+        }
+        if (!frozen) {
+            vehicle_step(&x, applied, t, dt);
+        }
+        team_pos_wg[lane] = vec3<f32>(x[0], x[1], x[2]);
+        workgroupBarrier();
+        var a = 0.0;
+        var b = 0.0;
+        var cc = 0.0;
+        for (var r = 0u; r < NUV; r++) {
+            var rdu = 0.0;
+            var ru = 0.0;
+            for (var c = 0u; c < NUV; c++) {
+                let w = fin(CFG_R + (j * NUV + r) * NU + j * NUV + c);
+                rdu += w * du[c];
+                ru += w * u[c];
+            }
+            a += du[r] * rdu;
+            b += u[r] * rdu;
+            cc += u[r] * ru;
+        }
+        share_wg[lane] = vehicle_running(j, &x, i) + (coeff * a + b + 0.5 * cc);
+        term_wg[lane] = select(0u, 1u, !frozen && vehicle_terminated(j, &x));
+        workgroupBarrier();
+        var total = 0.0;
+        for (var l = 0u; l < M; l++) {
+            total += share_wg[slot * M + l];
+            frozen = frozen || term_wg[slot * M + l] != 0u;
+        }
+        if (j == 0u && active) {
+            costs[i * kk + k] = dt * total;
+        }
+        t += dt;
+    }
+    // Lane 0 has read the last step's shares before anyone overwrites them.
+    workgroupBarrier();
+    share_wg[lane] = vehicle_terminal(j, &x);
+    workgroupBarrier();
+    var phi = 0.0;
+    for (var l = 0u; l < M; l++) {
+        phi += share_wg[slot * M + l];
+    }
+    if (j == 0u && active) {
+        cost_to_go(k, kk, phi);
+    }
+}

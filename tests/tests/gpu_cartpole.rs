@@ -1,0 +1,105 @@
+//! The cart-pole on the GPU engine: rollouts equal the core's reference rollout on the Rust
+//! twin, the device update equals the core's streaming update, and a closed-loop swing-up.
+
+mod gpu_common;
+
+use gpu_common::agree::{Tolerances, check_rollouts, check_update};
+use gpu_common::mirrors::CartPoleRef;
+use mppi_core::nalgebra::SVector;
+use mppi_core::{Dynamics, Mppi, MppiParams, Plan, Weighting};
+use mppi_host_gpu::gpu::models::CartPole;
+use mppi_host_gpu::gpu::{GpuEngine, GpuEngineOptions};
+
+const N: usize = 50;
+
+/// The paper's swing-up parameters (Sec. VI.A): 1/sqrt(rho) = 0.01, R = 1 => lambda = 1e-4.
+fn params(k: usize, weighting: Weighting) -> MppiParams<f32, 1> {
+    let mut p = MppiParams::<f32, 1>::isotropic(1e-4, 1000.0, 0.02, k, 0.01);
+    p.weighting = weighting;
+    p.u_min = SVector::<f32, 1>::new(-10.0);
+    p.u_max = SVector::<f32, 1>::new(10.0);
+    p.seed = 11;
+    p
+}
+
+fn plan() -> Plan<f32, 1, N> {
+    Plan::from_steps(std::array::from_fn(|i| {
+        SVector::<f32, 1>::new((i as f32 * 0.3).sin())
+    }))
+}
+
+const TOL: Tolerances = Tolerances {
+    du_rel: 2e-5,
+    cost_rel: 2e-4,
+};
+
+#[test]
+fn cartpole_rollouts_and_update_match_the_core() {
+    let Some(ctx) = gpu_common::context("cartpole_rollouts_and_update_match_the_core") else {
+        return;
+    };
+    let model = CartPole::default();
+    let reference = CartPoleRef(model.params);
+    let x0 = SVector::<f32, 4>::new(0.1, -0.2, 0.3, 0.5);
+    for weighting in [Weighting::CostToGo, Weighting::Total] {
+        let cfg = params(200, weighting).validate(N).unwrap();
+        let (worst, mut engine) = check_rollouts(
+            &ctx,
+            model,
+            &reference,
+            &cfg,
+            GpuEngineOptions::default(),
+            x0,
+            plan(),
+            TOL,
+        );
+        eprintln!(
+            "cartpole {weighting:?}: worst du {:e}, worst cost {:e}",
+            worst.du, worst.cost
+        );
+        let err = check_update(&mut engine, &cfg, x0, plan(), 1e-4);
+        eprintln!("cartpole {weighting:?}: worst update error {err:e}");
+        // A temperature where many rollouts share the weight exercises the sums, not just
+        // the arg-min.
+        let mut warm = params(200, weighting);
+        warm.lambda = 50.0;
+        warm.noise_cov *= 5e5;
+        let cfg = warm.validate(N).unwrap();
+        let err = check_update(&mut engine, &cfg, x0, plan(), 1e-4);
+        eprintln!("cartpole {weighting:?} lambda 50: worst update error {err:e}");
+    }
+}
+
+#[test]
+fn cartpole_swings_up_in_closed_loop_on_the_gpu_engine() {
+    let Some(ctx) = gpu_common::context("cartpole_swings_up_in_closed_loop") else {
+        return;
+    };
+    let model = CartPole::default();
+    let plant = CartPoleRef(model.params);
+    let p = params(256, Weighting::CostToGo);
+    let cfg = p.validate(N).unwrap();
+    let mut engine =
+        GpuEngine::<CartPole, 4, 1, N>::new(&ctx, model, &cfg, GpuEngineOptions::default())
+            .unwrap();
+    let mut mppi = Mppi::<f32, 4, 1, N>::new(p).unwrap();
+    let mut x = SVector::<f32, 4>::zeros();
+    let dt = 0.02f32;
+    let mut up_steps = 0;
+    // 8 s at 50 Hz; the plant is the Rust twin, integrated with 10 Euler substeps.
+    for step in 0..400 {
+        let out = mppi.step(&mut engine, &x, step as f32 * dt).unwrap();
+        assert!(!out.status.degenerate);
+        for _ in 0..10 {
+            x = Dynamics::<f32, 4, 1>::step(&plant, &x, &out.control, 0.0, dt / 10.0);
+        }
+        if step >= 300 && 1.0 + x[2].cos() < 0.05 {
+            up_steps += 1;
+        }
+    }
+    eprintln!("final state {x:?}, upright in {up_steps} of the last 100 steps");
+    assert!(
+        up_steps >= 90,
+        "the pole was upright in only {up_steps} of the last 100 steps"
+    );
+}
