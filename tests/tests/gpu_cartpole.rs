@@ -1,14 +1,15 @@
 //! The cart-pole on the GPU engine: rollouts equal the core's reference rollout on the Rust
-//! twin, the device update equals the core's streaming update, and a closed-loop swing-up.
+//! twin (mppi-sim's `CartPoleVelocity` and `CartPoleCost`), the device update equals the core's streaming update, and a closed-loop swing-up.
 
 mod gpu_common;
 
 use gpu_common::agree::{Tolerances, check_rollouts, check_update};
-use gpu_common::mirrors::CartPoleRef;
 use mppi_core::nalgebra::SVector;
 use mppi_core::{Dynamics, Mppi, MppiParams, Plan, Weighting};
 use mppi_host_gpu::gpu::models::CartPole;
 use mppi_host_gpu::gpu::{GpuEngine, GpuEngineOptions};
+use mppi_sim::costs::cartpole::CartPoleCost;
+use mppi_sim::models::cartpole::CartPoleVelocity;
 
 const N: usize = 50;
 
@@ -39,14 +40,18 @@ fn cartpole_rollouts_and_update_match_the_core() {
         return;
     };
     let model = CartPole::default();
-    let reference = CartPoleRef(model.params);
+    let (dynamics, cost) = (
+        CartPoleVelocity::<f32>::default(),
+        CartPoleCost::<f32>::default(),
+    );
     let x0 = SVector::<f32, 4>::new(0.1, -0.2, 0.3, 0.5);
     for weighting in [Weighting::CostToGo, Weighting::Total] {
         let cfg = params(200, weighting).validate(N).unwrap();
         let (worst, mut engine) = check_rollouts(
             &ctx,
             model,
-            &reference,
+            &dynamics,
+            &cost,
             &cfg,
             GpuEngineOptions::default(),
             x0,
@@ -76,7 +81,7 @@ fn cartpole_swings_up_in_closed_loop_on_the_gpu_engine() {
         return;
     };
     let model = CartPole::default();
-    let plant = CartPoleRef(model.params);
+    let plant = CartPoleVelocity::<f32>::default();
     let p = params(256, Weighting::CostToGo);
     let cfg = p.validate(N).unwrap();
     let mut engine =
@@ -93,7 +98,7 @@ fn cartpole_swings_up_in_closed_loop_on_the_gpu_engine() {
         for _ in 0..10 {
             x = Dynamics::<f32, 4, 1>::step(&plant, &x, &out.control, 0.0, dt / 10.0);
         }
-        if step >= 300 && 1.0 + x[2].cos() < 0.05 {
+        if step >= 300 && 1.0 + x[1].cos() < 0.05 {
             up_steps += 1;
         }
     }

@@ -50,6 +50,7 @@ pub trait GpuModel<const NX: usize, const NU: usize> {
 /// Its `wgsl` (used instead of the model's in per-vehicle mode) defines
 ///
 /// ```text
+/// fn vehicle_index(j: u32, s: u32) -> u32   // where vehicle j's state s sits in the stacked x
 /// fn vehicle_step(x: ptr<function, array<f32, NXV>>, v: array<f32, NUV>, t: f32, dt: f32)
 /// fn vehicle_running(j: u32, x: ptr<function, array<f32, NXV>>, step: u32) -> f32
 /// fn vehicle_terminal(j: u32, x: ptr<function, array<f32, NXV>>) -> f32

@@ -25,10 +25,12 @@ pub struct Worst {
 }
 
 /// Runs one iteration on the device and compares every rollout with `simulate` on `reference`.
-pub fn check_rollouts<M, R, const NX: usize, const NU: usize, const N: usize>(
+#[allow(clippy::too_many_arguments)]
+pub fn check_rollouts<M, D, C, const NX: usize, const NU: usize, const N: usize>(
     ctx: &GpuContext,
     model: M,
-    reference: &R,
+    dynamics: &D,
+    cost: &C,
     config: &Config<f32, NU>,
     options: GpuEngineOptions,
     x0: SVector<f32, NX>,
@@ -37,7 +39,8 @@ pub fn check_rollouts<M, R, const NX: usize, const NU: usize, const N: usize>(
 ) -> (Worst, GpuEngine<M, NX, NU, N>)
 where
     M: GpuModel<NX, NU>,
-    R: Dynamics<f32, NX, NU> + Cost<f32, NX>,
+    D: Dynamics<f32, NX, NU>,
+    C: Cost<f32, NX>,
 {
     let mut engine = GpuEngine::<M, NX, NU, N>::new(ctx, model, config, options).unwrap();
     let iteration = 3;
@@ -49,7 +52,7 @@ where
     let scale = config.sample_scale() * config.noise_chol().amax();
     for k in 0..config.rollouts() {
         simulate(
-            reference, reference, config, &x0, 0.0, &plan, iteration, k, &mut buf,
+            dynamics, cost, config, &x0, 0.0, &plan, iteration, k, &mut buf,
         );
         let ku = k as usize;
         for i in 0..N {

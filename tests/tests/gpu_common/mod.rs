@@ -44,4 +44,3 @@ fn unsafe_env_set(key: &str, value: &std::path::Path) {
 }
 
 pub mod agree;
-pub mod mirrors;

@@ -39,7 +39,8 @@ impl Default for CartPoleParams {
     }
 }
 
-/// The cart-pole on the GPU: `x = (p, p_dot, theta, theta_dot)`, `u = desired velocity`.
+/// The cart-pole on the GPU, mppi-sim's `CartPoleVelocity` layout:
+/// `x = (p, theta, p_dot, theta_dot)`, `u = desired velocity`.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct CartPole {
     /// Its parameters.

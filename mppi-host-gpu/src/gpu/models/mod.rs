@@ -1,6 +1,11 @@
 //! WGSL versions of the paper's platforms (and the diff-drive benchmark robot), each with its
-//! parameter block. Their Rust twins, against which the tests cross-check them, are mppi-sim's
-//! models (and the mirrors in `tests/tests/gpu_common`).
+//! parameter block mirroring mppi-sim's defaults. The tests (`tests/tests/gpu_*.rs`) cross-check
+//! each against mppi-sim's Rust model and cost.
 
 mod cartpole;
+mod obstacles;
+mod quadrotor;
+
 pub use cartpole::{CartPole, CartPoleParams};
+pub use obstacles::ObstacleField;
+pub use quadrotor::{MAX_TEAM, QuadParams, QuadTeam, Quadrotor};

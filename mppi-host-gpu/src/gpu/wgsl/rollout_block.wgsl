@@ -21,7 +21,7 @@ fn rollout(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) 
     my_slot = slot;
     let kk = inb[CFG_K];
     let k_raw = wid.x * RPW + slot;
-    let active = k_raw < kk;
+    let live = k_raw < kk;
     let k = min(k_raw, kk - 1u);
     let dt = fin(CFG_DT);
     let scale = fin(CFG_SCALE);
@@ -33,8 +33,10 @@ fn rollout(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) 
     let jump = lcg_jump(g.inc, NU - NUV);
     var x: array<f32, NXV>;
     for (var s = 0u; s < NXV; s++) {
-        x[s] = fin(OFF_X0 + j * NXV + s);
+        x[s] = fin(OFF_X0 + vehicle_index(j, s));
     }
+    team_pos_wg[lane] = vec3<f32>(x[0], x[1], x[2]);
+    workgroupBarrier();
     term_wg[lane] = select(0u, 1u, vehicle_terminated(j, &x));
     workgroupBarrier();
     var frozen = false;
@@ -67,7 +69,7 @@ fn rollout(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) 
             u[r] = ur;
             du[r] = vr - ur;
             applied[r] = ur + du[r];
-            if (active) {
+            if (live) {
                 dus[(i * NU + gr) * kk + k] = du[r];
             }
         }
@@ -99,7 +101,7 @@ fn rollout(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) 
             total += share_wg[slot * M + l];
             frozen = frozen || term_wg[slot * M + l] != 0u;
         }
-        if (j == 0u && active) {
+        if (j == 0u && live) {
             costs[i * kk + k] = dt * total;
         }
         t += dt;
@@ -112,7 +114,7 @@ fn rollout(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) 
     for (var l = 0u; l < M; l++) {
         phi += share_wg[slot * M + l];
     }
-    if (j == 0u && active) {
+    if (j == 0u && live) {
         cost_to_go(k, kk, phi);
     }
 }
