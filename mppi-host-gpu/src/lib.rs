@@ -1,2 +1,3 @@
 //! Rollout engines for a host computer.
 pub mod gpu;
+pub mod select;

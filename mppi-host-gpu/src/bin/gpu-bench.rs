@@ -1,1 +1,456 @@
-fn main() {}
+//! Reproduces Fig. 11 (time per MPPI iteration against the number of rollouts for 1, 3 and 9
+//! quadrotors, N = 100 at 50 Hz) and runs MPPI-Generic's diff-drive benchmark on whatever
+//! adapter is present. Writes CSV files and PNG plots into the output folder; the adapter's
+//! name is in every row and in the plot titles.
+//!
+//! ```text
+//! gpu-bench [--out DIR] [--quick] [--iters N] [--warmup N] [--only fig11|diffdrive]
+//! ```
+//!
+//! A time is one control step, control step to control step: upload of state and plan, the
+//! rollouts, the device update, the readback of the new plan, and the shift.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use mppi_core::nalgebra::SVector;
+use mppi_core::{Mppi, MppiParams, Weighting};
+use mppi_host_gpu::gpu::models::{DiffDrive, MAX_TEAM, QuadParams, QuadTeam, Quadrotor};
+use mppi_host_gpu::gpu::{
+    AdapterPolicy, GpuContext, GpuEngine, GpuEngineOptions, GpuError, GpuModel, Launch,
+};
+use plotters::prelude::*;
+
+const N: usize = 100;
+
+struct Args {
+    out: PathBuf,
+    quick: bool,
+    iters: usize,
+    warmup: usize,
+    only: Option<String>,
+}
+
+fn parse() -> Result<Args, String> {
+    let mut a = Args {
+        out: PathBuf::from("gpu-bench-out"),
+        quick: false,
+        iters: 50,
+        warmup: 5,
+        only: None,
+    };
+    let mut it = std::env::args().skip(1);
+    while let Some(flag) = it.next() {
+        let mut value = |name: &str| it.next().ok_or(format!("{name} needs a value"));
+        match flag.as_str() {
+            "--out" => a.out = PathBuf::from(value("--out")?),
+            "--quick" => a.quick = true,
+            "--iters" => {
+                a.iters = value("--iters")?
+                    .parse()
+                    .map_err(|e| format!("--iters: {e}"))?
+            }
+            "--warmup" => {
+                a.warmup = value("--warmup")?
+                    .parse()
+                    .map_err(|e| format!("--warmup: {e}"))?
+            }
+            "--only" => a.only = Some(value("--only")?),
+            "-h" | "--help" => {
+                return Err(
+                    "usage: gpu-bench [--out DIR] [--quick] [--iters N] [--warmup N] \
+                            [--only fig11|diffdrive]"
+                        .into(),
+                );
+            }
+            other => return Err(format!("unknown argument {other}")),
+        }
+    }
+    if a.quick {
+        a.iters = a.iters.min(3);
+        a.warmup = a.warmup.min(1);
+    }
+    if a.iters == 0 {
+        return Err("--iters must be at least 1".into());
+    }
+    Ok(a)
+}
+
+/// One measured configuration.
+struct Row {
+    bench: &'static str,
+    vehicles: usize,
+    rollouts: usize,
+    mean_ms: f64,
+    median_ms: f64,
+    p90_ms: f64,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn time_model<M, const NX: usize, const NU: usize>(
+    ctx: &GpuContext,
+    model: M,
+    params: MppiParams<f32, NU>,
+    launch: Launch,
+    x0: SVector<f32, NX>,
+    iters: usize,
+    warmup: usize,
+) -> Result<(f64, f64, f64), GpuError>
+where
+    M: GpuModel<NX, NU>,
+{
+    let cfg = params
+        .validate(N)
+        .map_err(|e| GpuError::Config(e.to_string()))?;
+    let opts = GpuEngineOptions {
+        launch,
+        ..GpuEngineOptions::default()
+    };
+    let mut engine = GpuEngine::<M, NX, NU, N>::new(ctx, model, &cfg, opts)?;
+    let mut mppi =
+        Mppi::<f32, NX, NU, N>::new(params).map_err(|e| GpuError::Config(e.to_string()))?;
+    for _ in 0..warmup {
+        mppi.step(&mut engine, &x0, 0.0)?;
+    }
+    let mut ms = Vec::with_capacity(iters);
+    for _ in 0..iters {
+        let t = Instant::now();
+        mppi.step(&mut engine, &x0, 0.0)?;
+        ms.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    ms.sort_by(f64::total_cmp);
+    let mean = ms.iter().sum::<f64>() / ms.len() as f64;
+    let pick = |q: f64| ms[((ms.len() - 1) as f64 * q).round() as usize];
+    Ok((mean, pick(0.5), pick(0.9)))
+}
+
+fn quad_params<const NU: usize>(k: usize) -> MppiParams<f32, NU> {
+    let mut p = MppiParams::<f32, NU>::isotropic(1.0, 2.0, 0.02, k, 50.0);
+    p.weighting = Weighting::CostToGo;
+    p.u_min = SVector::<f32, NU>::repeat(0.0);
+    p.u_max = SVector::<f32, NU>::repeat(6000.0);
+    let hover = QuadParams::default().hover_rpm();
+    p.u_init = SVector::<f32, NU>::repeat(hover);
+    p
+}
+
+fn quad_state(m: usize, nx: usize) -> SVector<f32, 144> {
+    // Vehicles side by side at 2 m altitude, hovering, in mppi-sim's partitioned layout.
+    let hover = QuadParams::default().hover_rpm();
+    let mut x = SVector::<f32, 144>::zeros();
+    for j in 0..m {
+        x[12 * j + 1] = j as f32 * 1.5;
+        x[12 * j + 2] = 2.0;
+        for r in 0..4 {
+            x[12 * m + 4 * j + r] = hover;
+        }
+    }
+    let _ = nx;
+    x
+}
+
+fn team(m: usize) -> QuadTeam {
+    let mut p = QuadParams::default();
+    for j in 0..m.min(MAX_TEAM) {
+        p.goals[3 * j + 1] = j as f32 * 1.5;
+    }
+    QuadTeam {
+        params: p,
+        ..QuadTeam::default()
+    }
+}
+
+fn fig11(ctx: &GpuContext, a: &Args, rows: &mut Vec<Row>) -> Result<(), GpuError> {
+    let ks: &[usize] = if a.quick {
+        &[64, 256]
+    } else {
+        &[128, 256, 512, 1024, 2048, 3000, 4096, 6000, 8192]
+    };
+    for &k in ks {
+        let x = quad_state(1, 16);
+        let x1 = SVector::<f32, 16>::from_fn(|i, _| x[if i < 12 { i } else { 12 + (i - 12) }]);
+        let (mean, med, p90) = time_model::<_, 16, 4>(
+            ctx,
+            Quadrotor::default(),
+            quad_params(k),
+            Launch::PerRollout,
+            x1,
+            a.iters,
+            a.warmup,
+        )?;
+        report(rows, "fig11", 1, k, mean, med, p90);
+        let x = quad_state(3, 48);
+        let x3 = SVector::<f32, 48>::from_fn(|i, _| x[i]);
+        let (mean, med, p90) = time_model::<_, 48, 12>(
+            ctx,
+            team(3),
+            quad_params(k),
+            Launch::PerVehicle,
+            x3,
+            a.iters,
+            a.warmup,
+        )?;
+        report(rows, "fig11", 3, k, mean, med, p90);
+        let x9 = quad_state(9, 144);
+        let (mean, med, p90) = time_model::<_, 144, 36>(
+            ctx,
+            team(9),
+            quad_params(k),
+            Launch::PerVehicle,
+            x9,
+            a.iters,
+            a.warmup,
+        )?;
+        report(rows, "fig11", 9, k, mean, med, p90);
+    }
+    Ok(())
+}
+
+fn diffdrive(ctx: &GpuContext, a: &Args, rows: &mut Vec<Row>) -> Result<(), GpuError> {
+    let ks: &[usize] = if a.quick {
+        &[128, 256]
+    } else {
+        &[128, 256, 512, 1024, 2048, 4096, 8192, 16384]
+    };
+    for &k in ks {
+        // MPPI-Generic's protocol: lambda 1, control std 0.2, dt 0.02, 100 steps.
+        let mut p = MppiParams::<f32, 2>::isotropic(1.0, 1.0, 0.02, k, 0.2);
+        p.u_min = SVector::<f32, 2>::new(-0.35, -0.5);
+        p.u_max = SVector::<f32, 2>::new(0.5, 0.5);
+        p.weighting = Weighting::Total;
+        let x0 = SVector::<f32, 3>::new(-2.0, -2.0, 0.0);
+        let (mean, med, p90) = time_model::<_, 3, 2>(
+            ctx,
+            DiffDrive::default(),
+            p,
+            Launch::PerRollout,
+            x0,
+            a.iters,
+            a.warmup,
+        )?;
+        report(rows, "diffdrive", 1, k, mean, med, p90);
+    }
+    Ok(())
+}
+
+fn report(
+    rows: &mut Vec<Row>,
+    bench: &'static str,
+    vehicles: usize,
+    rollouts: usize,
+    mean_ms: f64,
+    median_ms: f64,
+    p90_ms: f64,
+) {
+    println!(
+        "{bench:9} vehicles {vehicles} rollouts {rollouts:6}: median {median_ms:9.3} ms, \
+         mean {mean_ms:9.3} ms, p90 {p90_ms:9.3} ms"
+    );
+    rows.push(Row {
+        bench,
+        vehicles,
+        rollouts,
+        mean_ms,
+        median_ms,
+        p90_ms,
+    });
+}
+
+fn write_csv(path: &Path, rows: &[&Row], adapter: &str) -> std::io::Result<()> {
+    let mut s = String::from("bench,vehicles,rollouts,horizon,mean_ms,median_ms,p90_ms,adapter\n");
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "{},{},{},{N},{:.4},{:.4},{:.4},\"{}\"",
+            r.bench, r.vehicles, r.rollouts, r.mean_ms, r.median_ms, r.p90_ms, adapter
+        );
+    }
+    std::fs::write(path, s)
+}
+
+type PlotResult = Result<(), Box<dyn std::error::Error>>;
+
+fn plot(
+    path: &Path,
+    title: &str,
+    series: &[(String, Vec<(f64, f64)>)],
+    references: &[(String, Vec<(f64, f64)>)],
+    realtime_ms: Option<f64>,
+) -> PlotResult {
+    let all = series.iter().chain(references).flat_map(|(_, p)| p.iter());
+    let (mut x_lo, mut x_hi, mut y_lo, mut y_hi) = (f64::MAX, 0.0f64, f64::MAX, 0.0f64);
+    for &(x, y) in all {
+        x_lo = x_lo.min(x);
+        x_hi = x_hi.max(x);
+        y_lo = y_lo.min(y);
+        y_hi = y_hi.max(y);
+    }
+    if let Some(rt) = realtime_ms {
+        y_hi = y_hi.max(rt);
+        y_lo = y_lo.min(rt);
+    }
+    if x_hi <= 0.0 {
+        return Ok(());
+    }
+    let root = BitMapBackend::new(path, (1000, 700)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 20))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .build_cartesian_2d(
+            ((x_lo * 0.8)..(x_hi * 1.25)).log_scale(),
+            ((y_lo * 0.5).max(1e-4)..(y_hi * 2.0)).log_scale(),
+        )?;
+    chart
+        .configure_mesh()
+        .x_desc("rollouts K")
+        .y_desc("time per iteration [ms]")
+        .draw()?;
+    let colors = [RED, BLUE, GREEN, MAGENTA, CYAN];
+    for (i, (name, pts)) in series.iter().enumerate() {
+        let c = colors[i % colors.len()];
+        chart
+            .draw_series(LineSeries::new(pts.iter().copied(), c.stroke_width(2)))?
+            .label(name.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
+        chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))?;
+    }
+    for (name, pts) in references {
+        chart
+            .draw_series(
+                pts.iter()
+                    .map(|&p| TriangleMarker::new(p, 7, BLACK.filled())),
+            )?
+            .label(name.as_str())
+            .legend(|(x, y)| TriangleMarker::new((x + 10, y), 6, BLACK.filled()));
+    }
+    if let Some(rt) = realtime_ms {
+        let dashes = (0..40).map(|i| {
+            let f = |t: f64| x_lo * 0.8 * ((x_hi * 1.25) / (x_lo * 0.8)).powf(t);
+            PathElement::new(
+                vec![(f(i as f64 / 40.0), rt), (f((i as f64 + 0.5) / 40.0), rt)],
+                BLACK,
+            )
+        });
+        chart
+            .draw_series(dashes)?
+            .label(format!("real time ({rt} ms)"))
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperLeft)
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
+
+fn main() {
+    let args = match parse() {
+        Ok(a) => a,
+        Err(e) => {
+            eprintln!("{e}");
+            std::process::exit(2);
+        }
+    };
+    let ctx = match GpuContext::new(AdapterPolicy::Any) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("gpu-bench: {e}");
+            std::process::exit(1);
+        }
+    };
+    let adapter = ctx.adapter_description();
+    let note = if ctx.is_software() {
+        " (software adapter: a functional run, not a speed figure)"
+    } else {
+        ""
+    };
+    println!("adapter: {adapter}{note}");
+    if let Err(e) = std::fs::create_dir_all(&args.out) {
+        eprintln!("gpu-bench: cannot create {}: {e}", args.out.display());
+        std::process::exit(1);
+    }
+    let _ = std::fs::write(args.out.join("adapter.txt"), format!("{adapter}{note}\n"));
+    let mut rows = Vec::new();
+    let want = |name: &str| args.only.as_deref().is_none_or(|o| o == name);
+    let mut failed = false;
+    if want("fig11")
+        && let Err(e) = fig11(&ctx, &args, &mut rows)
+    {
+        eprintln!("gpu-bench fig11: {e}");
+        failed = true;
+    }
+    if want("diffdrive")
+        && let Err(e) = diffdrive(&ctx, &args, &mut rows)
+    {
+        eprintln!("gpu-bench diffdrive: {e}");
+        failed = true;
+    }
+    let fig: Vec<&Row> = rows.iter().filter(|r| r.bench == "fig11").collect();
+    let dd: Vec<&Row> = rows.iter().filter(|r| r.bench == "diffdrive").collect();
+    for (name, set) in [("fig11.csv", &fig), ("diffdrive.csv", &dd)] {
+        if !set.is_empty()
+            && let Err(e) = write_csv(&args.out.join(name), set, &adapter)
+        {
+            eprintln!("gpu-bench: writing {name}: {e}");
+            failed = true;
+        }
+    }
+    if !fig.is_empty() {
+        let series: Vec<(String, Vec<(f64, f64)>)> = [1, 3, 9]
+            .iter()
+            .map(|&m| {
+                let pts = fig
+                    .iter()
+                    .filter(|r| r.vehicles == m)
+                    .map(|r| (r.rollouts as f64, r.median_ms))
+                    .collect();
+                (format!("{m} quadrotor(s), {} states", 16 * m), pts)
+            })
+            .collect();
+        let title = format!("Fig. 11: time per iteration, N = {N}, on {adapter}");
+        if let Err(e) = plot(
+            &args.out.join("fig11.png"),
+            &title,
+            &series,
+            &[],
+            Some(20.0),
+        ) {
+            eprintln!("gpu-bench: fig11.png: {e}");
+            failed = true;
+        }
+    }
+    if !dd.is_empty() {
+        let ours = vec![(
+            "diff-drive, this engine".to_string(),
+            dd.iter()
+                .map(|r| (r.rollouts as f64, r.median_ms))
+                .collect(),
+        )];
+        let theirs = vec![(
+            "MPPI-Generic, RTX 4090".to_string(),
+            vec![(128.0, 0.123), (2048.0, 0.146), (16384.0, 0.389)],
+        )];
+        let title = format!("Diff-drive benchmark, N = {N}, on {adapter}");
+        if let Err(e) = plot(
+            &args.out.join("diffdrive.png"),
+            &title,
+            &ours,
+            &theirs,
+            None,
+        ) {
+            eprintln!("gpu-bench: diffdrive.png: {e}");
+            failed = true;
+        }
+    }
+    println!("wrote {}", args.out.display());
+    if failed {
+        std::process::exit(1);
+    }
+}

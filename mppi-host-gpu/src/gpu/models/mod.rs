@@ -3,9 +3,11 @@
 //! each against mppi-sim's Rust model and cost.
 
 mod cartpole;
+mod diffdrive;
 mod obstacles;
 mod quadrotor;
 
 pub use cartpole::{CartPole, CartPoleParams};
+pub use diffdrive::{Costmap, DiffDrive, DiffDriveParams};
 pub use obstacles::ObstacleField;
 pub use quadrotor::{MAX_TEAM, QuadParams, QuadTeam, Quadrotor};
