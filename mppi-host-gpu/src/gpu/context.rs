@@ -24,8 +24,8 @@ pub enum AdapterPolicy {
 pub struct GpuContext {
     device: wgpu::Device,
     queue: wgpu::Queue,
-    info: wgpu::AdapterInfo,
-    limits: wgpu::Limits,
+    info: Arc<wgpu::AdapterInfo>,
+    limits: Arc<wgpu::Limits>,
     lost: Arc<AtomicBool>,
     lost_reason: Arc<std::sync::Mutex<String>>,
 }
@@ -137,8 +137,8 @@ impl GpuContext {
         Ok(Self {
             device,
             queue,
-            info,
-            limits,
+            info: Arc::new(info),
+            limits: Arc::new(limits),
             lost,
             lost_reason,
         })

@@ -370,7 +370,7 @@ where
                 b.vehicles, b.nxv, b.nuv
             )));
         }
-        if b.nuv % 2 != 0 || b.nxv < 3 {
+        if !b.nuv.is_multiple_of(2) || b.nxv < 3 {
             return Err(GpuError::Config(format!(
                 "per-vehicle mode needs an even number of controls per vehicle (got {}) and at \
                  least 3 states (a position) per vehicle (got {})",
