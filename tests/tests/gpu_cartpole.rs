@@ -6,10 +6,10 @@ mod gpu_common;
 use gpu_common::agree::{Tolerances, check_rollouts, check_update};
 use mppi_core::nalgebra::SVector;
 use mppi_core::{Dynamics, Mppi, MppiParams, Plan, Weighting};
-use mppi_host_gpu::gpu::models::CartPole;
+use mppi_host_gpu::gpu::models::{CartPole, CartPoleForce};
 use mppi_host_gpu::gpu::{GpuEngine, GpuEngineOptions};
 use mppi_sim::costs::cartpole::CartPoleCost;
-use mppi_sim::models::cartpole::CartPoleVelocity;
+use mppi_sim::models::cartpole::{CartPoleForce as SimCartPoleForce, CartPoleVelocity};
 
 const N: usize = 50;
 
@@ -107,4 +107,39 @@ fn cartpole_swings_up_in_closed_loop_on_the_gpu_engine() {
         up_steps >= 90,
         "the pole was upright in only {up_steps} of the last 100 steps"
     );
+}
+
+#[test]
+fn force_controlled_cartpole_matches_mppi_sim() {
+    let Some(ctx) = gpu_common::context("force_controlled_cartpole_matches_mppi_sim") else {
+        return;
+    };
+    let (dynamics, cost) = (
+        SimCartPoleForce::<f32>::default(),
+        CartPoleCost::<f32>::default(),
+    );
+    let x0 = SVector::<f32, 5>::new(0.1, -0.2, 0.3, 0.5, 0.4);
+    for weighting in [Weighting::CostToGo, Weighting::Total] {
+        let mut p = MppiParams::<f32, 1>::isotropic(1.0, 10.0, 0.02, 128, 1.0);
+        p.weighting = weighting;
+        p.seed = 4;
+        let cfg = p.validate(N).unwrap();
+        let (worst, mut engine) = check_rollouts(
+            &ctx,
+            CartPoleForce::default(),
+            &dynamics,
+            &cost,
+            &cfg,
+            GpuEngineOptions::default(),
+            x0,
+            plan(),
+            TOL,
+        );
+        eprintln!(
+            "force cartpole {weighting:?}: worst du {:e}, cost {:e}",
+            worst.du, worst.cost
+        );
+        let err = check_update(&mut engine, &cfg, x0, plan(), 1e-4);
+        eprintln!("force cartpole {weighting:?}: worst update error {err:e}");
+    }
 }

@@ -59,3 +59,67 @@ impl GpuModel<4, 1> for CartPole {
         self.params
     }
 }
+
+/// Parameters of the force-controlled cart-pole (Appendix C) and its swing-up cost.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct CartPoleForceParams {
+    /// Cart mass `m_c` \[kg\] (1).
+    pub cart_mass: f32,
+    /// Pole mass `m_p` \[kg\] (0.01).
+    pub pole_mass: f32,
+    /// Pole length `l` \[m\] (0.25).
+    pub length: f32,
+    /// `g` \[m/s^2\] (9.81).
+    pub gravity: f32,
+    /// Motor lag `f_dot = k (f_des - f)`, `k` = 20.
+    pub motor_gain: f32,
+    /// Weight of `x^2` (1).
+    pub w_p: f32,
+    /// Weight of `(1 + cos theta)^2` (500).
+    pub w_theta: f32,
+    /// Weight of `x_dot^2` (1).
+    pub w_pdot: f32,
+    /// Weight of `theta_dot^2` (1).
+    pub w_thetadot: f32,
+    /// Padding.
+    pub pad: [f32; 3],
+}
+
+impl Default for CartPoleForceParams {
+    fn default() -> Self {
+        Self {
+            cart_mass: 1.0,
+            pole_mass: 0.01,
+            length: 0.25,
+            gravity: 9.81,
+            motor_gain: 20.0,
+            w_p: 1.0,
+            w_theta: 500.0,
+            w_pdot: 1.0,
+            w_thetadot: 1.0,
+            pad: [0.0; 3],
+        }
+    }
+}
+
+/// The force-controlled cart-pole on the GPU, mppi-sim's `CartPoleForce` layout:
+/// `x = (x, x_dot, theta, theta_dot, f)`, `u = f_des`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CartPoleForce {
+    /// Its parameters.
+    pub params: CartPoleForceParams,
+}
+
+impl GpuModel<5, 1> for CartPoleForce {
+    type Params = CartPoleForceParams;
+    fn name(&self) -> &str {
+        "cartpole (force)"
+    }
+    fn wgsl(&self) -> String {
+        include_str!("cartpole_force.wgsl").into()
+    }
+    fn params(&self) -> CartPoleForceParams {
+        self.params
+    }
+}

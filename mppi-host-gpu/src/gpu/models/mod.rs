@@ -6,8 +6,10 @@ mod cartpole;
 mod diffdrive;
 mod obstacles;
 mod quadrotor;
+mod racecar;
 
-pub use cartpole::{CartPole, CartPoleParams};
+pub use cartpole::{CartPole, CartPoleForce, CartPoleForceParams, CartPoleParams};
 pub use diffdrive::{Costmap, DiffDrive, DiffDriveParams};
 pub use obstacles::ObstacleField;
 pub use quadrotor::{MAX_TEAM, QuadParams, QuadTeam, Quadrotor};
+pub use racecar::{RaceCar, RaceCarParams};
