@@ -219,7 +219,7 @@ fn diffdrive(ctx: &GpuContext, a: &Args, rows: &mut Vec<Row>) -> Result<(), GpuE
         p.u_min = SVector::<f32, 2>::new(-0.35, -0.5);
         p.u_max = SVector::<f32, 2>::new(0.5, 0.5);
         p.weighting = Weighting::Total;
-        let x0 = SVector::<f32, 3>::new(-2.0, -2.0, 0.0);
+        let x0 = SVector::<f32, 3>::new(-3.0, -3.0, 0.7);
         let (mean, med, p90) = time_model::<_, 3, 2>(
             ctx,
             DiffDrive::default(),

@@ -39,65 +39,72 @@ impl Default for DiffDriveParams {
     }
 }
 
-/// A costmap: node values on a regular grid, looked up bilinearly (clamped at the border).
+/// A costmap: values at the centres of a regular grid of cells, looked up bilinearly
+/// (clamped at the border).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Costmap {
-    /// Position of node `(0, 0)` \[m\].
+    /// Centre of cell `(0, 0)` \[m\].
     pub origin: [f32; 2],
-    /// Node spacing \[m\] (0.1).
+    /// Cell size \[m\] (0.1).
     pub resolution: f32,
-    /// Nodes along `x` and `y` (at least 2 each).
-    pub nodes: [u32; 2],
+    /// Cells along `x` and `y` (at least 2 each).
+    pub cells: [u32; 2],
     /// `values[j * nx + i]`.
     pub values: Vec<f32>,
 }
 
 impl Costmap {
-    /// The benchmark's 11 m x 11 m map at 0.1 m: centred on the origin, with round obstacles
-    /// (cost 1 inside, a linear 0.3 m fall-off outside).
+    /// The benchmark's 11 m x 11 m map at 0.1 m per cell, centred on the origin, with circular
+    /// obstacles (value 1 inside, a linear fall-off over 0.5 m outside): the same map as the
+    /// CPU engine's `batch::diffdrive::Costmap::benchmark`, so the two engines' figures compare.
     pub fn benchmark() -> Self {
-        let n = 111u32;
+        let n = 110u32;
         let res = 0.1f32;
-        let origin = [-5.5f32, -5.5];
+        let origin = [-5.5 + 0.05, -5.5 + 0.05];
         let blobs = [
-            (1.5f32, 1.0f32, 0.6f32),
-            (2.5, 3.0, 0.5),
-            (0.5, 2.8, 0.4),
-            (3.5, 1.5, 0.7),
+            (0.0f32, 0.0f32, 1.0f32),
+            (-1.5, 1.8, 0.6),
+            (1.8, -1.2, 0.7),
+            (2.5, 2.0, 0.5),
         ];
         let mut values = Vec::with_capacity((n * n) as usize);
         for j in 0..n {
             for i in 0..n {
                 let (x, y) = (origin[0] + i as f32 * res, origin[1] + j as f32 * res);
-                let v = blobs.iter().fold(0.0f32, |m, (cx, cy, r)| {
-                    let d = ((x - cx).powi(2) + (y - cy).powi(2)).sqrt() - r;
-                    m.max((1.0 - d.max(0.0) / 0.3).max(0.0))
-                });
+                let v = blobs
+                    .iter()
+                    .map(|&(cx, cy, r)| {
+                        let d = ((x - cx).powi(2) + (y - cy).powi(2)).sqrt() - r;
+                        (1.0 - d / 0.5).clamp(0.0, 1.0)
+                    })
+                    .fold(0.0f32, f32::max);
                 values.push(v);
             }
         }
         Self {
             origin,
             resolution: res,
-            nodes: [n, n],
+            cells: [n, n],
             values,
         }
     }
 
-    /// The bilinear lookup, written as the WGSL (the Rust reference of the tests).
+    /// The bilinear lookup between cell centres, clamped to the border cells, written as the
+    /// WGSL (the Rust reference of the tests).
     pub fn at(&self, x: f32, y: f32) -> f32 {
-        let [nx, ny] = self.nodes;
+        let [nx, ny] = self.cells;
         if nx < 2 || ny < 2 || self.values.len() < (nx * ny) as usize {
             return 0.0;
         }
-        let fx = ((x - self.origin[0]) / self.resolution).clamp(0.0, (nx - 1) as f32);
-        let fy = ((y - self.origin[1]) / self.resolution).clamp(0.0, (ny - 1) as f32);
-        let i0 = (fx.floor() as u32).min(nx - 2);
-        let j0 = (fy.floor() as u32).min(ny - 2);
-        let (tx, ty) = (fx - i0 as f32, fy - j0 as f32);
+        let gx = ((x - self.origin[0]) / self.resolution).clamp(0.0, (nx - 1) as f32);
+        let gy = ((y - self.origin[1]) / self.resolution).clamp(0.0, (ny - 1) as f32);
+        let (ix, iy) = (gx as u32, gy as u32);
+        let (fx, fy) = (gx - ix as f32, gy - iy as f32);
+        let (jx, jy) = ((ix + 1).min(nx - 1), (iy + 1).min(ny - 1));
         let v = |i: u32, j: u32| self.values[(j * nx + i) as usize];
-        (v(i0, j0) * (1.0 - tx) + v(i0 + 1, j0) * tx) * (1.0 - ty)
-            + (v(i0, j0 + 1) * (1.0 - tx) + v(i0 + 1, j0 + 1) * tx) * ty
+        let a = v(ix, iy) + fx * (v(jx, iy) - v(ix, iy));
+        let b = v(ix, jy) + fx * (v(jx, jy) - v(ix, jy));
+        a + fy * (b - a)
     }
 
     fn to_grid(&self) -> Vec<f32> {
@@ -105,14 +112,14 @@ impl Costmap {
             self.origin[0],
             self.origin[1],
             self.resolution,
-            f32::from_bits(self.nodes[0].max(2)),
-            f32::from_bits(self.nodes[1].max(2)),
+            f32::from_bits(self.cells[0].max(2)),
+            f32::from_bits(self.cells[1].max(2)),
             0.0,
             0.0,
             0.0,
         ];
         g.extend_from_slice(&self.values);
-        let want = 8 + (self.nodes[0].max(2) * self.nodes[1].max(2)) as usize;
+        let want = 8 + (self.cells[0].max(2) * self.cells[1].max(2)) as usize;
         g.resize(want, 0.0);
         g
     }

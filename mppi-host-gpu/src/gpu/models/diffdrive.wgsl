@@ -2,7 +2,8 @@
 // speeds w_{r,l} = (v +- omega b / 2) / r, so p_dot = r (w_r + w_l) / 2 (cos, sin), yaw_dot =
 // r (w_r - w_l) / b: with r = b = 1 m this is (v cos yaw, v sin yaw, omega).
 // q = w_pos |p - goal|^2 + w_yaw (yaw - goal_yaw)^2 + w_obstacle costmap(p) (bilinear).
-// grid: [x0, y0, resolution, nx, ny, 0, 0, 0] then nx * ny node values, row-major in y.
+// grid: [x0, y0, resolution, nx, ny, 0, 0, 0] then nx * ny cell-centre values, row-major in y
+// ((x0, y0) is the centre of cell (0, 0)), as the CPU engine's batch::diffdrive::Costmap.
 
 struct Params {
     wheel_radius: f32,
@@ -19,17 +20,21 @@ fn costmap_at(x: f32, y: f32) -> f32 {
     let nx = bitcast<u32>(grid[3]);
     let ny = bitcast<u32>(grid[4]);
     let res = grid[2];
-    let fx = clamp((x - grid[0]) / res, 0.0, f32(nx - 1u));
-    let fy = clamp((y - grid[1]) / res, 0.0, f32(ny - 1u));
-    let i0 = min(u32(floor(fx)), nx - 2u);
-    let j0 = min(u32(floor(fy)), ny - 2u);
-    let tx = fx - f32(i0);
-    let ty = fy - f32(j0);
-    let c00 = grid[8u + j0 * nx + i0];
-    let c10 = grid[8u + j0 * nx + i0 + 1u];
-    let c01 = grid[8u + (j0 + 1u) * nx + i0];
-    let c11 = grid[8u + (j0 + 1u) * nx + i0 + 1u];
-    return (c00 * (1.0 - tx) + c10 * tx) * (1.0 - ty) + (c01 * (1.0 - tx) + c11 * tx) * ty;
+    let gx = clamp((x - grid[0]) / res, 0.0, f32(nx - 1u));
+    let gy = clamp((y - grid[1]) / res, 0.0, f32(ny - 1u));
+    let ix = u32(gx);
+    let iy = u32(gy);
+    let fx = gx - f32(ix);
+    let fy = gy - f32(iy);
+    let jx = min(ix + 1u, nx - 1u);
+    let jy = min(iy + 1u, ny - 1u);
+    let c00 = grid[8u + iy * nx + ix];
+    let c10 = grid[8u + iy * nx + jx];
+    let c01 = grid[8u + jy * nx + ix];
+    let c11 = grid[8u + jy * nx + jx];
+    let a = c00 + fx * (c10 - c00);
+    let b = c01 + fx * (c11 - c01);
+    return a + fy * (b - a);
 }
 
 fn model_step(x: ptr<function, array<f32, NX>>, v: array<f32, NU>, t: f32, dt: f32) {
