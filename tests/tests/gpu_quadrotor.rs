@@ -101,7 +101,7 @@ fn team_check<const M: usize, const NX: usize, const NU: usize>(launch: Launch) 
     let team = Team::<f32, M, NX, NU>::new(quad).unwrap();
     let goals: [Vector3<f32>; M] =
         std::array::from_fn(|j| Vector3::new(43.0, j as f32 * 1.2 - 1.0, 2.0));
-    let cost = TeamForestCost::<f32, M, NX>::new(ForestScene::new(grid.view()), goals).unwrap();
+    let cost = TeamForestCost::<f32, _, M, NX>::new(ForestScene::new(grid.view()), goals).unwrap();
     let mut p = QuadParams::default();
     for (j, g) in goals.iter().enumerate() {
         p.goals[3 * j..3 * j + 3].copy_from_slice(g.as_slice());
