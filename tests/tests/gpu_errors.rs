@@ -153,3 +153,33 @@ fn growing_the_rollout_count_reallocates_and_keeps_working() {
     assert!(!s.degenerate && s.effective_samples >= 1.0);
     assert_eq!(engine.read_rollouts().unwrap().rollouts, 300);
 }
+
+#[test]
+fn a_lost_device_is_an_error_not_a_panic() {
+    let Some(ctx) = gpu_common::context("a_lost_device_is_an_error_not_a_panic") else {
+        return;
+    };
+    let cfg = MppiParams::<f32, 1>::isotropic(1.0, 1.0, 0.02, 32, 1.0)
+        .validate(16)
+        .unwrap();
+    let mut engine = GpuEngine::<CartPole, 4, 1, 16>::new(
+        &ctx,
+        CartPole::default(),
+        &cfg,
+        GpuEngineOptions::default(),
+    )
+    .unwrap();
+    let mut plan = Plan::<f32, 1, 16>::filled(SVector::<f32, 1>::zeros());
+    let x0 = SVector::<f32, 4>::zeros();
+    engine.improve(&cfg, &x0, 0.0, &mut plan, 0).unwrap();
+    ctx.destroy_device();
+    let before = plan;
+    for it in 1..3 {
+        let err = engine.improve(&cfg, &x0, 0.0, &mut plan, it).unwrap_err();
+        assert!(
+            matches!(err, GpuError::DeviceLost(_) | GpuError::Device(_)),
+            "{err}"
+        );
+    }
+    assert_eq!(plan, before, "a failed step leaves the plan alone");
+}

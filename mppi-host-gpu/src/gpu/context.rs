@@ -28,6 +28,8 @@ pub struct GpuContext {
     limits: Arc<wgpu::Limits>,
     lost: Arc<AtomicBool>,
     lost_reason: Arc<std::sync::Mutex<String>>,
+    /// The first error no error scope caught (wgpu's default handler would panic).
+    uncaptured: Arc<std::sync::Mutex<Option<String>>>,
 }
 
 fn rank(t: wgpu::DeviceType) -> u8 {
@@ -134,7 +136,19 @@ impl GpuContext {
                 lost.store(true, Ordering::SeqCst);
             });
         }
+        let uncaptured = Arc::new(std::sync::Mutex::new(None::<String>));
+        {
+            let slot = uncaptured.clone();
+            device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+                if let Ok(mut s) = slot.lock()
+                    && s.is_none()
+                {
+                    *s = Some(e.to_string());
+                }
+            }));
+        }
         Ok(Self {
+            uncaptured,
             device,
             queue,
             info: Arc::new(info),
@@ -169,7 +183,8 @@ impl GpuContext {
         &self.limits
     }
 
-    /// `Err(DeviceLost)` once the device has been lost.
+    /// `Err(DeviceLost)` once the device has been lost; `Err(Device)` with the first error that
+    /// no error scope caught.
     pub fn check_alive(&self) -> Result<(), GpuError> {
         if self.lost.load(Ordering::SeqCst) {
             let why = self
@@ -179,7 +194,16 @@ impl GpuContext {
                 .unwrap_or_else(|_| "unknown reason".into());
             return Err(GpuError::DeviceLost(why));
         }
+        if let Some(e) = self.uncaptured.lock().ok().and_then(|mut s| s.take()) {
+            return Err(GpuError::Device(e));
+        }
         Ok(())
+    }
+
+    /// Destroys the device (as a driver reset would): every later call on an engine of this
+    /// context returns [`GpuError::DeviceLost`]. For tests of the failure path.
+    pub fn destroy_device(&self) {
+        self.device.destroy();
     }
 
     /// Builds a shader module, turning a validation failure into [`GpuError::Shader`].

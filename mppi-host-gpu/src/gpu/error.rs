@@ -30,6 +30,8 @@ pub enum GpuError {
     Shader(String),
     /// The device was lost (driver reset, GPU removed, out of memory).
     DeviceLost(String),
+    /// The device reported an error outside any error scope (an invalid operation).
+    Device(String),
     /// Mapping a result buffer for reading failed.
     Map(String),
     /// Waiting for the device failed (timeout or a poll error).
@@ -62,6 +64,7 @@ impl fmt::Display for GpuError {
             GpuError::Config(e) => write!(f, "configuration does not fit the GPU engine: {e}"),
             GpuError::Shader(e) => write!(f, "shader or pipeline failed validation: {e}"),
             GpuError::DeviceLost(e) => write!(f, "GPU device lost: {e}"),
+            GpuError::Device(e) => write!(f, "GPU device error: {e}"),
             GpuError::Map(e) => write!(f, "mapping a GPU result buffer failed: {e}"),
             GpuError::Poll(e) => write!(f, "waiting for the GPU failed: {e}"),
         }
