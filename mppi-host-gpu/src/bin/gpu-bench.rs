@@ -5,7 +5,11 @@
 //!
 //! ```text
 //! gpu-bench [--out DIR] [--quick] [--iters N] [--warmup N] [--only fig11|diffdrive]
+//!           [--workgroup N] [--team-launch per-vehicle|per-rollout]
 //! ```
+//!
+//! `--workgroup` sets the per-rollout kernel's workgroup size (default 64); `--team-launch`
+//! runs the 3- and 9-quadrotor teams with one invocation per rollout instead of per vehicle.
 //!
 //! A time is one control step, control step to control step: upload of state and plan, the
 //! rollouts, the device update, the readback of the new plan, and the shift.
@@ -30,6 +34,8 @@ struct Args {
     iters: usize,
     warmup: usize,
     only: Option<String>,
+    workgroup: u32,
+    team_launch: Launch,
 }
 
 fn parse() -> Result<Args, String> {
@@ -39,6 +45,8 @@ fn parse() -> Result<Args, String> {
         iters: 50,
         warmup: 5,
         only: None,
+        workgroup: 64,
+        team_launch: Launch::PerVehicle,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -57,6 +65,18 @@ fn parse() -> Result<Args, String> {
                     .map_err(|e| format!("--warmup: {e}"))?
             }
             "--only" => a.only = Some(value("--only")?),
+            "--workgroup" => {
+                a.workgroup = value("--workgroup")?
+                    .parse()
+                    .map_err(|e| format!("--workgroup: {e}"))?
+            }
+            "--team-launch" => {
+                a.team_launch = match value("--team-launch")?.as_str() {
+                    "per-vehicle" => Launch::PerVehicle,
+                    "per-rollout" => Launch::PerRollout,
+                    other => return Err(format!("--team-launch: unknown {other}")),
+                }
+            }
             "-h" | "--help" => {
                 return Err(
                     "usage: gpu-bench [--out DIR] [--quick] [--iters N] [--warmup N] \
@@ -96,6 +116,7 @@ fn time_model<M, const NX: usize, const NU: usize>(
     x0: SVector<f32, NX>,
     iters: usize,
     warmup: usize,
+    workgroup: u32,
 ) -> Result<(f64, f64, f64), GpuError>
 where
     M: GpuModel<NX, NU>,
@@ -105,7 +126,7 @@ where
         .map_err(|e| GpuError::Config(e.to_string()))?;
     let opts = GpuEngineOptions {
         launch,
-        ..GpuEngineOptions::default()
+        workgroup_size: workgroup,
     };
     let mut engine = GpuEngine::<M, NX, NU, N>::new(ctx, model, &cfg, opts)?;
     let mut mppi =
@@ -135,8 +156,9 @@ fn quad_params<const NU: usize>(k: usize) -> MppiParams<f32, NU> {
     p
 }
 
-fn quad_state(m: usize, nx: usize) -> SVector<f32, 144> {
-    // Vehicles side by side at 2 m altitude, hovering, in mppi-sim's partitioned layout.
+/// `m` vehicles side by side at 2 m altitude, hovering, in mppi-sim's partitioned team layout
+/// (bodies, then rotors; for one vehicle that is the quadrotor's own layout), zero-padded.
+fn quad_state(m: usize) -> SVector<f32, 144> {
     let hover = QuadParams::default().hover_rpm();
     let mut x = SVector::<f32, 144>::zeros();
     for j in 0..m {
@@ -146,7 +168,6 @@ fn quad_state(m: usize, nx: usize) -> SVector<f32, 144> {
             x[12 * m + 4 * j + r] = hover;
         }
     }
-    let _ = nx;
     x
 }
 
@@ -168,8 +189,8 @@ fn fig11(ctx: &GpuContext, a: &Args, rows: &mut Vec<Row>) -> Result<(), GpuError
         &[128, 256, 512, 1024, 2048, 3000, 4096, 6000, 8192]
     };
     for &k in ks {
-        let x = quad_state(1, 16);
-        let x1 = SVector::<f32, 16>::from_fn(|i, _| x[if i < 12 { i } else { 12 + (i - 12) }]);
+        let x = quad_state(1);
+        let x1 = SVector::<f32, 16>::from_fn(|i, _| x[i]);
         let (mean, med, p90) = time_model::<_, 16, 4>(
             ctx,
             Quadrotor::default(),
@@ -178,29 +199,32 @@ fn fig11(ctx: &GpuContext, a: &Args, rows: &mut Vec<Row>) -> Result<(), GpuError
             x1,
             a.iters,
             a.warmup,
+            a.workgroup,
         )?;
         report(rows, "fig11", 1, k, mean, med, p90);
-        let x = quad_state(3, 48);
+        let x = quad_state(3);
         let x3 = SVector::<f32, 48>::from_fn(|i, _| x[i]);
         let (mean, med, p90) = time_model::<_, 48, 12>(
             ctx,
             team(3),
             quad_params(k),
-            Launch::PerVehicle,
+            a.team_launch,
             x3,
             a.iters,
             a.warmup,
+            a.workgroup,
         )?;
         report(rows, "fig11", 3, k, mean, med, p90);
-        let x9 = quad_state(9, 144);
+        let x9 = quad_state(9);
         let (mean, med, p90) = time_model::<_, 144, 36>(
             ctx,
             team(9),
             quad_params(k),
-            Launch::PerVehicle,
+            a.team_launch,
             x9,
             a.iters,
             a.warmup,
+            a.workgroup,
         )?;
         report(rows, "fig11", 9, k, mean, med, p90);
     }
@@ -228,6 +252,7 @@ fn diffdrive(ctx: &GpuContext, a: &Args, rows: &mut Vec<Row>) -> Result<(), GpuE
             x0,
             a.iters,
             a.warmup,
+            a.workgroup,
         )?;
         report(rows, "diffdrive", 1, k, mean, med, p90);
     }

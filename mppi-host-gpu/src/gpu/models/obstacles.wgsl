@@ -15,8 +15,24 @@ fn grid_axis(v: f32, origin: f32, cell: f32, n: u32) -> u32 {
     return 0u;
 }
 
+// The last query of this invocation: a step asks for the same position twice (crash check,
+// then cost), and the ring search is the costly part of the forest cost.
+var<private> clearance_key: vec2<u32> = vec2<u32>(0xffffffffu, 0xffffffffu);
+var<private> clearance_val: f32 = 0.0;
+
 // Distance from (x, y) to the nearest trunk surface (negative inside), 1e6 without trunks.
 fn obstacle_clearance(x: f32, y: f32) -> f32 {
+    let key = vec2<u32>(bitcast<u32>(x), bitcast<u32>(y));
+    if (all(key == clearance_key)) {
+        return clearance_val;
+    }
+    let d = obstacle_clearance_search(x, y);
+    clearance_key = key;
+    clearance_val = d;
+    return d;
+}
+
+fn obstacle_clearance_search(x: f32, y: f32) -> f32 {
     let count = grid_u(5u);
     if (count == 0u) {
         return 1e6;
