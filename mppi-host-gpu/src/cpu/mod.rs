@@ -1,0 +1,18 @@
+//! Threaded CPU engines.
+//!
+//! - [`ThreadedEngine`]: any [`Dynamics`](mppi_core::Dynamics) + [`Cost`](mppi_core::Cost),
+//!   rollouts spread over threads; each rollout is the core's reference rollout.
+//! - [`BatchEngine`]: models written for [`BatchModel`], rollouts in structure-of-arrays lanes
+//!   of `L` so the compiler vectorises dynamics, costs and noise across rollouts; the widest
+//!   instruction set the processor has is chosen at run time ([`Isa`]).
+//!
+//! Both are deterministic: chunks of [`CHUNK`] rollouts are accumulated independently and
+//! merged in chunk order, so the plan is the same bit for bit whatever the number of threads.
+
+mod accumulate;
+mod pool;
+mod threaded;
+
+pub use accumulate::ChunkAccumulator;
+pub use pool::{CHUNK, CpuEngineError, Workers};
+pub use threaded::ThreadedEngine;

@@ -1,0 +1,88 @@
+//! Which threads run the rollout chunks.
+
+use std::sync::Arc;
+
+use rayon::ThreadPool;
+
+/// Rollouts per chunk. Fixed, and independent of the thread count, so the order of every
+/// floating-point operation (and hence the plan) does not depend on how many threads run.
+/// A multiple of every lane width the batched engine uses.
+pub const CHUNK: usize = 64;
+
+/// Why a CPU engine could not be built.
+#[derive(Clone, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum CpuEngineError {
+    /// `threads` must be at least 1.
+    ZeroThreads,
+    /// The operating system refused to start the worker threads.
+    ThreadPool(String),
+    /// The requested instruction set is not available on this processor.
+    IsaUnavailable(&'static str),
+}
+
+impl core::fmt::Display for CpuEngineError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::ZeroThreads => write!(f, "threads must be at least 1, got 0"),
+            Self::ThreadPool(e) => write!(f, "could not start the worker threads: {e}"),
+            Self::IsaUnavailable(isa) => {
+                write!(
+                    f,
+                    "instruction set {isa} is not available on this processor"
+                )
+            }
+        }
+    }
+}
+
+impl std::error::Error for CpuEngineError {}
+
+/// The worker threads: rayon's global pool, or a pool of a fixed size owned by the engine.
+#[derive(Clone, Debug, Default)]
+pub struct Workers {
+    pool: Option<Arc<ThreadPool>>,
+}
+
+impl Workers {
+    /// Rayon's global pool (one thread per core unless `RAYON_NUM_THREADS` says otherwise).
+    pub fn global() -> Self {
+        Self { pool: None }
+    }
+
+    /// A dedicated pool of `threads` threads.
+    pub fn with_threads(threads: usize) -> Result<Self, CpuEngineError> {
+        if threads == 0 {
+            return Err(CpuEngineError::ZeroThreads);
+        }
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(|i| format!("mppi-cpu-{i}"))
+            .build()
+            .map_err(|e| CpuEngineError::ThreadPool(e.to_string()))?;
+        Ok(Self {
+            pool: Some(Arc::new(pool)),
+        })
+    }
+
+    /// The number of threads that run the chunks.
+    pub fn threads(&self) -> usize {
+        match &self.pool {
+            Some(p) => p.current_num_threads(),
+            None => rayon::current_num_threads(),
+        }
+    }
+
+    /// Runs `f` inside the pool.
+    pub(crate) fn install<R: Send>(&self, f: impl FnOnce() -> R + Send) -> R {
+        match &self.pool {
+            Some(p) => p.install(f),
+            None => f(),
+        }
+    }
+}
+
+/// The number of chunks of [`CHUNK`] rollouts that cover `rollouts`.
+pub(crate) fn chunk_count(rollouts: u32) -> usize {
+    (rollouts as usize).div_ceil(CHUNK)
+}

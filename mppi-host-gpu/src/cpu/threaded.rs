@@ -1,0 +1,110 @@
+//! The threaded engine for any model: the core's reference rollout, chunks spread over threads.
+//!
+//! Every rollout is [`mppi_core::rollout::simulate`] itself, so each rollout's costs and
+//! perturbations are bit for bit the reference engine's. Rollouts are grouped in chunks of
+//! [`CHUNK`]; each chunk is accumulated as the core does, and the chunks are merged in order.
+//! With `K <= CHUNK` the plan equals [`ReferenceEngine`](mppi_core::ReferenceEngine)'s bit for bit;
+//! beyond, it differs only by the rounding of the merge, and never with the thread count.
+
+use core::convert::Infallible;
+
+use mppi_core::nalgebra::SVector;
+use mppi_core::rollout::{RolloutBuffers, simulate};
+use mppi_core::{Config, Cost, Dynamics, Plan, Real, RolloutEngine, UpdateStatus, Weighting};
+use rayon::prelude::*;
+
+use super::accumulate::{ChunkAccumulator, merge_in_order};
+use super::pool::{CHUNK, Workers, chunk_count};
+
+/// A multi-threaded engine over any [`Dynamics`] and [`Cost`].
+#[derive(Debug)]
+pub struct ThreadedEngine<D, C, T: Real, const NU: usize, const N: usize> {
+    dynamics: D,
+    cost: C,
+    workers: Workers,
+    chunks: Vec<ChunkAccumulator<T, NU, N>>,
+}
+
+impl<D, C, T: Real, const NU: usize, const N: usize> ThreadedEngine<D, C, T, NU, N> {
+    /// An engine on rayon's global pool.
+    pub fn new(dynamics: D, cost: C) -> Self {
+        Self::with_workers(dynamics, cost, Workers::global())
+    }
+
+    /// An engine on the given workers.
+    pub fn with_workers(dynamics: D, cost: C, workers: Workers) -> Self {
+        Self {
+            dynamics,
+            cost,
+            workers,
+            chunks: Vec::new(),
+        }
+    }
+
+    /// The model.
+    pub fn dynamics(&self) -> &D {
+        &self.dynamics
+    }
+
+    /// The cost.
+    pub fn cost(&self) -> &C {
+        &self.cost
+    }
+
+    /// The cost, mutably (e.g. to move the goal between iterations).
+    pub fn cost_mut(&mut self) -> &mut C {
+        &mut self.cost
+    }
+
+    /// The worker threads.
+    pub fn workers(&self) -> &Workers {
+        &self.workers
+    }
+}
+
+impl<D, C, T, const NX: usize, const NU: usize, const N: usize> RolloutEngine<T, NX, NU, N>
+    for ThreadedEngine<D, C, T, NU, N>
+where
+    T: Real + Send + Sync,
+    D: Dynamics<T, NX, NU> + Sync,
+    C: Cost<T, NX> + Sync,
+{
+    type Error = Infallible;
+
+    fn improve(
+        &mut self,
+        config: &Config<T, NU>,
+        x0: &SVector<T, NX>,
+        t0: T,
+        plan: &mut Plan<T, NU, N>,
+        iteration: u64,
+    ) -> Result<UpdateStatus<T>, Infallible> {
+        let k_total = config.rollouts();
+        let empty = ChunkAccumulator::for_config(config);
+        self.chunks.clear();
+        self.chunks.resize(chunk_count(k_total), empty);
+        let (dynamics, cost, plan_ref) = (&self.dynamics, &self.cost, &*plan);
+        let chunks = &mut self.chunks;
+        self.workers.install(|| {
+            chunks.par_iter_mut().enumerate().for_each(|(c, acc)| {
+                let mut buf = RolloutBuffers::<T, NU, N>::default();
+                let start = (c * CHUNK) as u32;
+                let end = start.saturating_add(CHUNK as u32).min(k_total);
+                for k in start..end {
+                    let total = simulate(
+                        dynamics, cost, config, x0, t0, plan_ref, iteration, k, &mut buf,
+                    );
+                    let dus = buf.perturbations.iter().copied();
+                    match config.params().weighting {
+                        Weighting::Total => acc.add_total(total, dus),
+                        Weighting::CostToGo => acc.add_cost_to_go(&buf.cost_to_go, dus),
+                    }
+                }
+            });
+        });
+        Ok(match merge_in_order(&mut self.chunks) {
+            Some(acc) => acc.apply(plan, config),
+            None => UpdateStatus::degenerate(0, 0),
+        })
+    }
+}
