@@ -124,11 +124,6 @@ impl<T: Real, const NU: usize, const N: usize> ChunkAccumulator<T, NU, N> {
         self.inv_lambda
     }
 
-    /// The weighting this accumulator applies.
-    pub(crate) fn weighting(&self) -> Weighting {
-        self.weighting
-    }
-
     /// Adds a rollout weighted by its total cost (as [`mppi_core::Accumulator::add_total`]).
     pub fn add_total<I>(&mut self, cost: T, perturbations: I)
     where
@@ -211,7 +206,7 @@ impl<T: Real, const NU: usize, const N: usize> ChunkAccumulator<T, NU, N> {
         }
     }
 
-    /// Mutable access to the state of step `i`'s slot and sum (for the batched path).
+    /// Mutable access to the slots, sums and counters (for the batched path).
     #[inline]
     pub(crate) fn parts_mut(
         &mut self,

@@ -10,9 +10,16 @@
 //! merged in chunk order, so the plan is the same bit for bit whatever the number of threads.
 
 mod accumulate;
+mod batch;
+mod isa;
+pub mod lanes;
+mod noise;
 mod pool;
 mod threaded;
 
 pub use accumulate::ChunkAccumulator;
+pub use batch::{BatchEngine, BatchModel};
+pub use isa::Isa;
+pub use noise::LaneNormals;
 pub use pool::{CHUNK, CpuEngineError, Workers};
 pub use threaded::ThreadedEngine;

@@ -1,0 +1,19 @@
+//! The benchmark platforms written for the batched CPU engine
+//! ([`mppi_host_gpu::cpu::BatchEngine`]), each with its scalar
+//! [`Dynamics`](mppi_core::Dynamics) + [`Cost`](mppi_core::Cost) form that the agreement tests
+//! run through the core's reference engine.
+//!
+//! - [`cartpole`]: Appendix C's cart-pole, the swing-up cost of Sec. VI.A.
+//! - [`quadrotor`]: Appendix E's quadrotor in a forest (Sec. VI.C).
+//! - [`diffdrive`]: the differential-drive robot on a costmap of MPPI-Generic's CPU
+//!   comparison protocol.
+//! - [`bench`]: the whole-control-step benchmark suite (CSV and plots).
+
+pub mod bench;
+pub mod cartpole;
+pub mod diffdrive;
+pub mod quadrotor;
+
+pub use cartpole::CartPole;
+pub use diffdrive::{Costmap, DiffDrive};
+pub use quadrotor::Quadrotor;

@@ -1,0 +1,327 @@
+//! The quadrotor of Appendix E with the forest cost of Sec. VI.C, in scalar form and in lanes.
+//!
+//! State: position `r` (0-2), velocity (3-5), Euler angles `(phi, theta, psi)` (6-8), body
+//! rates `(p, q, r)` (9-11), rotor speeds `Omega` in rpm (12-15). Control: the desired rotor
+//! speeds *relative to hover*, `u = Omega_des - Omega_hover` (so the control cost
+//! `u^T R u` penalises departures from hover, not flight itself):
+//!
+//! ```text
+//! Phi_dot   = W(Phi)^{-1} omega,    W = [[c th, 0, -c ph s th], [0, 1, s ph], [s th, 0, c ph c th]]
+//!           = (p c th + r s th,  q - s ph psi_dot,  (r c th - p s th) / c ph)
+//! r_ddot    = (0, 0, -g) + R(Phi) e_3 sum_i F_i / m,     F_i = k_F Omega_i^2
+//! omega_dot = I^{-1} [ (L(F_2 - F_4), L(F_3 - F_1), M_1 - M_2 + M_3 - M_4) - omega x I omega ]
+//! Omega_dot = k_m (Omega_hover + u - Omega),               M_i = k_M Omega_i^2
+//! q(x)      = 2.5 dx^2 + 2.5 dy^2 + 150 dz^2 + 50 psi^2 + |v|^2 + 350 e^{-d/12} + 1000 C
+//! ```
+//!
+//! `d` is the distance to the nearest tree surface (trees are vertical cylinders of one
+//! radius), and `C = 1` (a crash: the rollout freezes) below the ground or inside a tree.
+
+use mppi_core::nalgebra::{SMatrix, SVector};
+use mppi_core::{Cost, Dynamics, MppiParams, Real};
+use mppi_host_gpu::cpu::{BatchModel, lanes};
+
+/// Appendix E's quadrotor in a forest of equal cylinders.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Quadrotor {
+    /// Mass `m` (kg).
+    pub mass: f32,
+    /// Gravity (m/s^2).
+    pub gravity: f32,
+    /// Moment arm `L` (m).
+    pub arm: f32,
+    /// Diagonal of the inertia `I` (kg m^2).
+    pub inertia: [f32; 3],
+    /// Motor constant `k_m` (1/s).
+    pub motor_rate: f32,
+    /// Force constant `k_F` (N/rpm^2).
+    pub k_force: f32,
+    /// Moment constant `k_M` (N m/rpm^2).
+    pub k_moment: f32,
+    /// Goal position.
+    pub goal: [f32; 3],
+    /// Tree centres `(x, y)`.
+    pub trees: Vec<[f32; 2]>,
+    /// Tree radius (m).
+    pub tree_radius: f32,
+}
+
+impl Quadrotor {
+    /// Appendix E's constants, a goal 20 m ahead at 2 m height, and a 4 m grid of 16 trees
+    /// (radius 0.25 m) between start and goal, each offset by a fixed pseudo-random jitter.
+    pub fn benchmark() -> Self {
+        let mut trees = Vec::new();
+        for i in 0..4 {
+            for j in 0..4 {
+                let jitter = ((i * 7 + j * 13) % 10) as f32 * 0.1 - 0.5;
+                trees.push([
+                    4.0 + 4.0 * i as f32 + jitter,
+                    -6.0 + 4.0 * j as f32 - jitter,
+                ]);
+            }
+        }
+        Self {
+            mass: 0.25,
+            gravity: 9.81,
+            arm: 0.1,
+            inertia: [2.5e-4, 2.5e-4, 1.2e-3],
+            motor_rate: 20.0,
+            k_force: 6.11e-8,
+            k_moment: 1.5e-9,
+            goal: [20.0, 0.0, 2.0],
+            trees,
+            tree_radius: 0.25,
+        }
+    }
+
+    /// The rotor speed (rpm) at which the four rotors carry the weight.
+    pub fn hover_rpm(&self) -> f32 {
+        (self.mass * self.gravity / (4.0 * self.k_force)).sqrt()
+    }
+
+    /// Hovering at 2 m height at the origin, rotors at hover speed.
+    pub fn hover_state(&self) -> SVector<f32, 16> {
+        let mut x = SVector::<f32, 16>::zeros();
+        x[2] = 2.0;
+        let h = self.hover_rpm();
+        for i in 12..16 {
+            x[i] = h;
+        }
+        x
+    }
+
+    /// The benchmark's controller parameters: `dt = 0.02`, `lambda = 100`, rotor-speed
+    /// noise `Sigma_u = (10 rpm)^2 I` (natural variance, `nu = 1`: about 70 rpm per step at
+    /// `dt = 0.02`), rotor commands within 0..8000 rpm. The paper gives none of these.
+    pub fn benchmark_params(&self, rollouts: usize) -> MppiParams<f32, 4> {
+        let mut p = MppiParams::isotropic(100.0, 1.0, 0.02, rollouts, 10.0);
+        let h = self.hover_rpm();
+        p.u_min = SVector::<f32, 4>::repeat(-h);
+        p.u_max = SVector::<f32, 4>::repeat(8000.0 - h);
+        p.seed = 1;
+        p
+    }
+
+    /// Squared distance from `(x, y)` to the nearest tree axis.
+    #[inline(always)]
+    fn nearest_sq(&self, x: f32, y: f32) -> f32 {
+        let mut best = f32::INFINITY;
+        for t in &self.trees {
+            let (dx, dy) = (x - t[0], y - t[1]);
+            let d = dx * dx + dy * dy;
+            best = if d < best { d } else { best };
+        }
+        best
+    }
+}
+
+impl<T: Real> Dynamics<T, 16, 4> for Quadrotor {
+    const ACTUATED_START: usize = 12;
+
+    fn drift(&self, x: &SVector<T, 16>, _t: T) -> SVector<T, 16> {
+        let k = |v: f32| T::c(v.into());
+        let (sph, cph) = (x[6].sin(), x[6].cos());
+        let (sth, cth) = (x[7].sin(), x[7].cos());
+        let (sps, cps) = (x[8].sin(), x[8].cos());
+        let (p, q, r) = (x[9], x[10], x[11]);
+        let f: [T; 4] = core::array::from_fn(|i| k(self.k_force) * x[12 + i] * x[12 + i]);
+        let m: [T; 4] = core::array::from_fn(|i| k(self.k_moment) * x[12 + i] * x[12 + i]);
+        let thrust = (f[0] + f[1] + f[2] + f[3]) / k(self.mass);
+        let [ix, iy, iz] = self.inertia.map(k);
+        let mut d = SVector::<T, 16>::zeros();
+        d[0] = x[3];
+        d[1] = x[4];
+        d[2] = x[5];
+        d[3] = (cps * sth + cth * sph * sps) * thrust;
+        d[4] = (sps * sth - cps * cth * sph) * thrust;
+        d[5] = cph * cth * thrust - k(self.gravity);
+        let psi_dot = (r * cth - p * sth) / cph;
+        d[6] = p * cth + r * sth;
+        d[7] = q - sph * psi_dot;
+        d[8] = psi_dot;
+        let l = k(self.arm);
+        d[9] = (l * (f[1] - f[3]) - (q * iz * r - r * iy * q)) / ix;
+        d[10] = (l * (f[2] - f[0]) - (r * ix * p - p * iz * r)) / iy;
+        d[11] = ((m[0] - m[1] + m[2] - m[3]) - (p * iy * q - q * ix * p)) / iz;
+        let km = k(self.motor_rate);
+        let h = k(self.hover_rpm());
+        for i in 12..16 {
+            d[i] = km * (h - x[i]);
+        }
+        d
+    }
+
+    fn control_matrix(&self, _x: &SVector<T, 16>, _t: T) -> SMatrix<T, 16, 4> {
+        let mut g = SMatrix::<T, 16, 4>::zeros();
+        for i in 0..4 {
+            g[(12 + i, i)] = T::c(self.motor_rate.into());
+        }
+        g
+    }
+
+    fn control_effect(&self, _x: &SVector<T, 16>, u: &SVector<T, 4>, _t: T) -> SVector<T, 16> {
+        let mut e = SVector::<T, 16>::zeros();
+        for i in 0..4 {
+            e[12 + i] = T::c(self.motor_rate.into()) * u[i];
+        }
+        e
+    }
+}
+
+impl<T: Real> Cost<T, 16> for Quadrotor {
+    fn running(&self, x: &SVector<T, 16>, _step: usize) -> T {
+        let k = |v: f32| T::c(v.into());
+        let [gx, gy, gz] = self.goal.map(k);
+        let (ex, ey, ez) = (x[0] - gx, x[1] - gy, x[2] - gz);
+        let v2 = x[3] * x[3] + x[4] * x[4] + x[5] * x[5];
+        let d = k(self.nearest_sq(x[0].to_f64() as f32, x[1].to_f64() as f32)).sqrt()
+            - k(self.tree_radius);
+        let crash = if Cost::<T, 16>::terminated(self, x) {
+            k(1000.0)
+        } else {
+            T::zero()
+        };
+        k(2.5) * (ex * ex + ey * ey)
+            + k(150.0) * ez * ez
+            + k(50.0) * x[8] * x[8]
+            + v2
+            + k(350.0) * (-d / k(12.0)).exp()
+            + crash
+    }
+
+    fn terminated(&self, x: &SVector<T, 16>) -> bool {
+        let d2 = T::c(
+            self.nearest_sq(x[0].to_f64() as f32, x[1].to_f64() as f32)
+                .into(),
+        );
+        let r = T::c(self.tree_radius.into());
+        x[2] < T::zero() || d2 < r * r
+    }
+}
+
+impl<const L: usize> BatchModel<16, 4, L> for Quadrotor {
+    const CAN_TERMINATE: bool = true;
+
+    #[inline(always)]
+    fn step(&self, x: &mut [[f32; L]; 16], v: &[[f32; L]; 4], _t: f32, dt: f32) {
+        let [ix, iy, iz] = self.inertia;
+        let (kf, km_, mass, g, arm) = (
+            self.k_force,
+            self.k_moment,
+            self.mass,
+            self.gravity,
+            self.arm,
+        );
+        let (rate, h) = (self.motor_rate, self.hover_rpm());
+        for i in 0..L {
+            let (sph, cph) = lanes::sin_cos(x[6][i]);
+            let (sth, cth) = lanes::sin_cos(x[7][i]);
+            let (sps, cps) = lanes::sin_cos(x[8][i]);
+            let (p, q, r) = (x[9][i], x[10][i], x[11][i]);
+            let w2: [f32; 4] = core::array::from_fn(|j| x[12 + j][i] * x[12 + j][i]);
+            let f: [f32; 4] = core::array::from_fn(|j| kf * w2[j]);
+            let m: [f32; 4] = core::array::from_fn(|j| km_ * w2[j]);
+            let thrust = (f[0] + f[1] + f[2] + f[3]) / mass;
+            let psi_dot = (r * cth - p * sth) / cph;
+            let d = [
+                x[3][i],
+                x[4][i],
+                x[5][i],
+                (cps * sth + cth * sph * sps) * thrust,
+                (sps * sth - cps * cth * sph) * thrust,
+                cph * cth * thrust - g,
+                p * cth + r * sth,
+                q - sph * psi_dot,
+                psi_dot,
+                (arm * (f[1] - f[3]) - (q * iz * r - r * iy * q)) / ix,
+                (arm * (f[2] - f[0]) - (r * ix * p - p * iz * r)) / iy,
+                ((m[0] - m[1] + m[2] - m[3]) - (p * iy * q - q * ix * p)) / iz,
+            ];
+            for (xj, dj) in x.iter_mut().zip(d) {
+                xj[i] += dj * dt;
+            }
+            for j in 0..4 {
+                let o = x[12 + j][i];
+                x[12 + j][i] = o + (rate * (h - o) + rate * v[j][i]) * dt;
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn running(&self, x: &[[f32; L]; 16], _step: usize) -> [f32; L] {
+        let [gx, gy, gz] = self.goal;
+        let r = self.tree_radius;
+        let mut q = [0.0; L];
+        for (i, q) in q.iter_mut().enumerate() {
+            let (ex, ey, ez) = (x[0][i] - gx, x[1][i] - gy, x[2][i] - gz);
+            let v2 = x[3][i] * x[3][i] + x[4][i] * x[4][i] + x[5][i] * x[5][i];
+            let d2 = self.nearest_sq(x[0][i], x[1][i]);
+            let d = d2.sqrt() - r;
+            let crash = x[2][i] < 0.0 || d2 < r * r;
+            *q = 2.5 * (ex * ex + ey * ey)
+                + 150.0 * ez * ez
+                + 50.0 * x[8][i] * x[8][i]
+                + v2
+                + 350.0 * lanes::exp(-d / 12.0)
+                + if crash { 1000.0 } else { 0.0 };
+        }
+        q
+    }
+
+    #[inline(always)]
+    fn terminated(&self, x: &[[f32; L]; 16]) -> [bool; L] {
+        let r2 = self.tree_radius * self.tree_radius;
+        let mut out = [false; L];
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = x[2][i] < 0.0 || self.nearest_sq(x[0][i], x[1][i]) < r2;
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hover_is_an_equilibrium_and_about_3170_rpm() {
+        let q = Quadrotor::benchmark();
+        let h = q.hover_rpm();
+        assert!((h - 3168.0).abs() < 5.0, "{h}");
+        let x = q.hover_state();
+        let d = Dynamics::<f64, 16, 4>::drift(&q, &x.cast::<f64>(), 0.0);
+        assert!(d.norm() < 1e-3, "{d}");
+    }
+
+    #[test]
+    fn euler_rates_invert_the_body_rate_map() {
+        let q = Quadrotor::benchmark();
+        let mut x = q.hover_state().cast::<f64>();
+        let (ph, th) = (0.3, -0.2);
+        x[6] = ph;
+        x[7] = th;
+        x[9] = 0.5;
+        x[10] = -0.4;
+        x[11] = 0.7;
+        let d = Dynamics::<f64, 16, 4>::drift(&q, &x, 0.0);
+        let (phd, thd, psd) = (d[6], d[7], d[8]);
+        // W(Phi) Phi_dot must give back (p, q, r).
+        let p = th.cos() * phd - ph.cos() * th.sin() * psd;
+        let qq = thd + ph.sin() * psd;
+        let r = th.sin() * phd + ph.cos() * th.cos() * psd;
+        assert!((p - 0.5).abs() < 1e-12 && (qq + 0.4).abs() < 1e-12 && (r - 0.7).abs() < 1e-12);
+    }
+
+    #[test]
+    fn ground_and_trees_are_crashes() {
+        let q = Quadrotor::benchmark();
+        let mut x = q.hover_state();
+        assert!(!Cost::<f32, 16>::terminated(&q, &x));
+        x[2] = -0.1;
+        assert!(Cost::<f32, 16>::terminated(&q, &x));
+        x[2] = 1.0;
+        x[0] = q.trees[0][0];
+        x[1] = q.trees[0][1] + 0.1;
+        assert!(Cost::<f32, 16>::terminated(&q, &x));
+    }
+}

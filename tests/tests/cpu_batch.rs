@@ -1,0 +1,247 @@
+//! The batched SoA engine against the core's reference engine for every batched model, its
+//! determinism across thread counts, and every instruction-set path.
+
+use mppi_core::nalgebra::SVector;
+use mppi_core::{Cost, Dynamics, MppiParams, Plan, ReferenceEngine, RolloutEngine, Weighting};
+use mppi_host_gpu::cpu::{BatchEngine, BatchModel, Isa, Workers};
+use mppi_sim::batch::{CartPole, DiffDrive, Quadrotor};
+
+/// The plans after `iterations` improvements from `x0` (iteration numbers 0, 1, ...).
+fn improve<E, const NX: usize, const NU: usize, const N: usize>(
+    engine: &mut E,
+    params: &MppiParams<f32, NU>,
+    x0: &SVector<f32, NX>,
+    iterations: u64,
+) -> Plan<f32, NU, N>
+where
+    E: RolloutEngine<f32, NX, NU, N>,
+{
+    let cfg = params.validate(N).unwrap();
+    let mut plan = Plan::filled(params.u_init);
+    for it in 0..iterations {
+        let _ = engine.improve(&cfg, x0, 0.0, &mut plan, it);
+    }
+    plan
+}
+
+fn improve64<M, const NX: usize, const NU: usize, const N: usize>(
+    model: &M,
+    params: &MppiParams<f32, NU>,
+    x0: &SVector<f32, NX>,
+    iterations: u64,
+) -> Plan<f64, NU, N>
+where
+    M: Dynamics<f64, NX, NU> + Cost<f64, NX>,
+{
+    let p = MppiParams::<f64, NU> {
+        lambda: params.lambda.into(),
+        nu: params.nu.into(),
+        dt: params.dt.into(),
+        rollouts: params.rollouts,
+        noise_cov: params.noise_cov.cast(),
+        u_min: params.u_min.cast(),
+        u_max: params.u_max.cast(),
+        u_init: params.u_init.cast(),
+        weighting: params.weighting,
+        seed: params.seed,
+    };
+    let cfg = p.validate(N).unwrap();
+    let mut engine = ReferenceEngine::<_, _, f64, NU, N>::new(model, model);
+    let mut plan = Plan::filled(p.u_init);
+    let x0 = x0.cast::<f64>();
+    for it in 0..iterations {
+        let _ = engine.improve(&cfg, &x0, 0.0, &mut plan, it);
+    }
+    plan
+}
+
+fn max_diff<const NU: usize, const N: usize>(a: &Plan<f32, NU, N>, b: &Plan<f64, NU, N>) -> f64 {
+    a.iter()
+        .zip(b.iter())
+        .flat_map(|(x, y)| {
+            x.iter()
+                .zip(y.iter())
+                .map(|(p, q)| (f64::from(*p) - q).abs())
+        })
+        .fold(0.0, f64::max)
+}
+
+fn bits<const NU: usize, const N: usize>(p: &Plan<f32, NU, N>) -> Vec<u32> {
+    p.iter()
+        .flat_map(|u| u.iter().map(|v| v.to_bits()))
+        .collect()
+}
+
+/// The batched engine is as close to the f64 reference as the f32 reference engine is: its
+/// error is at most `factor` times the f32 reference's plus `slack` (in control units).
+#[allow(clippy::too_many_arguments)]
+fn check_agreement<M, const NX: usize, const NU: usize, const N: usize>(
+    name: &str,
+    model: M,
+    params: MppiParams<f32, NU>,
+    x0: SVector<f32, NX>,
+    iterations: u64,
+    factor: f64,
+    slack: f64,
+) where
+    M: BatchModel<NX, NU, 8> + Dynamics<f32, NX, NU> + Cost<f32, NX>,
+    M: Dynamics<f64, NX, NU> + Cost<f64, NX> + Clone,
+{
+    let want = improve64::<M, NX, NU, N>(&model, &params, &x0, iterations);
+    let mut reference = ReferenceEngine::<_, _, f32, NU, N>::new(model.clone(), model.clone());
+    let ref32 = improve::<_, NX, NU, N>(&mut reference, &params, &x0, iterations);
+    let mut batch = BatchEngine::<M, NU, N, 8>::new(model);
+    let got = improve::<_, NX, NU, N>(&mut batch, &params, &x0, iterations);
+    let (e_ref, e_batch) = (max_diff(&ref32, &want), max_diff(&got, &want));
+    let moved = want
+        .iter()
+        .flat_map(|u| {
+            u.iter()
+                .zip(params.u_init.iter())
+                .map(|(a, b)| (a - f64::from(*b)).abs())
+        })
+        .fold(0.0, f64::max);
+    eprintln!(
+        "{name}: plan moved {moved:.3e}; f32 reference error {e_ref:.3e}, batch error {e_batch:.3e}"
+    );
+    assert!(moved > 0.0, "{name}: the update did nothing");
+    assert!(
+        e_batch <= factor * e_ref + slack,
+        "{name}: batch {e_batch} vs reference {e_ref}"
+    );
+}
+
+#[test]
+fn cartpole_agrees_with_the_reference() {
+    for w in [Weighting::CostToGo, Weighting::Total] {
+        let mut p = CartPole::benchmark_params(300);
+        p.weighting = w;
+        check_agreement::<_, 5, 1, 50>(
+            "cart-pole",
+            CartPole::default(),
+            p,
+            SVector::zeros(),
+            2,
+            4.0,
+            1e-3,
+        );
+    }
+    // The paper's lambda = 1e-4 puts all weight on the best rollout; a warmer temperature
+    // checks the weights themselves.
+    let mut p = CartPole::benchmark_params(300);
+    p.lambda = 1.0;
+    check_agreement::<_, 5, 1, 50>(
+        "cart-pole lambda 1",
+        CartPole::default(),
+        p,
+        SVector::zeros(),
+        2,
+        4.0,
+        1e-3,
+    );
+}
+
+#[test]
+fn diffdrive_agrees_with_the_reference() {
+    for w in [Weighting::CostToGo, Weighting::Total] {
+        let mut p = DiffDrive::benchmark_params(300);
+        p.weighting = w;
+        check_agreement::<_, 3, 2, 100>(
+            "diff-drive",
+            DiffDrive::benchmark(),
+            p,
+            DiffDrive::benchmark_start(),
+            2,
+            4.0,
+            1e-4,
+        );
+    }
+}
+
+#[test]
+fn quadrotor_agrees_with_the_reference() {
+    let q = Quadrotor::benchmark();
+    let p = q.benchmark_params(200);
+    let x0 = q.hover_state();
+    check_agreement::<_, 16, 4, 100>("quadrotor", q, p, x0, 2, 4.0, 1e-2);
+}
+
+#[test]
+fn quadrotor_crashes_freeze_like_the_reference() {
+    // Start just above the ground, falling: most rollouts crash; costs must still agree.
+    let q = Quadrotor::benchmark();
+    let p = q.benchmark_params(100);
+    let mut x0 = q.hover_state();
+    x0[2] = 0.05;
+    x0[5] = -2.0;
+    check_agreement::<_, 16, 4, 30>("quadrotor crash", q, p, x0, 1, 4.0, 1e-2);
+}
+
+#[test]
+fn plans_are_bitwise_independent_of_threads_and_instruction_set() {
+    let q = Quadrotor::benchmark();
+    let p = q.benchmark_params(1000);
+    let x0 = q.hover_state();
+    let mut all = Vec::new();
+    for threads in [1, 2, 4] {
+        for isa in Isa::ALL {
+            if !isa.is_available() {
+                eprintln!("skipped instruction set {isa}: not available on this processor");
+                continue;
+            }
+            let mut e = BatchEngine::<_, 4, 40, 8>::with_workers(
+                q.clone(),
+                Workers::with_threads(threads).unwrap(),
+            );
+            e.set_isa(isa).unwrap();
+            all.push((
+                (threads, isa),
+                bits(&improve::<_, 16, 4, 40>(&mut e, &p, &x0, 2)),
+            ));
+        }
+    }
+    for (what, b) in &all[1..] {
+        assert_eq!(b, &all[0].1, "{what:?} differs from {:?}", all[0].0);
+    }
+    // Diff-drive (cost-to-go weighting, bounds active) and a rollout count that is not a
+    // multiple of the lane width nor of the chunk size.
+    let p = DiffDrive::benchmark_params(1001);
+    let x0 = DiffDrive::benchmark_start();
+    let mut first = None;
+    for threads in [1, 2, 4] {
+        for isa in Isa::ALL.into_iter().filter(|i| i.is_available()) {
+            let mut e = BatchEngine::<_, 2, 100, 8>::with_workers(
+                DiffDrive::benchmark(),
+                Workers::with_threads(threads).unwrap(),
+            );
+            e.set_isa(isa).unwrap();
+            let b = bits(&improve::<_, 3, 2, 100>(&mut e, &p, &x0, 2));
+            match &first {
+                None => first = Some(b),
+                Some(f) => assert_eq!(&b, f, "threads {threads}, {isa}"),
+            }
+        }
+    }
+}
+
+#[test]
+fn lane_width_does_not_change_the_update_beyond_rounding() {
+    // L = 4 and L = 8 reduce the weights in different orders; the plans agree to rounding.
+    let p = DiffDrive::benchmark_params(500);
+    let x0 = DiffDrive::benchmark_start();
+    let mut e4 = BatchEngine::<_, 2, 100, 4>::new(DiffDrive::benchmark());
+    let mut e8 = BatchEngine::<_, 2, 100, 8>::new(DiffDrive::benchmark());
+    let a = improve::<_, 3, 2, 100>(&mut e4, &p, &x0, 1);
+    let b = improve::<_, 3, 2, 100>(&mut e8, &p, &x0, 1);
+    for (x, y) in a.iter().zip(b.iter()) {
+        assert!((x - y).norm() < 1e-5, "{x} vs {y}");
+    }
+}
+
+#[test]
+fn unavailable_instruction_sets_are_refused() {
+    let mut e = BatchEngine::<_, 1, 50, 8>::new(CartPole::default());
+    for isa in Isa::ALL {
+        assert_eq!(e.set_isa(isa).is_ok(), isa.is_available());
+    }
+}
