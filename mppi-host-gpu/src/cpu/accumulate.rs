@@ -93,6 +93,15 @@ enum Merge<T> {
     Scale(T, T),
 }
 
+/// The fields of a [`ChunkAccumulator`], borrowed for the batched path to fill directly.
+pub(crate) struct Parts<'a, T: Real, const NU: usize, const N: usize> {
+    pub(crate) slots: &'a mut [Slot<T>; N],
+    pub(crate) total: &'a mut Slot<T>,
+    pub(crate) sums: &'a mut [SVector<T, NU>; N],
+    pub(crate) rollouts: &'a mut u32,
+    pub(crate) non_finite: &'a mut u32,
+}
+
 /// The streaming update of one chunk of rollouts, mergeable with the next chunk's.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ChunkAccumulator<T: Real, const NU: usize, const N: usize> {
@@ -208,22 +217,14 @@ impl<T: Real, const NU: usize, const N: usize> ChunkAccumulator<T, NU, N> {
 
     /// Mutable access to the slots, sums and counters (for the batched path).
     #[inline]
-    pub(crate) fn parts_mut(
-        &mut self,
-    ) -> (
-        &mut [Slot<T>; N],
-        &mut Slot<T>,
-        &mut [SVector<T, NU>; N],
-        &mut u32,
-        &mut u32,
-    ) {
-        (
-            &mut self.slots,
-            &mut self.total,
-            &mut self.acc,
-            &mut self.rollouts,
-            &mut self.non_finite,
-        )
+    pub(crate) fn parts_mut(&mut self) -> Parts<'_, T, NU, N> {
+        Parts {
+            slots: &mut self.slots,
+            total: &mut self.total,
+            sums: &mut self.acc,
+            rollouts: &mut self.rollouts,
+            non_finite: &mut self.non_finite,
+        }
     }
 
     /// The status of the accumulated rollouts.

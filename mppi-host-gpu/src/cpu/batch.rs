@@ -30,8 +30,9 @@ use super::pool::{CHUNK, CpuEngineError, Workers, chunk_count};
 /// scalar [`Dynamics`](mppi_core::Dynamics) + [`Cost`](mppi_core::Cost) (and should be tested
 /// against it with [`ReferenceEngine`](mppi_core::ReferenceEngine)). Mark the methods
 /// `#[inline(always)]` and keep them branch-free (selects, not `if` on lane values; the
-/// [`lanes`](super::lanes) functions instead of libm) so they are compiled into the engine's
-/// vectorised loop for each instruction set.
+/// [`lanes`](super::lanes) functions instead of libm; plain loops rather than
+/// `core::array::from_fn`, whose closure is not inlined) so they are compiled into the
+/// engine's vectorised loop for each instruction set.
 pub trait BatchModel<const NX: usize, const NU: usize, const L: usize>: Sync {
     /// Whether [`terminated`](BatchModel::terminated) can ever hold (skips the freeze logic
     /// when `false`).
@@ -109,7 +110,7 @@ struct Block<const NU: usize, const N: usize, const L: usize> {
 
 /// The batched, threaded engine for a [`BatchModel`] (in `f32`).
 #[derive(Debug)]
-pub struct BatchEngine<M, const NU: usize, const N: usize, const L: usize = 8> {
+pub struct BatchEngine<M, const NU: usize, const N: usize, const L: usize = 16> {
     model: M,
     workers: Workers,
     isa: Isa,
@@ -117,17 +118,19 @@ pub struct BatchEngine<M, const NU: usize, const N: usize, const L: usize = 8> {
 }
 
 impl<M, const NU: usize, const N: usize, const L: usize> BatchEngine<M, NU, N, L> {
-    /// An engine on rayon's global pool, with the widest instruction set available.
+    /// An engine on rayon's global pool, with the widest instruction set available (or the
+    /// one `MPPI_CPU_ISA` names, see [`Isa::from_env_or_detect`]).
     pub fn new(model: M) -> Self {
         Self::with_workers(model, Workers::global())
     }
 
-    /// An engine on the given workers, with the widest instruction set available.
+    /// An engine on the given workers, with the widest instruction set available (or the one
+    /// `MPPI_CPU_ISA` names).
     pub fn with_workers(model: M, workers: Workers) -> Self {
         Self {
             model,
             workers,
-            isa: Isa::detect(),
+            isa: Isa::from_env_or_detect(),
             chunks: Vec::new(),
         }
     }
@@ -222,8 +225,29 @@ fn run_chunk<M, const NX: usize, const NU: usize, const N: usize, const L: usize
                 run_chunk_avx2::<M, NX, NU, N, L>(ctx, acc, chunk)
             }
         }
+        #[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
+        Isa::Avx512 => {
+            // SAFETY: as above, `Isa::Avx512` is only held once AVX-512 F/VL/DQ/BW, AVX2 and
+            // FMA were detected.
+            #[allow(unsafe_code)]
+            unsafe {
+                run_chunk_avx512::<M, NX, NU, N, L>(ctx, acc, chunk)
+            }
+        }
         _ => run_chunk_impl::<M, NX, NU, N, L>(ctx, acc, chunk),
     }
+}
+
+#[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
+#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx512bw,avx2,fma")]
+fn run_chunk_avx512<M, const NX: usize, const NU: usize, const N: usize, const L: usize>(
+    ctx: &Ctx<'_, M, NX, NU, N>,
+    acc: &mut ChunkAccumulator<f32, NU, N>,
+    chunk: usize,
+) where
+    M: BatchModel<NX, NU, L>,
+{
+    run_chunk_impl::<M, NX, NU, N, L>(ctx, acc, chunk)
 }
 
 #[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
@@ -239,6 +263,10 @@ fn run_chunk_avx2<M, const NX: usize, const NU: usize, const N: usize, const L: 
 }
 
 /// All blocks of one chunk; inlined into each instruction-set wrapper.
+///
+/// Two phases: simulate every block of the chunk, then compute each slot's weights against
+/// the chunk's minimum, with lane-wise sums across blocks (so the reductions vectorise) and
+/// one fixed-order horizontal sum per slot.
 #[inline(always)]
 fn run_chunk_impl<M, const NX: usize, const NU: usize, const N: usize, const L: usize>(
     ctx: &Ctx<'_, M, NX, NU, N>,
@@ -247,18 +275,144 @@ fn run_chunk_impl<M, const NX: usize, const NU: usize, const N: usize, const L: 
 ) where
     M: BatchModel<NX, NU, L>,
 {
-    let mut block = Block::<NU, N, L> {
-        du: [[[0.0; L]; NU]; N],
-        ctg: [[0.0; L]; N],
-    };
     let start = chunk * CHUNK;
     let end = (start + CHUNK).min(ctx.rollouts as usize);
-    let mut k0 = start;
-    while k0 < end {
+    let count = (end.saturating_sub(start)).div_ceil(L);
+    let mut blocks: Vec<Block<NU, N, L>> = Vec::with_capacity(count);
+    // Built in place (a block is `N (NU + 1) L` floats: no copies on the stack).
+    blocks.resize_with(count, || Block {
+        du: [[[0.0; L]; NU]; N],
+        ctg: [[0.0; L]; N],
+    });
+    let mut non_finite = 0u32;
+    for (b, block) in blocks.iter_mut().enumerate() {
+        let k0 = start + b * L;
         let valid = (end - k0).min(L);
-        simulate_block(ctx, k0 as u32, &mut block);
-        add_block(acc, &block, valid, ctx.weighting);
-        k0 += L;
+        simulate_block(ctx, k0 as u32, block);
+        if let Some(first) = block.ctg.first() {
+            let bad = first.iter().take(valid).filter(|c| !c.is_finite()).count();
+            non_finite = non_finite.saturating_add(bad as u32);
+        }
+        // Lanes past K, and non-finite costs, take no part: `+inf` gets weight 0.
+        for c in block.ctg.iter_mut() {
+            for (l, v) in c.iter_mut().enumerate() {
+                let keep = l < valid && v.is_finite();
+                *v = if keep { *v } else { f32::INFINITY };
+            }
+        }
+    }
+    let inv_lambda = acc.inv_lambda();
+    let parts = acc.parts_mut();
+    let (slots, total, sums) = (parts.slots, parts.total, parts.sums);
+    *parts.rollouts = parts
+        .rollouts
+        .saturating_add((end.saturating_sub(start)) as u32);
+    *parts.non_finite = parts.non_finite.saturating_add(non_finite);
+    match ctx.weighting {
+        Weighting::Total => {
+            let w = weights(&blocks, 0, inv_lambda, total);
+            if let Some(w) = w {
+                for (i, a) in sums.iter_mut().enumerate() {
+                    weighted_sum(&blocks, &w, i, a);
+                }
+            }
+        }
+        Weighting::CostToGo => {
+            let _ = weights(&blocks, 0, inv_lambda, total);
+            let mut w = Vec::with_capacity(blocks.len());
+            for (i, (slot, a)) in slots.iter_mut().zip(sums.iter_mut()).enumerate() {
+                w.clear();
+                if weights_into(&blocks, i, inv_lambda, slot, &mut w) {
+                    weighted_sum(&blocks, &w, i, a);
+                }
+            }
+        }
+    }
+}
+
+/// The weights of step `i`'s slot (see [`weights_into`]), allocated.
+#[inline(always)]
+fn weights<const NU: usize, const N: usize, const L: usize>(
+    blocks: &[Block<NU, N, L>],
+    i: usize,
+    inv_lambda: f32,
+    slot: &mut Slot<f32>,
+) -> Option<Vec<[f32; L]>> {
+    let mut w = Vec::with_capacity(blocks.len());
+    weights_into(blocks, i, inv_lambda, slot, &mut w).then_some(w)
+}
+
+/// Sets `slot` to the chunk's log-sum-exp state for the costs `ctg[i]` of every block and
+/// writes the lane weights `exp(-(c - min) / lambda)` (0 for non-finite costs) into `w`.
+/// Returns `false` (slot left empty) when no cost was finite.
+#[inline(always)]
+fn weights_into<const NU: usize, const N: usize, const L: usize>(
+    blocks: &[Block<NU, N, L>],
+    i: usize,
+    inv_lambda: f32,
+    slot: &mut Slot<f32>,
+    w: &mut Vec<[f32; L]>,
+) -> bool {
+    let mut lane_min = [f32::INFINITY; L];
+    for b in blocks {
+        if let Some(c) = b.ctg.get(i) {
+            for (m, v) in lane_min.iter_mut().zip(c) {
+                // NaN compares false and never becomes the minimum.
+                *m = if *v < *m { *v } else { *m };
+            }
+        }
+    }
+    let min = lane_min
+        .iter()
+        .fold(f32::INFINITY, |m, v| if *v < m { *v } else { m });
+    if !min.is_finite() {
+        return false;
+    }
+    let mut sum = [0.0f32; L];
+    let mut sum_sq = [0.0f32; L];
+    for b in blocks {
+        let mut wb = [0.0f32; L];
+        if let Some(c) = b.ctg.get(i) {
+            // Costs were made `+inf` where not finite, and `exp(-inf) = 0`: no mask, so the
+            // loop has no branch and vectorises.
+            for (wl, v) in wb.iter_mut().zip(c) {
+                *wl = lanes::exp(-(*v - min) * inv_lambda);
+            }
+        }
+        for ((s, q), wl) in sum.iter_mut().zip(sum_sq.iter_mut()).zip(&wb) {
+            *s += *wl;
+            *q += *wl * *wl;
+        }
+        w.push(wb);
+    }
+    *slot = Slot {
+        min,
+        sum: sum.iter().sum(),
+        sum_sq: sum_sq.iter().sum(),
+    };
+    true
+}
+
+/// `a = sum over blocks and lanes of w du_i` (lane-wise across blocks, then horizontally).
+#[inline(always)]
+fn weighted_sum<const NU: usize, const N: usize, const L: usize>(
+    blocks: &[Block<NU, N, L>],
+    w: &[[f32; L]],
+    i: usize,
+    a: &mut SVector<f32, NU>,
+) {
+    let mut lanes_acc = [[0.0f32; L]; NU];
+    for (b, wb) in blocks.iter().zip(w) {
+        if let Some(du) = b.du.get(i) {
+            for (acc, d) in lanes_acc.iter_mut().zip(du) {
+                for ((s, wl), dl) in acc.iter_mut().zip(wb).zip(d) {
+                    *s += wl * dl;
+                }
+            }
+        }
+    }
+    for (aj, acc) in a.iter_mut().zip(lanes_acc.iter()) {
+        *aj = acc.iter().sum();
     }
 }
 
@@ -273,12 +427,18 @@ fn simulate_block<M, const NX: usize, const NU: usize, const N: usize, const L: 
 {
     let p = &ctx.prep;
     let model = ctx.model;
-    let mut x: [[f32; L]; NX] = core::array::from_fn(|j| [ctx.x0[j]; L]);
-    let mut frozen = if M::CAN_TERMINATE {
-        model.terminated(&x)
-    } else {
-        [false; L]
-    };
+    let mut x = [[0.0f32; L]; NX];
+    for (xj, x0) in x.iter_mut().zip(ctx.x0.iter()) {
+        *xj = [*x0; L];
+    }
+    // Crash freeze as bit masks (all ones = frozen): selects on `bool` lanes do not
+    // vectorise, bitwise selects do.
+    let mut frozen = [0u32; L];
+    if M::CAN_TERMINATE {
+        for (f, t) in frozen.iter_mut().zip(model.terminated(&x)) {
+            *f = u32::from(t).wrapping_neg();
+        }
+    }
     let mut normals = LaneNormals::<L>::new(p.seed, ctx.iteration, k0);
     let mut t = ctx.t0;
     for (i, (u, (du_out, c_out))) in ctx
@@ -287,7 +447,12 @@ fn simulate_block<M, const NX: usize, const NU: usize, const N: usize, const L: 
         .zip(out.du.iter_mut().zip(out.ctg.iter_mut()))
         .enumerate()
     {
-        let eps: [[f32; L]; NU] = core::array::from_fn(|_| normals.next_normal());
+        // A plain loop, not `array::from_fn`: its closure is not inlined into the
+        // instruction-set wrapper and would run the noise at the baseline width.
+        let mut eps = [[0.0f32; L]; NU];
+        for e in eps.iter_mut() {
+            *e = normals.next_normal();
+        }
         let mut v = [[0.0f32; L]; NU];
         for (j, (vj, duj)) in v.iter_mut().zip(du_out.iter_mut()).enumerate() {
             for (l, (vl, dul)) in vj.iter_mut().zip(duj.iter_mut()).enumerate() {
@@ -305,12 +470,12 @@ fn simulate_block<M, const NX: usize, const NU: usize, const N: usize, const L: 
             model.step(&mut x, &v, t, p.dt);
             for (xj, pj) in x.iter_mut().zip(prev.iter()) {
                 for ((xl, pl), f) in xj.iter_mut().zip(pj).zip(frozen.iter()) {
-                    *xl = if *f { *pl } else { *xl };
+                    *xl = f32::from_bits((pl.to_bits() & f) | (xl.to_bits() & !f));
                 }
             }
             let now = model.terminated(&x);
             for (f, n) in frozen.iter_mut().zip(now) {
-                *f |= n;
+                *f |= u32::from(n).wrapping_neg();
             }
         } else {
             model.step(&mut x, &v, t, p.dt);
@@ -328,12 +493,12 @@ fn simulate_block<M, const NX: usize, const NU: usize, const N: usize, const L: 
         let q = model.running(&x, i);
         for (l, c) in c_out.iter_mut().enumerate() {
             let mut ctrl = half_uru;
-            for j in 0..NU {
+            for ((rj, duj), uj) in p.r.iter().zip(du_out.iter()).zip(u.iter()) {
                 let mut r_du = 0.0f32;
-                for m in 0..NU {
-                    r_du += p.r[j][m] * du_out[m][l];
+                for (rjm, dum) in rj.iter().zip(du_out.iter()) {
+                    r_du += rjm * dum[l];
                 }
-                ctrl += (p.coeff * du_out[j][l] + u[j]) * r_du;
+                ctrl += (p.coeff * duj[l] + uj) * r_du;
             }
             *c = p.dt * (q[l] + ctrl);
         }
@@ -352,107 +517,6 @@ fn simulate_block<M, const NX: usize, const NU: usize, const N: usize, const L: 
             };
             *s = t;
             *v = *s + *k;
-        }
-    }
-}
-
-/// Pushes the first `valid` lanes of `c` into `slot` (finite costs only). Returns the
-/// lane weights relative to the slot's (new) minimum and the factor rescaling earlier sums,
-/// or `None` when no valid lane was finite.
-#[inline(always)]
-fn push_lanes<const L: usize>(
-    slot: &mut Slot<f32>,
-    c: &[f32; L],
-    valid: usize,
-    inv_lambda: f32,
-) -> Option<([f32; L], f32)> {
-    let mut mask = [false; L];
-    let mut bmin = f32::INFINITY;
-    for (l, (m, v)) in mask.iter_mut().zip(c).enumerate() {
-        *m = l < valid && v.is_finite();
-        bmin = if *m && *v < bmin { *v } else { bmin };
-    }
-    if !bmin.is_finite() {
-        return None;
-    }
-    let mut rescale = 1.0f32;
-    if slot.sum == 0.0 {
-        *slot = Slot {
-            min: bmin,
-            sum: 0.0,
-            sum_sq: 0.0,
-        };
-    } else if bmin < slot.min {
-        rescale = lanes::exp(-(slot.min - bmin) * inv_lambda);
-        slot.min = bmin;
-        slot.sum *= rescale;
-        slot.sum_sq = slot.sum_sq * rescale * rescale;
-    }
-    let mut w = [0.0f32; L];
-    for ((w, v), m) in w.iter_mut().zip(c).zip(mask) {
-        let e = lanes::exp(-(*v - slot.min) * inv_lambda);
-        *w = if m { e } else { 0.0 };
-    }
-    for w in &w {
-        slot.sum += w;
-        slot.sum_sq += w * w;
-    }
-    Some((w, rescale))
-}
-
-/// Adds a weighted block to the perturbation sum of one step.
-#[inline(always)]
-fn add_weighted<const NU: usize, const L: usize>(
-    a: &mut SVector<f32, NU>,
-    w: &[f32; L],
-    rescale: f32,
-    du: &[[f32; L]; NU],
-) {
-    if rescale != 1.0 {
-        *a *= rescale;
-    }
-    for (aj, duj) in a.iter_mut().zip(du) {
-        let mut s = 0.0f32;
-        for (wl, dl) in w.iter().zip(duj) {
-            s += wl * dl;
-        }
-        *aj += s;
-    }
-}
-
-/// Feeds the first `valid` rollouts of a block into the chunk's accumulator.
-#[inline(always)]
-fn add_block<const NU: usize, const N: usize, const L: usize>(
-    acc: &mut ChunkAccumulator<f32, NU, N>,
-    block: &Block<NU, N, L>,
-    valid: usize,
-    weighting: Weighting,
-) {
-    let inv_lambda = acc.inv_lambda();
-    let (slots, total, sums, rollouts, non_finite) = acc.parts_mut();
-    *rollouts = rollouts.saturating_add(valid as u32);
-    let first = block.ctg.first().copied().unwrap_or([f32::NAN; L]);
-    let bad = first.iter().take(valid).filter(|c| !c.is_finite()).count();
-    *non_finite = non_finite.saturating_add(bad as u32);
-    match weighting {
-        Weighting::Total => {
-            if let Some((w, rescale)) = push_lanes(total, &first, valid, inv_lambda) {
-                for (a, du) in sums.iter_mut().zip(block.du.iter()) {
-                    add_weighted(a, &w, rescale, du);
-                }
-            }
-        }
-        Weighting::CostToGo => {
-            let _ = push_lanes(total, &first, valid, inv_lambda);
-            for ((slot, a), (c, du)) in slots
-                .iter_mut()
-                .zip(sums.iter_mut())
-                .zip(block.ctg.iter().zip(block.du.iter()))
-            {
-                if let Some((w, rescale)) = push_lanes(slot, c, valid, inv_lambda) {
-                    add_weighted(a, &w, rescale, du);
-                }
-            }
         }
     }
 }

@@ -15,19 +15,33 @@ pub enum Isa {
     Baseline,
     /// x86-64 with AVX2 and FMA (8 `f32` lanes per instruction).
     Avx2,
+    /// x86-64 with AVX-512 F/VL/DQ/BW (16 `f32` lanes per instruction; native 64-bit
+    /// multiplies for the noise generator).
+    Avx512,
 }
 
 impl Isa {
     /// Every level this crate can dispatch to, narrowest first.
-    pub const ALL: [Isa; 2] = [Isa::Baseline, Isa::Avx2];
+    pub const ALL: [Isa; 3] = [Isa::Baseline, Isa::Avx2, Isa::Avx512];
 
     /// The widest level the running processor supports.
     pub fn detect() -> Self {
-        if Isa::Avx2.is_available() {
-            Isa::Avx2
-        } else {
-            Isa::Baseline
-        }
+        Self::ALL
+            .into_iter()
+            .rev()
+            .find(|i| i.is_available())
+            .unwrap_or(Isa::Baseline)
+    }
+
+    /// The level named by the environment variable `MPPI_CPU_ISA` (`baseline`, `avx2`,
+    /// `avx512`) when it is set and available, else [`Isa::detect`]. Lets a user pin a path
+    /// (for comparisons, or to work around a platform problem) without rebuilding.
+    pub fn from_env_or_detect() -> Self {
+        std::env::var("MPPI_CPU_ISA")
+            .ok()
+            .and_then(|v| Self::ALL.into_iter().find(|i| i.name() == v.trim()))
+            .filter(|i| i.is_available())
+            .unwrap_or_else(Self::detect)
     }
 
     /// Whether the running processor supports this level.
@@ -35,6 +49,7 @@ impl Isa {
         match self {
             Isa::Baseline => true,
             Isa::Avx2 => avx2_available(),
+            Isa::Avx512 => avx512_available(),
         }
     }
 
@@ -43,6 +58,7 @@ impl Isa {
         match self {
             Isa::Baseline => "baseline",
             Isa::Avx2 => "avx2",
+            Isa::Avx512 => "avx512",
         }
     }
 }
@@ -52,8 +68,22 @@ fn avx2_available() -> bool {
     std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
 }
 
+#[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
+fn avx512_available() -> bool {
+    avx2_available()
+        && std::is_x86_feature_detected!("avx512f")
+        && std::is_x86_feature_detected!("avx512vl")
+        && std::is_x86_feature_detected!("avx512dq")
+        && std::is_x86_feature_detected!("avx512bw")
+}
+
 #[cfg(not(any(target_arch = "x86", target_arch = "x86_64")))]
 fn avx2_available() -> bool {
+    false
+}
+
+#[cfg(not(any(target_arch = "x86", target_arch = "x86_64")))]
+fn avx512_available() -> bool {
     false
 }
 

@@ -6,7 +6,9 @@
 //! `1.5 * 2^23` trick instead of `floor` (which baseline x86-64 lacks as an instruction), so a
 //! `for l in 0..L` loop over them compiles to SIMD on any target. No fused multiply-add is used:
 //! every instruction-set path gives the same bits. Accuracy (tested against `f64`): `exp` and
-//! `ln` within 2 ulp; `sin_cos` within `2e-7` absolute for `|x| <= 1e3`.
+//! `ln` within 2 ulp; `sin_cos` and `cos` within `2e-7` absolute for `|x| <= 1e3` (beyond
+//! about `1e4` the three-part reduction loses accuracy, and beyond `6e6` it is meaningless:
+//! models whose angles can grow without bound should wrap them).
 
 /// `1.5 * 2^23`: adding and subtracting it rounds an `f32` of magnitude below `2^22` to the
 /// nearest integer, and the integer is then in the low mantissa bits.
@@ -36,7 +38,7 @@ pub fn exp(x: f32) -> f32 {
     p = p * r + 8.333_452e-3;
     p = p * r + 4.166_579_6e-2;
     p = p * r + 1.666_666_5e-1;
-    p = p * r + 5.000_000_1e-1;
+    p = p * r + 5e-1;
     let y = p * (r * r) + r + 1.0;
     let scale = f32::from_bits(ni.wrapping_add(127) << 23);
     let out = y * scale;
@@ -64,7 +66,7 @@ pub fn ln(x: f32) -> f32 {
     y = y * m - 1.666_805_8e-1;
     y = y * m + 2.000_071_4e-1;
     y = y * m - 2.499_999_4e-1;
-    y = y * m + 3.333_333_1e-1;
+    y = y * m + 3.333_333e-1;
     y = y * m * z;
     y += -2.121_944_4e-4 * e;
     y += -0.5 * z;
@@ -90,6 +92,23 @@ pub fn sin_cos(x: f32) -> (f32, f32) {
     let (sr, cr) = if flip { (-sr, -cr) } else { (sr, cr) };
     let sr = if x < 0.0 { -sr } else { sr };
     (sr, cr)
+}
+
+/// `cos x`, branch-free (the cosine half of [`sin_cos`], same accuracy).
+#[inline(always)]
+pub fn cos(x: f32) -> f32 {
+    const DP1: f32 = 0.785_156_25 * 2.0;
+    const DP2: f32 = 2.418_756_5e-4 * 2.0;
+    const DP3: f32 = 3.774_895e-8 * 2.0;
+    let ax = x.abs();
+    let (q, qi) = round_split(ax * core::f32::consts::FRAC_2_PI);
+    let r = ((ax - q * DP1) - q * DP2) - q * DP3;
+    let z = r * r;
+    let s = ((-1.951_529_6e-4 * z + 8.332_161e-3) * z - 1.666_665_5e-1) * z * r + r;
+    let c = ((2.443_315_7e-5 * z - 1.388_731_6e-3) * z + 4.166_664_6e-2) * z * z - 0.5 * z + 1.0;
+    // cos(q pi/2 + r): c, -s, -c, s for q = 0, 1, 2, 3 (cos is even: |x| suffices).
+    let v = if qi & 1 == 1 { -s } else { c };
+    if qi & 2 == 2 { -v } else { v }
 }
 
 /// Applies `f` to every lane (a loop the compiler vectorises when `f` is branch-free).
@@ -157,6 +176,10 @@ mod tests {
             worst = worst.max((f64::from(c) - xd.cos()).abs());
         }
         assert!(worst < 2e-7, "worst {worst}");
+        for i in 0..100_000 {
+            let x = -1000.0 + 2000.0 * (i as f32) / 100_000.0;
+            assert_eq!(cos(x), sin_cos(x).1, "{x}");
+        }
         assert_eq!(sin_cos(0.0), (0.0, 1.0));
         // Exact at the quadrant boundaries within rounding.
         let (s, c) = sin_cos(core::f32::consts::FRAC_PI_2);

@@ -1,1 +1,725 @@
-//! placeholder
+//! The whole-control-step benchmark suite of the CPU engines: timings, CSV and plots.
+//!
+//! Each case runs the controller in closed loop (one [`Mppi::step`] per control period, the
+//! true system advanced by the model's Euler step) and times every control step. Reported:
+//! median, p90 and minimum per step, and rollout-steps per second `K N / median`.
+//!
+//! Suites (see `docs/performance.md`):
+//! 1. `diffdrive`: MPPI-Generic's CPU protocol, `K = 128 .. 16384`, `N = 100`;
+//! 2. `quadrotor`: the paper's single quadrotor, `K = 1000, 4000`, `N = 100`;
+//! 3. `cartpole`: the swing-up, `K = 256, 1024, 4096`, `N = 50`;
+//! 4. `scaling-n` and `scaling-threads`: diff-drive time against `N` and the thread count
+//!    (time against `K` is suite 1).
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use mppi_core::nalgebra::SVector;
+use mppi_core::{Dynamics, Mppi, MppiParams, ParamError, ReferenceEngine, RolloutEngine};
+use mppi_host_gpu::cpu::{BatchEngine, BatchModel, Isa, ThreadedEngine, Workers};
+use plotters::prelude::*;
+
+use super::{CartPole, DiffDrive, Quadrotor};
+
+/// Lanes per block of the batched engine in the suite (16: one AVX-512 register, two AVX2).
+pub const LANES: usize = 16;
+
+/// ROS 2 nav2's CPU MPPI on the diff-drive protocol, as published by MPPI-Generic (Vlahov et
+/// al. 2024) on an Intel i9-13900K: `(K, ms per control step)`.
+pub const NAV2_PUBLISHED_MS: [(u32, f64); 3] = [(128, 0.393), (2048, 6.74), (16384, 62.26)];
+
+/// The targets of the issue on a 2-core machine: `(suite, K, ms)`.
+pub const TARGETS_MS: [(&str, u32, f64); 4] = [
+    ("diffdrive", 2048, 3.0),
+    ("diffdrive", 16384, 25.0),
+    ("quadrotor", 4000, 5.0),
+    ("cartpole", 4096, 0.5),
+];
+
+/// The engines a case can run on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EngineKind {
+    /// [`BatchEngine`] with the widest instruction set available.
+    Batch,
+    /// [`BatchEngine`] forced to the baseline instruction set.
+    BatchBaseline,
+    /// [`ThreadedEngine`] (the core's scalar rollout, threaded).
+    Threaded,
+    /// The core's single-threaded [`ReferenceEngine`].
+    Reference,
+}
+
+impl EngineKind {
+    /// Every engine, fastest first.
+    pub const ALL: [EngineKind; 4] = [
+        EngineKind::Batch,
+        EngineKind::BatchBaseline,
+        EngineKind::Threaded,
+        EngineKind::Reference,
+    ];
+
+    /// The engine of a name ([`EngineKind::name`]).
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|e| e.name() == name)
+    }
+
+    /// The name in the CSV and the plots.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Batch => "batch",
+            Self::BatchBaseline => "batch-baseline",
+            Self::Threaded => "threaded-scalar",
+            Self::Reference => "reference-1-thread",
+        }
+    }
+}
+
+/// How long and what to measure.
+#[derive(Clone, Debug)]
+pub struct BenchOptions {
+    /// Measuring time per case (after warm-up).
+    pub budget: Duration,
+    /// Fewest timed control steps per case.
+    pub min_samples: usize,
+    /// Most timed control steps per case.
+    pub max_samples: usize,
+    /// Untimed control steps before measuring.
+    pub warmup: usize,
+    /// A smoke run for CI: the smallest sizes only.
+    pub quick: bool,
+    /// Suites to run (`diffdrive`, `quadrotor`, `cartpole`, `scaling-n`, `scaling-threads`);
+    /// empty means all.
+    pub suites: Vec<String>,
+    /// Engines to compare in the model suites; empty means all.
+    pub engines: Vec<EngineKind>,
+}
+
+impl Default for BenchOptions {
+    fn default() -> Self {
+        Self {
+            budget: Duration::from_millis(400),
+            min_samples: 15,
+            max_samples: 400,
+            warmup: 3,
+            quick: false,
+            suites: Vec::new(),
+            engines: Vec::new(),
+        }
+    }
+}
+
+impl BenchOptions {
+    /// The CI smoke settings: a few steps of the smallest cases.
+    pub fn quick() -> Self {
+        Self {
+            budget: Duration::from_millis(5),
+            min_samples: 3,
+            max_samples: 5,
+            warmup: 1,
+            quick: true,
+            suites: Vec::new(),
+            engines: Vec::new(),
+        }
+    }
+
+    fn wants(&self, suite: &str) -> bool {
+        self.suites.is_empty() || self.suites.iter().any(|s| s == suite)
+    }
+}
+
+/// One measured case.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BenchRecord {
+    /// Suite name.
+    pub suite: &'static str,
+    /// Model name.
+    pub model: &'static str,
+    /// Engine name ([`EngineKind::name`]).
+    pub engine: &'static str,
+    /// Instruction set of the hot loop (`scalar` for the non-batched engines).
+    pub isa: &'static str,
+    /// Worker threads.
+    pub threads: usize,
+    /// Rollouts `K`.
+    pub rollouts: u32,
+    /// Horizon `N`.
+    pub horizon: usize,
+    /// Timed control steps.
+    pub samples: usize,
+    /// Median time per control step (ms).
+    pub median_ms: f64,
+    /// 90th percentile (ms).
+    pub p90_ms: f64,
+    /// Fastest step (ms).
+    pub min_ms: f64,
+    /// `K N / median`, rollout-steps per second.
+    pub rollout_steps_per_s: f64,
+}
+
+/// The machine the suite ran on.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Machine {
+    /// `model name` from `/proc/cpuinfo` (what `lscpu` prints), or `unknown`.
+    pub cpu: String,
+    /// Hardware threads available to this process.
+    pub threads: usize,
+    /// The instruction set the batched engine picked.
+    pub isa: &'static str,
+}
+
+impl Machine {
+    /// Describes the running machine.
+    pub fn detect() -> Self {
+        let cpu = std::fs::read_to_string("/proc/cpuinfo")
+            .ok()
+            .and_then(|s| {
+                s.lines()
+                    .find(|l| l.starts_with("model name"))
+                    .and_then(|l| l.split(':').nth(1))
+                    .map(|v| v.trim().to_string())
+            })
+            .unwrap_or_else(|| "unknown".to_string());
+        Self {
+            cpu,
+            threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+            isa: Isa::detect().name(),
+        }
+    }
+}
+
+/// Why the suite could not finish.
+#[derive(Debug)]
+#[non_exhaustive]
+pub enum BenchError {
+    /// A benchmark's parameters were refused.
+    Params(ParamError),
+    /// The worker threads could not be started.
+    Engine(mppi_host_gpu::cpu::CpuEngineError),
+    /// Writing the CSV failed.
+    Io(std::io::Error),
+    /// Drawing a plot failed.
+    Plot(String),
+}
+
+impl core::fmt::Display for BenchError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::Params(e) => write!(f, "benchmark parameters: {e}"),
+            Self::Engine(e) => write!(f, "engine: {e}"),
+            Self::Io(e) => write!(f, "writing results: {e}"),
+            Self::Plot(e) => write!(f, "plotting: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for BenchError {}
+
+impl From<ParamError> for BenchError {
+    fn from(e: ParamError) -> Self {
+        Self::Params(e)
+    }
+}
+impl From<mppi_host_gpu::cpu::CpuEngineError> for BenchError {
+    fn from(e: mppi_host_gpu::cpu::CpuEngineError) -> Self {
+        Self::Engine(e)
+    }
+}
+impl From<std::io::Error> for BenchError {
+    fn from(e: std::io::Error) -> Self {
+        Self::Io(e)
+    }
+}
+
+/// What a case measures: model, parameters and start state.
+struct Case<'a, M, const NX: usize, const NU: usize> {
+    suite: &'static str,
+    name: &'static str,
+    model: &'a M,
+    params: MppiParams<f32, NU>,
+    x0: SVector<f32, NX>,
+}
+
+/// Times closed-loop control steps of `engine`.
+fn time_steps<E, M, const NX: usize, const NU: usize, const N: usize>(
+    engine: &mut E,
+    case: &Case<'_, M, NX, NU>,
+    opts: &BenchOptions,
+) -> Result<Vec<f64>, BenchError>
+where
+    E: RolloutEngine<f32, NX, NU, N>,
+    M: Dynamics<f32, NX, NU>,
+{
+    let mut mppi = Mppi::<f32, NX, NU, N>::new(case.params)?;
+    let dt = case.params.dt;
+    let mut x = case.x0;
+    let mut t = 0.0f32;
+    let mut samples = Vec::new();
+    let mut spent = Duration::ZERO;
+    let mut step = 0usize;
+    loop {
+        let start = Instant::now();
+        let out = mppi.step(engine, &x, t);
+        let took = start.elapsed();
+        let Ok(out) = out else { break };
+        x = case.model.step(&x, &out.control, t, dt);
+        t += dt;
+        if x.iter().any(|v| !v.is_finite()) {
+            x = case.x0;
+        }
+        step += 1;
+        if step > opts.warmup {
+            samples.push(took.as_secs_f64() * 1e3);
+            spent += took;
+        }
+        let enough = samples.len() >= opts.min_samples && spent >= opts.budget;
+        if enough || samples.len() >= opts.max_samples {
+            break;
+        }
+    }
+    Ok(samples)
+}
+
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let pos = q * (sorted.len() - 1) as f64;
+    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
+    let (a, b) = (
+        sorted.get(lo).copied().unwrap_or(f64::NAN),
+        sorted.get(hi).copied().unwrap_or(f64::NAN),
+    );
+    a + (b - a) * (pos - lo as f64)
+}
+
+/// Runs one case on one engine and summarises it.
+fn run_case<M, const NX: usize, const NU: usize, const N: usize>(
+    case: &Case<'_, M, NX, NU>,
+    kind: EngineKind,
+    threads: Option<usize>,
+    opts: &BenchOptions,
+) -> Result<BenchRecord, BenchError>
+where
+    M: BatchModel<NX, NU, LANES> + Dynamics<f32, NX, NU> + mppi_core::Cost<f32, NX> + Clone + Sync,
+{
+    let workers = match threads {
+        Some(n) => Workers::with_threads(n)?,
+        None => Workers::global(),
+    };
+    let used_threads = workers.threads();
+    let (samples, isa, threads) = match kind {
+        EngineKind::Batch | EngineKind::BatchBaseline => {
+            let mut e = BatchEngine::<M, NU, N, LANES>::with_workers(case.model.clone(), workers);
+            if kind == EngineKind::BatchBaseline {
+                e.set_isa(Isa::Baseline)?;
+            }
+            let isa = e.isa().name();
+            (
+                time_steps::<_, _, NX, NU, N>(&mut e, case, opts)?,
+                isa,
+                used_threads,
+            )
+        }
+        EngineKind::Threaded => {
+            let mut e =
+                ThreadedEngine::<_, _, f32, NU, N>::with_workers(case.model, case.model, workers);
+            (
+                time_steps::<_, _, NX, NU, N>(&mut e, case, opts)?,
+                "scalar",
+                used_threads,
+            )
+        }
+        EngineKind::Reference => {
+            let mut e = ReferenceEngine::<_, _, f32, NU, N>::new(case.model, case.model);
+            (
+                time_steps::<_, _, NX, NU, N>(&mut e, case, opts)?,
+                "scalar",
+                1,
+            )
+        }
+    };
+    let mut sorted = samples.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median = quantile(&sorted, 0.5);
+    let k = case.params.rollouts as u32;
+    Ok(BenchRecord {
+        suite: case.suite,
+        model: case.name,
+        engine: kind.name(),
+        isa,
+        threads,
+        rollouts: k,
+        horizon: N,
+        samples: samples.len(),
+        median_ms: median,
+        p90_ms: quantile(&sorted, 0.9),
+        min_ms: sorted.first().copied().unwrap_or(f64::NAN),
+        rollout_steps_per_s: f64::from(k) * N as f64 / (median * 1e-3),
+    })
+}
+
+/// Prints a record as one line (the binary's progress output).
+pub fn format_record(r: &BenchRecord) -> String {
+    format!(
+        "{:<16} {:<10} {:<19} {:<8} thr {:>2}  K {:>5}  N {:>3}  median {:>9.3} ms  p90 {:>9.3} ms  {:>8.1} M rollout-steps/s",
+        r.suite,
+        r.model,
+        r.engine,
+        r.isa,
+        r.threads,
+        r.rollouts,
+        r.horizon,
+        r.median_ms,
+        r.p90_ms,
+        r.rollout_steps_per_s / 1e6
+    )
+}
+
+/// Runs the selected suites, calling `progress` after each case.
+pub fn run_suite(
+    opts: &BenchOptions,
+    mut progress: impl FnMut(&BenchRecord),
+) -> Result<Vec<BenchRecord>, BenchError> {
+    let mut out = Vec::new();
+    let mut push = |r: BenchRecord, out: &mut Vec<BenchRecord>| {
+        progress(&r);
+        out.push(r);
+    };
+    let all: Vec<EngineKind> = EngineKind::ALL
+        .into_iter()
+        .filter(|e| opts.engines.is_empty() || opts.engines.contains(e))
+        .collect();
+    let dd = DiffDrive::benchmark();
+    let dd_case = |suite, k| Case {
+        suite,
+        name: "diffdrive",
+        model: &dd,
+        params: DiffDrive::benchmark_params(k),
+        x0: DiffDrive::benchmark_start(),
+    };
+    if opts.wants("diffdrive") {
+        let ks: &[usize] = if opts.quick {
+            &[128]
+        } else {
+            &[128, 256, 512, 1024, 2048, 4096, 8192, 16384]
+        };
+        for &k in ks {
+            for &kind in &all {
+                let r = run_case::<_, 3, 2, 100>(&dd_case("diffdrive", k), kind, None, opts)?;
+                push(r, &mut out);
+            }
+        }
+    }
+    if opts.wants("quadrotor") {
+        let q = Quadrotor::benchmark();
+        let ks: &[usize] = if opts.quick { &[64] } else { &[1000, 4000] };
+        for &k in ks {
+            let case = Case {
+                suite: "quadrotor",
+                name: "quadrotor",
+                model: &q,
+                params: q.benchmark_params(k),
+                x0: q.hover_state(),
+            };
+            for &kind in &all {
+                push(
+                    run_case::<_, 16, 4, 100>(&case, kind, None, opts)?,
+                    &mut out,
+                );
+            }
+        }
+    }
+    if opts.wants("cartpole") {
+        let c = CartPole::default();
+        let ks: &[usize] = if opts.quick {
+            &[64]
+        } else {
+            &[256, 1024, 4096]
+        };
+        for &k in ks {
+            let case = Case {
+                suite: "cartpole",
+                name: "cartpole",
+                model: &c,
+                params: CartPole::benchmark_params(k),
+                x0: SVector::zeros(),
+            };
+            for &kind in &all {
+                push(run_case::<_, 5, 1, 50>(&case, kind, None, opts)?, &mut out);
+            }
+        }
+    }
+    if opts.wants("scaling-n") {
+        let k = if opts.quick { 64 } else { 2048 };
+        let case = dd_case("scaling-n", k);
+        let b = EngineKind::Batch;
+        push(run_case::<_, 3, 2, 25>(&case, b, None, opts)?, &mut out);
+        push(run_case::<_, 3, 2, 50>(&case, b, None, opts)?, &mut out);
+        push(run_case::<_, 3, 2, 100>(&case, b, None, opts)?, &mut out);
+        push(run_case::<_, 3, 2, 200>(&case, b, None, opts)?, &mut out);
+        push(run_case::<_, 3, 2, 400>(&case, b, None, opts)?, &mut out);
+    }
+    if opts.wants("scaling-threads") {
+        let max = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let mut counts: Vec<usize> = (0..)
+            .map(|p| 1usize << p)
+            .take_while(|&n| n <= max)
+            .collect();
+        if counts.last() != Some(&max) {
+            counts.push(max);
+        }
+        let ks: &[usize] = if opts.quick { &[64] } else { &[2048, 16384] };
+        for &k in ks {
+            for &n in &counts {
+                let case = dd_case("scaling-threads", k);
+                push(
+                    run_case::<_, 3, 2, 100>(&case, EngineKind::Batch, Some(n), opts)?,
+                    &mut out,
+                );
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// The CSV of the records (with the machine in a leading comment line).
+pub fn to_csv(machine: &Machine, records: &[BenchRecord]) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "# cpu: {}; threads: {}; batched isa: {}",
+        machine.cpu, machine.threads, machine.isa
+    );
+    s.push_str("suite,model,engine,isa,threads,rollouts,horizon,samples,median_ms,p90_ms,min_ms,rollout_steps_per_s\n");
+    for r in records {
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{},{},{},{:.6},{:.6},{:.6},{:.0}",
+            r.suite,
+            r.model,
+            r.engine,
+            r.isa,
+            r.threads,
+            r.rollouts,
+            r.horizon,
+            r.samples,
+            r.median_ms,
+            r.p90_ms,
+            r.min_ms,
+            r.rollout_steps_per_s
+        );
+    }
+    s
+}
+
+/// A line series for a plot.
+type Series = (String, Vec<(f64, f64)>);
+
+fn plot_log_log(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    series: &[Series],
+) -> Result<(), BenchError> {
+    let pts = series.iter().flat_map(|(_, p)| p.iter().copied());
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for (x, y) in pts.filter(|(x, y)| *x > 0.0 && *y > 0.0) {
+        (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+    }
+    if x0 > x1 {
+        return Ok(());
+    }
+    let e = |e: &dyn std::fmt::Display| BenchError::Plot(e.to_string());
+    let root = SVGBackend::new(path, (900, 600)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(&x))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(65)
+        .build_cartesian_2d(
+            (x0 / 1.3..x1 * 1.3).log_scale(),
+            (y0 / 1.5..y1 * 1.5).log_scale(),
+        )
+        .map_err(|x| e(&x))?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc("ms per control step")
+        .draw()
+        .map_err(|x| e(&x))?;
+    for (i, (name, points)) in series.iter().enumerate() {
+        let color = Palette99::pick(i).to_rgba();
+        let dashed = name.starts_with("published") || name.starts_with("target");
+        if dashed {
+            chart
+                .draw_series(
+                    points
+                        .iter()
+                        .map(|p| Cross::new(*p, 7, color.stroke_width(2))),
+                )
+                .map_err(|x| e(&x))?
+                .label(name.as_str())
+                .legend(move |(x, y)| Cross::new((x + 10, y), 6, color.stroke_width(2)));
+        } else {
+            chart
+                .draw_series(LineSeries::new(
+                    points.iter().copied(),
+                    color.stroke_width(2),
+                ))
+                .map_err(|x| e(&x))?
+                .label(name.as_str())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                });
+            chart
+                .draw_series(points.iter().map(|p| Circle::new(*p, 3, color.filled())))
+                .map_err(|x| e(&x))?;
+        }
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperLeft)
+        .draw()
+        .map_err(|x| e(&x))?;
+    root.present().map_err(|x| e(&x))?;
+    Ok(())
+}
+
+fn series_by_engine(
+    records: &[BenchRecord],
+    suite: &str,
+    x: impl Fn(&BenchRecord) -> f64,
+) -> Vec<Series> {
+    let mut names: Vec<(&str, &str)> = Vec::new();
+    for r in records.iter().filter(|r| r.suite == suite) {
+        if !names.contains(&(r.engine, r.isa)) {
+            names.push((r.engine, r.isa));
+        }
+    }
+    names
+        .into_iter()
+        .map(|(engine, isa)| {
+            let pts = records
+                .iter()
+                .filter(|r| r.suite == suite && r.engine == engine && r.isa == isa)
+                .map(|r| (x(r), r.median_ms))
+                .collect();
+            (format!("{engine} ({isa})"), pts)
+        })
+        .collect()
+}
+
+fn targets(suite: &str) -> Option<Series> {
+    let pts: Vec<(f64, f64)> = TARGETS_MS
+        .iter()
+        .filter(|(s, _, _)| *s == suite)
+        .map(|(_, k, ms)| (f64::from(*k), *ms))
+        .collect();
+    (!pts.is_empty()).then(|| ("target (2 cores)".to_string(), pts))
+}
+
+/// Draws the plots (SVG) into `dir`; returns their paths.
+pub fn plot(
+    dir: &Path,
+    machine: &Machine,
+    records: &[BenchRecord],
+) -> Result<Vec<PathBuf>, BenchError> {
+    let mut written = Vec::new();
+    for suite in ["diffdrive", "quadrotor", "cartpole"] {
+        let mut s = series_by_engine(records, suite, |r| f64::from(r.rollouts));
+        if s.is_empty() {
+            continue;
+        }
+        if suite == "diffdrive" {
+            s.push((
+                "published: ROS 2 nav2 MPPI, i9-13900K".to_string(),
+                NAV2_PUBLISHED_MS
+                    .iter()
+                    .map(|(k, ms)| (f64::from(*k), *ms))
+                    .collect(),
+            ));
+        }
+        s.extend(targets(suite));
+        let p = dir.join(format!("{suite}_vs_k.svg"));
+        plot_log_log(
+            &p,
+            &format!("{suite}: time vs K ({})", machine.cpu),
+            "rollouts K",
+            &s,
+        )?;
+        written.push(p);
+    }
+    let s = series_by_engine(records, "scaling-n", |r| r.horizon as f64);
+    if !s.is_empty() {
+        let p = dir.join("scaling_n.svg");
+        plot_log_log(&p, "diff-drive: time vs horizon N", "horizon N", &s)?;
+        written.push(p);
+    }
+    let mut s = Vec::new();
+    let mut ks: Vec<u32> = records
+        .iter()
+        .filter(|r| r.suite == "scaling-threads")
+        .map(|r| r.rollouts)
+        .collect();
+    ks.dedup();
+    for k in ks {
+        let pts = records
+            .iter()
+            .filter(|r| r.suite == "scaling-threads" && r.rollouts == k)
+            .map(|r| (r.threads as f64, r.median_ms))
+            .collect();
+        s.push((format!("batch, K = {k}"), pts));
+    }
+    if !s.is_empty() {
+        let p = dir.join("scaling_threads.svg");
+        plot_log_log(&p, "diff-drive: time vs threads", "threads", &s)?;
+        written.push(p);
+    }
+    Ok(written)
+}
+
+/// Runs the suites and writes `cpu_bench.csv` and the plots into `dir` (created if missing).
+pub fn run_and_write(
+    opts: &BenchOptions,
+    dir: &Path,
+    progress: impl FnMut(&BenchRecord),
+) -> Result<(Machine, Vec<BenchRecord>, Vec<PathBuf>), BenchError> {
+    std::fs::create_dir_all(dir)?;
+    let machine = Machine::detect();
+    let records = run_suite(opts, progress)?;
+    let csv = dir.join("cpu_bench.csv");
+    std::fs::write(&csv, to_csv(&machine, &records))?;
+    let mut files = vec![csv];
+    files.extend(plot(dir, &machine, &records)?);
+    Ok((machine, records, files))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quantiles_interpolate() {
+        let v = [1.0, 2.0, 3.0, 4.0, 5.0];
+        assert_eq!(quantile(&v, 0.5), 3.0);
+        assert!((quantile(&v, 0.9) - 4.6).abs() < 1e-12);
+        assert!(quantile(&[], 0.5).is_nan());
+    }
+
+    #[test]
+    fn quick_suite_writes_csv_and_plots() {
+        let dir = std::env::temp_dir().join(format!("mppi-bench-test-{}", std::process::id()));
+        let mut opts = BenchOptions::quick();
+        opts.suites = vec!["cartpole".into(), "scaling-threads".into()];
+        let (_, records, files) = run_and_write(&opts, &dir, |_| {}).unwrap();
+        assert!(records.iter().all(|r| r.median_ms > 0.0 && r.samples >= 3));
+        let csv = std::fs::read_to_string(dir.join("cpu_bench.csv")).unwrap();
+        assert_eq!(csv.lines().count(), 2 + records.len());
+        assert!(files.iter().all(|f| f.exists()));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

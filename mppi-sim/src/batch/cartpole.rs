@@ -96,13 +96,15 @@ impl<const L: usize> BatchModel<5, 1, L> for CartPole {
             self.gravity,
             self.motor_rate,
         );
+        let inv_l = 1.0 / l;
         let [p, pd, th, thd, f] = x;
         for i in 0..L {
             let (s, c) = lanes::sin_cos(th[i]);
             let (td, fi) = (thd[i], f[i]);
-            let den = mc + mp * s * s;
-            let xdd = (fi + mp * s * (l * td * td + g * c)) / den;
-            let tdd = (-fi * c - mp * l * td * td * c * s - (mc + mp) * g * s) / (l * den);
+            // One division instead of two.
+            let inv = 1.0 / (mc + mp * s * s);
+            let xdd = (fi + mp * s * (l * td * td + g * c)) * inv;
+            let tdd = (-fi * c - mp * l * td * td * c * s - (mc + mp) * g * s) * (inv * inv_l);
             p[i] += pd[i] * dt;
             pd[i] += xdd * dt;
             th[i] += td * dt;
@@ -115,8 +117,7 @@ impl<const L: usize> BatchModel<5, 1, L> for CartPole {
     fn running(&self, x: &[[f32; L]; 5], _step: usize) -> [f32; L] {
         let mut q = [0.0; L];
         for (i, q) in q.iter_mut().enumerate() {
-            let (_, c) = lanes::sin_cos(x[2][i]);
-            let up = 1.0 + c;
+            let up = 1.0 + lanes::cos(x[2][i]);
             *q = x[0][i] * x[0][i] + 500.0 * up * up + x[3][i] * x[3][i] + x[1][i] * x[1][i];
         }
         q

@@ -7,7 +7,7 @@
 //! - [`quadrotor`]: Appendix E's quadrotor in a forest (Sec. VI.C).
 //! - [`diffdrive`]: the differential-drive robot on a costmap of MPPI-Generic's CPU
 //!   comparison protocol.
-//! - [`bench`]: the whole-control-step benchmark suite (CSV and plots).
+//! - [`bench`](mod@bench): the whole-control-step benchmark suite (CSV and plots).
 
 pub mod bench;
 pub mod cartpole;

@@ -115,6 +115,23 @@ impl Quadrotor {
     }
 }
 
+impl Quadrotor {
+    /// [`nearest_sq`](Self::nearest_sq) of every lane: trees outside, lanes inside, so the
+    /// inner loop vectorises across rollouts.
+    #[inline(always)]
+    fn nearest_sq_lanes<const L: usize>(&self, x: &[f32; L], y: &[f32; L]) -> [f32; L] {
+        let mut best = [f32::INFINITY; L];
+        for t in &self.trees {
+            for ((b, px), py) in best.iter_mut().zip(x).zip(y) {
+                let (dx, dy) = (px - t[0], py - t[1]);
+                let d = dx * dx + dy * dy;
+                *b = if d < *b { d } else { *b };
+            }
+        }
+        best
+    }
+}
+
 impl<T: Real> Dynamics<T, 16, 4> for Quadrotor {
     const ACTUATED_START: usize = 12;
 
@@ -126,8 +143,9 @@ impl<T: Real> Dynamics<T, 16, 4> for Quadrotor {
         let (p, q, r) = (x[9], x[10], x[11]);
         let f: [T; 4] = core::array::from_fn(|i| k(self.k_force) * x[12 + i] * x[12 + i]);
         let m: [T; 4] = core::array::from_fn(|i| k(self.k_moment) * x[12 + i] * x[12 + i]);
-        let thrust = (f[0] + f[1] + f[2] + f[3]) / k(self.mass);
+        let thrust = (f[0] + f[1] + f[2] + f[3]) * (T::one() / k(self.mass));
         let [ix, iy, iz] = self.inertia.map(k);
+        let [jx, jy, jz] = [T::one() / ix, T::one() / iy, T::one() / iz];
         let mut d = SVector::<T, 16>::zeros();
         d[0] = x[3];
         d[1] = x[4];
@@ -140,9 +158,9 @@ impl<T: Real> Dynamics<T, 16, 4> for Quadrotor {
         d[7] = q - sph * psi_dot;
         d[8] = psi_dot;
         let l = k(self.arm);
-        d[9] = (l * (f[1] - f[3]) - (q * iz * r - r * iy * q)) / ix;
-        d[10] = (l * (f[2] - f[0]) - (r * ix * p - p * iz * r)) / iy;
-        d[11] = ((m[0] - m[1] + m[2] - m[3]) - (p * iy * q - q * ix * p)) / iz;
+        d[9] = (l * (f[1] - f[3]) - (q * iz * r - r * iy * q)) * jx;
+        d[10] = (l * (f[2] - f[0]) - (r * ix * p - p * iz * r)) * jy;
+        d[11] = ((m[0] - m[1] + m[2] - m[3]) - (p * iy * q - q * ix * p)) * jz;
         let km = k(self.motor_rate);
         let h = k(self.hover_rpm());
         for i in 12..16 {
@@ -213,15 +231,24 @@ impl<const L: usize> BatchModel<16, 4, L> for Quadrotor {
             self.arm,
         );
         let (rate, h) = (self.motor_rate, self.hover_rpm());
+        // Reciprocals once: a multiply per lane instead of a division.
+        let (jx, jy, jz, inv_mass) = (1.0 / ix, 1.0 / iy, 1.0 / iz, 1.0 / mass);
         for i in 0..L {
             let (sph, cph) = lanes::sin_cos(x[6][i]);
             let (sth, cth) = lanes::sin_cos(x[7][i]);
             let (sps, cps) = lanes::sin_cos(x[8][i]);
             let (p, q, r) = (x[9][i], x[10][i], x[11][i]);
-            let w2: [f32; 4] = core::array::from_fn(|j| x[12 + j][i] * x[12 + j][i]);
-            let f: [f32; 4] = core::array::from_fn(|j| kf * w2[j]);
-            let m: [f32; 4] = core::array::from_fn(|j| km_ * w2[j]);
-            let thrust = (f[0] + f[1] + f[2] + f[3]) / mass;
+            // Plain arrays, not `array::from_fn` (its closure is not inlined into the
+            // engine's instruction-set wrapper).
+            let w2 = [
+                x[12][i] * x[12][i],
+                x[13][i] * x[13][i],
+                x[14][i] * x[14][i],
+                x[15][i] * x[15][i],
+            ];
+            let f = [kf * w2[0], kf * w2[1], kf * w2[2], kf * w2[3]];
+            let m = [km_ * w2[0], km_ * w2[1], km_ * w2[2], km_ * w2[3]];
+            let thrust = (f[0] + f[1] + f[2] + f[3]) * inv_mass;
             let psi_dot = (r * cth - p * sth) / cph;
             let d = [
                 x[3][i],
@@ -233,9 +260,9 @@ impl<const L: usize> BatchModel<16, 4, L> for Quadrotor {
                 p * cth + r * sth,
                 q - sph * psi_dot,
                 psi_dot,
-                (arm * (f[1] - f[3]) - (q * iz * r - r * iy * q)) / ix,
-                (arm * (f[2] - f[0]) - (r * ix * p - p * iz * r)) / iy,
-                ((m[0] - m[1] + m[2] - m[3]) - (p * iy * q - q * ix * p)) / iz,
+                (arm * (f[1] - f[3]) - (q * iz * r - r * iy * q)) * jx,
+                (arm * (f[2] - f[0]) - (r * ix * p - p * iz * r)) * jy,
+                ((m[0] - m[1] + m[2] - m[3]) - (p * iy * q - q * ix * p)) * jz,
             ];
             for (xj, dj) in x.iter_mut().zip(d) {
                 xj[i] += dj * dt;
@@ -251,11 +278,12 @@ impl<const L: usize> BatchModel<16, 4, L> for Quadrotor {
     fn running(&self, x: &[[f32; L]; 16], _step: usize) -> [f32; L] {
         let [gx, gy, gz] = self.goal;
         let r = self.tree_radius;
+        let near = self.nearest_sq_lanes(&x[0], &x[1]);
         let mut q = [0.0; L];
         for (i, q) in q.iter_mut().enumerate() {
             let (ex, ey, ez) = (x[0][i] - gx, x[1][i] - gy, x[2][i] - gz);
             let v2 = x[3][i] * x[3][i] + x[4][i] * x[4][i] + x[5][i] * x[5][i];
-            let d2 = self.nearest_sq(x[0][i], x[1][i]);
+            let d2 = near[i];
             let d = d2.sqrt() - r;
             let crash = x[2][i] < 0.0 || d2 < r * r;
             *q = 2.5 * (ex * ex + ey * ey)
@@ -271,9 +299,10 @@ impl<const L: usize> BatchModel<16, 4, L> for Quadrotor {
     #[inline(always)]
     fn terminated(&self, x: &[[f32; L]; 16]) -> [bool; L] {
         let r2 = self.tree_radius * self.tree_radius;
+        let near = self.nearest_sq_lanes(&x[0], &x[1]);
         let mut out = [false; L];
         for (i, o) in out.iter_mut().enumerate() {
-            *o = x[2][i] < 0.0 || self.nearest_sq(x[0][i], x[1][i]) < r2;
+            *o = x[2][i] < 0.0 || near[i] < r2;
         }
         out
     }
