@@ -14,6 +14,11 @@
 use mppi_core::nalgebra::SVector;
 use mppi_core::{Config, Plan, Real, UpdateStatus, Weighting};
 
+/// Chunks whose minima differ by more than this many `lambda` are not blended: the lighter
+/// one's weight is below `e^-40 = 4e-18` relative, under one ulp of any sum of at most
+/// [`CHUNK`](super::CHUNK) weights even in `f64`.
+const MERGE_CUTOFF: f64 = 40.0;
+
 /// One log-sum-exp slot: the smallest cost seen and the sums shifted by it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct Slot<T> {
@@ -71,6 +76,13 @@ impl<T: Real> Slot<T> {
         } else if self.is_empty() {
             *self = *other;
             Merge::TakeOther
+        } else if (self.min - other.min) * inv_lambda > T::c(MERGE_CUTOFF) {
+            // `self` weighs less than e^-40 of `other`: it changes no sum, and scaling by a
+            // subnormal factor would only be slow.
+            *self = *other;
+            Merge::TakeOther
+        } else if (other.min - self.min) * inv_lambda > T::c(MERGE_CUTOFF) {
+            Merge::KeepSelf
         } else if other.min < self.min {
             let f = (-(self.min - other.min) * inv_lambda).exp();
             self.min = other.min;
@@ -345,6 +357,27 @@ mod tests {
                 let (x, y) = (core.mean_perturbation(i), merged.mean_perturbation(i));
                 assert!((x.unwrap() - y.unwrap()).norm() < 1e-12, "{w:?} step {i}");
             }
+        }
+    }
+
+    #[test]
+    fn a_chunk_far_above_the_minimum_is_not_blended() {
+        // lambda = 0.3: a chunk 30 above the other is e^-100 lighter: exactly ignored, with no
+        // subnormal arithmetic, whichever side it is on.
+        let c = cfg(Weighting::Total);
+        let du = [SVector::<f64, 2>::new(1.0, 2.0); 3];
+        let mut low = ChunkAccumulator::<f64, 2, 3>::for_config(&c);
+        low.add_total(1.0, du);
+        let mut high = ChunkAccumulator::<f64, 2, 3>::for_config(&c);
+        high.add_total(31.0, du.map(|d| -d));
+        let mut a = low.clone();
+        a.merge(&high);
+        let mut b = high.clone();
+        b.merge(&low);
+        for m in [&a, &b] {
+            assert_eq!(m.mean_perturbation(0), low.mean_perturbation(0));
+            assert_eq!(m.status().min_cost, 1.0);
+            assert_eq!(m.status().rollouts, 2);
         }
     }
 

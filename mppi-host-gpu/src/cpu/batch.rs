@@ -330,6 +330,9 @@ fn run_chunk_impl<M, const NX: usize, const NU: usize, const N: usize, const L: 
     }
 }
 
+/// Log-weights below this are treated as zero weight (see [`weights_into`]).
+const WEIGHT_FLOOR: f32 = -40.0;
+
 /// The weights of step `i`'s slot (see [`weights_into`]), allocated.
 #[inline(always)]
 fn weights<const NU: usize, const N: usize, const L: usize>(
@@ -376,7 +379,12 @@ fn weights_into<const NU: usize, const N: usize, const L: usize>(
             // Costs were made `+inf` where not finite, and `exp(-inf) = 0`: no mask, so the
             // loop has no branch and vectorises.
             for (wl, v) in wb.iter_mut().zip(c) {
-                *wl = lanes::exp(-(*v - min) * inv_lambda);
+                let x = -(*v - min) * inv_lambda;
+                // Weights below e^-40 (4e-18, against a largest weight of 1) are dropped:
+                // they change no f32 sum, and their squares and products would be subnormal,
+                // which costs a microcode assist per operation (a 3x slowdown measured on
+                // the diff-drive protocol).
+                *wl = if x < WEIGHT_FLOOR { 0.0 } else { lanes::exp(x) };
             }
         }
         for ((s, q), wl) in sum.iter_mut().zip(sum_sq.iter_mut()).zip(&wb) {
