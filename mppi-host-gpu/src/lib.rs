@@ -1,3 +1,4 @@
 //! Rollout engines for a host computer.
+pub mod cpu;
 pub mod gpu;
 pub mod select;

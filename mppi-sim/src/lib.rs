@@ -9,7 +9,7 @@
         clippy::unimplemented
     )
 )]
-//! The paper's platforms, environments and experiments.
+#![doc = include_str!("../README.md")]
 //!
 //! Without the default `std` feature this crate is `no_std` and heap-free: the models
 //! ([`models`]), the costs ([`costs`]), the obstacle index ([`env::obstacles`]) and the RK4
@@ -31,3 +31,6 @@ pub mod models;
 pub mod plot;
 #[cfg(feature = "std")]
 pub mod sim;
+
+#[cfg(feature = "std")]
+pub mod batch;
