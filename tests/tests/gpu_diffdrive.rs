@@ -71,3 +71,48 @@ fn diffdrive_with_costmap_matches_the_rust_twin() {
         eprintln!("diff-drive {weighting:?}: worst update error {err:e}");
     }
 }
+
+#[test]
+fn diffdrive_matches_the_cpu_engines_benchmark_robot() {
+    // The CPU engine's diff-drive (mppi-sim `batch::diffdrive`) is the same robot, map and
+    // lookup, so the two engines' benchmark figures describe the same problem.
+    let cpu = mppi_sim::batch::DiffDrive::benchmark();
+    let gpu = DiffDrive::default();
+    assert_eq!(gpu.costmap.values, cpu.map.values);
+    assert_eq!(gpu.costmap.origin, cpu.map.origin);
+    assert_eq!(gpu.costmap.cells, [cpu.map.cells as u32; 2]);
+    assert_eq!(
+        [gpu.params.goal_x, gpu.params.goal_y, gpu.params.goal_yaw],
+        cpu.goal
+    );
+    for i in 0..400 {
+        let (x, y) = (-6.0 + 0.031 * i as f32, 5.8 - 0.029 * i as f32);
+        assert_eq!(gpu.costmap.at(x, y), cpu.map.lookup(x, y), "at ({x}, {y})");
+    }
+    let Some(ctx) = gpu_common::context("diffdrive_matches_the_cpu_engines_benchmark_robot") else {
+        return;
+    };
+    let p = mppi_sim::batch::DiffDrive::benchmark_params(128);
+    let cfg = p.validate(N).unwrap();
+    let x0 = mppi_sim::batch::DiffDrive::benchmark_start();
+    let plan = Plan::<f32, 2, N>::filled(SVector::<f32, 2>::new(0.3, 0.1));
+    let tol = Tolerances {
+        du_rel: 2e-5,
+        cost_rel: 2e-5,
+    };
+    let (worst, _) = check_rollouts(
+        &ctx,
+        gpu,
+        &cpu,
+        &cpu,
+        &cfg,
+        GpuEngineOptions::default(),
+        x0,
+        plan,
+        tol,
+    );
+    eprintln!(
+        "diff-drive vs the CPU engine's robot: worst du {:e}, cost {:e}",
+        worst.du, worst.cost
+    );
+}
