@@ -22,7 +22,16 @@ fn racecar_on_the_track_matches_mppi_sim() {
         RaceTrackCost::<f32>::default(),
     );
     // On the track's east end, heading north at 5 m/s, already sliding a little.
-    let x0 = SVector::<f32, 8>::from([13.0, 0.0, std::f32::consts::FRAC_PI_2, 5.0, 0.3, 0.4, 0.05, 10.0]);
+    let x0 = SVector::<f32, 8>::from([
+        13.0,
+        0.0,
+        std::f32::consts::FRAC_PI_2,
+        5.0,
+        0.3,
+        0.4,
+        0.05,
+        10.0,
+    ]);
     let plan = Plan::<f32, 2, N>::filled(SVector::<f32, 2>::new(0.2, 20.0));
     for weighting in [Weighting::CostToGo, Weighting::Total] {
         let mut p = MppiParams::<f32, 2>::isotropic(5.0, 2.0, 0.02, 256, 1.0);
