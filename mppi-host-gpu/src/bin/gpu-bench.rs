@@ -439,12 +439,23 @@ fn main() {
                 (format!("{m} quadrotor(s), {} states", 16 * m), pts)
             })
             .collect();
+        // What the paper reports in the text of Sec. VI.D: the 20 ms crossings of 1, 3 and 9
+        // quadrotors at about 4000, 1200 and 500 rollouts; 9 at 6000 about six times real time.
+        let paper = vec![(
+            "paper (Sec. VI.D text): 20 ms at 4000 / 1200 / 500; 9 at 6000 = 6x".to_string(),
+            vec![
+                (4000.0, 20.0),
+                (1200.0, 20.0),
+                (500.0, 20.0),
+                (6000.0, 120.0),
+            ],
+        )];
         let title = format!("Fig. 11: time per iteration, N = {N}, on {adapter}");
         if let Err(e) = plot(
             &args.out.join("fig11.png"),
             &title,
             &series,
-            &[],
+            &paper,
             Some(20.0),
         ) {
             eprintln!("gpu-bench: fig11.png: {e}");
