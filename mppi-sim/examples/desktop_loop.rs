@@ -8,7 +8,7 @@ use mppi_core::{Mppi, MppiParams, ReferenceEngine};
 use mppi_sim::costs::cartpole::CartPoleCost;
 use mppi_sim::integrate::rk4;
 use mppi_sim::models::cartpole::CartPoleVelocity;
-use nalgebra::{SVector, Vector4};
+use nalgebra::Vector4;
 
 /// 1 s horizon at 50 Hz (Sec. VI.A).
 const N: usize = 50;
@@ -43,7 +43,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             );
         }
     }
-    let _: SVector<f64, 1> = SVector::zeros();
     println!("mean running cost over 10 s: {:.1}", total / 10.0);
     Ok(())
 }

@@ -178,4 +178,52 @@ mod tests {
         assert!((cost.running(&x, 4) - single - 1000.0 * 0.8f64.powi(2) - 1000.0).abs() < 1e-9);
         assert!(TeamForestCost::<f64, _, 3, 47>::new(scene, goals).is_err());
     }
+
+    /// A team of one, controlled by MPPI, flies exactly like the single quadrotor: the team
+    /// layout, dynamics and cost reduce to the single-vehicle ones.
+    #[test]
+    fn a_team_of_one_is_the_single_quadrotor_under_mppi() {
+        use crate::models::team::Team;
+        use mppi_core::{Mppi, MppiParams, ReferenceEngine};
+        let area = Rect {
+            x_min: 0.0,
+            x_max: 20.0,
+            y_min: -5.0,
+            y_max: 5.0,
+        };
+        let obs = [
+            Cylinder::fixed(3.0, 0.3, 0.5),
+            Cylinder::fixed(6.0, -1.0, 0.4),
+        ];
+        let layout = GridLayout::covering(&area, 2.0);
+        let mut starts = [0u32; 51];
+        let mut items = [0u32; 2];
+        let grid = ObstacleGrid::build(layout, &obs, 0.0, None, &mut starts, &mut items).unwrap();
+        let scene = ForestScene::new(grid);
+        let goal = Vector3::new(15.0, 0.0, 2.0);
+        let q = Quadrotor::<f64>::default().hover_relative();
+        let team = Team::<f64, 1, 16, 4>::new(q).unwrap();
+        let mut params = MppiParams::<f64, 4>::isotropic(0.01, 50.0, 0.02, 16, 5.0);
+        params.seed = 9;
+        let mut a = Mppi::<f64, 16, 4, 20>::new(params).unwrap();
+        let mut b = Mppi::<f64, 16, 4, 20>::new(params).unwrap();
+        let mut ea = ReferenceEngine::new(q, ForestCost { scene, goal });
+        let mut eb = ReferenceEngine::new(
+            team,
+            TeamForestCost::<f64, _, 1, 16>::new(scene, [goal]).unwrap(),
+        );
+        let x = q.hover_state(0.0, 0.0, 2.0);
+        for i in 0..3 {
+            let t = f64::from(i) * 0.02;
+            let ua = a.step(&mut ea, &x, t).unwrap();
+            let ub = b.step(&mut eb, &x, t).unwrap();
+            assert!(
+                (ua.control - ub.control).norm() < 1e-9,
+                "{} vs {}",
+                ua.control,
+                ub.control
+            );
+        }
+        assert_eq!(team.hover_control(), q.hover_control());
+    }
 }

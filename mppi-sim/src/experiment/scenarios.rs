@@ -3,7 +3,7 @@
 //!
 //! Horizons are compiled in (the controller's `N` is a const generic): cart-pole 50 steps
 //! (1 s, Sec. VI.A), race car 100 steps (2 s, "about 2 s from entering a corner to exit"),
-//! quadrotor 75 steps (1.5 s) and team 50 steps (1 s); the paper gives no horizon for the last
+//! quadrotor and team 75 steps (1.5 s); the paper gives no horizon for the last
 //! two.
 
 use std::error::Error;
@@ -33,8 +33,8 @@ pub const CARTPOLE_N: usize = 50;
 pub const RACECAR_N: usize = 100;
 /// Quadrotor horizon: 1.5 s.
 pub const QUADROTOR_N: usize = 75;
-/// Team horizon: 1 s.
-pub const TEAM_N: usize = 50;
+/// Team horizon: 1.5 s.
+pub const TEAM_N: usize = 75;
 
 /// Values that replace the file's, for sweeps.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -78,6 +78,8 @@ pub struct RunReport {
     pub nu: f64,
     /// Temperature.
     pub lambda: f64,
+    /// Control period \[s\].
+    pub dt: f64,
     /// The episode's metrics.
     pub metrics: Metrics,
     /// Scenario-specific numbers (laps, mean speed, ...).
@@ -99,7 +101,7 @@ impl RunReport {
             s,
             "steps           {} ({:.2} s)",
             m.steps,
-            m.steps as f64 * 0.02
+            m.steps as f64 * self.dt
         );
         let _ = writeln!(
             s,
@@ -284,6 +286,7 @@ fn cartpole(
         rollouts: params.rollouts,
         nu: params.nu,
         lambda: params.lambda,
+        dt: params.dt,
         extra: vec![("upright share", upright)],
         metrics: ep.metrics,
         files,
@@ -380,6 +383,7 @@ fn racecar(
         rollouts: params.rollouts,
         nu: params.nu,
         lambda: params.lambda,
+        dt: params.dt,
         extra: vec![
             ("laps", angle / std::f64::consts::TAU),
             ("mean v_x [m/s]", mean_speed),
@@ -561,6 +565,7 @@ fn quadrotor(
         rollouts: params.rollouts,
         nu: params.nu,
         lambda: params.lambda,
+        dt: params.dt,
         extra: vec![
             ("min clearance [m]", clearance),
             ("max speed [m/s]", speed),
@@ -683,6 +688,7 @@ fn team<const M: usize, const NX: usize, const NU: usize>(
         rollouts: params.rollouts,
         nu: params.nu,
         lambda: params.lambda,
+        dt: params.dt,
         extra: vec![("vehicles", M as f64)],
         metrics: ep.metrics,
         files,
