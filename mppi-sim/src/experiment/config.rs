@@ -16,6 +16,8 @@ use serde::Deserialize;
 use crate::engine::EngineKind;
 use crate::env::forest::ForestConfig;
 use crate::env::obstacles::Rect;
+use crate::models::cartpole::CartPoleVelocity;
+use crate::models::racecar::RaceCar;
 use crate::sim::SimSettings;
 
 /// A problem with an experiment file.
@@ -182,6 +184,12 @@ pub struct ForestToml {
     /// Trunk speed \[m/s\] (0: static; Sec. VI.D: 3).
     #[serde(default)]
     pub speed: f64,
+    /// Jitter of each trunk inside its lattice cell, as a fraction of the spacing.
+    #[serde(default = "default_jitter")]
+    pub jitter: f64,
+    /// No trunk closer than this to the start or the goal \[m\].
+    #[serde(default = "default_keep_clear")]
+    pub keep_clear: f64,
     /// Forest seed.
     #[serde(default = "default_forest_seed")]
     pub seed: u64,
@@ -210,6 +218,12 @@ fn default_area() -> [f64; 4] {
 fn default_radius() -> [f64; 2] {
     [0.25, 0.5]
 }
+fn default_jitter() -> f64 {
+    ForestConfig::default().jitter
+}
+fn default_keep_clear() -> f64 {
+    ForestConfig::default().keep_clear
+}
 fn default_forest_seed() -> u64 {
     1
 }
@@ -230,6 +244,8 @@ impl Default for ForestToml {
             area: default_area(),
             radius: default_radius(),
             speed: 0.0,
+            jitter: default_jitter(),
+            keep_clear: default_keep_clear(),
             seed: default_forest_seed(),
             start: default_start(),
             goal: default_goal(),
@@ -253,11 +269,12 @@ impl ForestToml {
             },
             radius_min: self.radius[0],
             radius_max: self.radius[1],
+            jitter: self.jitter,
             speed: self.speed,
-            seed: self.seed,
+            keep_clear: self.keep_clear,
             start: self.start,
             goal: self.goal,
-            ..ForestConfig::default()
+            seed: self.seed,
         }
     }
 }
@@ -286,6 +303,95 @@ impl Default for TeamToml {
         Self {
             vehicles: default_vehicles(),
             formation_spacing: default_formation(),
+        }
+    }
+}
+
+/// `[cartpole]`: the Sec. VI.A model's parameters (defaults: the paper's / Appendix C's).
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CartPoleToml {
+    /// Pole length `l` \[m\].
+    pub pole_length: f64,
+    /// Velocity-tracking gain `k_v` \[1/s\].
+    pub velocity_gain: f64,
+    /// Gravity \[m/s^2\].
+    pub gravity: f64,
+}
+
+impl Default for CartPoleToml {
+    fn default() -> Self {
+        let m = CartPoleVelocity::<f64>::default();
+        Self {
+            pole_length: m.pole_length,
+            velocity_gain: m.velocity_gain,
+            gravity: m.gravity,
+        }
+    }
+}
+
+impl CartPoleToml {
+    /// The model.
+    pub fn model(&self) -> CartPoleVelocity<f64> {
+        CartPoleVelocity {
+            pole_length: self.pole_length,
+            velocity_gain: self.velocity_gain,
+            gravity: self.gravity,
+        }
+    }
+}
+
+/// `[racecar]`: the Appendix D model's parameters (defaults: [`RaceCar::default`]) and the
+/// steering limit.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RaceCarToml {
+    /// Mass \[kg\].
+    pub mass: f64,
+    /// Yaw inertia \[kg m^2\].
+    pub yaw_inertia: f64,
+    /// Centre of mass to front axle \[m\].
+    pub front_axle: f64,
+    /// Centre of mass to rear axle \[m\].
+    pub rear_axle: f64,
+    /// Cornering stiffness per axle \[N/rad\].
+    pub cornering_stiffness: f64,
+    /// Friction coefficient.
+    pub friction: f64,
+    /// `v_x` floor of the slip angles \[m/s\].
+    pub min_speed: f64,
+    /// Steering command limit \[rad\] (the default control bounds).
+    pub steer_limit: f64,
+}
+
+impl Default for RaceCarToml {
+    fn default() -> Self {
+        let m = RaceCar::<f64>::default();
+        Self {
+            mass: m.mass,
+            yaw_inertia: m.yaw_inertia,
+            front_axle: m.front_axle,
+            rear_axle: m.rear_axle,
+            cornering_stiffness: m.cornering_stiffness,
+            friction: m.friction,
+            min_speed: m.min_speed,
+            steer_limit: 0.6,
+        }
+    }
+}
+
+impl RaceCarToml {
+    /// The model.
+    pub fn model(&self) -> RaceCar<f64> {
+        RaceCar {
+            mass: self.mass,
+            yaw_inertia: self.yaw_inertia,
+            front_axle: self.front_axle,
+            rear_axle: self.rear_axle,
+            cornering_stiffness: self.cornering_stiffness,
+            friction: self.friction,
+            min_speed: self.min_speed,
+            ..RaceCar::default()
         }
     }
 }
@@ -338,6 +444,12 @@ pub struct Experiment {
     /// Team (team scenario).
     #[serde(default)]
     pub team: TeamToml,
+    /// Cart-pole model (cartpole scenario).
+    #[serde(default)]
+    pub cartpole: CartPoleToml,
+    /// Race-car model (racecar scenario).
+    #[serde(default)]
+    pub racecar: RaceCarToml,
     /// Output.
     #[serde(default)]
     pub output: OutputToml,

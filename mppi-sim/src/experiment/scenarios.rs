@@ -22,7 +22,6 @@ use crate::engine::{EngineKind, make_engine};
 use crate::env::forest::{Forest, OwnedGrid};
 use crate::models::cartpole::CartPoleVelocity;
 use crate::models::quadrotor::{QUAD_NX, Quadrotor};
-use crate::models::racecar::RaceCar;
 use crate::models::team::{BODY_NX, Team};
 use crate::plot::{CartPoleFigure, ForestFigure, PathFigure, render};
 use crate::sim::{Episode, Metrics, Monitor, run_episode};
@@ -229,7 +228,7 @@ fn cartpole(
     kind: EngineKind,
     out: Option<&Path>,
 ) -> Result<RunReport, Box<dyn Error>> {
-    let model = CartPoleVelocity::<f64>::default();
+    let model = exp.cartpole.model();
     let cost = CartPoleCost::<f64>::default();
     let inf = f64::INFINITY;
     let params = exp.mppi_params::<1>(
@@ -306,14 +305,15 @@ fn racecar(
     kind: EngineKind,
     out: Option<&Path>,
 ) -> Result<RunReport, Box<dyn Error>> {
-    let model = RaceCar::<f64>::default();
+    let model = exp.racecar.model();
     let cost = RaceTrackCost::<f64>::default();
-    // Steering within +-0.6 rad, drive force within +-mu F_zR (what the rear tire transmits).
+    // Steering within the limit, drive force within +-mu F_zR (what the rear tire transmits).
     let f_max = model.friction * model.rear_load();
+    let steer = exp.racecar.steer_limit;
     let params = exp.mppi_params::<2>(
         RACECAR_N,
-        SVector::<f64, 2>::new(-0.6, -f_max),
-        SVector::<f64, 2>::new(0.6, f_max),
+        SVector::<f64, 2>::new(-steer, -f_max),
+        SVector::<f64, 2>::new(steer, f_max),
         SVector::zeros(),
     )?;
     let settings = exp.sim_settings::<8>()?;
