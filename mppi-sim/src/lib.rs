@@ -19,6 +19,10 @@
 //! (`engine`), experiment files, scenarios and sweeps (`experiment`), plots (`plot`) and the
 //! `mppi-sim` binary.
 
+// Unit tests use `std` (formatting) even when the library is `no_std`.
+#[cfg(all(test, not(feature = "std")))]
+extern crate std;
+
 pub mod costs;
 #[cfg(feature = "std")]
 pub mod engine;

@@ -220,7 +220,7 @@ mod tests {
         assert!(QuadTeam9::new(q).is_ok());
         let err = Team::<f64, 3, 48, 11>::new(q).unwrap_err();
         assert_eq!(err.nu, 11);
-        assert!(err.to_string().contains("NU = 12"));
+        assert!(std::format!("{err}").contains("NU = 12"));
         assert!(Team::<f64, 2, 48, 8>::new(q).is_err());
         assert!(Team::<f64, 0, 0, 0>::new(q).is_err());
     }
