@@ -199,7 +199,8 @@ pub struct ForestToml {
     /// Goal `(x, y, z)` \[m\].
     #[serde(default = "default_goal")]
     pub goal: [f64; 3],
-    /// Distance within which the goal counts as reached \[m\].
+    /// Distance within which the goal counts as reached \[m\] (the task also counts as done
+    /// once the vehicle is past the forest's far edge, `area[1]`).
     #[serde(default = "default_goal_radius")]
     pub goal_radius: f64,
     /// Waypoint distance \[m\]: with `carrot > 0` the cost's desired position is the point this

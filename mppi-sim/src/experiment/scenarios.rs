@@ -451,10 +451,14 @@ fn date_scene(scene: &mut ForestScene<f64, OwnedGrid<f64>>, t: f64, moving: bool
     }
 }
 
+/// The forest tasks count as done when the vehicle is through the forest: past its far edge
+/// (`x >= area x_max`) or within `goal_radius` of the goal. Fig. 8's measure is the "time to
+/// navigate forest", not the time to stop at a point.
 struct QuadMonitor {
     scene: ForestScene<f64, OwnedGrid<f64>>,
     goal: Vector3<f64>,
     goal_radius: f64,
+    finish_x: f64,
 }
 
 impl Monitor<QUAD_NX> for QuadMonitor {
@@ -467,7 +471,8 @@ impl Monitor<QUAD_NX> for QuadMonitor {
         self.scene.crashed(&Vector3::new(x[0], x[1], x[2]), t)
     }
     fn reached(&self, x: &SVector<f64, QUAD_NX>, _t: f64) -> bool {
-        (Vector3::new(x[0], x[1], x[2]) - self.goal).norm() < self.goal_radius
+        let p = Vector3::new(x[0], x[1], x[2]);
+        p.x >= self.finish_x || (p - self.goal).norm() < self.goal_radius
     }
 }
 
@@ -499,6 +504,7 @@ fn quadrotor(
         scene: setup.scene(params.dt),
         goal,
         goal_radius: exp.forest.goal_radius,
+        finish_x: exp.forest.area[1],
     };
     let moving = setup.forest.is_moving();
     let carrot = exp.forest.carrot;
@@ -576,9 +582,11 @@ fn quadrotor(
     })
 }
 
+/// Done when every vehicle is through the forest (see [`QuadMonitor`]).
 struct TeamMonitor<const M: usize, const NX: usize> {
     cost: TeamForestCost<f64, OwnedGrid<f64>, M, NX>,
     goal_radius: f64,
+    finish_x: f64,
 }
 
 impl<const M: usize, const NX: usize> Monitor<NX> for TeamMonitor<M, NX> {
@@ -590,11 +598,10 @@ impl<const M: usize, const NX: usize> Monitor<NX> for TeamMonitor<M, NX> {
         (0..M).any(|i| s.crashed(&position(x, i), t)) || self.cost.collided(x)
     }
     fn reached(&self, x: &SVector<f64, NX>, _t: f64) -> bool {
-        self.cost
-            .goals
-            .iter()
-            .enumerate()
-            .all(|(i, g)| (position(x, i) - g).norm() < self.goal_radius)
+        self.cost.goals.iter().enumerate().all(|(i, g)| {
+            let p = position(x, i);
+            p.x >= self.finish_x || (p - g).norm() < self.goal_radius
+        })
     }
 }
 
@@ -628,6 +635,7 @@ fn team<const M: usize, const NX: usize, const NU: usize>(
     let monitor = TeamMonitor {
         cost: TeamForestCost::<f64, _, M, NX>::new(setup.scene(params.dt), goals)?,
         goal_radius: exp.forest.goal_radius,
+        finish_x: exp.forest.area[1],
     };
     let moving = setup.forest.is_moving();
     let carrot = exp.forest.carrot;
