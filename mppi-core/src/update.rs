@@ -17,6 +17,7 @@
 
 use nalgebra::SVector;
 
+use crate::scalar::fixed;
 use crate::{Config, Plan, Real, Weighting};
 
 /// How an update ended.
@@ -79,13 +80,13 @@ impl<T: Real> Slot<T> {
             };
             (one, one)
         } else if cost < self.min {
-            let f = (-(self.min - cost) * inv_lambda).exp();
+            let f = exp_neg((self.min - cost) * inv_lambda);
             self.min = cost;
             self.sum = self.sum * f + one;
             self.sum_sq = self.sum_sq * f * f + one;
             (one, f)
         } else {
-            let e = (-(cost - self.min) * inv_lambda).exp();
+            let e = exp_neg((cost - self.min) * inv_lambda);
             self.sum += e;
             self.sum_sq += e * e;
             (e, one)
@@ -93,7 +94,32 @@ impl<T: Real> Slot<T> {
     }
 }
 
+/// `exp(-d)` for `d >= 0`, returning exactly `0` without evaluating `exp` where the result
+/// underflows to zero in both `f32` and `f64` (`d > 746`). With `lambda = 1e-4` most rollouts
+/// land there, and a zero weight also lets the caller skip regenerating their noise.
+#[inline]
+fn exp_neg<T: Real>(d: T) -> T {
+    if d > T::c(746.0) {
+        T::zero()
+    } else {
+        (-d).exp()
+    }
+}
+
 /// The streaming accumulator of Eq. (34) for horizon `N` and `NU` controls.
+///
+/// ```
+/// use mppi_core::update::Accumulator;
+/// use mppi_core::{Weighting, nalgebra::SVector};
+/// let mut acc = Accumulator::<f64, 1, 2>::new(Weighting::Total, 1.0);
+/// // Two rollouts, costs 0 and ln 3: weights 3/4 and 1/4.
+/// acc.add_total(0.0, [SVector::<f64, 1>::new(1.0); 2]);
+/// acc.add_total(3f64.ln(), [SVector::<f64, 1>::new(-1.0); 2]);
+/// assert!((acc.mean_perturbation(0).unwrap()[0] - 0.5).abs() < 1e-12);
+/// let status = acc.status();
+/// assert_eq!(status.min_cost, 0.0);
+/// assert!((status.effective_samples - 1.6).abs() < 1e-12); // 1 / (9/16 + 1/16)
+/// ```
 #[derive(Clone, Debug, PartialEq)]
 pub struct Accumulator<T: Real, const NU: usize, const N: usize> {
     weighting: Weighting,
@@ -108,15 +134,24 @@ pub struct Accumulator<T: Real, const NU: usize, const N: usize> {
 }
 
 impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
-    /// An empty accumulator for `weighting` and temperature `lambda` (validated by
-    /// [`MppiParams::validate`](crate::MppiParams::validate)).
+    /// An empty accumulator for `weighting` and temperature `lambda`.
+    ///
+    /// `lambda` must be positive with a finite inverse (as
+    /// [`MppiParams::validate`](crate::MppiParams::validate) ensures); otherwise every rollout
+    /// is rejected as non-finite and the update reports itself degenerate.
     pub fn new(weighting: Weighting, lambda: T) -> Self {
+        let inv = T::one() / lambda;
         Self {
             weighting,
-            inv_lambda: T::one() / lambda,
+            // NaN marks an unusable temperature: `usable` then refuses every cost.
+            inv_lambda: if inv.is_finite() && inv > T::zero() {
+                inv
+            } else {
+                T::zero() / T::zero()
+            },
             slots: [Slot::empty(T::zero()); N],
             total: Slot::empty(T::zero()),
-            acc: [SVector::<T, NU>::zeros(); N],
+            acc: [fixed::zeros(); N],
             rollouts: 0,
             non_finite: 0,
         }
@@ -155,12 +190,16 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
             return;
         }
         self.rollouts = self.rollouts.saturating_add(1);
-        if !cost.is_finite() {
+        if !self.usable(cost) {
             self.non_finite = self.non_finite.saturating_add(1);
             return;
         }
         let (w, rescale) = self.total.push(cost, self.inv_lambda);
         let one = T::one();
+        if w == T::zero() {
+            // Contributes nothing (and `rescale` is 1): the noise need not be generated.
+            return;
+        }
         for (a, du) in self.acc.iter_mut().zip(perturbations) {
             if rescale != one {
                 *a *= rescale;
@@ -177,28 +216,51 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
     {
         self.rollouts = self.rollouts.saturating_add(1);
         match cost_to_go.first() {
-            Some(c) if c.is_finite() => {
+            Some(c) if self.usable(*c) => {
                 self.total.push(*c, self.inv_lambda);
             }
             _ => self.non_finite = self.non_finite.saturating_add(1),
         }
+        // First the weights of every step, then the perturbations only as far as the last step
+        // whose weight is not zero (the rest contribute nothing and need not be generated).
         let one = T::one();
         let inv_lambda = self.inv_lambda;
-        for ((slot, a), (c, du)) in self
+        let mut pushed = [(T::zero(), one); N];
+        let mut needed = 0;
+        for (i, ((slot, c), out)) in self
             .slots
             .iter_mut()
-            .zip(self.acc.iter_mut())
-            .zip(cost_to_go.iter().zip(perturbations))
+            .zip(cost_to_go.iter())
+            .zip(pushed.iter_mut())
+            .enumerate()
         {
-            if !c.is_finite() {
-                continue;
+            if c.is_finite() && inv_lambda.is_finite() {
+                *out = slot.push(*c, inv_lambda);
+                if out.0 != T::zero() {
+                    needed = i + 1;
+                }
             }
-            let (w, rescale) = slot.push(*c, inv_lambda);
-            if rescale != one {
-                *a *= rescale;
-            }
-            *a += du * w;
         }
+        for ((a, (w, rescale)), du) in self
+            .acc
+            .iter_mut()
+            .zip(pushed.iter())
+            .zip(perturbations)
+            .take(needed)
+        {
+            if *rescale != one {
+                *a *= *rescale;
+            }
+            if *w != T::zero() {
+                *a += du * *w;
+            }
+        }
+    }
+
+    /// A cost takes part only if it is finite and the temperature is usable.
+    #[inline]
+    fn usable(&self, cost: T) -> bool {
+        cost.is_finite() && self.inv_lambda.is_finite()
     }
 
     /// The status the accumulated rollouts give, without changing anything.
@@ -253,6 +315,13 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
 ///
 /// Returns the number of finite costs; with none, `out` is all zeros. Only the first
 /// `min(costs.len(), out.len())` entries are used.
+///
+/// ```
+/// use mppi_core::update::softmin_weights;
+/// let mut w = [0.0f64; 3];
+/// assert_eq!(softmin_weights(&[1.0, 1.0 + 2f64.ln(), f64::NAN], 1.0, &mut w), 2);
+/// assert!((w[0] - 2.0 / 3.0).abs() < 1e-12 && (w[1] - 1.0 / 3.0).abs() < 1e-12 && w[2] == 0.0);
+/// ```
 pub fn softmin_weights<T: Real>(costs: &[T], lambda: T, out: &mut [T]) -> usize {
     let min = costs
         .iter()

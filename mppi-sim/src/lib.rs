@@ -35,3 +35,6 @@ pub mod models;
 pub mod plot;
 #[cfg(feature = "std")]
 pub mod sim;
+
+#[cfg(feature = "std")]
+pub mod batch;
