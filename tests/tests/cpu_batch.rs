@@ -210,7 +210,8 @@ fn plans_are_bitwise_independent_of_threads_and_instruction_set() {
     let mut first = None;
     for threads in [1, 2, 4] {
         for isa in Isa::ALL.into_iter().filter(|i| i.is_available()) {
-            let mut e = BatchEngine::<_, 2, 100, 8>::with_workers(
+            // The default lane width (32).
+            let mut e = BatchEngine::<_, 2, 100>::with_workers(
                 DiffDrive::benchmark(),
                 Workers::with_threads(threads).unwrap(),
             );

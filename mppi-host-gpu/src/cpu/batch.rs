@@ -59,6 +59,14 @@ pub trait BatchModel<const NX: usize, const NU: usize, const L: usize>: Sync {
         let _ = x;
         [false; L]
     }
+
+    /// [`running`](BatchModel::running) and [`terminated`](BatchModel::terminated) at the
+    /// same state, for models that share work between them (the engine calls this after every
+    /// step when [`CAN_TERMINATE`](BatchModel::CAN_TERMINATE)).
+    #[inline(always)]
+    fn running_and_terminated(&self, x: &[[f32; L]; NX], step: usize) -> ([f32; L], [bool; L]) {
+        (self.running(x, step), self.terminated(x))
+    }
 }
 
 /// The configuration in the flat form the hot loop reads.
@@ -109,8 +117,13 @@ struct Block<const NU: usize, const N: usize, const L: usize> {
 }
 
 /// The batched, threaded engine for a [`BatchModel`] (in `f32`).
+///
+/// `L` is the block width. The default, 32, measured fastest on AVX-512 (cart-pole 213, 170
+/// and 142 M rollout-steps/s per core at `L` = 32, 16, 64): two registers per value give the
+/// dependent polynomial chains a second independent stream without spilling. It must divide
+/// [`CHUNK`].
 #[derive(Debug)]
-pub struct BatchEngine<M, const NU: usize, const N: usize, const L: usize = 16> {
+pub struct BatchEngine<M, const NU: usize, const N: usize, const L: usize = 32> {
     model: M,
     workers: Workers,
     isa: Isa,
@@ -473,7 +486,7 @@ fn simulate_block<M, const NX: usize, const NU: usize, const N: usize, const L: 
                 *dul = s - u[j];
             }
         }
-        if M::CAN_TERMINATE {
+        let q = if M::CAN_TERMINATE {
             let prev = x;
             model.step(&mut x, &v, t, p.dt);
             for (xj, pj) in x.iter_mut().zip(prev.iter()) {
@@ -481,13 +494,15 @@ fn simulate_block<M, const NX: usize, const NU: usize, const N: usize, const L: 
                     *xl = f32::from_bits((pl.to_bits() & f) | (xl.to_bits() & !f));
                 }
             }
-            let now = model.terminated(&x);
+            let (q, now) = model.running_and_terminated(&x, i);
             for (f, n) in frozen.iter_mut().zip(now) {
                 *f |= u32::from(n).wrapping_neg();
             }
+            q
         } else {
             model.step(&mut x, &v, t, p.dt);
-        }
+            model.running(&x, i)
+        };
         // Control terms: coeff du^T R du + u^T R du + 1/2 u^T R u (u is shared by the lanes).
         let mut half_uru = 0.0f32;
         let mut ru = [0.0f32; NU];
@@ -498,7 +513,6 @@ fn simulate_block<M, const NX: usize, const NU: usize, const N: usize, const L: 
             half_uru += u[j] * *rj;
         }
         half_uru *= 0.5;
-        let q = model.running(&x, i);
         for (l, c) in c_out.iter_mut().enumerate() {
             let mut ctrl = half_uru;
             for ((rj, duj), uj) in p.r.iter().zip(du_out.iter()).zip(u.iter()) {

@@ -22,8 +22,9 @@ use plotters::prelude::*;
 
 use super::{CartPole, DiffDrive, Quadrotor};
 
-/// Lanes per block of the batched engine in the suite (16: one AVX-512 register, two AVX2).
-pub const LANES: usize = 16;
+/// Lanes per block of the batched engine in the suite (the engine default: two AVX-512
+/// registers per value, which gives the polynomial chains two independent streams).
+pub const LANES: usize = 32;
 
 /// ROS 2 nav2's CPU MPPI on the diff-drive protocol, as published by MPPI-Generic (Vlahov et
 /// al. 2024) on an Intel i9-13900K: `(K, ms per control step)`.

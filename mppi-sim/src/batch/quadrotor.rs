@@ -296,6 +296,30 @@ impl<const L: usize> BatchModel<16, 4, L> for Quadrotor {
         q
     }
 
+    /// One tree search for both (the engine asks for both after every step).
+    #[inline(always)]
+    fn running_and_terminated(&self, x: &[[f32; L]; 16], _step: usize) -> ([f32; L], [bool; L]) {
+        let [gx, gy, gz] = self.goal;
+        let r = self.tree_radius;
+        let near = self.nearest_sq_lanes(&x[0], &x[1]);
+        let mut q = [0.0; L];
+        let mut crashed = [false; L];
+        for (i, (q, c)) in q.iter_mut().zip(crashed.iter_mut()).enumerate() {
+            let (ex, ey, ez) = (x[0][i] - gx, x[1][i] - gy, x[2][i] - gz);
+            let v2 = x[3][i] * x[3][i] + x[4][i] * x[4][i] + x[5][i] * x[5][i];
+            let d2 = near[i];
+            let d = d2.sqrt() - r;
+            *c = x[2][i] < 0.0 || d2 < r * r;
+            *q = 2.5 * (ex * ex + ey * ey)
+                + 150.0 * ez * ez
+                + 50.0 * x[8][i] * x[8][i]
+                + v2
+                + 350.0 * lanes::exp(-d / 12.0)
+                + if *c { 1000.0 } else { 0.0 };
+        }
+        (q, crashed)
+    }
+
     #[inline(always)]
     fn terminated(&self, x: &[[f32; L]; 16]) -> [bool; L] {
         let r2 = self.tree_radius * self.tree_radius;
@@ -339,6 +363,23 @@ mod tests {
         let qq = thd + ph.sin() * psd;
         let r = th.sin() * phd + ph.cos() * th.cos() * psd;
         assert!((p - 0.5).abs() < 1e-12 && (qq + 0.4).abs() < 1e-12 && (r - 0.7).abs() < 1e-12);
+    }
+
+    #[test]
+    fn fused_cost_and_crash_equal_the_separate_ones() {
+        let q = Quadrotor::benchmark();
+        let mut x = [[0.0f32; 8]; 16];
+        for (j, xj) in x.iter_mut().enumerate() {
+            for (l, v) in xj.iter_mut().enumerate() {
+                *v = ((j * 8 + l) as f32 * 0.77).sin() * 3.0 + if j == 0 { 4.0 } else { 0.0 };
+            }
+        }
+        x[0][3] = q.trees[0][0];
+        x[1][3] = q.trees[0][1];
+        let (c, t) = BatchModel::<16, 4, 8>::running_and_terminated(&q, &x, 0);
+        assert_eq!(c, BatchModel::<16, 4, 8>::running(&q, &x, 0));
+        assert_eq!(t, BatchModel::<16, 4, 8>::terminated(&q, &x));
+        assert!(t[3]);
     }
 
     #[test]
