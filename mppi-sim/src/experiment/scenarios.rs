@@ -3,7 +3,7 @@
 //!
 //! Horizons are compiled in (the controller's `N` is a const generic): cart-pole 50 steps
 //! (1 s, Sec. VI.A), race car 100 steps (2 s, "about 2 s from entering a corner to exit"),
-//! quadrotor 75 steps (1.5 s) and team 50 steps (1 s); the paper gives no horizon for the last
+//! quadrotor and team 75 steps (1.5 s); the paper gives no horizon for the last
 //! two.
 
 use std::error::Error;
@@ -22,7 +22,6 @@ use crate::engine::{EngineKind, make_engine};
 use crate::env::forest::{Forest, OwnedGrid};
 use crate::models::cartpole::CartPoleVelocity;
 use crate::models::quadrotor::{QUAD_NX, Quadrotor};
-use crate::models::racecar::RaceCar;
 use crate::models::team::{BODY_NX, Team};
 use crate::plot::{CartPoleFigure, ForestFigure, PathFigure, render};
 use crate::sim::{Episode, Metrics, Monitor, run_episode};
@@ -33,8 +32,8 @@ pub const CARTPOLE_N: usize = 50;
 pub const RACECAR_N: usize = 100;
 /// Quadrotor horizon: 1.5 s.
 pub const QUADROTOR_N: usize = 75;
-/// Team horizon: 1 s.
-pub const TEAM_N: usize = 50;
+/// Team horizon: 1.5 s.
+pub const TEAM_N: usize = 75;
 
 /// Values that replace the file's, for sweeps.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -78,6 +77,8 @@ pub struct RunReport {
     pub nu: f64,
     /// Temperature.
     pub lambda: f64,
+    /// Control period \[s\].
+    pub dt: f64,
     /// The episode's metrics.
     pub metrics: Metrics,
     /// Scenario-specific numbers (laps, mean speed, ...).
@@ -99,7 +100,7 @@ impl RunReport {
             s,
             "steps           {} ({:.2} s)",
             m.steps,
-            m.steps as f64 * 0.02
+            m.steps as f64 * self.dt
         );
         let _ = writeln!(
             s,
@@ -227,7 +228,7 @@ fn cartpole(
     kind: EngineKind,
     out: Option<&Path>,
 ) -> Result<RunReport, Box<dyn Error>> {
-    let model = CartPoleVelocity::<f64>::default();
+    let model = exp.cartpole.model();
     let cost = CartPoleCost::<f64>::default();
     let inf = f64::INFINITY;
     let params = exp.mppi_params::<1>(
@@ -284,6 +285,7 @@ fn cartpole(
         rollouts: params.rollouts,
         nu: params.nu,
         lambda: params.lambda,
+        dt: params.dt,
         extra: vec![("upright share", upright)],
         metrics: ep.metrics,
         files,
@@ -303,14 +305,15 @@ fn racecar(
     kind: EngineKind,
     out: Option<&Path>,
 ) -> Result<RunReport, Box<dyn Error>> {
-    let model = RaceCar::<f64>::default();
+    let model = exp.racecar.model();
     let cost = RaceTrackCost::<f64>::default();
-    // Steering within +-0.6 rad, drive force within +-mu F_zR (what the rear tire transmits).
+    // Steering within the limit, drive force within +-mu F_zR (what the rear tire transmits).
     let f_max = model.friction * model.rear_load();
+    let steer = exp.racecar.steer_limit;
     let params = exp.mppi_params::<2>(
         RACECAR_N,
-        SVector::<f64, 2>::new(-0.6, -f_max),
-        SVector::<f64, 2>::new(0.6, f_max),
+        SVector::<f64, 2>::new(-steer, -f_max),
+        SVector::<f64, 2>::new(steer, f_max),
         SVector::zeros(),
     )?;
     let settings = exp.sim_settings::<8>()?;
@@ -380,6 +383,7 @@ fn racecar(
         rollouts: params.rollouts,
         nu: params.nu,
         lambda: params.lambda,
+        dt: params.dt,
         extra: vec![
             ("laps", angle / std::f64::consts::TAU),
             ("mean v_x [m/s]", mean_speed),
@@ -447,10 +451,14 @@ fn date_scene(scene: &mut ForestScene<f64, OwnedGrid<f64>>, t: f64, moving: bool
     }
 }
 
+/// The forest tasks count as done when the vehicle is through the forest: past its far edge
+/// (`x >= area x_max`) or within `goal_radius` of the goal. Fig. 8's measure is the "time to
+/// navigate forest", not the time to stop at a point.
 struct QuadMonitor {
     scene: ForestScene<f64, OwnedGrid<f64>>,
     goal: Vector3<f64>,
     goal_radius: f64,
+    finish_x: f64,
 }
 
 impl Monitor<QUAD_NX> for QuadMonitor {
@@ -463,7 +471,8 @@ impl Monitor<QUAD_NX> for QuadMonitor {
         self.scene.crashed(&Vector3::new(x[0], x[1], x[2]), t)
     }
     fn reached(&self, x: &SVector<f64, QUAD_NX>, _t: f64) -> bool {
-        (Vector3::new(x[0], x[1], x[2]) - self.goal).norm() < self.goal_radius
+        let p = Vector3::new(x[0], x[1], x[2]);
+        p.x >= self.finish_x || (p - self.goal).norm() < self.goal_radius
     }
 }
 
@@ -495,6 +504,7 @@ fn quadrotor(
         scene: setup.scene(params.dt),
         goal,
         goal_radius: exp.forest.goal_radius,
+        finish_x: exp.forest.area[1],
     };
     let moving = setup.forest.is_moving();
     let carrot = exp.forest.carrot;
@@ -561,6 +571,7 @@ fn quadrotor(
         rollouts: params.rollouts,
         nu: params.nu,
         lambda: params.lambda,
+        dt: params.dt,
         extra: vec![
             ("min clearance [m]", clearance),
             ("max speed [m/s]", speed),
@@ -571,9 +582,11 @@ fn quadrotor(
     })
 }
 
+/// Done when every vehicle is through the forest (see [`QuadMonitor`]).
 struct TeamMonitor<const M: usize, const NX: usize> {
     cost: TeamForestCost<f64, OwnedGrid<f64>, M, NX>,
     goal_radius: f64,
+    finish_x: f64,
 }
 
 impl<const M: usize, const NX: usize> Monitor<NX> for TeamMonitor<M, NX> {
@@ -585,11 +598,10 @@ impl<const M: usize, const NX: usize> Monitor<NX> for TeamMonitor<M, NX> {
         (0..M).any(|i| s.crashed(&position(x, i), t)) || self.cost.collided(x)
     }
     fn reached(&self, x: &SVector<f64, NX>, _t: f64) -> bool {
-        self.cost
-            .goals
-            .iter()
-            .enumerate()
-            .all(|(i, g)| (position(x, i) - g).norm() < self.goal_radius)
+        self.cost.goals.iter().enumerate().all(|(i, g)| {
+            let p = position(x, i);
+            p.x >= self.finish_x || (p - g).norm() < self.goal_radius
+        })
     }
 }
 
@@ -623,6 +635,7 @@ fn team<const M: usize, const NX: usize, const NU: usize>(
     let monitor = TeamMonitor {
         cost: TeamForestCost::<f64, _, M, NX>::new(setup.scene(params.dt), goals)?,
         goal_radius: exp.forest.goal_radius,
+        finish_x: exp.forest.area[1],
     };
     let moving = setup.forest.is_moving();
     let carrot = exp.forest.carrot;
@@ -683,6 +696,7 @@ fn team<const M: usize, const NX: usize, const NU: usize>(
         rollouts: params.rollouts,
         nu: params.nu,
         lambda: params.lambda,
+        dt: params.dt,
         extra: vec![("vehicles", M as f64)],
         metrics: ep.metrics,
         files,
