@@ -37,11 +37,19 @@ impl Isa {
     /// `avx512`) when it is set and available, else [`Isa::detect`]. Lets a user pin a path
     /// (for comparisons, or to work around a platform problem) without rebuilding.
     pub fn from_env_or_detect() -> Self {
-        std::env::var("MPPI_CPU_ISA")
-            .ok()
-            .and_then(|v| Self::ALL.into_iter().find(|i| i.name() == v.trim()))
+        Self::choose(std::env::var("MPPI_CPU_ISA").ok().as_deref())
+    }
+
+    /// The level named `name` (see [`Isa::name`]) if it is available, else the widest.
+    pub fn choose(name: Option<&str>) -> Self {
+        name.and_then(Self::from_name)
             .filter(|i| i.is_available())
             .unwrap_or_else(Self::detect)
+    }
+
+    /// The level of a name (`baseline`, `avx2`, `avx512`; surrounding blanks ignored).
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|i| i.name() == name.trim())
     }
 
     /// Whether the running processor supports this level.
@@ -90,5 +98,31 @@ fn avx512_available() -> bool {
 impl core::fmt::Display for Isa {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.write_str(self.name())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip_and_unknown_or_unavailable_names_fall_back_to_the_widest() {
+        for isa in Isa::ALL {
+            assert_eq!(Isa::from_name(isa.name()), Some(isa));
+            assert_eq!(Isa::from_name(&format!(" {isa} ")), Some(isa));
+        }
+        assert_eq!(Isa::from_name("avx1024"), None);
+        assert!(Isa::detect().is_available());
+        assert_eq!(Isa::choose(None), Isa::detect());
+        assert_eq!(Isa::choose(Some("nonsense")), Isa::detect());
+        assert_eq!(Isa::choose(Some("baseline")), Isa::Baseline);
+        for isa in Isa::ALL {
+            let want = if isa.is_available() {
+                isa
+            } else {
+                Isa::detect()
+            };
+            assert_eq!(Isa::choose(Some(isa.name())), want);
+        }
     }
 }
