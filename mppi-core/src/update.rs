@@ -70,7 +70,7 @@ impl<T: Real> Slot<T> {
     /// Adds a finite cost; returns `(weight of the new sample, factor to rescale earlier sums)`
     /// relative to the (possibly new) minimum.
     #[inline]
-    fn push(&mut self, cost: T, inv_lambda: T) -> (T, T) {
+    fn push(&mut self, cost: T, inv_lambda: T, cutoff: T) -> (T, T) {
         let one = T::one();
         if self.sum == T::zero() {
             *self = Self {
@@ -80,13 +80,13 @@ impl<T: Real> Slot<T> {
             };
             (one, one)
         } else if cost < self.min {
-            let f = exp_neg((self.min - cost) * inv_lambda);
+            let f = exp_neg((self.min - cost) * inv_lambda, cutoff);
             self.min = cost;
             self.sum = self.sum * f + one;
             self.sum_sq = self.sum_sq * f * f + one;
             (one, f)
         } else {
-            let e = exp_neg((cost - self.min) * inv_lambda);
+            let e = exp_neg((cost - self.min) * inv_lambda, cutoff);
             self.sum += e;
             self.sum_sq += e * e;
             (e, one)
@@ -94,15 +94,44 @@ impl<T: Real> Slot<T> {
     }
 }
 
-/// `exp(-d)` for `d >= 0`, returning exactly `0` without evaluating `exp` where the result
-/// underflows to zero in both `f32` and `f64` (`d > 746`). With `lambda = 1e-4` most rollouts
-/// land there, and a zero weight also lets the caller skip regenerating their noise.
+/// `exp(-d)` for `d >= 0`, or exactly `0` without evaluating `exp` beyond `cutoff`.
+///
+/// The cutoff is `24 - ln(eps)` of the scalar (about 40 for `f32`, 60 for `f64`): a weight below
+/// `eps * e^-24` of the running minimum's is dropped. Weights only shrink as the minimum falls, so
+/// the mass dropped from a sum of up to `2^32` rollouts stays below `0.2 eps` of the total: under
+/// one rounding unit. Beyond its accuracy this avoids subnormal arithmetic (slow on x86 and
+/// Cortex-M), and a zero weight lets the caller skip generating that rollout's noise; with
+/// `lambda = 1e-4` most rollouts land there.
 #[inline]
-fn exp_neg<T: Real>(d: T) -> T {
-    if d > T::c(746.0) {
-        T::zero()
-    } else {
-        (-d).exp()
+fn exp_neg<T: Real>(d: T, cutoff: T) -> T {
+    if d > cutoff { T::zero() } else { (-d).exp() }
+}
+
+/// The weight cutoff `24 - ln(eps)` (see [`exp_neg`]).
+fn weight_cutoff<T: Real>() -> T {
+    T::c(24.0) - T::default_epsilon().ln()
+}
+
+impl<T: Real> Slot<T> {
+    /// Merges another slot: the log-sum-exp of the union. Returns the factors that rescale this
+    /// slot's and the other's weighted sums.
+    #[inline]
+    fn merge(&mut self, other: &Self, inv_lambda: T, cutoff: T) -> (T, T) {
+        let (zero, one) = (T::zero(), T::one());
+        if other.sum == zero {
+            return (one, zero);
+        }
+        if self.sum == zero {
+            *self = *other;
+            return (zero, one);
+        }
+        let m = self.min.min(other.min);
+        let f1 = exp_neg((self.min - m) * inv_lambda, cutoff);
+        let f2 = exp_neg((other.min - m) * inv_lambda, cutoff);
+        self.min = m;
+        self.sum = self.sum * f1 + other.sum * f2;
+        self.sum_sq = self.sum_sq * f1 * f1 + other.sum_sq * f2 * f2;
+        (f1, f2)
     }
 }
 
@@ -124,6 +153,7 @@ fn exp_neg<T: Real>(d: T) -> T {
 pub struct Accumulator<T: Real, const NU: usize, const N: usize> {
     weighting: Weighting,
     inv_lambda: T,
+    cutoff: T,
     /// Total weighting uses only `slots[0]`; cost-to-go weighting one slot per step.
     slots: [Slot<T>; N],
     /// Total-cost slot, kept in both modes for the status (min cost, ESS).
@@ -149,6 +179,7 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
             } else {
                 T::zero() / T::zero()
             },
+            cutoff: weight_cutoff(),
             slots: [Slot::empty(T::zero()); N],
             total: Slot::empty(T::zero()),
             acc: [fixed::zeros(); N],
@@ -194,7 +225,7 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
             self.non_finite = self.non_finite.saturating_add(1);
             return;
         }
-        let (w, rescale) = self.total.push(cost, self.inv_lambda);
+        let (w, rescale) = self.total.push(cost, self.inv_lambda, self.cutoff);
         let one = T::one();
         if w == T::zero() {
             // Contributes nothing (and `rescale` is 1): the noise need not be generated.
@@ -217,14 +248,14 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
         self.rollouts = self.rollouts.saturating_add(1);
         match cost_to_go.first() {
             Some(c) if self.usable(*c) => {
-                self.total.push(*c, self.inv_lambda);
+                self.total.push(*c, self.inv_lambda, self.cutoff);
             }
             _ => self.non_finite = self.non_finite.saturating_add(1),
         }
         // First the weights of every step, then the perturbations only as far as the last step
         // whose weight is not zero (the rest contribute nothing and need not be generated).
         let one = T::one();
-        let inv_lambda = self.inv_lambda;
+        let (inv_lambda, cutoff) = (self.inv_lambda, self.cutoff);
         let mut pushed = [(T::zero(), one); N];
         let mut needed = 0;
         for (i, ((slot, c), out)) in self
@@ -235,7 +266,7 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
             .enumerate()
         {
             if c.is_finite() && inv_lambda.is_finite() {
-                *out = slot.push(*c, inv_lambda);
+                *out = slot.push(*c, inv_lambda, cutoff);
                 if out.0 != T::zero() {
                     needed = i + 1;
                 }
@@ -255,6 +286,44 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
                 *a += du * *w;
             }
         }
+    }
+
+    /// Merges the rollouts another accumulator has seen into this one (the log-sum-exp of the
+    /// union), so rollouts can be accumulated in parallel chunks and combined. Merging chunks in
+    /// a fixed order gives a result that does not depend on how many threads ran them; it equals
+    /// one accumulator over all rollouts up to rounding.
+    ///
+    /// Both must have the same weighting and temperature; otherwise `other` is ignored and
+    /// `false` is returned.
+    pub fn merge(&mut self, other: &Self) -> bool {
+        if self.weighting != other.weighting
+            || self.inv_lambda.to_f64().to_bits() != other.inv_lambda.to_f64().to_bits()
+        {
+            return false;
+        }
+        let (inv_lambda, cutoff) = (self.inv_lambda, self.cutoff);
+        self.rollouts = self.rollouts.saturating_add(other.rollouts);
+        self.non_finite = self.non_finite.saturating_add(other.non_finite);
+        let total = self.total.merge(&other.total, inv_lambda, cutoff);
+        match self.weighting {
+            Weighting::Total => {
+                for (a, b) in self.acc.iter_mut().zip(other.acc.iter()) {
+                    *a = *a * total.0 + b * total.1;
+                }
+            }
+            Weighting::CostToGo => {
+                for ((slot, a), (other_slot, b)) in self
+                    .slots
+                    .iter_mut()
+                    .zip(self.acc.iter_mut())
+                    .zip(other.slots.iter().zip(other.acc.iter()))
+                {
+                    let (f1, f2) = slot.merge(other_slot, inv_lambda, cutoff);
+                    *a = *a * f1 + b * f2;
+                }
+            }
+        }
+        true
     }
 
     /// A cost takes part only if it is finite and the temperature is usable.

@@ -173,3 +173,47 @@ proptest! {
         prop_assert_eq!(plan.steps()[7][0], init);
     }
 }
+
+proptest! {
+    #![proptest_config(config())]
+
+    /// Accumulating in chunks and merging them in order equals one pass over all rollouts
+    /// (both weightings, f64, within rounding), and the status agrees.
+    #[test]
+    fn merged_chunks_equal_one_pass(
+        (costs, dus) in rollouts(1..64), lambda in 0.01f64..100.0, chunk in 1usize..17,
+        tail in prop::collection::vec(prop::array::uniform4(0.0f64..5.0), 64), ctg in any::<bool>(),
+    ) {
+        let weighting = if ctg { Weighting::CostToGo } else { Weighting::Total };
+        let profiles: Vec<[f64; N]> = costs.iter().zip(&tail).map(|(c, t)| {
+            let mut p = [*c; N];
+            for i in 1..N { p[i] = p[i - 1] - t[i]; }
+            p
+        }).collect();
+        let feed = |acc: &mut Accumulator<f64, 1, N>, k: usize| {
+            let d = dus[k].map(V::new);
+            match weighting {
+                Weighting::Total => acc.add_total(costs[k], d),
+                Weighting::CostToGo => acc.add_cost_to_go(&profiles[k], d),
+            }
+        };
+        let mut whole = Accumulator::<f64, 1, N>::new(weighting, lambda);
+        (0..costs.len()).for_each(|k| feed(&mut whole, k));
+        let mut merged = Accumulator::<f64, 1, N>::new(weighting, lambda);
+        for start in (0..costs.len()).step_by(chunk) {
+            let mut part = Accumulator::<f64, 1, N>::new(weighting, lambda);
+            (start..(start + chunk).min(costs.len())).for_each(|k| feed(&mut part, k));
+            prop_assert!(merged.merge(&part));
+        }
+        for i in 0..N {
+            let (a, b) = (whole.mean_perturbation(i).unwrap()[0], merged.mean_perturbation(i).unwrap()[0]);
+            prop_assert!((a - b).abs() < 1e-10, "step {i}: {a} vs {b}");
+        }
+        let (sa, sb) = (whole.status(), merged.status());
+        prop_assert_eq!(sa.min_cost, sb.min_cost);
+        prop_assert_eq!(sa.rollouts, sb.rollouts);
+        prop_assert!((sa.effective_samples - sb.effective_samples).abs() < 1e-9 * sa.effective_samples);
+        // Different weighting or temperature: refused.
+        prop_assert!(!merged.merge(&Accumulator::new(weighting, lambda * 2.0)));
+    }
+}
