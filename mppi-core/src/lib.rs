@@ -21,6 +21,7 @@ pub mod controller;
 pub mod engine;
 pub mod error;
 pub mod likelihood;
+pub mod link;
 pub mod model;
 pub mod noise;
 pub mod params;
