@@ -1,0 +1,345 @@
+//! The firmware side of the offload link: it keeps the plan, sends a request per control period
+//! and applies the update from whatever valid answer arrives before the deadline.
+//!
+//! - A frame with a bad CRC (or an inconsistent payload) is dropped and counted.
+//! - A response for another sequence number or plan version (late, stale, duplicated) is
+//!   ignored and counted.
+//! - No complete answer before the deadline: [`Outcome::TimedOut`], the plan is untouched and
+//!   the caller executes the shifted plan ([`Mppi::advance`](mppi_core::Mppi::advance)).
+//! - A peer that dies and comes back needs nothing: every period starts a fresh request, and a
+//!   partial frame left by the dead peer is discarded at the deadline.
+//!
+//! With every cost on the link, the weights are known before any noise is regenerated, so only
+//! the rollouts whose weight `exp(-(S_k - S_min)/lambda)` reaches `mass_budget / K` are fed (their
+//! noise regenerated); the skipped weight mass is at most `mass_budget` and is reported.
+
+use mppi_core::link::{
+    self, CHUNK_COSTS, DecodeError, EncodeError, Frame, MAX_FRAME, MAX_PLAN, MAX_STATE, Message,
+    Receiver, Request, ResponseMode,
+};
+use mppi_core::nalgebra::SVector;
+use mppi_core::{Mppi, UpdateStatus, Weighting};
+
+/// A byte link to the sampler (a UART, a socket in tests).
+pub trait Link {
+    /// Sends all of `bytes` (blocking).
+    fn send(&mut self, bytes: &[u8]);
+    /// The next received byte, if one is waiting (non-blocking).
+    fn recv(&mut self) -> Option<u8>;
+}
+
+/// A monotonic tick counter.
+pub trait Clock {
+    /// Ticks since some origin.
+    fn now(&mut self) -> u64;
+}
+
+/// The client's settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ClientConfig {
+    /// The answer to ask for.
+    pub mode: ResponseMode,
+    /// How long to wait for an answer (clock ticks).
+    pub timeout: u64,
+    /// With all costs: the weight mass the client may skip to save regenerating noise.
+    pub mass_budget: f32,
+}
+
+/// Counters of the link, for the log.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LinkStats {
+    /// Requests sent.
+    pub requests: u32,
+    /// Updates applied from an answer.
+    pub updates: u32,
+    /// Frames dropped for a bad CRC.
+    pub bad_crc: u32,
+    /// Frames dropped for another reason (bad payload, unexpected kind).
+    pub bad_frames: u32,
+    /// Valid frames ignored because they answer another request (late, stale, duplicated).
+    pub stale: u32,
+    /// Periods without a complete answer (the shifted plan was executed).
+    pub timeouts: u32,
+}
+
+/// How one period's update went.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Outcome {
+    /// An answer arrived and the update was applied.
+    Updated {
+        /// The update's status (over the rollouts fed).
+        status: UpdateStatus<f32>,
+        /// Rollouts whose noise was regenerated and fed.
+        fed: u32,
+        /// Weight mass not in the update: skipped by the client (all costs) or dropped by the
+        /// sampler (top-n), as a fraction of the total.
+        missing_mass: f32,
+    },
+    /// No complete answer before the deadline: the plan is unchanged.
+    TimedOut,
+}
+
+/// Why the client cannot run with a configuration.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum ClientError {
+    /// `K` exceeds the client's cost store (`KMAX`) or the 64-chunk receive mask.
+    TooManyRollouts {
+        /// The controller's `K`.
+        rollouts: u32,
+        /// The most this client holds.
+        max: usize,
+    },
+    /// The state or the plan do not fit a request.
+    Encode(EncodeError),
+    /// The controller does not weight by total cost (one cost per rollout crosses the link).
+    NeedsTotalWeighting,
+}
+
+/// The offload client, holding at most `KMAX` costs.
+#[derive(Clone, Debug)]
+pub struct OffloadClient<const KMAX: usize> {
+    config: ClientConfig,
+    rx: Receiver,
+    tx: [u8; MAX_FRAME],
+    seq: u32,
+    costs: [f32; KMAX],
+    received: u64,
+    stats: LinkStats,
+}
+
+/// The most rollouts the 64-bit chunk mask can track.
+pub const MAX_ROLLOUTS: usize = 64 * CHUNK_COSTS;
+
+impl<const KMAX: usize> OffloadClient<KMAX> {
+    /// A client for `mppi` (checked: total weighting, `K <= KMAX`, sizes fit a frame).
+    pub fn new<const NX: usize, const NU: usize, const N: usize>(
+        config: ClientConfig,
+        mppi: &Mppi<f32, NX, NU, N>,
+    ) -> Result<Self, ClientError> {
+        let rollouts = mppi.config().rollouts();
+        let max = KMAX.min(MAX_ROLLOUTS);
+        if rollouts as usize > max {
+            return Err(ClientError::TooManyRollouts { rollouts, max });
+        }
+        if mppi.config().params().weighting != Weighting::Total {
+            return Err(ClientError::NeedsTotalWeighting);
+        }
+        for (field, len, max) in [("state", NX, MAX_STATE), ("plan", N * NU, MAX_PLAN)] {
+            if len > max {
+                return Err(ClientError::Encode(EncodeError::TooLong { field, len, max }));
+            }
+        }
+        Ok(Self {
+            config,
+            rx: Receiver::new(),
+            tx: [0; MAX_FRAME],
+            seq: 0,
+            costs: [0.0; KMAX],
+            received: 0,
+            stats: LinkStats::default(),
+        })
+    }
+
+    /// The counters so far.
+    pub fn stats(&self) -> &LinkStats {
+        &self.stats
+    }
+
+    /// The sequence number of the last request.
+    pub fn seq(&self) -> u32 {
+        self.seq
+    }
+
+    /// Bytes the receiver skipped while hunting for frame starts.
+    pub fn skipped_bytes(&self) -> u32 {
+        self.rx.skipped()
+    }
+
+    /// Sends this period's request and waits (until `timeout` ticks) for the answer; applies the
+    /// update when it arrives. Does not execute or shift: call `mppi.advance()` after it either
+    /// way.
+    pub fn iterate<L: Link, C: Clock, const NX: usize, const NU: usize, const N: usize>(
+        &mut self,
+        mppi: &mut Mppi<f32, NX, NU, N>,
+        x0: &SVector<f32, NX>,
+        t0: f32,
+        link: &mut L,
+        clock: &mut C,
+    ) -> Result<Outcome, ClientError> {
+        self.send_request(mppi, x0, t0, link)?;
+        let deadline = clock.now().saturating_add(self.config.timeout);
+        loop {
+            while let Some(b) = link.recv() {
+                self.rx.push(b);
+                while let Some(ev) = self.rx.poll() {
+                    if let Some(out) = self.handle(ev, mppi) {
+                        return Ok(out);
+                    }
+                }
+                if clock.now() >= deadline {
+                    break;
+                }
+            }
+            if clock.now() >= deadline {
+                self.stats.timeouts = self.stats.timeouts.saturating_add(1);
+                self.rx.clear();
+                return Ok(Outcome::TimedOut);
+            }
+        }
+    }
+
+    /// Starts the iteration (`mppi.begin()`) and sends its request.
+    pub fn send_request<L: Link, const NX: usize, const NU: usize, const N: usize>(
+        &mut self,
+        mppi: &mut Mppi<f32, NX, NU, N>,
+        x0: &SVector<f32, NX>,
+        t0: f32,
+        link: &mut L,
+    ) -> Result<(), ClientError> {
+        let ticket = mppi.begin();
+        self.seq = self.seq.wrapping_add(1);
+        self.received = 0;
+        let mut flat = [0.0f32; MAX_PLAN];
+        let n = mppi.plan().write_flat(&mut flat);
+        let req = Request::new(
+            ticket.iteration,
+            ticket.seed,
+            ticket.rollouts,
+            self.config.mode,
+            t0,
+            x0.as_slice(),
+            flat.get(..n).unwrap_or(&[]),
+        )
+        .map_err(ClientError::Encode)?;
+        let len = link::encode(self.seq, &Message::Request(req), &mut self.tx)
+            .map_err(ClientError::Encode)?;
+        link.send(self.tx.get(..len).unwrap_or(&[]));
+        self.stats.requests = self.stats.requests.saturating_add(1);
+        Ok(())
+    }
+
+    /// Handles one decoded frame or error; returns the outcome when the answer is complete.
+    pub fn handle<const NX: usize, const NU: usize, const N: usize>(
+        &mut self,
+        ev: Result<Frame, DecodeError>,
+        mppi: &mut Mppi<f32, NX, NU, N>,
+    ) -> Option<Outcome> {
+        let frame = match ev {
+            Ok(f) => f,
+            Err(DecodeError::BadCrc { .. }) => {
+                self.stats.bad_crc = self.stats.bad_crc.saturating_add(1);
+                return None;
+            }
+            Err(_) => {
+                self.stats.bad_frames = self.stats.bad_frames.saturating_add(1);
+                return None;
+            }
+        };
+        let iteration = mppi.iteration();
+        let rollouts = mppi.config().rollouts();
+        let (version, k) = match &frame.message {
+            Message::Costs(c) => (c.plan_version, c.rollouts),
+            Message::Top(t) => (t.plan_version, t.rollouts),
+            Message::Request(_) => {
+                self.stats.bad_frames = self.stats.bad_frames.saturating_add(1);
+                return None;
+            }
+        };
+        if frame.seq != self.seq || version != iteration || k != rollouts {
+            self.stats.stale = self.stats.stale.saturating_add(1);
+            return None;
+        }
+        match &frame.message {
+            Message::Costs(c) => self.store_chunk(c, mppi),
+            Message::Top(t) => {
+                let mut fed = 0;
+                for &(k, cost) in t.pairs() {
+                    if mppi.feed_total(iteration, k, cost).is_ok() {
+                        fed += 1;
+                    }
+                }
+                Some(self.finish(mppi, fed, t.dropped_mass))
+            }
+            Message::Request(_) => None,
+        }
+    }
+
+    fn store_chunk<const NX: usize, const NU: usize, const N: usize>(
+        &mut self,
+        c: &link::CostChunk,
+        mppi: &mut Mppi<f32, NX, NU, N>,
+    ) -> Option<Outcome> {
+        let offset = c.offset as usize;
+        let slot = offset / CHUNK_COSTS;
+        let k = mppi.config().rollouts() as usize;
+        let expected_len = CHUNK_COSTS.min(k.saturating_sub(offset));
+        let dst = self.costs.get_mut(offset..offset + c.costs().len());
+        match dst {
+            Some(d) if offset % CHUNK_COSTS == 0 && c.costs().len() == expected_len => {
+                d.copy_from_slice(c.costs());
+                self.received |= 1u64 << slot;
+            }
+            _ => {
+                self.stats.bad_frames = self.stats.bad_frames.saturating_add(1);
+                return None;
+            }
+        }
+        let chunks = k.div_ceil(CHUNK_COSTS);
+        let all = if chunks >= 64 {
+            u64::MAX
+        } else {
+            (1u64 << chunks) - 1
+        };
+        (self.received == all).then(|| self.apply_all(mppi))
+    }
+
+    /// The update from all `K` costs: the weights first, then the noise of the rollouts that
+    /// carry weight.
+    fn apply_all<const NX: usize, const NU: usize, const N: usize>(
+        &mut self,
+        mppi: &mut Mppi<f32, NX, NU, N>,
+    ) -> Outcome {
+        let iteration = mppi.iteration();
+        let k = mppi.config().rollouts() as usize;
+        let inv_lambda = 1.0 / mppi.config().params().lambda;
+        let costs = self.costs.get(..k).unwrap_or(&[]);
+        let min = costs
+            .iter()
+            .filter(|c| c.is_finite())
+            .fold(f32::INFINITY, |m, c| m.min(*c));
+        let threshold = self.config.mass_budget / k as f32;
+        let (mut total, mut skipped, mut fed) = (0.0f32, 0.0f32, 0u32);
+        for (i, &c) in costs.iter().enumerate() {
+            if !c.is_finite() {
+                continue;
+            }
+            let w = libm::expf(-(c - min) * inv_lambda);
+            total += w;
+            if w >= threshold {
+                if mppi.feed_total(iteration, i as u32, c).is_ok() {
+                    fed += 1;
+                }
+            } else {
+                skipped += w;
+            }
+        }
+        let missing = if total > 0.0 { skipped / total } else { 0.0 };
+        self.finish(mppi, fed, missing)
+    }
+
+    fn finish<const NX: usize, const NU: usize, const N: usize>(
+        &mut self,
+        mppi: &mut Mppi<f32, NX, NU, N>,
+        fed: u32,
+        missing_mass: f32,
+    ) -> Outcome {
+        let status = mppi.finish();
+        self.stats.updates = self.stats.updates.saturating_add(1);
+        Outcome::Updated {
+            status,
+            fed,
+            missing_mass,
+        }
+    }
+}
