@@ -407,8 +407,12 @@ fn copy_into<V: Copy>(dst: &mut [V], src: &[V], field: &'static str) -> Result<u
         len: src.len(),
         max: dst.len(),
     };
-    let d = dst.get_mut(..src.len()).ok_or(too_long)?;
-    d.copy_from_slice(src);
+    if src.len() > dst.len() {
+        return Err(too_long);
+    }
+    for (d, s) in dst.iter_mut().zip(src) {
+        *d = *s;
+    }
     Ok(src.len())
 }
 
@@ -421,11 +425,11 @@ struct Writer<'a> {
 impl Writer<'_> {
     fn put(&mut self, bytes: &[u8]) {
         // Callers size the buffer first (`encoded_len`); a short buffer only truncates.
-        let end = self.pos.saturating_add(bytes.len());
-        if let Some(d) = self.buf.get_mut(self.pos..end) {
-            d.copy_from_slice(bytes);
+        let rest = self.buf.get_mut(self.pos..).unwrap_or(&mut []);
+        for (d, s) in rest.iter_mut().zip(bytes) {
+            *d = *s;
         }
-        self.pos = end;
+        self.pos = self.pos.saturating_add(bytes.len());
     }
     fn u8(&mut self, v: u8) {
         self.put(&[v]);
@@ -717,6 +721,84 @@ fn read_top(r: &mut Reader<'_>) -> Result<TopN, DecodeError> {
     Ok(t)
 }
 
+/// The result of [`select_top`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TopSelection {
+    /// Pairs written to the front of the output.
+    pub count: usize,
+    /// The normalised weight mass of the rollouts not selected, in `[0, 1]`.
+    pub dropped_mass: f32,
+    /// The smallest finite cost (`+inf` when none is finite).
+    pub min_cost: f32,
+    /// Costs that were NaN or infinite (never selected).
+    pub non_finite: u32,
+}
+
+/// Picks the `out.len()` largest-weight rollouts of `costs` (the smallest costs), largest weight
+/// first, as `(index, cost)` pairs, and the weight mass `sum_{k not picked} w_k` of the rest, with
+/// `w_k = exp(-(c_k - min)/lambda) / sum` computed in `f64`. `O(K * n)`, no allocation.
+pub fn select_top(costs: &[f32], lambda: f32, out: &mut [(u32, f32)]) -> TopSelection {
+    let min = costs
+        .iter()
+        .filter(|c| c.is_finite())
+        .fold(f32::INFINITY, |m, c| m.min(*c));
+    let non_finite = costs.iter().filter(|c| !c.is_finite()).count() as u32;
+    let inv_lambda = 1.0 / f64::from(lambda);
+    let weight = |c: f32| {
+        if c.is_finite() {
+            libm::exp(-(f64::from(c) - f64::from(min)) * inv_lambda)
+        } else {
+            0.0
+        }
+    };
+    let total: f64 = costs.iter().map(|c| weight(*c)).sum();
+    // Insertion into a sorted (ascending cost) prefix of `out`.
+    let mut count = 0usize;
+    for (k, &c) in costs.iter().enumerate() {
+        if !c.is_finite() {
+            continue;
+        }
+        let pos = out
+            .get(..count)
+            .unwrap_or(&[])
+            .iter()
+            .position(|(_, oc)| c < *oc)
+            .unwrap_or(count);
+        if pos >= out.len() {
+            continue;
+        }
+        let end = (count + 1).min(out.len());
+        // Shift pos..end-1 up by one (the last one falls off when full), then insert.
+        for j in (pos + 1..end).rev() {
+            let prev = out.get(j - 1).copied().unwrap_or((0, 0.0));
+            if let Some(d) = out.get_mut(j) {
+                *d = prev;
+            }
+        }
+        if let Some(d) = out.get_mut(pos) {
+            *d = (k as u32, c);
+        }
+        count = end;
+    }
+    let kept: f64 = out
+        .get(..count)
+        .unwrap_or(&[])
+        .iter()
+        .map(|(_, c)| weight(*c))
+        .sum();
+    let dropped = if total > 0.0 {
+        ((total - kept) / total).max(0.0)
+    } else {
+        0.0
+    };
+    TopSelection {
+        count,
+        dropped_mass: dropped as f32,
+        min_cost: min,
+        non_finite,
+    }
+}
+
 /// A stream decoder: feed it bytes as they arrive, poll it for frames.
 ///
 /// Bytes before a magic are skipped; a frame whose CRC or payload is bad is skipped whole (its
@@ -801,9 +883,7 @@ impl Receiver {
 
     /// Removes the first `n` bytes, then skips to the next magic start byte.
     fn drop_front(&mut self, n: usize) {
-        let n = n.min(self.len);
-        self.buf.copy_within(n..self.len, 0);
-        self.len -= n;
+        self.shift_left(n);
         let start = self
             .buf
             .get(..self.len)
@@ -812,10 +892,24 @@ impl Receiver {
             .position(|b| Some(b) == MAGIC.first())
             .unwrap_or(self.len);
         if start > 0 {
-            self.buf.copy_within(start..self.len, 0);
-            self.len -= start;
+            self.shift_left(start);
             self.skipped = self.skipped.saturating_add(start as u32);
         }
+    }
+
+    /// Moves bytes `n..len` to the front (written out: no index can be out of range).
+    fn shift_left(&mut self, n: usize) {
+        let n = n.min(self.len);
+        if n == 0 {
+            return;
+        }
+        for i in n..self.len {
+            let v = self.buf.get(i).copied().unwrap_or(0);
+            if let Some(d) = self.buf.get_mut(i - n) {
+                *d = v;
+            }
+        }
+        self.len -= n;
     }
 }
 
@@ -948,5 +1042,25 @@ mod tests {
         }
         assert_eq!((ok, crc), (1, 1));
         assert!(rx.skipped() >= 3);
+    }
+    #[test]
+    fn select_top_picks_the_smallest_costs_and_reports_the_rest() {
+        let costs = [5.0f32, 1.0, f32::NAN, 3.0, 2.0, 4.0];
+        let mut out = [(0u32, 0.0f32); 3];
+        let sel = select_top(&costs, 1.0, &mut out);
+        assert_eq!(sel.count, 3);
+        assert_eq!(out, [(1, 1.0), (4, 2.0), (3, 3.0)]);
+        assert_eq!(sel.non_finite, 1);
+        assert_eq!(sel.min_cost, 1.0);
+        // Direct: weights exp(-(c - 1)) of 1, 2, 3 against all five finite ones.
+        let w = |c: f64| (-(c - 1.0)).exp();
+        let all: f64 = [5.0, 1.0, 3.0, 2.0, 4.0].iter().map(|c| w(*c)).sum();
+        let want = (w(4.0) + w(5.0)) / all;
+        assert!((f64::from(sel.dropped_mass) - want).abs() < 1e-6);
+        // Fewer candidates than slots.
+        let mut big = [(0u32, 0.0f32); 8];
+        let sel = select_top(&costs, 1.0, &mut big);
+        assert_eq!(sel.count, 5);
+        assert!(sel.dropped_mass.abs() < 1e-7);
     }
 }

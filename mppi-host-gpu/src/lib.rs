@@ -1,1 +1,3 @@
 //! Rollout engines for a host computer.
+
+pub mod offload;

@@ -9,7 +9,6 @@ use cortex_m::peripheral::SYST;
 use cortex_m::peripheral::syst::SystClkSource;
 use cortex_m_rt::{ExceptionFrame, exception};
 use cortex_m_semihosting::debug::{self, EXIT_FAILURE, EXIT_SUCCESS};
-use defmt_semihosting as _;
 
 use crate::client::{Clock, Link};
 
@@ -36,6 +35,8 @@ pub fn init() {
         p.SYST.clear_current();
         p.SYST.enable_interrupt();
         p.SYST.enable_counter();
+        // The counter starts at 0 and reloads on the next tick: start the clock after that.
+        while SYST::get_current() == 0 {}
     }
 }
 
@@ -194,6 +195,61 @@ impl Args {
     /// `key`'s value as a number, or `default`.
     pub fn num(&self, key: &str, default: u64) -> u64 {
         self.get(key).and_then(|v| v.parse().ok()).unwrap_or(default)
+    }
+}
+
+/// The defmt logger: frames go to the semihosting console (QEMU's stdout), written without any
+/// panic path (unlike `defmt-semihosting`, whose re-entrancy check panics), so the no-panic proof
+/// holds for the whole firmware. Log calls are not re-entrant: interrupts are masked meanwhile.
+#[defmt::global_logger]
+struct Logger;
+
+static mut ENCODER: defmt::Encoder = defmt::Encoder::new();
+static mut RESTORE_INTERRUPTS: bool = false;
+static mut STDOUT: Option<cortex_m_semihosting::hio::HostStream> = None;
+
+fn console_write(bytes: &[u8]) {
+    // SAFETY: only called inside the logger's critical section.
+    #[allow(static_mut_refs)]
+    let out = unsafe { &mut STDOUT };
+    if out.is_none() {
+        *out = cortex_m_semihosting::hio::hstdout().ok();
+    }
+    if let Some(s) = out.as_mut() {
+        let _ = s.write_all(bytes);
+    }
+}
+
+// SAFETY: single core; `acquire` masks interrupts until `release`, so the encoder is used by one
+// log call at a time.
+unsafe impl defmt::Logger for Logger {
+    fn acquire() {
+        let was_enabled = cortex_m::register::primask::read().is_inactive();
+        cortex_m::interrupt::disable();
+        // SAFETY: interrupts are masked; nothing else touches these.
+        #[allow(static_mut_refs)]
+        unsafe {
+            RESTORE_INTERRUPTS = was_enabled;
+            ENCODER.start_frame(console_write);
+        }
+    }
+    unsafe fn flush() {}
+    unsafe fn release() {
+        // SAFETY: inside the critical section opened by `acquire`.
+        #[allow(static_mut_refs)]
+        unsafe {
+            ENCODER.end_frame(console_write);
+            if RESTORE_INTERRUPTS {
+                cortex_m::interrupt::enable();
+            }
+        }
+    }
+    unsafe fn write(bytes: &[u8]) {
+        // SAFETY: inside the critical section opened by `acquire`.
+        #[allow(static_mut_refs)]
+        unsafe {
+            ENCODER.write(bytes, console_write);
+        }
     }
 }
 

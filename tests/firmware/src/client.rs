@@ -219,6 +219,24 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
         Ok(())
     }
 
+    /// Feeds received bytes; returns the outcome as soon as an answer is complete (the rest of
+    /// `bytes` is then left unread).
+    pub fn receive<const NX: usize, const NU: usize, const N: usize>(
+        &mut self,
+        bytes: &[u8],
+        mppi: &mut Mppi<f32, NX, NU, N>,
+    ) -> Option<Outcome> {
+        for &b in bytes {
+            self.rx.push(b);
+            while let Some(ev) = self.rx.poll() {
+                if let Some(out) = self.handle(ev, mppi) {
+                    return Some(out);
+                }
+            }
+        }
+        None
+    }
+
     /// Handles one decoded frame or error; returns the outcome when the answer is complete.
     pub fn handle<const NX: usize, const NU: usize, const N: usize>(
         &mut self,
@@ -277,7 +295,9 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
         let dst = self.costs.get_mut(offset..offset + c.costs().len());
         match dst {
             Some(d) if offset % CHUNK_COSTS == 0 && c.costs().len() == expected_len => {
-                d.copy_from_slice(c.costs());
+                for (dst, src) in d.iter_mut().zip(c.costs()) {
+                    *dst = *src;
+                }
                 self.received |= 1u64 << slot;
             }
             _ => {

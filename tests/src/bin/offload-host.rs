@@ -1,1 +1,93 @@
-fn main() {}
+//! The offload host: connects to the firmware's UART (QEMU `-serial tcp:...,server=on`) and
+//! answers its rollout requests for the cart-pole swing-up.
+//!
+//! ```text
+//! offload-host --connect 127.0.0.1:4321 [--retry-secs 20] [--corrupt-every N] [--stale-every N]
+//!              [--delay-every N --delay-ms MS] [--exit-after N]
+//! ```
+//!
+//! The model comes from the firmware's portable library, so both sides simulate the same code;
+//! `mppi-host-gpu` itself stays generic over the model.
+
+use std::net::TcpStream;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use mppi_firmware::cartpole::{CartPole, SwingUpCost};
+use mppi_firmware::scenario::{self, HORIZON};
+use mppi_host_gpu::offload::{Faults, OffloadServer};
+
+fn parse(args: &[String]) -> Result<(String, u64, Faults), String> {
+    let mut addr = String::from("127.0.0.1:4321");
+    let mut retry = 20;
+    let mut f = Faults::default();
+    let mut it = args.iter();
+    while let Some(flag) = it.next() {
+        let mut value = || {
+            it.next()
+                .ok_or_else(|| format!("{flag} needs a value"))
+                .cloned()
+        };
+        let num = |v: String| {
+            v.parse::<u64>()
+                .map_err(|e| format!("{flag} {v}: {e}"))
+        };
+        match flag.as_str() {
+            "--connect" => addr = value()?,
+            "--retry-secs" => retry = num(value()?)?,
+            "--corrupt-every" => f.corrupt_every = num(value()?)? as u32,
+            "--stale-every" => f.stale_every = num(value()?)? as u32,
+            "--delay-every" => f.delay_every = num(value()?)? as u32,
+            "--delay-ms" => f.delay = Duration::from_millis(num(value()?)?),
+            "--exit-after" => f.exit_after = num(value()?)?,
+            other => return Err(format!("unknown argument {other}")),
+        }
+    }
+    Ok((addr, retry, f))
+}
+
+fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let (addr, retry, faults) = match parse(&args) {
+        Ok(v) => v,
+        Err(e) => {
+            eprintln!("offload-host: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let params = scenario::params(1024, 0);
+    let server = OffloadServer::<_, _, 4, 1, HORIZON>::new(CartPole, SwingUpCost, params);
+    let mut server = match server {
+        Ok(s) => s.with_faults(faults),
+        Err(e) => {
+            eprintln!("offload-host: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let start = Instant::now();
+    let stream = loop {
+        match TcpStream::connect(&addr) {
+            Ok(s) => break s,
+            Err(e) if start.elapsed() < Duration::from_secs(retry) => {
+                let _ = e;
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            Err(e) => {
+                eprintln!("offload-host: cannot connect to {addr}: {e}");
+                return ExitCode::from(1);
+            }
+        }
+    };
+    let _ = stream.set_nodelay(true);
+    eprintln!("offload-host: connected to {addr}, faults {faults:?}");
+    match server.serve(stream) {
+        Ok(s) => {
+            eprintln!("offload-host: done: {s:?}");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("offload-host: {e}");
+            ExitCode::from(1)
+        }
+    }
+}

@@ -1,2 +1,173 @@
+//! Instruction counts per control iteration, for `qemu -icount shift=0` (one instruction per
+//! nanosecond of virtual time; SysTick at 25 MHz, so one tick is 40 instructions; a calibration
+//! loop of exactly `2 n` instructions checks that).
+//!
+//! Cases: the local step (K = 64 and 256, N = 50), and the offloaded update for K = 1024, N = 50,
+//! all costs and top-32: the answer frames are built here (unmeasured, as a host would), then the
+//! measured part is what the firmware does with them: decode with CRC, weights, noise
+//! regeneration, update. The request (encode, CRC) is measured apart.
 #![no_std]
 #![no_main]
+
+use mppi_core::ReferenceEngine;
+use mppi_core::link::{self, CHUNK_COSTS, CostChunk, MAX_FRAME, Message, ResponseMode, TopN};
+use mppi_core::nalgebra::SVector;
+use mppi_core::rollout::{RolloutBuffers, simulate};
+use mppi_firmware::board;
+use mppi_firmware::cartpole::{CartPole, SwingUpCost};
+use mppi_firmware::client::{ClientConfig, Link, OffloadClient, Outcome};
+use mppi_firmware::scenario::{self, CartPoleMppi, DT, HORIZON};
+
+const KMAX: usize = 1024;
+const TOP: usize = 32;
+
+struct NullLink;
+impl Link for NullLink {
+    fn send(&mut self, _bytes: &[u8]) {}
+    fn recv(&mut self) -> Option<u8> {
+        None
+    }
+}
+
+/// Ticks of exactly `2 n` instructions (`subs; bne` per iteration).
+#[allow(unsafe_code)]
+fn calibrate(n: u32) -> u64 {
+    let t0 = board::ticks();
+    // SAFETY: a register-only countdown loop.
+    unsafe {
+        core::arch::asm!("1:", "subs {0}, {0}, #1", "bne 1b", inout(reg) n => _, options(nomem, nostack));
+    }
+    board::ticks() - t0
+}
+
+/// A mid-swing state for iteration `i`.
+fn state(i: u32) -> SVector<f32, 4> {
+    SVector::<f32, 4>::new(0.1 * i as f32, 1.0 + 0.5 * i as f32, 0.2, -0.5)
+}
+
+fn local(k: usize, iters: u32) {
+    let Ok(mut mppi) = CartPoleMppi::new(scenario::params(k, 3)) else {
+        board::exit(false)
+    };
+    let mut engine = ReferenceEngine::<_, _, f32, 1, HORIZON>::new(CartPole, SwingUpCost);
+    let (mut sum, mut max) = (0u64, 0u64);
+    for i in 0..iters {
+        let x = state(i);
+        let t0 = board::ticks();
+        let Ok(_) = mppi.step(&mut engine, &x, i as f32 * DT);
+        let dt = board::ticks() - t0;
+        sum += dt;
+        max = max.max(dt);
+    }
+    defmt::info!(
+        "BENCH local K={=usize} N={=usize} iters={=u32} ticks mean={=u64} max={=u64}",
+        k,
+        HORIZON,
+        iters,
+        sum / u64::from(iters),
+        max
+    );
+}
+
+static mut FRAMES: [u8; 8 * MAX_FRAME] = [0; 8 * MAX_FRAME];
+
+#[allow(unsafe_code, static_mut_refs)]
+fn offload(mode: ResponseMode, iters: u32) {
+    let k = 1024;
+    let Ok(mut mppi) = CartPoleMppi::new(scenario::params(k, 3)) else {
+        board::exit(false)
+    };
+    let config = ClientConfig {
+        mode,
+        timeout: 0,
+        mass_budget: 1e-3,
+    };
+    let Ok(mut client) = OffloadClient::<KMAX>::new(config, &mppi) else {
+        board::exit(false)
+    };
+    // SAFETY: the only reference to FRAMES, in a single-threaded program.
+    let frames = unsafe { &mut FRAMES };
+    let mut costs = [0.0f32; KMAX];
+    let mut buf = RolloutBuffers::<f32, 1, HORIZON>::default();
+    let (mut req_sum, mut upd_sum, mut upd_max, mut fed_sum) = (0u64, 0u64, 0u64, 0u32);
+    let mut missing_max = 0.0f32;
+    for i in 0..iters {
+        let x = state(i);
+        let t0 = board::ticks();
+        if client.send_request(&mut mppi, &x, 0.0, &mut NullLink).is_err() {
+            board::exit(false)
+        }
+        req_sum += board::ticks() - t0;
+        // The host's part (unmeasured): costs of this plan version, then the answer frames.
+        let it = mppi.iteration();
+        for (kk, c) in costs.iter_mut().enumerate() {
+            *c = simulate(&CartPole, &SwingUpCost, mppi.config(), &x, 0.0, mppi.plan(), it, kk as u32, &mut buf);
+        }
+        let mut len = 0;
+        let mut put = |m: &Message| {
+            if let Ok(n) = link::encode(client.seq(), m, frames.get_mut(len..).unwrap_or(&mut [])) {
+                len += n;
+            }
+        };
+        match mode {
+            ResponseMode::AllCosts => {
+                for (j, chunk) in costs.chunks(CHUNK_COSTS).enumerate() {
+                    if let Ok(c) = CostChunk::new(it, k as u32, (j * CHUNK_COSTS) as u32, 0, chunk) {
+                        put(&Message::Costs(c));
+                    }
+                }
+            }
+            ResponseMode::TopN(_) => {
+                let mut pairs = [(0u32, 0.0f32); TOP];
+                let sel = link::select_top(&costs, scenario::LAMBDA, &mut pairs);
+                if let Ok(t) = TopN::new(it, k as u32, 0, sel.dropped_mass, sel.min_cost, &pairs) {
+                    put(&Message::Top(t));
+                }
+            }
+        }
+        // The firmware's part (measured): decode, weights, noise, update.
+        let t0 = board::ticks();
+        let out = client.receive(frames.get(..len).unwrap_or(&[]), &mut mppi);
+        let dt = board::ticks() - t0;
+        match out {
+            Some(Outcome::Updated { fed, missing_mass, .. }) => {
+                fed_sum += fed;
+                missing_max = missing_max.max(missing_mass);
+            }
+            _ => {
+                defmt::error!("no update from the answer frames");
+                board::exit(false)
+            }
+        }
+        upd_sum += dt;
+        upd_max = upd_max.max(dt);
+        mppi.advance();
+    }
+    defmt::info!(
+        "BENCH offload mode={=str} K={=usize} N={=usize} iters={=u32} request ticks mean={=u64} update ticks mean={=u64} max={=u64} fed mean={=u32} missing_mass_max={=f32}",
+        if matches!(mode, ResponseMode::AllCosts) { "all" } else { "top32" },
+        k,
+        HORIZON,
+        iters,
+        req_sum / u64::from(iters),
+        upd_sum / u64::from(iters),
+        upd_max,
+        fed_sum / iters,
+        missing_max
+    );
+}
+
+#[cortex_m_rt::entry]
+fn main() -> ! {
+    board::init();
+    let args = board::Args::read();
+    let iters = (args.num("iters", 5) as u32).max(1);
+    let n = 5_000_000;
+    defmt::info!("BENCH calibration instructions={=u32} ticks={=u64}", 2 * n, calibrate(n));
+    local(64, iters);
+    local(256, iters);
+    offload(ResponseMode::AllCosts, iters);
+    offload(ResponseMode::TopN(TOP as u16), iters);
+    defmt::info!("BENCH stack_peak={=usize} B", board::stack_peak());
+    board::exit(true)
+}
