@@ -4,16 +4,13 @@
 //!
 //! The noise and the model use the same `libm` functions on both sides: bit for bit. The update
 //! goes through nalgebra's `exp`, which on the host is `std`'s (glibc) when another crate enables
-//! `num-traits/std`, and `libm`'s on the MCU: those differ by at most 1 ulp, so the update and
-//! the full iteration are compared within 4 ulp (with nalgebra's `libm-force` feature on the host
-//! they agree bit for bit; that was checked by hand, see docs/embedded.md).
+//! `num-traits/std`, and `libm`'s on the MCU: the weights then differ by about 1 ulp, and the
+//! weighted means (which cancel) by a few ulp of the plan's scale, so the update and the full
+//! iteration are compared within `1e-6 * max(1, max |u|)` absolute (with nalgebra's `libm-force`
+//! feature on the host they agree bit for bit; checked by hand, see docs/embedded.md).
 
 use mppi_firmware::parity;
 
-fn ulps(a: u32, b: u32) -> u32 {
-    // Same-sign finite floats: the distance of their bit patterns.
-    (a as i64 - b as i64).unsigned_abs() as u32
-}
 
 #[test]
 fn mcu_and_host_agree() {
@@ -36,13 +33,19 @@ fn mcu_and_host_agree() {
         let inner = &line[line.find('[').unwrap() + 1..line.rfind(']').unwrap()];
         let mcu: Vec<u32> = inner.split(", ").map(|v| v.parse().unwrap()).collect();
         assert_eq!(mcu.len(), bits.len(), "{name}: length");
-        let worst = mcu.iter().zip(bits).map(|(a, b)| ulps(*a, *b)).max().unwrap();
+        let f = |b: &u32| f64::from(f32::from_bits(*b));
+        let worst = mcu
+            .iter()
+            .zip(bits)
+            .map(|(a, b)| (f(a) - f(b)).abs())
+            .fold(0.0, f64::max);
         let differing = mcu.iter().zip(bits).filter(|(a, b)| a != b).count();
-        println!("{name}: {differing} of {} values differ, worst {worst} ulp", bits.len());
+        println!("{name}: {differing} of {} values differ, worst {worst:e}", bits.len());
+        let scale = bits.iter().map(|b| f(b).abs()).fold(1.0, f64::max);
         let allowed = match *name {
-            "normals" | "dynamics" => 0,
-            _ => 4,
+            "normals" | "dynamics" => 0.0,
+            _ => 1e-6 * scale,
         };
-        assert!(worst <= allowed, "{name}: {worst} ulp > {allowed}");
+        assert!(worst <= allowed, "{name}: {worst:e} > {allowed:e}");
     }
 }

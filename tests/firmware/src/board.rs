@@ -16,7 +16,9 @@ use crate::client::{Clock, Link};
 pub const TICK_HZ: u32 = 25_000_000;
 const RELOAD: u32 = 0x00FF_FFFF;
 
+/// The software extension of the 24-bit SysTick counter: wraps seen, and the last raw reading.
 static WRAPS: AtomicU32 = AtomicU32::new(0);
+static LAST: AtomicU32 = AtomicU32::new(0);
 
 /// Stack painting: the pattern and how far below the stack pointer at [`init`] it is painted.
 const PAINT: u32 = 0xA5C3_5AC3;
@@ -33,28 +35,26 @@ pub fn init() {
         p.SYST.set_clock_source(SystClkSource::Core);
         p.SYST.set_reload(RELOAD);
         p.SYST.clear_current();
-        p.SYST.enable_interrupt();
         p.SYST.enable_counter();
         // The counter starts at 0 and reloads on the next tick: start the clock after that.
         while SYST::get_current() == 0 {}
     }
 }
 
-#[exception]
-fn SysTick() {
-    WRAPS.fetch_add(1, Ordering::Relaxed);
-}
-
 /// Ticks of [`TICK_HZ`] since [`init`]. Under `qemu -icount shift=0` one instruction takes 1 ns
 /// of virtual time, so a tick is exactly 40 instructions.
+///
+/// The 24-bit counter is extended in software at each reading (no interrupt, so no race with a
+/// pending wrap): it must be read at least once per wrap, 0.67 s. Not for interrupt context.
 pub fn ticks() -> u64 {
-    loop {
-        let hi = WRAPS.load(Ordering::Relaxed);
-        let cur = SYST::get_current();
-        if WRAPS.load(Ordering::Relaxed) == hi {
-            return (u64::from(hi) << 24) + u64::from(RELOAD - cur);
-        }
+    let raw = RELOAD - SYST::get_current().min(RELOAD);
+    let mut wraps = WRAPS.load(Ordering::Relaxed);
+    if raw < LAST.load(Ordering::Relaxed) {
+        wraps = wraps.wrapping_add(1);
+        WRAPS.store(wraps, Ordering::Relaxed);
     }
+    LAST.store(raw, Ordering::Relaxed);
+    (u64::from(wraps) << 24) + u64::from(raw)
 }
 
 /// The SysTick clock as a [`Clock`].

@@ -10,10 +10,13 @@
 //! Cost (Sec. VI.A): `q(x) = p^2 + 500 (1 + cos theta)^2 + theta_dot^2 + p_dot^2`.
 //!
 //! This is a stand-in until `mppi-sim`'s no_std cart-pole lands; the firmware and the host use
-//! this one module, so both simulate the same model.
+//! this one module, so both simulate the same model. Sine and cosine are the `f32`-only ones of
+//! [`fastmath`] (`libm`'s cost thousands of instructions on the M4F).
 
 use mppi_core::nalgebra::{SMatrix, SVector};
 use mppi_core::{Cost, Dynamics};
+
+use crate::fastmath;
 
 /// Gravitational acceleration (m/s^2).
 pub const G: f32 = 9.81;
@@ -35,21 +38,21 @@ impl Dynamics<f32, 4, 1> for CartPole {
 
     #[inline]
     fn drift(&self, x: &SVector<f32, 4>, _t: f32) -> SVector<f32, 4> {
-        let (s, c) = libm::sincosf(x[1]);
+        let (s, c) = fastmath::sincos(x[1]);
         let p_ddot = -VELOCITY_GAIN * x[2];
         SVector::<f32, 4>::new(x[2], x[3], p_ddot, -(p_ddot * c + G * s) / POLE_LENGTH)
     }
 
     #[inline]
     fn control_matrix(&self, x: &SVector<f32, 4>, _t: f32) -> SMatrix<f32, 4, 1> {
-        let c = libm::cosf(x[1]);
+        let c = fastmath::cos(x[1]);
         SMatrix::<f32, 4, 1>::new(0.0, 0.0, VELOCITY_GAIN, -VELOCITY_GAIN * c / POLE_LENGTH)
     }
 
     #[inline]
     fn step(&self, x: &SVector<f32, 4>, u: &SVector<f32, 1>, _t: f32, dt: f32) -> SVector<f32, 4> {
         // The same vector field as drift + G u, with one sin/cos.
-        let (s, c) = libm::sincosf(x[1]);
+        let (s, c) = fastmath::sincos(x[1]);
         let p_ddot = VELOCITY_GAIN * (u[0] - x[2]);
         let th_ddot = -(p_ddot * c + G * s) / POLE_LENGTH;
         SVector::<f32, 4>::new(
@@ -64,7 +67,7 @@ impl Dynamics<f32, 4, 1> for CartPole {
 impl Cost<f32, 4> for SwingUpCost {
     #[inline]
     fn running(&self, x: &SVector<f32, 4>, _step: usize) -> f32 {
-        let up = 1.0 + libm::cosf(x[1]);
+        let up = 1.0 + fastmath::cos(x[1]);
         x[0] * x[0] + 500.0 * up * up + x[3] * x[3] + x[2] * x[2]
     }
 }

@@ -12,6 +12,7 @@
 
 pub mod cartpole;
 pub mod client;
+pub mod fastmath;
 pub mod parity;
 pub mod scenario;
 

@@ -157,6 +157,50 @@ fn offload(mode: ResponseMode, iters: u32) {
     );
 }
 
+/// Where a rollout step's instructions go: normals (Box-Muller, from the core), the model's
+/// Euler step, the running cost, and one whole rollout (N = 50 steps, noise, cost, likelihood
+/// terms, cost-to-go).
+fn parts() {
+    use mppi_core::{Cost, Dynamics};
+    let reps = 1000u32;
+    let mut s = mppi_core::noise::NormalStream::<f32>::new(1, 2, 3);
+    let mut acc = 0.0f32;
+    let t0 = board::ticks();
+    for _ in 0..reps {
+        acc += s.next_normal();
+    }
+    let normals = board::ticks() - t0;
+    let mut x = state(1);
+    let u = SVector::<f32, 1>::new(0.5);
+    let t0 = board::ticks();
+    for _ in 0..reps {
+        x = core::hint::black_box(CartPole.step(&x, &u, 0.0, DT));
+    }
+    let model = board::ticks() - t0;
+    let t0 = board::ticks();
+    for i in 0..reps {
+        acc += SwingUpCost.running(&core::hint::black_box(x), i as usize);
+    }
+    let cost = board::ticks() - t0;
+    let Ok(mppi) = CartPoleMppi::new(scenario::params(64, 3)) else {
+        board::exit(false)
+    };
+    let mut buf = RolloutBuffers::<f32, 1, HORIZON>::default();
+    let t0 = board::ticks();
+    for k in 0..10 {
+        acc += simulate(&CartPole, &SwingUpCost, mppi.config(), &state(1), 0.0, mppi.plan(), 0, k, &mut buf);
+    }
+    let rollout = board::ticks() - t0;
+    defmt::info!(
+        "BENCH parts ticks per 1000: normals={=u64} model_steps={=u64} costs={=u64}; per rollout of N=50: {=u64} (checksum {=f32})",
+        normals,
+        model,
+        cost,
+        rollout / 10,
+        acc
+    );
+}
+
 #[cortex_m_rt::entry]
 fn main() -> ! {
     board::init();
@@ -164,6 +208,7 @@ fn main() -> ! {
     let iters = (args.num("iters", 5) as u32).max(1);
     let n = 5_000_000;
     defmt::info!("BENCH calibration instructions={=u32} ticks={=u64}", 2 * n, calibrate(n));
+    parts();
     local(64, iters);
     local(256, iters);
     offload(ResponseMode::AllCosts, iters);
