@@ -117,6 +117,38 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
         config: ClientConfig,
         mppi: &Mppi<f32, NX, NU, N>,
     ) -> Result<Self, ClientError> {
+        let mut c = Self::empty(config);
+        c.configure(config, mppi)?;
+        Ok(c)
+    }
+
+    /// An unconfigured client, for a `static` (the cost store then lives in `.bss`, not on the
+    /// stack): call [`configure`](Self::configure) before use.
+    pub const fn empty(config: ClientConfig) -> Self {
+        Self {
+            config,
+            rx: Receiver::new(),
+            tx: [0; MAX_FRAME],
+            seq: 0,
+            costs: [0.0; KMAX],
+            received: 0,
+            stats: LinkStats {
+                requests: 0,
+                updates: 0,
+                bad_crc: 0,
+                bad_frames: 0,
+                stale: 0,
+                timeouts: 0,
+            },
+        }
+    }
+
+    /// Sets the configuration and checks that this client can serve `mppi`.
+    pub fn configure<const NX: usize, const NU: usize, const N: usize>(
+        &mut self,
+        config: ClientConfig,
+        mppi: &Mppi<f32, NX, NU, N>,
+    ) -> Result<(), ClientError> {
         let rollouts = mppi.config().rollouts();
         let max = KMAX.min(MAX_ROLLOUTS);
         if rollouts as usize > max {
@@ -130,15 +162,8 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
                 return Err(ClientError::Encode(EncodeError::TooLong { field, len, max }));
             }
         }
-        Ok(Self {
-            config,
-            rx: Receiver::new(),
-            tx: [0; MAX_FRAME],
-            seq: 0,
-            costs: [0.0; KMAX],
-            received: 0,
-            stats: LinkStats::default(),
-        })
+        self.config = config;
+        Ok(())
     }
 
     /// The counters so far.

@@ -69,10 +69,12 @@ fn local(k: usize, iters: u32) {
     );
 }
 
-static mut FRAMES: [u8; 8 * MAX_FRAME] = [0; 8 * MAX_FRAME];
-
-#[allow(unsafe_code, static_mut_refs)]
-fn offload(mode: ResponseMode, iters: u32) {
+fn offload(
+    mode: ResponseMode,
+    iters: u32,
+    client: &mut OffloadClient<KMAX>,
+    frames: &mut [u8; 8 * MAX_FRAME],
+) {
     let k = 1024;
     let Ok(mut mppi) = CartPoleMppi::new(scenario::params(k, 3)) else {
         board::exit(false)
@@ -82,11 +84,9 @@ fn offload(mode: ResponseMode, iters: u32) {
         timeout: 0,
         mass_budget: 1e-3,
     };
-    let Ok(mut client) = OffloadClient::<KMAX>::new(config, &mppi) else {
+    if client.configure(config, &mppi).is_err() {
         board::exit(false)
-    };
-    // SAFETY: the only reference to FRAMES, in a single-threaded program.
-    let frames = unsafe { &mut FRAMES };
+    }
     let mut costs = [0.0f32; KMAX];
     let mut buf = RolloutBuffers::<f32, 1, HORIZON>::default();
     let (mut req_sum, mut upd_sum, mut upd_max, mut fed_sum) = (0u64, 0u64, 0u64, 0u32);
@@ -203,6 +203,13 @@ fn parts() {
 
 #[cortex_m_rt::entry]
 fn main() -> ! {
+    // In .bss, like the offload firmware's.
+    static mut CLIENT: OffloadClient<KMAX> = OffloadClient::empty(ClientConfig {
+        mode: ResponseMode::AllCosts,
+        timeout: 0,
+        mass_budget: 0.0,
+    });
+    static mut FRAMES: [u8; 8 * MAX_FRAME] = [0; 8 * MAX_FRAME];
     board::init();
     let args = board::Args::read();
     let iters = (args.num("iters", 5) as u32).max(1);
@@ -211,8 +218,8 @@ fn main() -> ! {
     parts();
     local(64, iters);
     local(256, iters);
-    offload(ResponseMode::AllCosts, iters);
-    offload(ResponseMode::TopN(TOP as u16), iters);
+    offload(ResponseMode::AllCosts, iters, CLIENT, FRAMES);
+    offload(ResponseMode::TopN(TOP as u16), iters, CLIENT, FRAMES);
     defmt::info!("BENCH stack_peak={=usize} B", board::stack_peak());
     board::exit(true)
 }

@@ -15,6 +15,12 @@ const KMAX: usize = 1024;
 
 #[cortex_m_rt::entry]
 fn main() -> ! {
+    // In .bss (cortex-m-rt hands `static mut`s of the entry function out as `&'static mut`).
+    static mut CLIENT: OffloadClient<KMAX> = OffloadClient::empty(ClientConfig {
+        mode: ResponseMode::AllCosts,
+        timeout: 0,
+        mass_budget: 0.0,
+    });
     board::init();
     let args = board::Args::read();
     let k = args.num("k", 1024) as usize;
@@ -34,13 +40,11 @@ fn main() -> ! {
         timeout,
         mass_budget: 1e-3,
     };
-    let mut client = match OffloadClient::<KMAX>::new(config, &mppi) {
-        Ok(c) => c,
-        Err(_) => {
-            defmt::error!("the client cannot serve this controller");
-            board::exit(false);
-        }
-    };
+    let client: &'static mut OffloadClient<KMAX> = CLIENT;
+    if client.configure(config, &mppi).is_err() {
+        defmt::error!("the client cannot serve this controller");
+        board::exit(false);
+    }
     let mut uart = Uart::uart0();
     let mut clock = SysTickClock;
     defmt::info!(
