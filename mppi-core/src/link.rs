@@ -63,7 +63,9 @@ const _: () = assert!(REQUEST_FIXED + 4 * (MAX_STATE + MAX_PLAN) <= MAX_PAYLOAD)
 const _: () = assert!(COSTS_FIXED + 4 * CHUNK_COSTS <= MAX_PAYLOAD);
 const _: () = assert!(TOP_FIXED + 8 * MAX_TOP <= MAX_PAYLOAD);
 
-/// The CRC-32 lookup table, computed at compile time.
+/// The CRC-32 lookup table, computed at compile time (indexing in a const block cannot fail at
+/// run time: an out-of-range index would fail the build).
+#[allow(clippy::indexing_slicing)]
 const CRC_TABLE: [u32; 256] = {
     let mut table = [0u32; 256];
     let mut i = 0;

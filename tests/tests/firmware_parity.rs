@@ -11,7 +11,6 @@
 
 use mppi_firmware::parity;
 
-
 #[test]
 fn mcu_and_host_agree() {
     let Ok(path) = std::env::var("MPPI_FIRMWARE_PARITY_LOG") else {
@@ -40,7 +39,10 @@ fn mcu_and_host_agree() {
             .map(|(a, b)| (f(a) - f(b)).abs())
             .fold(0.0, f64::max);
         let differing = mcu.iter().zip(bits).filter(|(a, b)| a != b).count();
-        println!("{name}: {differing} of {} values differ, worst {worst:e}", bits.len());
+        println!(
+            "{name}: {differing} of {} values differ, worst {worst:e}",
+            bits.len()
+        );
         let scale = bits.iter().map(|b| f(b).abs()).fold(1.0, f64::max);
         let allowed = match *name {
             "normals" | "dynamics" => 0.0,

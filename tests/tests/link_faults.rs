@@ -8,7 +8,7 @@ use std::collections::VecDeque;
 
 use mppi_core::link::{self, Message, ResponseMode};
 use mppi_firmware::cartpole::{CartPole, SwingUpCost};
-use mppi_firmware::client::{Clock, ClientConfig, Link, OffloadClient, Outcome};
+use mppi_firmware::client::{ClientConfig, Clock, Link, OffloadClient, Outcome};
 use mppi_firmware::scenario::{self, CartPoleMppi, HORIZON};
 use mppi_host_gpu::offload::OffloadServer;
 
@@ -101,7 +101,9 @@ fn run(mode: ResponseMode, steps: u32, fault: fn(u32) -> Fault, alive: fn(u32) -
     let mut outcomes = Vec::new();
     for step in 0..steps {
         let t = step as f32 * scenario::DT;
-        let out = client.iterate(&mut mppi, &x, t, &mut link, &mut clock).unwrap();
+        let out = client
+            .iterate(&mut mppi, &x, t, &mut link, &mut clock)
+            .unwrap();
         outcomes.push(out);
         let u = mppi.advance();
         x = scenario::plant_step(&x, u[0], t);
@@ -123,7 +125,10 @@ fn clean_link_updates_every_period_in_both_modes() {
         let r = run(mode, 5, |_| Fault::None, |_| true);
         assert!(r.outcomes.iter().all(updated));
         let s = r.client.stats();
-        assert_eq!((s.requests, s.updates, s.bad_crc, s.stale, s.timeouts), (5, 5, 0, 0, 0));
+        assert_eq!(
+            (s.requests, s.updates, s.bad_crc, s.stale, s.timeouts),
+            (5, 5, 0, 0, 0)
+        );
     }
 }
 
@@ -148,13 +153,20 @@ fn offloaded_update_equals_the_reference_engine() {
         mass_budget: 0.0,
     };
     let mut client = OffloadClient::<1024>::new(config, &mppi).unwrap();
-    let mut engine = mppi_core::ReferenceEngine::<_, _, f32, 1, HORIZON>::new(CartPole, SwingUpCost);
+    let mut engine =
+        mppi_core::ReferenceEngine::<_, _, f32, 1, HORIZON>::new(CartPole, SwingUpCost);
     let x = nalgebra::SVector::<f32, 4>::new(0.0, 0.3, 0.1, 0.0);
     for _ in 0..3 {
-        let out = client.iterate(&mut mppi, &x, 0.0, &mut link, &mut Ticks(0)).unwrap();
+        let out = client
+            .iterate(&mut mppi, &x, 0.0, &mut link, &mut Ticks(0))
+            .unwrap();
         assert!(updated(&out));
         let Ok(_) = reference.improve(&mut engine, &x, 0.0);
-        assert_eq!(mppi.plan(), reference.plan(), "the same costs, noise and order");
+        assert_eq!(
+            mppi.plan(),
+            reference.plan(),
+            "the same costs, noise and order"
+        );
         mppi.advance();
         reference.advance();
     }
@@ -162,22 +174,58 @@ fn offloaded_update_equals_the_reference_engine() {
 
 #[test]
 fn a_bad_crc_is_dropped_and_counted() {
-    let r = run(ResponseMode::TopN(16), 6, |n| if n % 3 == 0 { Fault::CorruptCrc } else { Fault::None }, |_| true);
+    let r = run(
+        ResponseMode::TopN(16),
+        6,
+        |n| {
+            if n % 3 == 0 {
+                Fault::CorruptCrc
+            } else {
+                Fault::None
+            }
+        },
+        |_| true,
+    );
     let s = r.client.stats();
     assert_eq!(s.bad_crc, 2);
     // The only answer frame of those periods was lost: they time out, the rest update.
     assert_eq!(s.timeouts, 2);
     assert_eq!(s.updates, 4);
     // All costs: a corrupted chunk loses the period too, and the rest still decodes.
-    let r = run(ResponseMode::AllCosts, 4, |n| if n == 2 { Fault::CorruptCrc } else { Fault::None }, |_| true);
-    assert_eq!((r.client.stats().bad_crc, r.client.stats().timeouts), (1, 1));
+    let r = run(
+        ResponseMode::AllCosts,
+        4,
+        |n| {
+            if n == 2 {
+                Fault::CorruptCrc
+            } else {
+                Fault::None
+            }
+        },
+        |_| true,
+    );
+    assert_eq!(
+        (r.client.stats().bad_crc, r.client.stats().timeouts),
+        (1, 1)
+    );
     assert!(updated(&r.outcomes[2]) && updated(&r.outcomes[3]));
 }
 
 #[test]
 fn a_stale_answer_is_ignored() {
     // Before every second answer, the previous period's answer arrives again.
-    let r = run(ResponseMode::TopN(16), 6, |n| if n % 2 == 0 { Fault::StaleFirst } else { Fault::None }, |_| true);
+    let r = run(
+        ResponseMode::TopN(16),
+        6,
+        |n| {
+            if n % 2 == 0 {
+                Fault::StaleFirst
+            } else {
+                Fault::None
+            }
+        },
+        |_| true,
+    );
     let s = r.client.stats();
     assert_eq!(s.stale, 3);
     assert_eq!((s.updates, s.timeouts), (6, 0));
@@ -235,11 +283,19 @@ fn no_answer_in_time_leaves_the_plan_for_the_shift() {
 #[test]
 fn a_host_that_dies_and_restarts_is_survived() {
     // The host is down for requests 4..=8.
-    let r = run(ResponseMode::TopN(16), 12, |_| Fault::None, |n| !(4..=8).contains(&n));
+    let r = run(
+        ResponseMode::TopN(16),
+        12,
+        |_| Fault::None,
+        |n| !(4..=8).contains(&n),
+    );
     let s = r.client.stats();
     assert_eq!(s.timeouts, 5);
     assert_eq!(s.updates, 7);
-    assert!(r.outcomes[8..].iter().all(updated), "updates resume after the restart");
+    assert!(
+        r.outcomes[8..].iter().all(updated),
+        "updates resume after the restart"
+    );
     assert!(r.mppi.plan().iter().all(|u| u[0].is_finite()));
 }
 

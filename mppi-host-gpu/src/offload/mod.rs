@@ -49,7 +49,10 @@ impl std::fmt::Display for OffloadError {
                 field,
                 got,
                 expected,
-            } => write!(f, "request {field} has {got} values, the model needs {expected}"),
+            } => write!(
+                f,
+                "request {field} has {got} values, the model needs {expected}"
+            ),
             Self::Param(e) => write!(f, "parameters: {e}"),
             Self::Encode(e) => write!(f, "encoding the answer: {e}"),
             Self::Io(e) => write!(f, "link: {e}"),
@@ -197,8 +200,9 @@ where
                 let non_finite = costs.iter().filter(|c| !c.is_finite()).count() as u32;
                 for (i, chunk) in costs.chunks(CHUNK_COSTS).enumerate() {
                     let offset = (i * CHUNK_COSTS) as u32;
-                    let c = CostChunk::new(req.plan_version, req.rollouts, offset, non_finite, chunk)
-                        .map_err(OffloadError::Encode)?;
+                    let c =
+                        CostChunk::new(req.plan_version, req.rollouts, offset, non_finite, chunk)
+                            .map_err(OffloadError::Encode)?;
                     push(&Message::Costs(c))?;
                 }
             }
@@ -268,7 +272,7 @@ where
 
     fn send_with_faults<S: Write>(&mut self, stream: &mut S, mut out: Vec<u8>) -> io::Result<()> {
         let n = self.answered;
-        let every = |e: u32| e != 0 && n % u64::from(e) == 0;
+        let every = |e: u32| e != 0 && n.is_multiple_of(u64::from(e));
         if every(self.faults.stale_every) && !self.previous.is_empty() {
             stream.write_all(&self.previous)?;
         }

@@ -170,7 +170,9 @@ impl Args {
         };
         let mut block = [a.buf.as_mut_ptr() as usize, a.buf.len()];
         // SAFETY: SYS_GET_CMDLINE writes at most block[1] bytes into block[0] and the length
-        // into block[1].
+        // into block[1]: the block is written, so it is passed as `&mut` even though the
+        // wrapper only asks for `&`.
+        #[allow(clippy::unnecessary_mut_passed)]
         let r = unsafe {
             cortex_m_semihosting::syscall(cortex_m_semihosting::nr::GET_CMDLINE, &mut block)
         };
@@ -194,7 +196,9 @@ impl Args {
 
     /// `key`'s value as a number, or `default`.
     pub fn num(&self, key: &str, default: u64) -> u64 {
-        self.get(key).and_then(|v| v.parse().ok()).unwrap_or(default)
+        self.get(key)
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(default)
     }
 }
 

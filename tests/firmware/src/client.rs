@@ -159,7 +159,11 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
         }
         for (field, len, max) in [("state", NX, MAX_STATE), ("plan", N * NU, MAX_PLAN)] {
             if len > max {
-                return Err(ClientError::Encode(EncodeError::TooLong { field, len, max }));
+                return Err(ClientError::Encode(EncodeError::TooLong {
+                    field,
+                    len,
+                    max,
+                }));
             }
         }
         self.config = config;
@@ -319,7 +323,7 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
         let expected_len = CHUNK_COSTS.min(k.saturating_sub(offset));
         let dst = self.costs.get_mut(offset..offset + c.costs().len());
         match dst {
-            Some(d) if offset % CHUNK_COSTS == 0 && c.costs().len() == expected_len => {
+            Some(d) if offset.is_multiple_of(CHUNK_COSTS) && c.costs().len() == expected_len => {
                 for (dst, src) in d.iter_mut().zip(c.costs()) {
                     *dst = *src;
                 }

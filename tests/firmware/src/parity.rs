@@ -1,8 +1,8 @@
 //! Fixed-input computations whose results the firmware prints and the host recomputes, to check
 //! that the MCU and the host build of the core agree bit for bit.
 
-use mppi_core::noise::NormalStream;
 use mppi_core::nalgebra::SVector;
+use mppi_core::noise::NormalStream;
 use mppi_core::{Mppi, ReferenceEngine};
 
 use crate::cartpole::{CartPole, SwingUpCost};
@@ -28,7 +28,7 @@ fn dynamics(out: &mut [u32; LEN]) {
     for (i, o) in out.iter_mut().enumerate() {
         let u = libm::sinf(i as f32 * 0.3) * 5.0;
         x = scenario::plant_step(&x, u, 0.0);
-        *o = x[1].to_bits();
+        *o = x.y.to_bits();
     }
 }
 

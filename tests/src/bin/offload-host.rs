@@ -28,10 +28,7 @@ fn parse(args: &[String]) -> Result<(String, u64, Faults), String> {
                 .ok_or_else(|| format!("{flag} needs a value"))
                 .cloned()
         };
-        let num = |v: String| {
-            v.parse::<u64>()
-                .map_err(|e| format!("{flag} {v}: {e}"))
-        };
+        let num = |v: String| v.parse::<u64>().map_err(|e| format!("{flag} {v}: {e}"));
         match flag.as_str() {
             "--connect" => addr = value()?,
             "--retry-secs" => retry = num(value()?)?,

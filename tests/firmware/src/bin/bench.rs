@@ -94,14 +94,27 @@ fn offload(
     for i in 0..iters {
         let x = state(i);
         let t0 = board::ticks();
-        if client.send_request(&mut mppi, &x, 0.0, &mut NullLink).is_err() {
+        if client
+            .send_request(&mut mppi, &x, 0.0, &mut NullLink)
+            .is_err()
+        {
             board::exit(false)
         }
         req_sum += board::ticks() - t0;
         // The host's part (unmeasured): costs of this plan version, then the answer frames.
         let it = mppi.iteration();
         for (kk, c) in costs.iter_mut().enumerate() {
-            *c = simulate(&CartPole, &SwingUpCost, mppi.config(), &x, 0.0, mppi.plan(), it, kk as u32, &mut buf);
+            *c = simulate(
+                &CartPole,
+                &SwingUpCost,
+                mppi.config(),
+                &x,
+                0.0,
+                mppi.plan(),
+                it,
+                kk as u32,
+                &mut buf,
+            );
         }
         let mut len = 0;
         let mut put = |m: &Message| {
@@ -112,7 +125,8 @@ fn offload(
         match mode {
             ResponseMode::AllCosts => {
                 for (j, chunk) in costs.chunks(CHUNK_COSTS).enumerate() {
-                    if let Ok(c) = CostChunk::new(it, k as u32, (j * CHUNK_COSTS) as u32, 0, chunk) {
+                    if let Ok(c) = CostChunk::new(it, k as u32, (j * CHUNK_COSTS) as u32, 0, chunk)
+                    {
                         put(&Message::Costs(c));
                     }
                 }
@@ -130,7 +144,9 @@ fn offload(
         let out = client.receive(frames.get(..len).unwrap_or(&[]), &mut mppi);
         let dt = board::ticks() - t0;
         match out {
-            Some(Outcome::Updated { fed, missing_mass, .. }) => {
+            Some(Outcome::Updated {
+                fed, missing_mass, ..
+            }) => {
                 fed_sum += fed;
                 missing_max = missing_max.max(missing_mass);
             }
@@ -145,7 +161,11 @@ fn offload(
     }
     defmt::info!(
         "BENCH offload mode={=str} K={=usize} N={=usize} iters={=u32} request ticks mean={=u64} update ticks mean={=u64} max={=u64} fed mean={=u32} missing_mass_max={=f32}",
-        if matches!(mode, ResponseMode::AllCosts) { "all" } else { "top32" },
+        if matches!(mode, ResponseMode::AllCosts) {
+            "all"
+        } else {
+            "top32"
+        },
         k,
         HORIZON,
         iters,
@@ -188,7 +208,17 @@ fn parts() {
     let mut buf = RolloutBuffers::<f32, 1, HORIZON>::default();
     let t0 = board::ticks();
     for k in 0..10 {
-        acc += simulate(&CartPole, &SwingUpCost, mppi.config(), &state(1), 0.0, mppi.plan(), 0, k, &mut buf);
+        acc += simulate(
+            &CartPole,
+            &SwingUpCost,
+            mppi.config(),
+            &state(1),
+            0.0,
+            mppi.plan(),
+            0,
+            k,
+            &mut buf,
+        );
     }
     let rollout = board::ticks() - t0;
     defmt::info!(
@@ -214,7 +244,11 @@ fn main() -> ! {
     let args = board::Args::read();
     let iters = (args.num("iters", 5) as u32).max(1);
     let n = 5_000_000;
-    defmt::info!("BENCH calibration instructions={=u32} ticks={=u64}", 2 * n, calibrate(n));
+    defmt::info!(
+        "BENCH calibration instructions={=u32} ticks={=u64}",
+        2 * n,
+        calibrate(n)
+    );
     parts();
     local(64, iters);
     local(256, iters);

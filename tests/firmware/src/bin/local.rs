@@ -40,7 +40,7 @@ fn main() -> ! {
         max = max.max(dt);
         x = scenario::plant_step(&x, out.control[0], t);
         mon.record(&x);
-        if step % 25 == 0 {
+        if step.is_multiple_of(25) {
             defmt::info!(
                 "step {=u32} p={=f32} theta={=f32} from_up={=f32} u={=f32} ess={=f32} ticks={=u64}",
                 step,

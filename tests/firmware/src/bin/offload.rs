@@ -50,7 +50,11 @@ fn main() -> ! {
     defmt::info!(
         "offload: K={=usize} mode={=str} timeout={=u64} ticks; RAM: controller {=usize} B, client {=usize} B",
         k,
-        if matches!(mode, ResponseMode::AllCosts) { "all" } else { "top" },
+        if matches!(mode, ResponseMode::AllCosts) {
+            "all"
+        } else {
+            "top"
+        },
         timeout,
         core::mem::size_of::<CartPoleMppi>(),
         core::mem::size_of::<OffloadClient<KMAX>>()
@@ -75,7 +79,10 @@ fn main() -> ! {
                 missing_max = missing_max.max(missing_mass);
             }
             Ok(Outcome::TimedOut) => {
-                defmt::warn!("step {=u32}: no answer in time, executing the shifted plan", step);
+                defmt::warn!(
+                    "step {=u32}: no answer in time, executing the shifted plan",
+                    step
+                );
             }
             Err(_) => {
                 defmt::error!("request could not be built");
@@ -85,7 +92,7 @@ fn main() -> ! {
         let u = mppi.advance();
         x = scenario::plant_step(&x, u[0], t);
         mon.record(&x);
-        if step % 25 == 0 {
+        if step.is_multiple_of(25) {
             let s = client.stats();
             defmt::info!(
                 "step {=u32} p={=f32} from_up={=f32} u={=f32} updates={=u32} timeouts={=u32}",
