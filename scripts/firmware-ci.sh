@@ -85,11 +85,12 @@ run_fw local64 local "k=64 steps=500" -nographic || fail "local K=64 exited with
 need local64 "SWINGUP OK"
 grep -E "local:|done|SWINGUP" "$OUT/local64.log" || true
 
-step "parity: MCU vs host build"
+step "parity (MCU vs host build), in-process link faults, host swing-up"
 run_fw parity parity "" -nographic || fail "parity firmware failed"
 MPPI_FIRMWARE_PARITY_LOG="$OUT/parity.log" \
-    cargo test --release -p mppi-tests --test firmware_parity --test link_faults -q \
-    || fail "parity or link fault tests"
+    cargo test --release -p mppi-tests --test firmware_parity --test link_faults \
+        --test firmware_swingup -q -- --include-ignored \
+    || fail "parity, link fault or host swing-up tests"
 
 step "scenario 2: offload, K=1024 host-side rollouts, top-32 answers"
 offload off_top "k=1024 mode=top n=32 steps=400 timeout_ms=1000" "" || fail "offload top-32 failed"

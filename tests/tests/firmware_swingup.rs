@@ -24,14 +24,24 @@ fn swing_up(k: usize, seed: u64, max_steps: u32) -> SwingUpMonitor {
 
 #[test]
 fn local_scenario_swings_up_with_64_rollouts() {
-    for seed in [1, 2, 3] {
+    let mon = swing_up(64, 1, 500);
+    assert!(mon.passed(), "{mon:?}");
+}
+
+/// Slow in a debug build: `scripts/firmware-ci.sh` runs it in release (`--include-ignored`).
+#[test]
+#[ignore]
+fn local_scenario_swings_up_for_more_seeds() {
+    for seed in [2, 3, 4] {
         let mon = swing_up(64, seed, 500);
         println!("K=64 seed {seed}: {mon:?}");
         assert!(mon.passed(), "seed {seed}: {mon:?}");
     }
 }
 
+/// Slow in a debug build: `scripts/firmware-ci.sh` runs it in release (`--include-ignored`).
 #[test]
+#[ignore]
 fn swings_up_with_the_offload_rollout_count_too() {
     let mon = swing_up(1024, 1, 500);
     println!("K=1024: {mon:?}");
