@@ -221,13 +221,19 @@ fn parts() {
         );
     }
     let rollout = board::ticks() - t0;
+    let bytes = [0x5Au8; 4000];
+    let t0 = board::ticks();
+    let crc = link::crc32(core::hint::black_box(&bytes));
+    let crc_ticks = board::ticks() - t0;
     defmt::info!(
-        "BENCH parts ticks per 1000: normals={=u64} model_steps={=u64} costs={=u64}; per rollout of N=50: {=u64} (checksum {=f32})",
+        "BENCH parts ticks per 1000: normals={=u64} model_steps={=u64} costs={=u64}; per rollout of N=50: {=u64}; crc32 of 4000 B: {=u64} (checksums {=f32} {=u32})",
         normals,
         model,
         cost,
         rollout / 10,
-        acc
+        crc_ticks,
+        acc,
+        crc
     );
 }
 
