@@ -35,7 +35,11 @@ if [[ -z "${FW_SKIP_BUILD:-}" ]]; then
     step "no-panic link proof (the panic handler references an undefined symbol)"
     (cd tests/firmware && cargo build --release --bins --features no-panic) \
         || fail "a panic path is reachable in the firmware (see the undefined symbol above)"
-    step "build firmware and host"
+    (cd tests/firmware && cargo build --release --bins --features no-panic,sim-model) \
+        || fail "a panic path is reachable with mppi-sim's model"
+    step "build firmware (also the local image with mppi-sim's model) and host"
+    (cd tests/firmware && cargo build --release --bin local --features sim-model)
+    cp "$ELFS/local" "$OUT/local-sim-model.elf"
     (cd tests/firmware && cargo build --release --bins)
     cargo build --release -p mppi-tests --bin offload-host
 fi
@@ -85,11 +89,19 @@ run_fw local64 local "k=64 steps=500" -nographic || fail "local K=64 exited with
 need local64 "SWINGUP OK"
 grep -E "local:|done|SWINGUP" "$OUT/local64.log" || true
 
+step "scenario 1 with mppi-sim's cart-pole (libm sin/cos), K=64"
+rc=0
+timeout 300 "${QEMU[@]}" -nographic -append "k=64 steps=500" -kernel "$OUT/local-sim-model.elf" \
+    | defmt-print -e "$OUT/local-sim-model.elf" > "$OUT/local64-sim.log" || rc=$?
+[[ $rc -eq 0 ]] || fail "local K=64 with mppi-sim's model exited with failure"
+need local64-sim "SWINGUP OK"
+grep -E "done|SWINGUP" "$OUT/local64-sim.log" || true
+
 step "parity (MCU vs host build), in-process link faults, host swing-up"
 run_fw parity parity "" -nographic || fail "parity firmware failed"
 MPPI_FIRMWARE_PARITY_LOG="$OUT/parity.log" \
     cargo test --release -p mppi-tests --test firmware_parity --test link_faults \
-        --test firmware_swingup -q -- --include-ignored \
+        --test firmware_swingup --test firmware_model -q -- --include-ignored \
     || fail "parity, link fault or host swing-up tests"
 
 step "scenario 2: offload, K=1024 host-side rollouts, top-32 answers"

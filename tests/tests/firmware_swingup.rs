@@ -2,12 +2,12 @@
 //! cart-pole up with the rollout counts the MCU uses.
 
 use mppi_core::ReferenceEngine;
-use mppi_firmware::cartpole::{CartPole, SwingUpCost};
 use mppi_firmware::scenario::{self, CartPoleMppi, DT, HORIZON, SwingUpMonitor};
 
 fn swing_up(k: usize, seed: u64, max_steps: u32) -> SwingUpMonitor {
     let mut mppi = CartPoleMppi::new(scenario::params(k, seed)).unwrap();
-    let mut engine = ReferenceEngine::<_, _, f32, 1, HORIZON>::new(CartPole, SwingUpCost);
+    let mut engine =
+        ReferenceEngine::<_, _, f32, 1, HORIZON>::new(scenario::model(), scenario::cost());
     let mut x = scenario::start();
     let mut mon = SwingUpMonitor::default();
     for step in 0..max_steps {

@@ -7,12 +7,11 @@
 use std::collections::VecDeque;
 
 use mppi_core::link::{self, Message, ResponseMode};
-use mppi_firmware::cartpole::{CartPole, SwingUpCost};
 use mppi_firmware::client::{ClientConfig, Clock, Link, OffloadClient, Outcome};
 use mppi_firmware::scenario::{self, CartPoleMppi, HORIZON};
 use mppi_host_gpu::offload::OffloadServer;
 
-type Server = OffloadServer<CartPole, SwingUpCost, 4, 1, HORIZON>;
+type Server = OffloadServer<scenario::Model, scenario::SwingUp, 4, 1, HORIZON>;
 
 /// What the simulated host does with each request (by request number from 1).
 #[derive(Clone, Copy, PartialEq)]
@@ -81,7 +80,7 @@ struct Run {
 fn run(mode: ResponseMode, steps: u32, fault: fn(u32) -> Fault, alive: fn(u32) -> bool) -> Run {
     let k = 256;
     let mut mppi = CartPoleMppi::new(scenario::params(k, 9)).unwrap();
-    let server = Server::new(CartPole, SwingUpCost, scenario::params(k, 9)).unwrap();
+    let server = Server::new(scenario::model(), scenario::cost(), scenario::params(k, 9)).unwrap();
     let mut link = SimLink {
         server,
         inbox: VecDeque::new(),
@@ -140,7 +139,7 @@ fn offloaded_update_equals_the_reference_engine() {
     let mut mppi = CartPoleMppi::new(params).unwrap();
     let mut reference = CartPoleMppi::new(params).unwrap();
     let mut link = SimLink {
-        server: Server::new(CartPole, SwingUpCost, params).unwrap(),
+        server: Server::new(scenario::model(), scenario::cost(), params).unwrap(),
         inbox: VecDeque::new(),
         previous: Vec::new(),
         requests: 0,
@@ -153,8 +152,10 @@ fn offloaded_update_equals_the_reference_engine() {
         mass_budget: 0.0,
     };
     let mut client = OffloadClient::<1024>::new(config, &mppi).unwrap();
-    let mut engine =
-        mppi_core::ReferenceEngine::<_, _, f32, 1, HORIZON>::new(CartPole, SwingUpCost);
+    let mut engine = mppi_core::ReferenceEngine::<_, _, f32, 1, HORIZON>::new(
+        scenario::model(),
+        scenario::cost(),
+    );
     let x = nalgebra::SVector::<f32, 4>::new(0.0, 0.3, 0.1, 0.0);
     for _ in 0..3 {
         let out = client
@@ -256,7 +257,7 @@ fn no_answer_in_time_leaves_the_plan_for_the_shift() {
     let mut mppi = CartPoleMppi::new(scenario::params(k, 2)).unwrap();
     let before = *mppi.plan();
     let mut link = SimLink {
-        server: Server::new(CartPole, SwingUpCost, scenario::params(k, 2)).unwrap(),
+        server: Server::new(scenario::model(), scenario::cost(), scenario::params(k, 2)).unwrap(),
         inbox: VecDeque::new(),
         previous: Vec::new(),
         requests: 0,

@@ -95,5 +95,10 @@ fn kahan_f32_weights_track_f64_far_better_than_a_plain_sum() {
     // the final f32 rounding of a ~2e3 total (half an ulp, 6e-5 = 0.6 lambda): use f64 there.
     let e = measure(0.05);
     assert!(e.kahan < 1e-3, "Kahan TV {}", e.kahan);
-    assert!(e.naive > 50.0 * e.kahan, "plain {} vs Kahan {}", e.naive, e.kahan);
+    assert!(
+        e.naive > 50.0 * e.kahan,
+        "plain {} vs Kahan {}",
+        e.naive,
+        e.kahan
+    );
 }

@@ -5,7 +5,6 @@ use mppi_core::nalgebra::SVector;
 use mppi_core::noise::NormalStream;
 use mppi_core::{Mppi, ReferenceEngine};
 
-use crate::cartpole::{CartPole, SwingUpCost};
 use crate::scenario::{self, CartPoleMppi, HORIZON};
 
 /// How many values each check produces.
@@ -60,7 +59,8 @@ fn iteration(out: &mut [u32; LEN]) -> bool {
     let Ok(mut m) = CartPoleMppi::new(scenario::params(64, 5)) else {
         return false;
     };
-    let mut engine = ReferenceEngine::<_, _, f32, 1, HORIZON>::new(CartPole, SwingUpCost);
+    let mut engine =
+        ReferenceEngine::<_, _, f32, 1, HORIZON>::new(scenario::model(), scenario::cost());
     let x = SVector::<f32, 4>::new(0.1, 0.2, 0.0, 0.0);
     let Ok(_) = m.improve(&mut engine, &x, 0.0);
     plan_bits(&m, out);

@@ -4,7 +4,31 @@
 use mppi_core::nalgebra::SVector;
 use mppi_core::{Dynamics, MppiParams, Weighting};
 
-use crate::cartpole::{CartPole, angle_from_upright};
+use crate::cartpole::angle_from_upright;
+
+/// The model the scenario simulates (controller, plant and host): this crate's `f32`-only
+/// cart-pole, or with the `sim-model` feature `mppi-sim`'s (the same equations).
+#[cfg(not(feature = "sim-model"))]
+pub type Model = crate::cartpole::CartPole;
+/// The model the scenario simulates (controller, plant and host).
+#[cfg(feature = "sim-model")]
+pub type Model = mppi_sim::models::cartpole::CartPoleVelocity<f32>;
+/// The swing-up cost of the scenario.
+#[cfg(not(feature = "sim-model"))]
+pub type SwingUp = crate::cartpole::SwingUpCost;
+/// The swing-up cost of the scenario.
+#[cfg(feature = "sim-model")]
+pub type SwingUp = mppi_sim::costs::cartpole::CartPoleCost<f32>;
+
+/// The scenario's model.
+pub fn model() -> Model {
+    Model::default()
+}
+
+/// The scenario's cost.
+pub fn cost() -> SwingUp {
+    SwingUp::default()
+}
 
 /// Horizon `N` (1 s at 50 Hz, Sec. VI.A).
 pub const HORIZON: usize = 50;
@@ -47,7 +71,7 @@ pub fn plant_step(x: &SVector<f32, 4>, u: f32, t: f32) -> SVector<f32, 4> {
     let u = SVector::<f32, 1>::new(u);
     let mut x = *x;
     for _ in 0..PLANT_SUBSTEPS {
-        x = CartPole.step(&x, &u, t, h);
+        x = model().step(&x, &u, t, h);
     }
     x
 }

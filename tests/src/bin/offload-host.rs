@@ -13,7 +13,6 @@ use std::net::TcpStream;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-use mppi_firmware::cartpole::{CartPole, SwingUpCost};
 use mppi_firmware::scenario::{self, HORIZON};
 use mppi_host_gpu::offload::{Faults, OffloadServer};
 
@@ -53,7 +52,8 @@ fn main() -> ExitCode {
         }
     };
     let params = scenario::params(1024, 0);
-    let server = OffloadServer::<_, _, 4, 1, HORIZON>::new(CartPole, SwingUpCost, params);
+    let server =
+        OffloadServer::<_, _, 4, 1, HORIZON>::new(scenario::model(), scenario::cost(), params);
     let mut server = match server {
         Ok(s) => s.with_faults(faults),
         Err(e) => {

@@ -14,7 +14,6 @@ use mppi_core::link::{self, CHUNK_COSTS, CostChunk, MAX_FRAME, Message, Response
 use mppi_core::nalgebra::SVector;
 use mppi_core::rollout::{RolloutBuffers, simulate};
 use mppi_firmware::board;
-use mppi_firmware::cartpole::{CartPole, SwingUpCost};
 use mppi_firmware::client::{ClientConfig, Link, OffloadClient, Outcome};
 use mppi_firmware::scenario::{self, CartPoleMppi, DT, HORIZON};
 
@@ -49,7 +48,8 @@ fn local(k: usize, iters: u32) {
     let Ok(mut mppi) = CartPoleMppi::new(scenario::params(k, 3)) else {
         board::exit(false)
     };
-    let mut engine = ReferenceEngine::<_, _, f32, 1, HORIZON>::new(CartPole, SwingUpCost);
+    let mut engine =
+        ReferenceEngine::<_, _, f32, 1, HORIZON>::new(scenario::model(), scenario::cost());
     let (mut sum, mut max) = (0u64, 0u64);
     for i in 0..iters {
         let x = state(i);
@@ -105,8 +105,8 @@ fn offload(
         let it = mppi.iteration();
         for (kk, c) in costs.iter_mut().enumerate() {
             *c = simulate(
-                &CartPole,
-                &SwingUpCost,
+                &scenario::model(),
+                &scenario::cost(),
                 mppi.config(),
                 &x,
                 0.0,
@@ -194,12 +194,12 @@ fn parts() {
     let u = SVector::<f32, 1>::new(0.5);
     let t0 = board::ticks();
     for _ in 0..reps {
-        x = core::hint::black_box(CartPole.step(&x, &u, 0.0, DT));
+        x = core::hint::black_box(scenario::model().step(&x, &u, 0.0, DT));
     }
     let model = board::ticks() - t0;
     let t0 = board::ticks();
     for i in 0..reps {
-        acc += SwingUpCost.running(&core::hint::black_box(x), i as usize);
+        acc += scenario::cost().running(&core::hint::black_box(x), i as usize);
     }
     let cost = board::ticks() - t0;
     let Ok(mppi) = CartPoleMppi::new(scenario::params(64, 3)) else {
@@ -209,8 +209,8 @@ fn parts() {
     let t0 = board::ticks();
     for k in 0..10 {
         acc += simulate(
-            &CartPole,
-            &SwingUpCost,
+            &scenario::model(),
+            &scenario::cost(),
             mppi.config(),
             &state(1),
             0.0,

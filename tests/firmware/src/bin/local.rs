@@ -5,7 +5,7 @@
 
 use mppi_core::ReferenceEngine;
 use mppi_firmware::board;
-use mppi_firmware::cartpole::{CartPole, SwingUpCost, angle_from_upright};
+use mppi_firmware::cartpole::angle_from_upright;
 use mppi_firmware::scenario::{self, CartPoleMppi, DT, HORIZON, SwingUpMonitor};
 
 #[cortex_m_rt::entry]
@@ -19,7 +19,8 @@ fn main() -> ! {
         defmt::error!("invalid parameters");
         board::exit(false);
     };
-    let mut engine = ReferenceEngine::<_, _, f32, 1, HORIZON>::new(CartPole, SwingUpCost);
+    let mut engine =
+        ReferenceEngine::<_, _, f32, 1, HORIZON>::new(scenario::model(), scenario::cost());
     defmt::info!(
         "local: K={=usize} N={=usize} dt={=f32} controller RAM {=usize} B",
         k,
