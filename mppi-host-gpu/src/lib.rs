@@ -1,4 +1,5 @@
 //! Rollout engines for a host computer.
 pub mod cpu;
 pub mod gpu;
+pub mod offload;
 pub mod select;
