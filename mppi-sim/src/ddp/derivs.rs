@@ -17,23 +17,161 @@ pub type Grad<const N: usize> = Ad<DualSVec64<N>>;
 /// The scalar that carries an `N`-wide gradient and `N x N` Hessian.
 pub type Hess<const N: usize> = Ad<Dual2SVec64<N>>;
 
-/// Dynamics that can be evaluated in `f64` and differentiated in the state and the control.
+/// Dynamics evaluated in `f64` with exact step Jacobians.
 ///
-/// Blanket-implemented for every model written over `T: Real`.
-pub trait DiffDynamics<const NX: usize, const NU: usize>:
-    Dynamics<f64, NX, NU> + Dynamics<Grad<NX>, NX, NU> + Dynamics<Grad<NU>, NX, NU>
-{
-}
-impl<D, const NX: usize, const NU: usize> DiffDynamics<NX, NU> for D where
-    D: Dynamics<f64, NX, NU> + Dynamics<Grad<NX>, NX, NU> + Dynamics<Grad<NU>, NX, NU>
-{
+/// Implemented for the paper's models (their parameters are converted to the dual scalar with
+/// [`Rescale`]) and, through [`Generic`], for any model written over `T: Real` without
+/// scalar-typed fields.
+pub trait DiffDynamics<const NX: usize, const NU: usize>: Dynamics<f64, NX, NU> {
+    /// `F(x, u)` and its Jacobians, exactly.
+    fn linearize(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        t: f64,
+        dt: f64,
+    ) -> StepJacobian<NX, NU>;
 }
 
-/// A state cost that can be evaluated in `f64` and twice differentiated in the state.
-///
-/// Blanket-implemented for every cost written over `T: Real`.
-pub trait DiffCost<const NX: usize>: Cost<f64, NX> + Cost<Hess<NX>, NX> {}
-impl<C, const NX: usize> DiffCost<NX> for C where C: Cost<f64, NX> + Cost<Hess<NX>, NX> {}
+/// A state cost evaluated in `f64` with exact gradients and Hessians.
+pub trait DiffCost<const NX: usize>: Cost<f64, NX> {
+    /// `q(x, step)` with its gradient and Hessian in `x`.
+    fn running_quadratic(&self, x: &SVector<f64, NX>, step: usize) -> Quadratic<NX>;
+    /// `phi(x)` with its gradient and Hessian.
+    fn terminal_quadratic(&self, x: &SVector<f64, NX>) -> Quadratic<NX>;
+}
+
+/// A model or cost whose scalar-typed parameters convert to another scalar (for the duals).
+pub trait Rescale {
+    /// The same object over scalar `S`.
+    type As<S: Real>;
+    /// Converts every parameter with `S::c`.
+    fn rescale<S: Real>(&self) -> Self::As<S>;
+}
+
+/// Wraps a model or cost that is generic over `T: Real` with no scalar-typed fields (one value
+/// serves every scalar), giving it [`DiffDynamics`] / [`DiffCost`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Generic<M>(pub M);
+
+impl<M: Dynamics<f64, NX, NU>, const NX: usize, const NU: usize> Dynamics<f64, NX, NU>
+    for Generic<M>
+{
+    const ACTUATED_START: usize = M::ACTUATED_START;
+    fn drift(&self, x: &SVector<f64, NX>, t: f64) -> SVector<f64, NX> {
+        self.0.drift(x, t)
+    }
+    fn control_matrix(&self, x: &SVector<f64, NX>, t: f64) -> SMatrix<f64, NX, NU> {
+        self.0.control_matrix(x, t)
+    }
+    fn control_effect(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        t: f64,
+    ) -> SVector<f64, NX> {
+        self.0.control_effect(x, u, t)
+    }
+    fn step(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        t: f64,
+        dt: f64,
+    ) -> SVector<f64, NX> {
+        self.0.step(x, u, t, dt)
+    }
+}
+
+impl<M, const NX: usize, const NU: usize> DiffDynamics<NX, NU> for Generic<M>
+where
+    M: Dynamics<f64, NX, NU> + Dynamics<Grad<NX>, NX, NU> + Dynamics<Grad<NU>, NX, NU>,
+{
+    fn linearize(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        t: f64,
+        dt: f64,
+    ) -> StepJacobian<NX, NU> {
+        linearize_with(&self.0, &self.0, &self.0, x, u, t, dt)
+    }
+}
+
+impl<M: Cost<f64, NX>, const NX: usize> Cost<f64, NX> for Generic<M> {
+    fn running(&self, x: &SVector<f64, NX>, step: usize) -> f64 {
+        self.0.running(x, step)
+    }
+    fn terminal(&self, x: &SVector<f64, NX>) -> f64 {
+        self.0.terminal(x)
+    }
+    fn terminated(&self, x: &SVector<f64, NX>) -> bool {
+        self.0.terminated(x)
+    }
+}
+
+impl<M, const NX: usize> DiffCost<NX> for Generic<M>
+where
+    M: Cost<f64, NX> + Cost<Hess<NX>, NX>,
+{
+    fn running_quadratic(&self, x: &SVector<f64, NX>, step: usize) -> Quadratic<NX> {
+        running_quadratic_of(&self.0, x, step)
+    }
+    fn terminal_quadratic(&self, x: &SVector<f64, NX>) -> Quadratic<NX> {
+        terminal_quadratic_of(&self.0, x)
+    }
+}
+
+/// Implements [`DiffDynamics`] for `$model<f64>` through [`Rescale`].
+macro_rules! rescaled_dynamics {
+    ($model:ident, $nx:expr, $nu:expr) => {
+        impl $crate::ddp::derivs::DiffDynamics<{ $nx }, { $nu }> for $model<f64> {
+            fn linearize(
+                &self,
+                x: &nalgebra::SVector<f64, { $nx }>,
+                u: &nalgebra::SVector<f64, { $nu }>,
+                t: f64,
+                dt: f64,
+            ) -> $crate::ddp::derivs::StepJacobian<{ $nx }, { $nu }> {
+                use $crate::ddp::derivs::{Grad, Rescale};
+                $crate::ddp::derivs::linearize_with(
+                    self,
+                    &self.rescale::<Grad<{ $nx }>>(),
+                    &self.rescale::<Grad<{ $nu }>>(),
+                    x,
+                    u,
+                    t,
+                    dt,
+                )
+            }
+        }
+    };
+}
+pub(crate) use rescaled_dynamics;
+
+/// Implements [`DiffCost`] for `$cost<f64>` through [`Rescale`].
+macro_rules! rescaled_cost {
+    ($cost:ident, $nx:expr) => {
+        impl $crate::ddp::derivs::DiffCost<{ $nx }> for $cost<f64> {
+            fn running_quadratic(
+                &self,
+                x: &nalgebra::SVector<f64, { $nx }>,
+                step: usize,
+            ) -> $crate::ddp::derivs::Quadratic<{ $nx }> {
+                use $crate::ddp::derivs::{Hess, Rescale};
+                $crate::ddp::derivs::running_quadratic_of(&self.rescale::<Hess<{ $nx }>>(), x, step)
+            }
+            fn terminal_quadratic(
+                &self,
+                x: &nalgebra::SVector<f64, { $nx }>,
+            ) -> $crate::ddp::derivs::Quadratic<{ $nx }> {
+                use $crate::ddp::derivs::{Hess, Rescale};
+                $crate::ddp::derivs::terminal_quadratic_of(&self.rescale::<Hess<{ $nx }>>(), x)
+            }
+        }
+    };
+}
+pub(crate) use rescaled_cost;
 
 /// One Euler step and its Jacobians: `next = F(x, u)`, `a = dF/dx`, `b = dF/du`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -75,24 +213,25 @@ fn jacobian<const N: usize, const M: usize>(y: &SVector<Grad<M>, N>) -> SMatrix<
     j
 }
 
-/// The exact Jacobians of `model.step(x, u, t, dt)`, one forward-mode pass per argument.
-pub fn linearize<D: DiffDynamics<NX, NU> + ?Sized, const NX: usize, const NU: usize>(
-    model: &D,
+/// The exact Jacobians of `model.step(x, u, t, dt)`, one forward-mode pass per argument:
+/// `by_x` and `by_u` are the same model over the scalars that carry `NX` and `NU` derivatives.
+pub fn linearize_with<const NX: usize, const NU: usize>(
+    model: &(impl Dynamics<f64, NX, NU> + ?Sized),
+    by_x: &(impl Dynamics<Grad<NX>, NX, NU> + ?Sized),
+    by_u: &(impl Dynamics<Grad<NU>, NX, NU> + ?Sized),
     x: &SVector<f64, NX>,
     u: &SVector<f64, NU>,
     t: f64,
     dt: f64,
 ) -> StepJacobian<NX, NU> {
-    let next = <D as Dynamics<f64, NX, NU>>::step(model, x, u, t, dt);
-    let by_x = <D as Dynamics<Grad<NX>, NX, NU>>::step(
-        model,
+    let next = model.step(x, u, t, dt);
+    let dx = by_x.step(
         &seeded(x),
         &constant(u),
         Grad::<NX>::c(t),
         Grad::<NX>::c(dt),
     );
-    let by_u = <D as Dynamics<Grad<NU>, NX, NU>>::step(
-        model,
+    let du = by_u.step(
         &constant(x),
         &seeded(u),
         Grad::<NU>::c(t),
@@ -100,12 +239,13 @@ pub fn linearize<D: DiffDynamics<NX, NU> + ?Sized, const NX: usize, const NU: us
     );
     StepJacobian {
         next,
-        a: jacobian(&by_x),
-        b: jacobian(&by_u),
+        a: jacobian(&dx),
+        b: jacobian(&du),
     }
 }
 
-fn quadratic<const NX: usize>(y: Hess<NX>) -> Quadratic<NX> {
+/// Value, gradient and (symmetrised) Hessian carried by a second-order dual.
+pub fn quadratic<const NX: usize>(y: Hess<NX>) -> Quadratic<NX> {
     let grad = y.0.v1.unwrap_generic(U1, Const::<NX>).transpose();
     let h = y.0.v2.unwrap_generic(Const::<NX>, Const::<NX>);
     Quadratic {
@@ -115,29 +255,27 @@ fn quadratic<const NX: usize>(y: Hess<NX>) -> Quadratic<NX> {
     }
 }
 
-fn hess_seeded<const NX: usize>(x: &SVector<f64, NX>) -> SVector<Hess<NX>, NX> {
+/// `x` as second-order duals, variable `i` seeded in lane `i`.
+pub fn hess_seeded<const NX: usize>(x: &SVector<f64, NX>) -> SVector<Hess<NX>, NX> {
     SVector::from_fn(|i, _| Ad(Dual2SVec64::<NX>::from_re(x[i]).derivative(i)))
 }
 
-/// The running cost `q(x, step)` with its exact gradient and Hessian in `x`.
-pub fn running_quadratic<C: DiffCost<NX> + ?Sized, const NX: usize>(
-    cost: &C,
+/// The running cost `q(x, step)` of a cost over the Hessian-carrying scalar, with its exact
+/// gradient and Hessian in `x`.
+pub fn running_quadratic_of<const NX: usize>(
+    cost: &(impl Cost<Hess<NX>, NX> + ?Sized),
     x: &SVector<f64, NX>,
     step: usize,
 ) -> Quadratic<NX> {
-    quadratic(<C as Cost<Hess<NX>, NX>>::running(
-        cost,
-        &hess_seeded(x),
-        step,
-    ))
+    quadratic(cost.running(&hess_seeded(x), step))
 }
 
 /// The terminal cost `phi(x)` with its exact gradient and Hessian.
-pub fn terminal_quadratic<C: DiffCost<NX> + ?Sized, const NX: usize>(
-    cost: &C,
+pub fn terminal_quadratic_of<const NX: usize>(
+    cost: &(impl Cost<Hess<NX>, NX> + ?Sized),
     x: &SVector<f64, NX>,
 ) -> Quadratic<NX> {
-    quadratic(<C as Cost<Hess<NX>, NX>>::terminal(cost, &hess_seeded(x)))
+    quadratic(cost.terminal(&hess_seeded(x)))
 }
 
 /// Central finite differences of `f: R^N -> R^M` at `x` with step `h`: the reference the exact
@@ -214,7 +352,7 @@ pub(crate) mod tests {
         let x = SVector::<f64, 4>::new(0.4, 2.1, -0.7, 1.3);
         let u = SVector::<f64, 2>::new(0.8, -1.1);
         let (t, dt) = (0.3, 0.02);
-        let lin = linearize(&Toy, &x, &u, t, dt);
+        let lin = Generic(Toy).linearize(&x, &u, t, dt);
         let fd_a = central_jacobian(
             |x| Dynamics::<f64, 4, 2>::step(&Toy, x, &u, t, dt),
             &x,
@@ -244,11 +382,11 @@ pub(crate) mod tests {
     #[test]
     fn cost_gradients_and_hessians_match_central_differences() {
         let x = SVector::<f64, 4>::new(0.9, 0.3, -0.4, 1.1);
-        let q = running_quadratic(&ToyCost, &x, 7);
+        let q = Generic(ToyCost).running_quadratic(&x, 7);
         let f =
             |x: &SVector<f64, 4>| SVector::<f64, 1>::new(Cost::<f64, 4>::running(&ToyCost, x, 7));
         let fd_g = central_jacobian(f, &x, 1e-6).transpose();
-        let grad_of = |x: &SVector<f64, 4>| running_quadratic(&ToyCost, x, 7).grad;
+        let grad_of = |x: &SVector<f64, 4>| Generic(ToyCost).running_quadratic(x, 7).grad;
         let fd_h = central_jacobian(grad_of, &x, 1e-6);
         assert!((q.value - f(&x)[0]).abs() < 1e-12);
         assert!(
@@ -278,10 +416,10 @@ pub(crate) mod tests {
             relative_gap(&q.hess, &fd2)
         );
 
-        let p = terminal_quadratic(&ToyCost, &x);
+        let p = Generic(ToyCost).terminal_quadratic(&x);
         let g = |x: &SVector<f64, 4>| SVector::<f64, 1>::new(Cost::<f64, 4>::terminal(&ToyCost, x));
         assert!(relative_gap(&p.grad, &central_jacobian(g, &x, 1e-6).transpose()) < 1e-8);
-        let tg = |x: &SVector<f64, 4>| terminal_quadratic(&ToyCost, x).grad;
+        let tg = |x: &SVector<f64, 4>| Generic(ToyCost).terminal_quadratic(x).grad;
         assert!(relative_gap(&p.hess, &central_jacobian(tg, &x, 1e-6)) < 1e-7);
     }
 }

@@ -28,7 +28,7 @@
 use nalgebra::{SMatrix, SVector};
 
 use super::boxqp;
-use super::derivs::{self, DiffCost, DiffDynamics, Quadratic, StepJacobian};
+use super::derivs::{DiffCost, DiffDynamics, Quadratic, StepJacobian};
 use mppi_core::{Cost, Dynamics};
 
 /// Settings of the solver, validated by [`Ilqr::new`].
@@ -379,16 +379,15 @@ impl<const NX: usize, const NU: usize> Ilqr<NX, NU> {
             hess: SMatrix::zeros(),
         });
         for (i, (x, u)) in self.xs.iter().zip(us).enumerate() {
-            self.lin
-                .push(derivs::linearize(model, x, u, t0 + i as f64 * dt, dt));
+            self.lin.push(model.linearize(x, u, t0 + i as f64 * dt, dt));
         }
         for i in 1..=self.horizon {
-            let mut q = derivs::running_quadratic(cost, &self.xs[i], i - 1);
+            let mut q = cost.running_quadratic(&self.xs[i], i - 1);
             q.value *= dt;
             q.grad *= dt;
             q.hess *= dt;
             if i == self.horizon {
-                let p = derivs::terminal_quadratic(cost, &self.xs[i]);
+                let p = cost.terminal_quadratic(&self.xs[i]);
                 q.value += p.value;
                 q.grad += p.grad;
                 q.hess += p.hess;
@@ -509,6 +508,7 @@ impl<const NX: usize, const NU: usize> Ilqr<NX, NU> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ddp::derivs::Generic;
     use crate::ddp::derivs::tests::{Toy, ToyCost};
     use mppi_core::Real;
 
@@ -553,7 +553,9 @@ mod tests {
         let mut s = Ilqr::<2, 1>::new(settings, 0.05, 30, r, lo, hi).unwrap();
         let x0 = SVector::<f64, 2>::new(0.0, 0.0);
         let mut us = vec![SVector::<f64, 1>::zeros(); 30];
-        let rep = s.solve(&Di, &Quad, &x0, 0.0, &mut us).unwrap();
+        let rep = s
+            .solve(&Generic(Di), &Generic(Quad), &x0, 0.0, &mut us)
+            .unwrap();
         assert_eq!(rep.accepted, 1);
         // Stationarity: the gradient of J in every u_i vanishes (central differences).
         for i in [0, 7, 29] {
@@ -562,8 +564,9 @@ mod tests {
             let mut um = us.clone();
             up[i][0] += h;
             um[i][0] -= h;
-            let g =
-                (s.cost(&Di, &Quad, &x0, 0.0, &up) - s.cost(&Di, &Quad, &x0, 0.0, &um)) / (2.0 * h);
+            let g = (s.cost(&Generic(Di), &Generic(Quad), &x0, 0.0, &up)
+                - s.cost(&Generic(Di), &Generic(Quad), &x0, 0.0, &um))
+                / (2.0 * h);
             assert!(g.abs() < 1e-6, "dJ/du_{i} = {g}");
         }
         assert!(rep.cost < 0.5 * rep.initial_cost);
@@ -583,7 +586,9 @@ mod tests {
         let mut us = vec![SVector::<f64, 2>::zeros(); 40];
         let mut last = f64::INFINITY;
         for _ in 0..5 {
-            let rep = s.solve(&Toy, &ToyCost, &x0, 0.0, &mut us).unwrap();
+            let rep = s
+                .solve(&Generic(Toy), &Generic(ToyCost), &x0, 0.0, &mut us)
+                .unwrap();
             assert!(rep.cost <= rep.initial_cost && rep.cost <= last);
             last = rep.cost;
         }
@@ -595,8 +600,8 @@ mod tests {
                 let mut um = us.clone();
                 up[i][c] += h;
                 um[i][c] -= h;
-                let g = (s.cost(&Toy, &ToyCost, &x0, 0.0, &up)
-                    - s.cost(&Toy, &ToyCost, &x0, 0.0, &um))
+                let g = (s.cost(&Generic(Toy), &Generic(ToyCost), &x0, 0.0, &up)
+                    - s.cost(&Generic(Toy), &Generic(ToyCost), &x0, 0.0, &um))
                     / (2.0 * h);
                 worst = worst.max(g.abs());
             }
@@ -620,7 +625,8 @@ mod tests {
         let mut s = Ilqr::<2, 1>::new(settings, 0.05, 30, r, lo, hi).unwrap();
         let x0 = SVector::<f64, 2>::zeros();
         let mut us = vec![SVector::<f64, 1>::new(5.0); 30];
-        s.solve(&Di, &Quad, &x0, 0.0, &mut us).unwrap();
+        s.solve(&Generic(Di), &Generic(Quad), &x0, 0.0, &mut us)
+            .unwrap();
         assert!(us.iter().all(|u| u[0] >= -0.3 && u[0] <= 0.3));
         assert!(
             us.iter().any(|u| u[0] == 0.3),
@@ -633,8 +639,8 @@ mod tests {
             um[i][0] -= h;
             let mut up = us.clone();
             up[i][0] += h;
-            let jm = s.cost(&Di, &Quad, &x0, 0.0, &um);
-            let jp = s.cost(&Di, &Quad, &x0, 0.0, &up);
+            let jm = s.cost(&Generic(Di), &Generic(Quad), &x0, 0.0, &um);
+            let jp = s.cost(&Generic(Di), &Generic(Quad), &x0, 0.0, &up);
             let g = (jp - jm) / (2.0 * h);
             if us[i][0] >= 0.3 - 1e-9 {
                 assert!(g <= 1e-6, "step {i}: upper bound active but dJ/du = {g}");
@@ -669,7 +675,8 @@ mod tests {
         let mut us = vec![SVector::<f64, 1>::zeros(); 9];
         let x0 = SVector::<f64, 2>::zeros();
         assert_eq!(
-            s.solve(&Di, &Quad, &x0, 0.0, &mut us).unwrap_err(),
+            s.solve(&Generic(Di), &Generic(Quad), &x0, 0.0, &mut us)
+                .unwrap_err(),
             DdpError::HorizonMismatch {
                 expected: 10,
                 got: 9
@@ -678,7 +685,8 @@ mod tests {
         let mut us = vec![SVector::<f64, 1>::zeros(); 10];
         let nan = SVector::<f64, 2>::new(f64::NAN, 0.0);
         assert_eq!(
-            s.solve(&Di, &Quad, &nan, 0.0, &mut us).unwrap_err(),
+            s.solve(&Generic(Di), &Generic(Quad), &nan, 0.0, &mut us)
+                .unwrap_err(),
             DdpError::NonFinite
         );
     }

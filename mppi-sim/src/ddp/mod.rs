@@ -11,10 +11,12 @@
 mod ad;
 pub mod boxqp;
 pub mod derivs;
+pub mod forest;
 pub mod ilqr;
+mod models;
 pub mod mpc;
 
 pub use ad::Ad;
-pub use derivs::{DiffCost, DiffDynamics};
+pub use derivs::{DiffCost, DiffDynamics, Generic, Rescale};
 pub use ilqr::{DdpError, DdpSettings, Ilqr, SolveReport};
 pub use mpc::MpcDdp;

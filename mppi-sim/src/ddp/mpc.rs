@@ -94,6 +94,7 @@ impl<const NX: usize, const NU: usize> MpcDdp<NX, NU> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ddp::derivs::Generic;
     use crate::ddp::derivs::tests::{Toy, ToyCost};
     use mppi_core::Dynamics;
 
@@ -107,14 +108,14 @@ mod tests {
             MpcDdp::<4, 2>::new(DdpSettings::default(), dt, 25, r, lo, hi, SVector::zeros())
                 .unwrap();
         let mut x = SVector::<f64, 4>::new(0.5, 0.3, 0.0, 0.0);
-        let first = mpc.step(&Toy, &ToyCost, &x, 0.0).unwrap();
+        let first = mpc.step(&Generic(Toy), &Generic(ToyCost), &x, 0.0).unwrap();
         let plan_after = mpc.plan().to_vec();
         assert_eq!(plan_after[24], SVector::<f64, 2>::zeros());
         x = Dynamics::<f64, 4, 2>::step(&Toy, &x, &first.control, 0.0, dt);
-        let second = mpc.step(&Toy, &ToyCost, &x, dt).unwrap();
+        let second = mpc.step(&Generic(Toy), &Generic(ToyCost), &x, dt).unwrap();
         // The warm start handed to the second solve is the shifted plan (cost evaluated there).
         let mut probe = mpc.solver().clone();
-        let warm_cost = probe.cost(&Toy, &ToyCost, &x, dt, &plan_after);
+        let warm_cost = probe.cost(&Generic(Toy), &Generic(ToyCost), &x, dt, &plan_after);
         assert!((second.report.initial_cost - warm_cost).abs() < 1e-9 * (1.0 + warm_cost));
         assert!(second.report.cost <= second.report.initial_cost);
         assert!(first.control.iter().all(|u| u.abs() <= 3.0));
