@@ -22,3 +22,6 @@ pub mod models;
 
 #[cfg(feature = "ddp")]
 pub mod ddp;
+
+#[cfg(feature = "ddp")]
+pub mod compare;

@@ -1,0 +1,359 @@
+//! Figs. 7-8: one quadrotor through forests of 3, 4 and 5 m average spacing (Sec. VI.C),
+//! MPPI (crash indicator, [`ForestCost`]) against MPC-DDP (smooth obstacle term,
+//! [`DdpForestCost`]).
+//!
+//! Both plan with the quadrotor's Euler step at 50 Hz with the same horizon, control cost
+//! `R = lambda Sigma_u^-1` and rotor-speed bounds; the plant is the same model under RK4. A run
+//! succeeds when the vehicle passes the forest's far edge (`x >= area.x_max`); it fails on a
+//! crash (ground or trunk, inflated by the vehicle radius) or at the time limit. The "time to
+//! navigate" is the time of the first tick past the edge.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use mppi_core::{Mppi, MppiParams, ReferenceEngine, Weighting};
+use nalgebra::{SMatrix, SVector, Vector3};
+use serde::Deserialize;
+
+use super::stats::{summarize, wilson};
+use super::svg::{COLORS, Plot, Series, Style};
+use super::{CompareError, write_file};
+use crate::costs::quadrotor::{ForestCost, ForestScene};
+use crate::ddp::forest::DdpForestCost;
+use crate::ddp::{DdpSettings, MpcDdp};
+use crate::env::forest::{Forest, ForestConfig};
+use crate::integrate::rk4;
+use crate::models::quadrotor::{QUAD_NU, QUAD_NX, Quadrotor};
+
+/// Planning horizon of both controllers: 50 steps = 1 s at 50 Hz.
+pub const FOREST_N: usize = 50;
+
+/// The forest experiment's settings (`fig7-8.toml`).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct ForestExperiment {
+    /// Experiment kind (`fig7-8`).
+    pub kind: String,
+    /// Average trunk spacings \[m\].
+    pub spacings: Vec<f64>,
+    /// Forests (generator seeds) per spacing; MPPI noise seed = forest seed.
+    pub forests: u64,
+    /// Length of the forest along `x` \[m\].
+    pub length: f64,
+    /// Time limit per run \[s\].
+    pub time_limit: f64,
+    /// Control period \[s\].
+    pub dt: f64,
+    /// RK4 substeps of the plant per period.
+    pub plant_substeps: usize,
+    /// MPPI rollouts.
+    pub rollouts: usize,
+    /// MPPI exploration factor.
+    pub nu: f64,
+    /// MPPI temperature.
+    pub lambda: f64,
+    /// Natural rotor-command noise standard deviation \[rpm sqrt(s)\].
+    pub sigma_rpm: f64,
+    /// Largest rotor command \[rpm\] (the smallest is 0).
+    pub rpm_max: f64,
+    /// MPC-DDP iterations per tick.
+    pub ddp_iterations: usize,
+    /// Spacing whose paths are plotted (Fig. 7).
+    pub path_spacing: f64,
+}
+
+impl Default for ForestExperiment {
+    fn default() -> Self {
+        Self {
+            kind: "fig7-8".into(),
+            spacings: vec![3.0, 4.0, 5.0],
+            forests: 3,
+            length: 40.0,
+            time_limit: 20.0,
+            dt: 0.02,
+            plant_substeps: 4,
+            rollouts: 1000,
+            nu: 2.0,
+            lambda: 0.025,
+            sigma_rpm: 50.0,
+            rpm_max: 6000.0,
+            ddp_iterations: 3,
+            path_spacing: 4.0,
+        }
+    }
+}
+
+/// How a run ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Outcome {
+    /// Passed the far edge.
+    Through,
+    /// Hit a trunk or the ground.
+    Crashed,
+    /// Still inside at the time limit.
+    TimedOut,
+}
+
+/// One closed-loop flight.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Flight {
+    /// Positions at the ticks.
+    pub path: Vec<Vector3<f64>>,
+    /// How it ended.
+    pub outcome: Outcome,
+    /// Time of the end \[s\].
+    pub time: f64,
+    /// Smallest clearance to a trunk surface along the way \[m\].
+    pub min_clearance: f64,
+    /// Mean speed \[m/s\].
+    pub mean_speed: f64,
+}
+
+impl ForestExperiment {
+    /// The forest of `spacing` and `seed`.
+    pub fn forest(&self, spacing: f64, seed: u64) -> Forest {
+        let base = ForestConfig::default();
+        let mut area = base.area;
+        area.x_max = area.x_min + self.length;
+        Forest::generate(ForestConfig {
+            spacing,
+            area,
+            seed,
+            goal: [area.x_max + 3.0, 0.0, base.goal[2]],
+            ..base
+        })
+    }
+    fn control_weight(&self) -> SMatrix<f64, QUAD_NU, QUAD_NU> {
+        SMatrix::<f64, QUAD_NU, QUAD_NU>::identity() * (self.lambda / self.sigma_rpm.powi(2))
+    }
+    fn bounds(&self) -> (SVector<f64, QUAD_NU>, SVector<f64, QUAD_NU>) {
+        (SVector::zeros(), SVector::repeat(self.rpm_max))
+    }
+}
+
+fn fly(
+    exp: &ForestExperiment,
+    forest: &Forest,
+    mut control: impl FnMut(&SVector<f64, QUAD_NX>, f64) -> Result<SVector<f64, QUAD_NU>, CompareError>,
+) -> Result<Flight, CompareError> {
+    let quad = Quadrotor::<f64>::default();
+    let grid = forest.grid::<f64>(0.0).map_err(CompareError::from_debug)?;
+    let scene = ForestScene::new(grid.view());
+    let s = forest.config.start;
+    let mut x = quad.hover_state(s[0], s[1], s[2]);
+    let mut flight = Flight {
+        path: vec![Vector3::new(s[0], s[1], s[2])],
+        outcome: Outcome::TimedOut,
+        time: exp.time_limit,
+        min_clearance: f64::INFINITY,
+        mean_speed: 0.0,
+    };
+    let ticks = (exp.time_limit / exp.dt).round() as usize;
+    let mut speed = 0.0;
+    for tick in 0..ticks {
+        let t = tick as f64 * exp.dt;
+        let u = control(&x, t)?;
+        x = rk4(&quad, &x, &u, t, exp.dt, exp.plant_substeps.max(1));
+        let p = Vector3::new(x[0], x[1], x[2]);
+        let t1 = t + exp.dt;
+        flight.path.push(p);
+        speed += Vector3::new(x[3], x[4], x[5]).norm();
+        flight.min_clearance = flight.min_clearance.min(scene.clearance(p.x, p.y, t1));
+        if !x.iter().all(|v| v.is_finite()) || scene.crashed(&p, t1) {
+            flight.outcome = Outcome::Crashed;
+            flight.time = t1;
+            break;
+        }
+        if p.x >= forest.config.area.x_max {
+            flight.outcome = Outcome::Through;
+            flight.time = t1;
+            break;
+        }
+    }
+    flight.mean_speed = speed / (flight.path.len().saturating_sub(1).max(1)) as f64;
+    Ok(flight)
+}
+
+/// MPPI's flight through `forest` with noise seed `seed`.
+pub fn fly_mppi(
+    exp: &ForestExperiment,
+    forest: &Forest,
+    seed: u64,
+) -> Result<Flight, CompareError> {
+    let quad = Quadrotor::<f64>::default();
+    let (lo, hi) = exp.bounds();
+    let params = MppiParams {
+        lambda: exp.lambda,
+        nu: exp.nu,
+        dt: exp.dt,
+        rollouts: exp.rollouts,
+        noise_cov: SMatrix::<f64, QUAD_NU, QUAD_NU>::identity() * exp.sigma_rpm.powi(2),
+        u_min: lo,
+        u_max: hi,
+        u_init: quad.hover_control(),
+        weighting: Weighting::CostToGo,
+        seed,
+    };
+    let mut mppi =
+        Mppi::<f64, QUAD_NX, QUAD_NU, FOREST_N>::new(params).map_err(CompareError::from_debug)?;
+    mppi.set_plan(mppi_core::Plan::filled(quad.hover_control()));
+    let grid = forest.grid::<f64>(0.0).map_err(CompareError::from_debug)?;
+    let g = forest.config.goal;
+    let mut scene = ForestScene::new(grid.view());
+    scene.dt = exp.dt;
+    let cost = ForestCost {
+        scene,
+        goal: Vector3::new(g[0], g[1], g[2]),
+    };
+    let mut engine = ReferenceEngine::<_, _, f64, QUAD_NU, FOREST_N>::new(quad, cost);
+    fly(exp, forest, |x, t| {
+        engine.cost_mut().scene.start_time = t;
+        match mppi.step(&mut engine, x, t) {
+            Ok(out) => Ok(out.control),
+            Err(e) => match e {},
+        }
+    })
+}
+
+/// MPC-DDP's flight through `forest`.
+pub fn fly_ddp(exp: &ForestExperiment, forest: &Forest) -> Result<Flight, CompareError> {
+    let quad = Quadrotor::<f64>::default();
+    let (lo, hi) = exp.bounds();
+    let settings = DdpSettings {
+        iterations: exp.ddp_iterations,
+        ..DdpSettings::default()
+    };
+    let mut mpc = MpcDdp::<QUAD_NX, QUAD_NU>::new(
+        settings,
+        exp.dt,
+        FOREST_N,
+        exp.control_weight(),
+        lo,
+        hi,
+        quad.hover_control(),
+    )
+    .map_err(CompareError::from_debug)?;
+    let a = forest.config.area;
+    let bounds = forest.is_moving().then_some(a);
+    let mut cost = DdpForestCost::new(forest.config.goal, forest.trunks.clone(), bounds);
+    cost.dt = exp.dt;
+    fly(exp, forest, |x, t| {
+        cost.start_time = t;
+        mpc.step(&quad, &cost, x, t)
+            .map(|o| o.control)
+            .map_err(CompareError::from_debug)
+    })
+}
+
+fn outcome_name(o: Outcome) -> &'static str {
+    match o {
+        Outcome::Through => "through",
+        Outcome::Crashed => "crashed",
+        Outcome::TimedOut => "timed_out",
+    }
+}
+
+/// Figs. 7-8: every spacing x forest for both controllers. Writes `fig7-8_runs.csv`,
+/// `fig8_summary.csv`, `fig8.svg` (time to navigate) and `fig7.svg` (paths in the first forest
+/// of `path_spacing`).
+pub fn fig7_8(exp: &ForestExperiment, out: &Path) -> Result<String, CompareError> {
+    let mut runs =
+        String::from("controller,spacing,forest,outcome,time,min_clearance,mean_speed\n");
+    let mut summary = String::from(
+        "controller,spacing,n,through,success_low95,success_high95,mean_time_through,ci95\n",
+    );
+    let mut series = [
+        ("MPPI", COLORS[1], Vec::new()),
+        ("MPC-DDP", COLORS[0], Vec::new()),
+    ];
+    let mut path_plot = None;
+    for &spacing in &exp.spacings {
+        let mut results: [Vec<Flight>; 2] = [Vec::new(), Vec::new()];
+        for seed in 0..exp.forests {
+            let forest = exp.forest(spacing, seed + 1);
+            let m = fly_mppi(exp, &forest, seed)?;
+            let d = fly_ddp(exp, &forest)?;
+            for (name, f) in [("mppi", &m), ("ddp", &d)] {
+                let _ = writeln!(
+                    runs,
+                    "{name},{spacing},{},{},{},{},{}",
+                    seed + 1,
+                    outcome_name(f.outcome),
+                    f.time,
+                    f.min_clearance,
+                    f.mean_speed
+                );
+            }
+            if seed == 0 && (spacing - exp.path_spacing).abs() < 1e-9 {
+                path_plot = Some((forest.clone(), m.clone(), d.clone()));
+            }
+            results[0].push(m);
+            results[1].push(d);
+        }
+        for (i, name) in ["mppi", "ddp"].iter().enumerate() {
+            let times: Vec<f64> = results[i]
+                .iter()
+                .filter(|f| f.outcome == Outcome::Through)
+                .map(|f| f.time)
+                .collect();
+            let s = summarize(&times);
+            let (lo, hi) = wilson(times.len(), results[i].len());
+            let _ = writeln!(
+                summary,
+                "{name},{spacing},{},{},{lo},{hi},{},{}",
+                results[i].len(),
+                times.len(),
+                s.mean,
+                s.ci95
+            );
+            if let Some(se) = series.get_mut(i) {
+                se.2.push((spacing, s.mean, s.ci95));
+            }
+        }
+    }
+    let p8 = Plot {
+        title: "Fig. 8: time to navigate the forest (successful runs)".into(),
+        xlabel: "average trunk spacing [m]".into(),
+        ylabel: "time [s]".into(),
+        series: series
+            .into_iter()
+            .map(|(n, c, p)| Series {
+                name: n.into(),
+                color: c.into(),
+                points: p,
+                style: Style::Points,
+            })
+            .collect(),
+        ..Plot::default()
+    };
+    write_file(&out.join("fig7-8_runs.csv"), &runs)?;
+    write_file(&out.join("fig8_summary.csv"), &summary)?;
+    write_file(&out.join("fig8.svg"), &p8.render())?;
+    if let Some((forest, m, d)) = path_plot {
+        let xy = |f: &Flight| f.path.iter().map(|p| (p.x, p.y, 0.0)).collect::<Vec<_>>();
+        let p7 = Plot {
+            title: format!("Fig. 7: paths through a {} m forest", exp.path_spacing),
+            xlabel: "x [m]".into(),
+            ylabel: "y [m]".into(),
+            equal_aspect: true,
+            circles: forest.trunks.iter().map(|c| (c.x, c.y, c.radius)).collect(),
+            series: vec![
+                Series {
+                    name: format!("MPC-DDP ({})", outcome_name(d.outcome)),
+                    color: COLORS[0].into(),
+                    points: xy(&d),
+                    style: Style::Line,
+                },
+                Series {
+                    name: format!("MPPI ({})", outcome_name(m.outcome)),
+                    color: COLORS[1].into(),
+                    points: xy(&m),
+                    style: Style::Line,
+                },
+            ],
+            ..Plot::default()
+        };
+        write_file(&out.join("fig7.svg"), &p7.render())?;
+    }
+    Ok(summary)
+}

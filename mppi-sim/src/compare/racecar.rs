@@ -1,0 +1,359 @@
+//! Figs. 3-5: MPPI against MPC-DDP on the elliptical track (Sec. VI.B).
+//!
+//! Both controllers plan with the same Euler model ([`RaceCar`]'s `step`) at 50 Hz, with the
+//! same state cost ([`RaceTrackCost`]), the same control cost `1/2 u^T R u`, `R = lambda
+//! Sigma_u^-1`, and the same control bounds; the plant is the same model integrated with RK4.
+//! The score of a run is the average state cost `q(x_t)` over its control ticks, capped at
+//! `cap` (25 in the paper's Fig. 3).
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use mppi_core::{Cost, Mppi, MppiParams, ReferenceEngine, Weighting};
+use nalgebra::{SMatrix, SVector};
+use serde::Deserialize;
+
+use super::stats::summarize;
+use super::svg::{COLORS, Plot, Series, Style};
+use super::{CompareError, write_file};
+use crate::costs::racecar::RaceTrackCost;
+use crate::ddp::{DdpSettings, MpcDdp};
+use crate::integrate::rk4;
+use crate::models::racecar::RaceCar;
+
+/// Planning horizon of both controllers: 75 steps = 1.5 s at 50 Hz (the paper: about 2 s from
+/// corner entry to exit; a shorter horizon keeps the CPU sweep affordable).
+pub const RACE_N: usize = 75;
+
+/// The race-car experiment's settings (`fig3.toml`, `fig4-5.toml`).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct RaceConfig {
+    /// Experiment kind (`fig3` or `fig4-5`).
+    pub kind: String,
+    /// Simulated time per run \[s\].
+    pub duration: f64,
+    /// Control period \[s\] (0.02: 50 Hz).
+    pub dt: f64,
+    /// RK4 substeps of the plant per control period.
+    pub plant_substeps: usize,
+    /// MPPI temperature `lambda`.
+    pub lambda: f64,
+    /// Natural noise standard deviation of the steering command \[rad sqrt(s)\].
+    pub sigma_steer: f64,
+    /// Natural noise standard deviation of the drive-force command \[N sqrt(s)\].
+    pub sigma_force: f64,
+    /// Steering command bound \[rad\].
+    pub steer_max: f64,
+    /// Drive-force command bound \[N\].
+    pub force_max: f64,
+    /// Initial state `(x, y, psi, v_x, v_y, r, delta, F_x)`.
+    pub x0: [f64; 8],
+    /// Exploration factors `nu` of the sweep.
+    pub nu: Vec<f64>,
+    /// Rollout counts `K` of the sweep.
+    pub rollouts: Vec<usize>,
+    /// Seeded repetitions per `(nu, K)`.
+    pub seeds: u64,
+    /// MPC-DDP iterations per control tick.
+    pub ddp_iterations: usize,
+    /// Cap on a run's average cost (Fig. 3).
+    pub cap: f64,
+}
+
+impl Default for RaceConfig {
+    fn default() -> Self {
+        Self {
+            kind: "fig3".into(),
+            duration: 10.0,
+            dt: 0.02,
+            plant_substeps: 2,
+            lambda: 1e-4,
+            sigma_steer: 0.003,
+            sigma_force: 0.25,
+            steer_max: 0.6,
+            force_max: 60.0,
+            x0: [0.0, -6.0, 0.0, 5.0, 0.0, 0.0, 0.0, 0.0],
+            nu: vec![50.0, 100.0, 200.0, 300.0],
+            rollouts: vec![10, 100, 1000],
+            seeds: 3,
+            ddp_iterations: 5,
+            cap: 25.0,
+        }
+    }
+}
+
+/// One closed-loop run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RaceRun {
+    /// States `x_0 .. x_T` at the control ticks.
+    pub states: Vec<SVector<f64, 8>>,
+    /// Controls applied at each tick.
+    pub controls: Vec<SVector<f64, 2>>,
+    /// Average state cost `q(x_{t+1})` over the ticks.
+    pub avg_cost: f64,
+}
+
+impl RaceConfig {
+    fn ticks(&self) -> usize {
+        (self.duration / self.dt).round().max(1.0) as usize
+    }
+    fn noise_cov(&self) -> SMatrix<f64, 2, 2> {
+        SMatrix::<f64, 2, 2>::from_diagonal(&SVector::<f64, 2>::new(
+            self.sigma_steer.powi(2),
+            self.sigma_force.powi(2),
+        ))
+    }
+    fn bounds(&self) -> (SVector<f64, 2>, SVector<f64, 2>) {
+        let hi = SVector::<f64, 2>::new(self.steer_max, self.force_max);
+        (-hi, hi)
+    }
+    /// `R = lambda Sigma_u^-1`, MPPI's control weight, used by DDP too.
+    pub fn control_weight(&self) -> SMatrix<f64, 2, 2> {
+        SMatrix::<f64, 2, 2>::from_diagonal(&SVector::<f64, 2>::new(
+            self.lambda / self.sigma_steer.powi(2),
+            self.lambda / self.sigma_force.powi(2),
+        ))
+    }
+}
+
+fn closed_loop(
+    cfg: &RaceConfig,
+    mut control: impl FnMut(&SVector<f64, 8>, f64) -> Result<SVector<f64, 2>, CompareError>,
+) -> Result<RaceRun, CompareError> {
+    let car = RaceCar::<f64>::default();
+    let cost = RaceTrackCost::<f64>::default();
+    let mut x = SVector::<f64, 8>::from(cfg.x0);
+    let mut run = RaceRun {
+        states: vec![x],
+        controls: Vec::new(),
+        avg_cost: 0.0,
+    };
+    let mut total = 0.0;
+    for tick in 0..cfg.ticks() {
+        let t = tick as f64 * cfg.dt;
+        let u = control(&x, t)?;
+        x = rk4(&car, &x, &u, t, cfg.dt, cfg.plant_substeps.max(1));
+        total += cost.running(&x, 0);
+        run.states.push(x);
+        run.controls.push(u);
+    }
+    run.avg_cost = total / cfg.ticks() as f64;
+    Ok(run)
+}
+
+/// One MPPI run with exploration `nu`, `k` rollouts and noise seed `seed`.
+pub fn run_mppi(cfg: &RaceConfig, nu: f64, k: usize, seed: u64) -> Result<RaceRun, CompareError> {
+    let (lo, hi) = cfg.bounds();
+    let params = MppiParams {
+        lambda: cfg.lambda,
+        nu,
+        dt: cfg.dt,
+        rollouts: k,
+        noise_cov: cfg.noise_cov(),
+        u_min: lo,
+        u_max: hi,
+        u_init: SVector::zeros(),
+        weighting: Weighting::CostToGo,
+        seed,
+    };
+    let mut mppi = Mppi::<f64, 8, 2, RACE_N>::new(params).map_err(CompareError::from_debug)?;
+    let mut engine = ReferenceEngine::<_, _, f64, 2, RACE_N>::new(
+        RaceCar::<f64>::default(),
+        RaceTrackCost::<f64>::default(),
+    );
+    closed_loop(cfg, |x, t| match mppi.step(&mut engine, x, t) {
+        Ok(out) => Ok(out.control),
+        Err(e) => match e {},
+    })
+}
+
+/// One MPC-DDP run.
+pub fn run_ddp(cfg: &RaceConfig) -> Result<RaceRun, CompareError> {
+    let (lo, hi) = cfg.bounds();
+    let settings = DdpSettings {
+        iterations: cfg.ddp_iterations,
+        ..DdpSettings::default()
+    };
+    let mut mpc = MpcDdp::<8, 2>::new(
+        settings,
+        cfg.dt,
+        RACE_N,
+        cfg.control_weight(),
+        lo,
+        hi,
+        SVector::zeros(),
+    )
+    .map_err(CompareError::from_debug)?;
+    let car = RaceCar::<f64>::default();
+    let cost = RaceTrackCost::<f64>::default();
+    closed_loop(cfg, |x, t| {
+        mpc.step(&car, &cost, x, t)
+            .map(|o| o.control)
+            .map_err(CompareError::from_debug)
+    })
+}
+
+/// Fig. 3: the `(nu, K)` sweep of MPPI with `seeds` repetitions, and MPC-DDP (deterministic,
+/// one run). Writes `fig3_runs.csv`, `fig3_summary.csv` and `fig3.svg` into `out`.
+pub fn fig3(cfg: &RaceConfig, out: &Path) -> Result<String, CompareError> {
+    let ddp = run_ddp(cfg)?;
+    let ddp_cost = ddp.avg_cost.min(cfg.cap);
+    let mut runs = String::from("controller,nu,rollouts,seed,avg_cost,capped\n");
+    let _ = writeln!(runs, "ddp,,,,{},{}", ddp.avg_cost, ddp_cost);
+    let mut summary = String::from("controller,nu,rollouts,n,mean_capped,ci95\n");
+    let _ = writeln!(summary, "ddp,,,1,{ddp_cost},0");
+    let mut plot = Plot {
+        title: "Fig. 3: race car, average cost (capped at 25)".into(),
+        xlabel: "rollouts K".into(),
+        ylabel: "average state cost".into(),
+        log_x: true,
+        ..Plot::default()
+    };
+    for (ci, &nu) in cfg.nu.iter().enumerate() {
+        let mut pts = Vec::new();
+        for &k in &cfg.rollouts {
+            let mut capped = Vec::new();
+            for seed in 0..cfg.seeds {
+                let r = run_mppi(cfg, nu, k, seed)?;
+                let c = r.avg_cost.min(cfg.cap);
+                let _ = writeln!(runs, "mppi,{nu},{k},{seed},{},{c}", r.avg_cost);
+                capped.push(if c.is_finite() { c } else { cfg.cap });
+            }
+            let s = summarize(&capped);
+            let _ = writeln!(summary, "mppi,{nu},{k},{},{},{}", s.n, s.mean, s.ci95);
+            pts.push((k as f64, s.mean, s.ci95));
+        }
+        plot.series.push(Series {
+            name: format!("MPPI nu={nu}"),
+            color: COLORS[ci % COLORS.len()].into(),
+            points: pts,
+            style: Style::Points,
+        });
+    }
+    let (k0, k1) = (
+        cfg.rollouts.iter().copied().min().unwrap_or(10) as f64,
+        cfg.rollouts.iter().copied().max().unwrap_or(1000) as f64,
+    );
+    plot.series.push(Series {
+        name: "MPC-DDP".into(),
+        color: "black".into(),
+        points: vec![(k0, ddp_cost, 0.0), (k1, ddp_cost, 0.0)],
+        style: Style::Line,
+    });
+    plot.y_range = Some((0.0, cfg.cap));
+    write_file(&out.join("fig3_runs.csv"), &runs)?;
+    write_file(&out.join("fig3_summary.csv"), &summary)?;
+    write_file(&out.join("fig3.svg"), &plot.render())?;
+    Ok(summary)
+}
+
+/// Figs. 4-5: one MPPI run (`nu[0]`, `rollouts[0]`, seed 0) and the MPC-DDP run: paths on the
+/// track and forward speeds. Writes `fig4-5_traj.csv`, `fig4.svg`, `fig5.svg`.
+pub fn fig4_5(cfg: &RaceConfig, out: &Path) -> Result<String, CompareError> {
+    let nu = cfg.nu.first().copied().unwrap_or(300.0);
+    let k = cfg.rollouts.first().copied().unwrap_or(1000);
+    let mppi = run_mppi(cfg, nu, k, 0)?;
+    let ddp = run_ddp(cfg)?;
+    let mut csv = String::from("controller,t,x,y,psi,v_x,v_y,r,delta,F_x,u_steer,u_force\n");
+    for (name, run) in [("mppi", &mppi), ("ddp", &ddp)] {
+        for (i, x) in run.states.iter().enumerate() {
+            let u = run.controls.get(i).copied().unwrap_or_else(SVector::zeros);
+            let _ = write!(csv, "{name},{}", i as f64 * cfg.dt);
+            for v in x.iter().chain(u.iter()) {
+                let _ = write!(csv, ",{v}");
+            }
+            csv.push('\n');
+        }
+    }
+    let ellipse = |scale: f64| Series {
+        name: String::new(),
+        color: "#bbb".into(),
+        points: (0..=200)
+            .map(|i| {
+                let a = i as f64 / 200.0 * std::f64::consts::TAU;
+                // Level sets (x/13)^2 + (y/6)^2 = scale bound the track band.
+                (
+                    13.0 * scale.sqrt() * a.cos(),
+                    6.0 * scale.sqrt() * a.sin(),
+                    0.0,
+                )
+            })
+            .collect(),
+        style: Style::Line,
+    };
+    let path = |r: &RaceRun| {
+        r.states
+            .iter()
+            .map(|x| (x[0], x[1], 0.0))
+            .collect::<Vec<_>>()
+    };
+    let mut track = vec![ellipse(0.9), ellipse(1.1)];
+    track[0].name = "d = 0.1 band".into();
+    let mut p4 = Plot {
+        title: format!("Fig. 4: paths (MPPI nu={nu}, K={k}; DDP)"),
+        xlabel: "x [m]".into(),
+        ylabel: "y [m]".into(),
+        equal_aspect: true,
+        series: track,
+        ..Plot::default()
+    };
+    p4.series.push(Series {
+        name: "MPC-DDP".into(),
+        color: COLORS[0].into(),
+        points: path(&ddp),
+        style: Style::Line,
+    });
+    p4.series.push(Series {
+        name: "MPPI".into(),
+        color: COLORS[1].into(),
+        points: path(&mppi),
+        style: Style::Line,
+    });
+    let speed = |r: &RaceRun| {
+        r.states
+            .iter()
+            .enumerate()
+            .map(|(i, x)| (i as f64 * cfg.dt, x[3], 0.0))
+            .collect::<Vec<_>>()
+    };
+    let p5 = Plot {
+        title: "Fig. 5: forward speed v_x".into(),
+        xlabel: "t [s]".into(),
+        ylabel: "v_x [m/s]".into(),
+        series: vec![
+            Series {
+                name: "MPC-DDP".into(),
+                color: COLORS[0].into(),
+                points: speed(&ddp),
+                style: Style::Line,
+            },
+            Series {
+                name: "MPPI".into(),
+                color: COLORS[1].into(),
+                points: speed(&mppi),
+                style: Style::Line,
+            },
+        ],
+        ..Plot::default()
+    };
+    write_file(&out.join("fig4-5_traj.csv"), &csv)?;
+    write_file(&out.join("fig4.svg"), &p4.render())?;
+    write_file(&out.join("fig5.svg"), &p5.render())?;
+    let stats = |r: &RaceRun| {
+        let v: Vec<f64> = r.states.iter().map(|x| x[3]).collect();
+        let vmin = v.iter().copied().fold(f64::INFINITY, f64::min);
+        let slip = r
+            .states
+            .iter()
+            .map(|x| (x[4] / x[3].max(0.5)).atan().abs())
+            .fold(0.0, f64::max);
+        (summarize(&v).mean, vmin, slip)
+    };
+    let (mv, mn, ms) = stats(&mppi);
+    let (dv, dn, ds) = stats(&ddp);
+    Ok(format!(
+        "controller,avg_cost,mean_vx,min_vx,max_sideslip_rad\nmppi,{},{mv},{mn},{ms}\nddp,{},{dv},{dn},{ds}\n",
+        mppi.avg_cost, ddp.avg_cost
+    ))
+}
