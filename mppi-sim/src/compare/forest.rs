@@ -15,6 +15,7 @@ use mppi_core::{Mppi, MppiParams, ReferenceEngine, Weighting};
 use nalgebra::{SMatrix, SVector, Vector3};
 use serde::Deserialize;
 
+use super::offset::Offset;
 use super::stats::{summarize, wilson};
 use super::svg::{COLORS, Plot, Series, Style};
 use super::{CompareError, write_file};
@@ -74,7 +75,7 @@ impl Default for ForestExperiment {
             plant_substeps: 4,
             rollouts: 1000,
             nu: 2.0,
-            lambda: 0.025,
+            lambda: 0.1,
             sigma_rpm: 50.0,
             rpm_max: 6000.0,
             ddp_iterations: 3,
@@ -126,8 +127,10 @@ impl ForestExperiment {
     fn control_weight(&self) -> SMatrix<f64, QUAD_NU, QUAD_NU> {
         SMatrix::<f64, QUAD_NU, QUAD_NU>::identity() * (self.lambda / self.sigma_rpm.powi(2))
     }
+    /// Bounds on the deviation from hover that keep rotor speeds in `[0, rpm_max]`.
     fn bounds(&self) -> (SVector<f64, QUAD_NU>, SVector<f64, QUAD_NU>) {
-        (SVector::zeros(), SVector::repeat(self.rpm_max))
+        let hover = Quadrotor::<f64>::default().hover_control();
+        (-hover, SVector::repeat(self.rpm_max) - hover)
     }
 }
 
@@ -152,7 +155,8 @@ fn fly(
     let mut speed = 0.0;
     for tick in 0..ticks {
         let t = tick as f64 * exp.dt;
-        let u = control(&x, t)?;
+        // The controllers command the deviation from hover (see `offset`).
+        let u = control(&x, t)? + quad.hover_control();
         x = rk4(&quad, &x, &u, t, exp.dt, exp.plant_substeps.max(1));
         let p = Vector3::new(x[0], x[1], x[2]);
         let t1 = t + exp.dt;
@@ -190,13 +194,12 @@ pub fn fly_mppi(
         noise_cov: SMatrix::<f64, QUAD_NU, QUAD_NU>::identity() * exp.sigma_rpm.powi(2),
         u_min: lo,
         u_max: hi,
-        u_init: quad.hover_control(),
+        u_init: SVector::zeros(),
         weighting: Weighting::CostToGo,
         seed,
     };
     let mut mppi =
         Mppi::<f64, QUAD_NX, QUAD_NU, FOREST_N>::new(params).map_err(CompareError::from_debug)?;
-    mppi.set_plan(mppi_core::Plan::filled(quad.hover_control()));
     let grid = forest.grid::<f64>(0.0).map_err(CompareError::from_debug)?;
     let g = forest.config.goal;
     let mut scene = ForestScene::new(grid.view());
@@ -205,7 +208,11 @@ pub fn fly_mppi(
         scene,
         goal: Vector3::new(g[0], g[1], g[2]),
     };
-    let mut engine = ReferenceEngine::<_, _, f64, QUAD_NU, FOREST_N>::new(quad, cost);
+    let model = Offset {
+        model: quad,
+        trim: quad.hover_control(),
+    };
+    let mut engine = ReferenceEngine::<_, _, f64, QUAD_NU, FOREST_N>::new(model, cost);
     fly(exp, forest, |x, t| {
         engine.cost_mut().scene.start_time = t;
         match mppi.step(&mut engine, x, t) {
@@ -230,16 +237,20 @@ pub fn fly_ddp(exp: &ForestExperiment, forest: &Forest) -> Result<Flight, Compar
         exp.control_weight(),
         lo,
         hi,
-        quad.hover_control(),
+        SVector::zeros(),
     )
     .map_err(CompareError::from_debug)?;
     let a = forest.config.area;
     let bounds = forest.is_moving().then_some(a);
     let mut cost = DdpForestCost::new(forest.config.goal, forest.trunks.clone(), bounds);
+    let model = Offset {
+        model: quad,
+        trim: quad.hover_control(),
+    };
     cost.dt = exp.dt;
     fly(exp, forest, |x, t| {
         cost.start_time = t;
-        mpc.step(&quad, &cost, x, t)
+        mpc.step(&model, &cost, x, t)
             .map(|o| o.control)
             .map_err(CompareError::from_debug)
     })

@@ -5,9 +5,11 @@
 //! summary. `mppi-compare <file.toml>` runs one file.
 
 pub mod forest;
+pub mod offset;
 pub mod racecar;
 pub mod stats;
 pub mod svg;
+pub mod team;
 
 use std::path::Path;
 
@@ -53,8 +55,66 @@ pub fn run_toml(text: &str, out: &Path) -> Result<String, CompareError> {
         "fig3" => racecar::fig3(&toml::from_str(text).map_err(parse_err)?, out),
         "fig4-5" => racecar::fig4_5(&toml::from_str(text).map_err(parse_err)?, out),
         "fig7-8" => forest::fig7_8(&toml::from_str(text).map_err(parse_err)?, out),
+        "fig9-10" => team::fig9_10(&toml::from_str(text).map_err(parse_err)?, out),
         other => Err(CompareError(format!(
             "experiment kind `{other}` unknown (expected fig3, fig4-5, fig7-8, fig9-10)"
         ))),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tmp(name: &str) -> std::path::PathBuf {
+        std::env::temp_dir().join(format!("mppi-compare-test-{}-{name}", std::process::id()))
+    }
+
+    #[test]
+    fn every_kind_runs_a_tiny_file_and_writes_its_outputs() {
+        let cases = [
+            (
+                "kind = \"fig3\"\nduration = 0.1\nnu = [100.0]\nrollouts = [5]\nseeds = 2\n",
+                &["fig3.svg", "fig3_summary.csv", "fig3_runs.csv"][..],
+            ),
+            (
+                "kind = \"fig4-5\"\nduration = 0.1\nnu = [100.0]\nrollouts = [5]\n",
+                &["fig4.svg", "fig5.svg", "fig4-5_traj.csv"][..],
+            ),
+            (
+                "kind = \"fig7-8\"\nspacings = [5.0]\nforests = 1\nrollouts = 5\ntime_limit = 0.1\npath_spacing = 5.0\n",
+                &["fig7.svg", "fig8.svg", "fig8_summary.csv"][..],
+            ),
+            (
+                "kind = \"fig9-10\"\nteams = [3]\nrollouts = [5]\nspeeds = [0.0, 3.0]\nseeds = 1\ntime_limit = 0.1\n",
+                &["fig9.svg", "fig10.svg", "fig10_summary.csv"][..],
+            ),
+        ];
+        for (i, (text, files)) in cases.iter().enumerate() {
+            let out = tmp(&i.to_string());
+            let summary = run_toml(text, &out).unwrap();
+            assert!(summary.lines().count() >= 2, "{summary}");
+            for f in *files {
+                assert!(out.join(f).is_file(), "{} missing", f);
+            }
+            let _ = std::fs::remove_dir_all(&out);
+        }
+    }
+
+    #[test]
+    fn unknown_kind_and_unknown_field_are_errors() {
+        let out = tmp("bad");
+        assert!(
+            run_toml("kind = \"fig99\"\n", &out)
+                .unwrap_err()
+                .0
+                .contains("fig99")
+        );
+        assert!(
+            run_toml("kind = \"fig3\"\nnuu = [1.0]\n", &out)
+                .unwrap_err()
+                .0
+                .contains("nuu")
+        );
     }
 }

@@ -138,7 +138,7 @@ impl Plot {
         );
         for t in nice_ticks(x0, x1) {
             let label = if self.log_x {
-                format!("{}", fmt_num(10f64.powf(t)))
+                fmt_num(10f64.powf(t))
             } else {
                 fmt_num(t)
             };

@@ -1,0 +1,374 @@
+//! Figs. 9-10: teams of 3 and 9 quadrotors through a forest with static trunks and with trunks
+//! moving at 3 m/s (Sec. VI.D). MPPI only: the paper compares no DDP here.
+//!
+//! The team is one system ([`Team`], 48 or 144 states) with the coupled [`TeamForestCost`];
+//! each vehicle flies to its own formation slot beyond the forest. A run succeeds when every
+//! vehicle passes the far edge with no crash (trunk, ground or another vehicle) within the time
+//! limit. The success rate over seeded runs (forest seed = noise seed) is reported with its
+//! Wilson 95% interval, against the number of rollouts.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use mppi_core::{Mppi, MppiParams, ReferenceEngine, Weighting};
+use nalgebra::{SMatrix, SVector, Vector3};
+use serde::Deserialize;
+
+use super::offset::Offset;
+use super::stats::wilson;
+use super::svg::{COLORS, Plot, Series, Style};
+use super::{CompareError, write_file};
+use crate::costs::quadrotor::ForestScene;
+use crate::costs::team::TeamForestCost;
+use crate::env::forest::{Forest, ForestConfig};
+use crate::integrate::rk4;
+use crate::models::quadrotor::{QUAD_NX, Quadrotor};
+use crate::models::team::Team;
+
+/// Planning horizon: 50 steps = 1 s at 50 Hz.
+pub const TEAM_N: usize = 50;
+
+/// The team experiment's settings (`fig9-10.toml`).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct TeamExperiment {
+    /// Experiment kind (`fig9-10`).
+    pub kind: String,
+    /// Team sizes to run (3 and/or 9).
+    pub teams: Vec<usize>,
+    /// Rollout counts.
+    pub rollouts: Vec<usize>,
+    /// Trunk speeds \[m/s\] (0: static; the paper: 3).
+    pub speeds: Vec<f64>,
+    /// Seeded runs per point.
+    pub seeds: u64,
+    /// Average trunk spacing \[m\].
+    pub spacing: f64,
+    /// Forest length along `x` \[m\].
+    pub length: f64,
+    /// Time limit per run \[s\].
+    pub time_limit: f64,
+    /// Control period \[s\].
+    pub dt: f64,
+    /// RK4 substeps of the plant.
+    pub plant_substeps: usize,
+    /// Exploration factor.
+    pub nu: f64,
+    /// Temperature.
+    pub lambda: f64,
+    /// Natural rotor-command noise \[rpm sqrt(s)\].
+    pub sigma_rpm: f64,
+    /// Largest rotor command \[rpm\].
+    pub rpm_max: f64,
+}
+
+impl Default for TeamExperiment {
+    fn default() -> Self {
+        Self {
+            kind: "fig9-10".into(),
+            teams: vec![3, 9],
+            rollouts: vec![100, 300, 1000],
+            speeds: vec![0.0, 3.0],
+            seeds: 4,
+            spacing: 5.0,
+            length: 30.0,
+            time_limit: 15.0,
+            dt: 0.02,
+            plant_substeps: 4,
+            nu: 1.0,
+            lambda: 0.1,
+            sigma_rpm: 20.0,
+            rpm_max: 6000.0,
+        }
+    }
+}
+
+/// One team flight.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TeamFlight {
+    /// Every vehicle's positions at the ticks.
+    pub paths: Vec<Vec<Vector3<f64>>>,
+    /// Whether every vehicle got through uncrashed.
+    pub success: bool,
+    /// End time \[s\].
+    pub time: f64,
+    /// How it ended: `through`, `trunk or ground`, `collision`, `diverged` or `timed_out`.
+    pub reason: &'static str,
+}
+
+/// Formation slot `i` of `m` vehicles: a column of rows 2 m apart in `y`, 2 m apart in `x`.
+fn slot(i: usize, m: usize) -> (f64, f64) {
+    let per_row = if m <= 3 { m } else { 3 };
+    let (row, col) = (i / per_row, i % per_row);
+    (
+        -(row as f64) * 2.0,
+        (col as f64 - (per_row as f64 - 1.0) / 2.0) * 2.0,
+    )
+}
+
+impl TeamExperiment {
+    fn forest(&self, speed: f64, seed: u64) -> Forest {
+        let base = ForestConfig::default();
+        let mut area = base.area;
+        area.x_max = area.x_min + self.length;
+        Forest::generate(ForestConfig {
+            spacing: self.spacing,
+            area,
+            speed,
+            seed,
+            keep_clear: 2.5,
+            goal: [area.x_max + 4.0, 0.0, base.goal[2]],
+            ..base
+        })
+    }
+}
+
+/// One flight of an `M`-vehicle team (`NX = 16 M`, `NU = 4 M`).
+pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
+    exp: &TeamExperiment,
+    rollouts: usize,
+    speed: f64,
+    seed: u64,
+) -> Result<TeamFlight, CompareError> {
+    let quad = Quadrotor::<f64>::default();
+    let team = Team::<f64, M, NX, NU>::new(quad).map_err(CompareError::from_debug)?;
+    let forest = exp.forest(speed, seed + 1);
+    let mut grid = forest.grid::<f64>(0.0).map_err(CompareError::from_debug)?;
+    let (s, g) = (forest.config.start, forest.config.goal);
+    let starts: [SVector<f64, QUAD_NX>; M] = core::array::from_fn(|i| {
+        let (dx, dy) = slot(i, M);
+        quad.hover_state(s[0] + dx, s[1] + dy, s[2])
+    });
+    let goals: [Vector3<f64>; M] = core::array::from_fn(|i| {
+        let (dx, dy) = slot(i, M);
+        Vector3::new(g[0] + dx, g[1] + dy, g[2])
+    });
+    let hover = team.hover_control();
+    let params = MppiParams {
+        lambda: exp.lambda,
+        nu: exp.nu,
+        dt: exp.dt,
+        rollouts,
+        noise_cov: SMatrix::<f64, NU, NU>::identity() * exp.sigma_rpm.powi(2),
+        u_min: -hover,
+        u_max: SVector::repeat(exp.rpm_max) - hover,
+        u_init: SVector::zeros(),
+        weighting: Weighting::CostToGo,
+        seed,
+    };
+    let mut mppi = Mppi::<f64, NX, NU, TEAM_N>::new(params).map_err(CompareError::from_debug)?;
+    let mut x = team.stack(&starts);
+    let mut flight = TeamFlight {
+        paths: starts
+            .iter()
+            .map(|v| vec![Vector3::new(v[0], v[1], v[2])])
+            .collect(),
+        success: false,
+        time: exp.time_limit,
+        reason: "timed_out",
+    };
+    let ticks = (exp.time_limit / exp.dt).round() as usize;
+    let x_max = forest.config.area.x_max;
+    for tick in 0..ticks {
+        let t = tick as f64 * exp.dt;
+        if forest.is_moving() {
+            grid.rebuild(t).map_err(CompareError::from_debug)?;
+        }
+        let mut scene = ForestScene::new(grid.view());
+        scene.dt = exp.dt;
+        scene.start_time = t;
+        let cost =
+            TeamForestCost::<f64, M, NX>::new(scene, goals).map_err(CompareError::from_debug)?;
+        let model = Offset {
+            model: team,
+            trim: hover,
+        };
+        let mut engine = ReferenceEngine::<_, _, f64, NU, TEAM_N>::new(model, cost);
+        let u = match mppi.step(&mut engine, &x, t) {
+            Ok(out) => out.control + hover,
+            Err(e) => match e {},
+        };
+        x = rk4(&team, &x, &u, t, exp.dt, exp.plant_substeps.max(1));
+        let t1 = t + exp.dt;
+        let mut reason = if !x.iter().all(|v| v.is_finite()) {
+            Some("diverged")
+        } else if cost.collided(&x) {
+            Some("collision")
+        } else {
+            None
+        };
+        let mut all_through = true;
+        for (i, path) in flight.paths.iter_mut().enumerate() {
+            let v = team.vehicle(&x, i);
+            let p = Vector3::new(v[0], v[1], v[2]);
+            path.push(p);
+            if reason.is_none() && cost.scene.crashed(&p, t1) {
+                reason = Some("trunk or ground");
+            }
+            all_through &= p.x >= x_max;
+        }
+        if reason.is_some() || all_through {
+            flight.success = reason.is_none();
+            flight.reason = reason.unwrap_or("through");
+            flight.time = t1;
+            break;
+        }
+    }
+    Ok(flight)
+}
+
+fn fly_any(
+    exp: &TeamExperiment,
+    m: usize,
+    k: usize,
+    speed: f64,
+    seed: u64,
+) -> Result<TeamFlight, CompareError> {
+    match m {
+        1 => fly_team::<1, 16, 4>(exp, k, speed, seed),
+        3 => fly_team::<3, 48, 12>(exp, k, speed, seed),
+        9 => fly_team::<9, 144, 36>(exp, k, speed, seed),
+        other => Err(CompareError(format!(
+            "team size {other} not built (3 or 9)"
+        ))),
+    }
+}
+
+/// Figs. 9-10: success rate against rollouts for each team size and trunk speed. Writes
+/// `fig9-10_runs.csv`, `fig10_summary.csv`, `fig10.svg` and `fig9.svg` (the largest team's paths
+/// in the first static forest at the largest `K`).
+pub fn fig9_10(exp: &TeamExperiment, out: &Path) -> Result<String, CompareError> {
+    let mut runs = String::from("team,speed,rollouts,seed,success,time,end\n");
+    let mut summary = String::from("team,speed,rollouts,n,successes,rate,low95,high95\n");
+    let mut plot = Plot {
+        title: "Fig. 10: team success rate".into(),
+        xlabel: "rollouts K".into(),
+        ylabel: "success rate".into(),
+        log_x: true,
+        y_range: Some((0.0, 1.0)),
+        ..Plot::default()
+    };
+    let mut shown: Option<(usize, TeamFlight)> = None;
+    let k_max = exp.rollouts.iter().copied().max().unwrap_or(0);
+    let m_max = exp.teams.iter().copied().max().unwrap_or(0);
+    for (mi, &m) in exp.teams.iter().enumerate() {
+        for (si, &speed) in exp.speeds.iter().enumerate() {
+            let mut pts = Vec::new();
+            for &k in &exp.rollouts {
+                let mut ok = 0;
+                for seed in 0..exp.seeds {
+                    let f = fly_any(exp, m, k, speed, seed)?;
+                    let _ = writeln!(
+                        runs,
+                        "{m},{speed},{k},{seed},{},{},{}",
+                        f.success, f.time, f.reason
+                    );
+                    ok += usize::from(f.success);
+                    if m == m_max && k == k_max && speed == 0.0 && seed == 0 {
+                        shown = Some((m, f));
+                    }
+                }
+                let n = exp.seeds as usize;
+                let (lo, hi) = wilson(ok, n);
+                let rate = ok as f64 / n.max(1) as f64;
+                let _ = writeln!(summary, "{m},{speed},{k},{n},{ok},{rate},{lo},{hi}");
+                // Error bar: the wider side of the Wilson interval.
+                pts.push((k as f64, rate, (hi - rate).max(rate - lo)));
+            }
+            plot.series.push(Series {
+                name: format!("{m} quads, {speed} m/s"),
+                color: COLORS[(2 * mi + si) % COLORS.len()].into(),
+                points: pts,
+                style: Style::Points,
+            });
+        }
+    }
+    write_file(&out.join("fig9-10_runs.csv"), &runs)?;
+    write_file(&out.join("fig10_summary.csv"), &summary)?;
+    write_file(&out.join("fig10.svg"), &plot.render())?;
+    if let Some((m, f)) = shown {
+        let forest = exp.forest(0.0, 1);
+        let p9 = Plot {
+            title: format!(
+                "Fig. 9: {m} quadrotors, K = {k_max} ({})",
+                if f.success { "success" } else { "failure" }
+            ),
+            xlabel: "x [m]".into(),
+            ylabel: "y [m]".into(),
+            equal_aspect: true,
+            circles: forest.trunks.iter().map(|c| (c.x, c.y, c.radius)).collect(),
+            series: f
+                .paths
+                .iter()
+                .enumerate()
+                .map(|(i, p)| Series {
+                    name: format!("quad {i}"),
+                    color: COLORS[i % COLORS.len()].into(),
+                    points: p.iter().map(|q| (q.x, q.y, 0.0)).collect(),
+                    style: Style::Line,
+                })
+                .collect(),
+            ..Plot::default()
+        };
+        write_file(&out.join("fig9.svg"), &p9.render())?;
+    }
+    Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hovering_team_stays_put_under_the_plant() {
+        let quad = Quadrotor::<f64>::default();
+        let team = Team::<f64, 3, 48, 12>::new(quad).unwrap();
+        let starts: [SVector<f64, QUAD_NX>; 3] =
+            core::array::from_fn(|i| quad.hover_state(-3.0 + slot(i, 3).0, slot(i, 3).1, 2.0));
+        let mut x = team.stack(&starts);
+        let u = team.hover_control();
+        for tick in 0..50 {
+            x = rk4(&team, &x, &u, tick as f64 * 0.02, 0.02, 4);
+        }
+        for i in 0..3 {
+            let v = team.vehicle(&x, i);
+            assert!((v[2] - 2.0).abs() < 1e-6, "quad {i} at z = {}", v[2]);
+        }
+    }
+}
+
+#[cfg(test)]
+mod more_tests {
+    use super::*;
+    use mppi_core::Dynamics;
+
+    #[test]
+    fn each_vehicle_responds_to_its_own_rotors_only() {
+        let quad = Quadrotor::<f64>::default();
+        let team = Team::<f64, 3, 48, 12>::new(quad).unwrap();
+        let starts: [SVector<f64, QUAD_NX>; 3] =
+            core::array::from_fn(|i| quad.hover_state(0.0, 2.0 * i as f64, 2.0));
+        let x = team.stack(&starts);
+        let mut u = team.hover_control();
+        u[5] += 200.0;
+        u[7] -= 200.0;
+        let mut y = x;
+        for k in 0..25 {
+            y = team.step(&y, &u, k as f64 * 0.02, 0.02);
+        }
+        let single = {
+            let mut s = starts[1];
+            let mut us = quad.hover_control();
+            us[1] += 200.0;
+            us[3] -= 200.0;
+            for k in 0..25 {
+                s = quad.step(&s, &us, k as f64 * 0.02, 0.02);
+            }
+            s
+        };
+        let v1 = team.vehicle(&y, 1);
+        assert!((v1 - single).amax() < 1e-9, "{v1} vs {single}");
+        assert!((team.vehicle(&y, 0) - starts[0]).amax() < 1e-9);
+        assert!((team.vehicle(&y, 2) - starts[2]).amax() < 1e-9);
+    }
+}
