@@ -227,7 +227,7 @@ impl Plot {
             }
         }
         s.push_str("</g>");
-        for (i, se) in self.series.iter().enumerate() {
+        for (i, se) in self.series.iter().filter(|se| !se.name.is_empty()).enumerate() {
             let sy = mt + 10.0 + 16.0 * i as f64;
             let _ = write!(
                 s,
