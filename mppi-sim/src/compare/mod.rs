@@ -2,7 +2,7 @@
 //! (Figs. 9-10), as library functions driven by TOML files in `mppi-sim/experiments/`.
 //!
 //! Each runner writes CSV files and SVG plots into an output folder and returns a short CSV
-//! summary. `mppi-compare <file.toml>` runs one file.
+//! summary. `mppi-sim compare <file.toml>` (or `mppi-compare <file.toml>`) runs one file.
 
 pub mod forest;
 pub mod offset;
@@ -60,6 +60,19 @@ pub fn run_toml(text: &str, out: &Path) -> Result<String, CompareError> {
             "experiment kind `{other}` unknown (expected fig3, fig4-5, fig7-8, fig9-10)"
         ))),
     }
+}
+
+/// Runs the experiment file `path`, writing into `out` (default
+/// `target/experiments/<file stem>`). Returns the summary CSV.
+pub fn run_file(path: &Path, out: Option<&Path>) -> Result<String, CompareError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| CompareError(format!("{}: {e}", path.display())))?;
+    let default_out = || {
+        let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned());
+        std::path::PathBuf::from("target/experiments").join(stem.unwrap_or_else(|| "out".into()))
+    };
+    let out = out.map_or_else(default_out, Path::to_path_buf);
+    run_toml(&text, &out)
 }
 
 #[cfg(test)]

@@ -178,7 +178,7 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
         scene.dt = exp.dt;
         scene.start_time = t;
         let cost =
-            TeamForestCost::<f64, M, NX>::new(scene, goals).map_err(CompareError::from_debug)?;
+            TeamForestCost::<f64, _, M, NX>::new(scene, goals).map_err(CompareError::from_debug)?;
         let model = Offset {
             model: team,
             trim: hover,

@@ -43,6 +43,7 @@ impl Rescale for Quadrotor<f64> {
             thrust_constant: S::c(self.thrust_constant),
             moment_constant: S::c(self.moment_constant),
             gravity: S::c(self.gravity),
+            control_offset: S::c(self.control_offset),
         }
     }
 }
@@ -97,7 +98,15 @@ mod tests {
 
     #[test]
     fn quadrotor_jacobians_match_central_differences() {
-        let q = Quadrotor::<f64>::default();
+        for q in [
+            Quadrotor::<f64>::default(),
+            Quadrotor::<f64>::default().hover_relative(),
+        ] {
+            quadrotor_case(q);
+        }
+    }
+
+    fn quadrotor_case(q: Quadrotor<f64>) {
         let mut x = q.hover_state(1.0, 2.0, 3.0);
         let perturb = [
             0.0, 0.0, 0.0, 1.0, -0.5, 0.2, 0.2, -0.15, 0.4, 0.5, -0.3, 0.2, 40.0, -30.0, 20.0, 10.0,
