@@ -241,7 +241,6 @@ pub fn fig3(cfg: &RaceConfig, out: &Path) -> Result<String, CompareError> {
         points: vec![(k0, ddp_cost, 0.0), (k1, ddp_cost, 0.0)],
         style: Style::Line,
     });
-    plot.y_range = Some((0.0, cfg.cap));
     write_file(&out.join("fig3_runs.csv"), &runs)?;
     write_file(&out.join("fig3_summary.csv"), &summary)?;
     write_file(&out.join("fig3.svg"), &plot.render())?;

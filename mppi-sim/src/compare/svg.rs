@@ -67,8 +67,8 @@ fn nice_ticks(lo: f64, hi: f64) -> Vec<f64> {
 impl Plot {
     /// Renders the plot as an SVG document.
     pub fn render(&self) -> String {
-        let (w, h) = (640.0, 420.0);
-        let (ml, mr, mt, mb) = (70.0, 150.0, 35.0, 50.0);
+        let (w, h) = (700.0, 420.0);
+        let (ml, mr, mt, mb) = (70.0, 200.0, 35.0, 50.0);
         let tx = |x: f64| if self.log_x { x.max(1e-12).log10() } else { x };
         let mut xs = Vec::new();
         let mut ys = Vec::new();
@@ -136,7 +136,15 @@ impl Plot {
             s,
             r#"<rect x="{ml}" y="{mt}" width="{pw}" height="{ph}" fill="none" stroke="black"/>"#
         );
-        for t in nice_ticks(x0, x1) {
+        // On a log axis, ticks at whole decades (nice_ticks in the exponent).
+        let xticks: Vec<f64> = if self.log_x {
+            (x0.ceil() as i32..=x1.floor() as i32)
+                .map(f64::from)
+                .collect()
+        } else {
+            nice_ticks(x0, x1)
+        };
+        for t in xticks {
             let label = if self.log_x {
                 fmt_num(10f64.powf(t))
             } else {
