@@ -1,5 +1,5 @@
 //! `mppi-compare <experiment.toml> [out-dir]`: runs one MPPI-vs-DDP experiment of
-//! `mppi-sim/experiments/` (the same as `mppi-sim compare`) and prints its summary CSV. Output
+//! `mppi-sim/experiments/compare/` (the same as `mppi-sim compare`) and prints its summary CSV. Output
 //! defaults to `target/experiments/<file stem>`.
 
 #[cfg(feature = "ddp")]

@@ -1,5 +1,5 @@
 //! The paper's MPPI-vs-MPC-DDP comparisons (Figs. 3-5, 7-8) and the team success rates
-//! (Figs. 9-10), as library functions driven by TOML files in `mppi-sim/experiments/`.
+//! (Figs. 9-10), as library functions driven by TOML files in `mppi-sim/experiments/compare/`.
 //!
 //! Each runner writes CSV files and SVG plots into an output folder and returns a short CSV
 //! summary. `mppi-sim compare <file.toml>` (or `mppi-compare <file.toml>`) runs one file.
@@ -44,6 +44,19 @@ fn write_file(path: &Path, text: &str) -> Result<(), CompareError> {
 #[derive(Deserialize)]
 struct Kind {
     kind: String,
+}
+
+/// Parses a TOML document into its experiment's settings without running it.
+pub fn check_toml(text: &str) -> Result<(), CompareError> {
+    let parse_err = |e: toml::de::Error| CompareError(format!("experiment file: {e}"));
+    let kind: Kind = toml::from_str(text).map_err(parse_err)?;
+    match kind.kind.as_str() {
+        "fig3" | "fig4-5" => toml::from_str::<racecar::RaceConfig>(text).map(drop),
+        "fig7-8" => toml::from_str::<forest::ForestExperiment>(text).map(drop),
+        "fig9-10" => toml::from_str::<team::TeamExperiment>(text).map(drop),
+        other => return Err(CompareError(format!("experiment kind `{other}` unknown"))),
+    }
+    .map_err(parse_err)
 }
 
 /// Runs the experiment a TOML document describes (its `kind` picks the runner), writing into
@@ -112,6 +125,21 @@ mod tests {
             }
             let _ = std::fs::remove_dir_all(&out);
         }
+    }
+
+    #[test]
+    fn every_shipped_comparison_file_parses() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/compare");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                let text = std::fs::read_to_string(&path).unwrap();
+                check_toml(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                n += 1;
+            }
+        }
+        assert!(n >= 8, "{n} files");
     }
 
     #[test]
