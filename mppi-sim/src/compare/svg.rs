@@ -108,6 +108,16 @@ impl Plot {
             y0 = 0.0;
             y1 = y0 + 1.0;
         }
+        // 4% padding so points, error bars and lines on the data's edge stay visible.
+        if !self.equal_aspect {
+            let (dx, dy) = ((x1 - x0) * 0.04, (y1 - y0) * 0.04);
+            x0 -= dx;
+            x1 += dx;
+            if self.y_range.is_none() {
+                y0 -= dy;
+                y1 += dy;
+            }
+        }
         let (pw, ph) = (w - ml - mr, h - mt - mb);
         if self.equal_aspect {
             let scale = ((x1 - x0) / pw).max((y1 - y0) / ph);

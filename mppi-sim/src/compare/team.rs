@@ -245,7 +245,7 @@ pub fn fig9_10(exp: &TeamExperiment, out: &Path) -> Result<String, CompareError>
         xlabel: "rollouts K".into(),
         ylabel: "success rate".into(),
         log_x: true,
-        y_range: Some((0.0, 1.0)),
+        y_range: Some((-0.05, 1.05)),
         ..Plot::default()
     };
     let mut shown: Option<(usize, TeamFlight)> = None;
