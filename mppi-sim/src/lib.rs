@@ -9,7 +9,7 @@
         clippy::unimplemented
     )
 )]
-//! The paper's platforms, environments and experiments.
+#![doc = include_str!("../README.md")]
 //!
 //! Without the default `std` feature this crate is `no_std` and heap-free: the models
 //! ([`models`]), the costs ([`costs`]), the obstacle index ([`env::obstacles`]) and the RK4
@@ -18,6 +18,10 @@
 //! With `std` (the default) come the closed-loop simulator (`sim`), rollout engines by name
 //! (`engine`), experiment files, scenarios and sweeps (`experiment`), plots (`plot`) and the
 //! `mppi-sim` binary.
+
+// Unit tests use `std` (formatting) even when the library is `no_std`.
+#[cfg(all(test, not(feature = "std")))]
+extern crate std;
 
 pub mod costs;
 #[cfg(feature = "std")]
@@ -31,6 +35,9 @@ pub mod models;
 pub mod plot;
 #[cfg(feature = "std")]
 pub mod sim;
+
+#[cfg(feature = "std")]
+pub mod batch;
 
 #[cfg(feature = "ddp")]
 pub mod ddp;

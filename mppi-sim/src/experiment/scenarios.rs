@@ -3,7 +3,7 @@
 //!
 //! Horizons are compiled in (the controller's `N` is a const generic): cart-pole 50 steps
 //! (1 s, Sec. VI.A), race car 100 steps (2 s, "about 2 s from entering a corner to exit"),
-//! quadrotor 75 steps (1.5 s) and team 50 steps (1 s); the paper gives no horizon for the last
+//! quadrotor and team 75 steps (1.5 s); the paper gives no horizon for the last
 //! two.
 
 use std::error::Error;
@@ -22,7 +22,6 @@ use crate::engine::{EngineKind, make_engine};
 use crate::env::forest::{Forest, OwnedGrid};
 use crate::models::cartpole::CartPoleVelocity;
 use crate::models::quadrotor::{QUAD_NX, Quadrotor};
-use crate::models::racecar::RaceCar;
 use crate::models::team::{BODY_NX, Team};
 use crate::plot::{CartPoleFigure, ForestFigure, PathFigure, render};
 use crate::sim::{Episode, Metrics, Monitor, run_episode};
@@ -33,8 +32,8 @@ pub const CARTPOLE_N: usize = 50;
 pub const RACECAR_N: usize = 100;
 /// Quadrotor horizon: 1.5 s.
 pub const QUADROTOR_N: usize = 75;
-/// Team horizon: 1 s.
-pub const TEAM_N: usize = 50;
+/// Team horizon: 1.5 s.
+pub const TEAM_N: usize = 75;
 
 /// Values that replace the file's, for sweeps.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -78,6 +77,8 @@ pub struct RunReport {
     pub nu: f64,
     /// Temperature.
     pub lambda: f64,
+    /// Control period \[s\].
+    pub dt: f64,
     /// The episode's metrics.
     pub metrics: Metrics,
     /// Scenario-specific numbers (laps, mean speed, ...).
@@ -99,7 +100,7 @@ impl RunReport {
             s,
             "steps           {} ({:.2} s)",
             m.steps,
-            m.steps as f64 * 0.02
+            m.steps as f64 * self.dt
         );
         let _ = writeln!(
             s,
@@ -227,7 +228,7 @@ fn cartpole(
     kind: EngineKind,
     out: Option<&Path>,
 ) -> Result<RunReport, Box<dyn Error>> {
-    let model = CartPoleVelocity::<f64>::default();
+    let model = exp.cartpole.model();
     let cost = CartPoleCost::<f64>::default();
     let inf = f64::INFINITY;
     let params = exp.mppi_params::<1>(
@@ -247,7 +248,7 @@ fn cartpole(
         &CartPoleMonitor(cost),
         &x0,
         &settings,
-        |_, _| {},
+        |_, _, _| {},
     )?;
 
     // Share of the second half of the episode spent within 0.3 rad of upright.
@@ -284,6 +285,7 @@ fn cartpole(
         rollouts: params.rollouts,
         nu: params.nu,
         lambda: params.lambda,
+        dt: params.dt,
         extra: vec![("upright share", upright)],
         metrics: ep.metrics,
         files,
@@ -303,14 +305,15 @@ fn racecar(
     kind: EngineKind,
     out: Option<&Path>,
 ) -> Result<RunReport, Box<dyn Error>> {
-    let model = RaceCar::<f64>::default();
+    let model = exp.racecar.model();
     let cost = RaceTrackCost::<f64>::default();
-    // Steering within +-0.6 rad, drive force within +-mu F_zR (what the rear tire transmits).
+    // Steering within the limit, drive force within +-mu F_zR (what the rear tire transmits).
     let f_max = model.friction * model.rear_load();
+    let steer = exp.racecar.steer_limit;
     let params = exp.mppi_params::<2>(
         RACECAR_N,
-        SVector::<f64, 2>::new(-0.6, -f_max),
-        SVector::<f64, 2>::new(0.6, f_max),
+        SVector::<f64, 2>::new(-steer, -f_max),
+        SVector::<f64, 2>::new(steer, f_max),
         SVector::zeros(),
     )?;
     let settings = exp.sim_settings::<8>()?;
@@ -327,7 +330,7 @@ fn racecar(
         &RaceMonitor(cost),
         &x0,
         &settings,
-        |_, _| {},
+        |_, _, _| {},
     )?;
 
     // Laps: the unwrapped polar angle of the (normalised) position.
@@ -380,6 +383,7 @@ fn racecar(
         rollouts: params.rollouts,
         nu: params.nu,
         lambda: params.lambda,
+        dt: params.dt,
         extra: vec![
             ("laps", angle / std::f64::consts::TAU),
             ("mean v_x [m/s]", mean_speed),
@@ -423,6 +427,21 @@ impl ForestSetup {
     }
 }
 
+/// The desired position `p^des` handed to the cost: the goal itself, or with `carrot > 0` the
+/// point `carrot` metres from `p` towards the goal (at the goal's altitude) while the goal is
+/// farther than that.
+fn waypoint(p: &Vector3<f64>, goal: &Vector3<f64>, carrot: f64) -> Vector3<f64> {
+    let to_goal = goal - p;
+    let dist = to_goal.norm();
+    if carrot > 0.0 && dist > carrot {
+        let mut w = p + to_goal * (carrot / dist);
+        w.z = goal.z;
+        w
+    } else {
+        *goal
+    }
+}
+
 /// Dates the rollouts and re-buckets moving trunks before each replan.
 fn date_scene(scene: &mut ForestScene<f64, OwnedGrid<f64>>, t: f64, moving: bool) {
     scene.start_time = t;
@@ -432,10 +451,14 @@ fn date_scene(scene: &mut ForestScene<f64, OwnedGrid<f64>>, t: f64, moving: bool
     }
 }
 
+/// The forest tasks count as done when the vehicle is through the forest: past its far edge
+/// (`x >= area x_max`) or within `goal_radius` of the goal. Fig. 8's measure is the "time to
+/// navigate forest", not the time to stop at a point.
 struct QuadMonitor {
     scene: ForestScene<f64, OwnedGrid<f64>>,
     goal: Vector3<f64>,
     goal_radius: f64,
+    finish_x: f64,
 }
 
 impl Monitor<QUAD_NX> for QuadMonitor {
@@ -448,7 +471,8 @@ impl Monitor<QUAD_NX> for QuadMonitor {
         self.scene.crashed(&Vector3::new(x[0], x[1], x[2]), t)
     }
     fn reached(&self, x: &SVector<f64, QUAD_NX>, _t: f64) -> bool {
-        (Vector3::new(x[0], x[1], x[2]) - self.goal).norm() < self.goal_radius
+        let p = Vector3::new(x[0], x[1], x[2]);
+        p.x >= self.finish_x || (p - self.goal).norm() < self.goal_radius
     }
 }
 
@@ -480,8 +504,10 @@ fn quadrotor(
         scene: setup.scene(params.dt),
         goal,
         goal_radius: exp.forest.goal_radius,
+        finish_x: exp.forest.area[1],
     };
     let moving = setup.forest.is_moving();
+    let carrot = exp.forest.carrot;
     let mut mppi = Mppi::<f64, QUAD_NX, 4, QUADROTOR_N>::new(params)?;
     let mut engine = make_engine::<_, _, QUAD_NX, 4, QUADROTOR_N>(kind, model, cost)?;
     let ep = run_episode(
@@ -491,8 +517,10 @@ fn quadrotor(
         &monitor,
         &x0,
         &settings,
-        |e, t| {
-            date_scene(&mut e.cost_mut().scene, t, moving);
+        |e, t, x| {
+            let cost = e.cost_mut();
+            date_scene(&mut cost.scene, t, moving);
+            cost.goal = waypoint(&Vector3::new(x[0], x[1], x[2]), &goal, carrot);
         },
     )?;
 
@@ -543,6 +571,7 @@ fn quadrotor(
         rollouts: params.rollouts,
         nu: params.nu,
         lambda: params.lambda,
+        dt: params.dt,
         extra: vec![
             ("min clearance [m]", clearance),
             ("max speed [m/s]", speed),
@@ -553,9 +582,11 @@ fn quadrotor(
     })
 }
 
+/// Done when every vehicle is through the forest (see [`QuadMonitor`]).
 struct TeamMonitor<const M: usize, const NX: usize> {
     cost: TeamForestCost<f64, OwnedGrid<f64>, M, NX>,
     goal_radius: f64,
+    finish_x: f64,
 }
 
 impl<const M: usize, const NX: usize> Monitor<NX> for TeamMonitor<M, NX> {
@@ -567,11 +598,10 @@ impl<const M: usize, const NX: usize> Monitor<NX> for TeamMonitor<M, NX> {
         (0..M).any(|i| s.crashed(&position(x, i), t)) || self.cost.collided(x)
     }
     fn reached(&self, x: &SVector<f64, NX>, _t: f64) -> bool {
-        self.cost
-            .goals
-            .iter()
-            .enumerate()
-            .all(|(i, g)| (position(x, i) - g).norm() < self.goal_radius)
+        self.cost.goals.iter().enumerate().all(|(i, g)| {
+            let p = position(x, i);
+            p.x >= self.finish_x || (p - g).norm() < self.goal_radius
+        })
     }
 }
 
@@ -605,8 +635,10 @@ fn team<const M: usize, const NX: usize, const NU: usize>(
     let monitor = TeamMonitor {
         cost: TeamForestCost::<f64, _, M, NX>::new(setup.scene(params.dt), goals)?,
         goal_radius: exp.forest.goal_radius,
+        finish_x: exp.forest.area[1],
     };
     let moving = setup.forest.is_moving();
+    let carrot = exp.forest.carrot;
     let mut mppi = Mppi::<f64, NX, NU, TEAM_N>::new(params)?;
     let mut engine = make_engine::<_, _, NX, NU, TEAM_N>(kind, model, cost)?;
     let ep = run_episode(
@@ -616,8 +648,12 @@ fn team<const M: usize, const NX: usize, const NU: usize>(
         &monitor,
         &x0,
         &settings,
-        |e, t| {
-            date_scene(&mut e.cost_mut().scene, t, moving);
+        |e, t, x| {
+            let cost = e.cost_mut();
+            date_scene(&mut cost.scene, t, moving);
+            for (i, (g, fin)) in cost.goals.iter_mut().zip(goals.iter()).enumerate() {
+                *g = waypoint(&position(x, i), fin, carrot);
+            }
         },
     )?;
 
@@ -660,8 +696,80 @@ fn team<const M: usize, const NX: usize, const NU: usize>(
         rollouts: params.rollouts,
         nu: params.nu,
         lambda: params.lambda,
+        dt: params.dt,
         extra: vec![("vehicles", M as f64)],
         metrics: ep.metrics,
         files,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiment::builtin;
+
+    #[test]
+    fn waypoint_is_carrot_ahead_at_goal_altitude_or_the_goal() {
+        let g = Vector3::new(40.0, 0.0, 2.0);
+        let w = waypoint(&Vector3::new(0.0, 0.0, 1.0), &g, 8.0);
+        assert!((w - Vector3::new(8.0 * 40.0 / 1601f64.sqrt(), 0.0, 2.0)).norm() < 1e-12);
+        assert_eq!(waypoint(&Vector3::new(35.0, 0.0, 2.0), &g, 8.0), g);
+        assert_eq!(waypoint(&Vector3::new(0.0, 0.0, 2.0), &g, 0.0), g);
+    }
+
+    #[test]
+    fn upright_distance_wraps() {
+        assert!(from_upright(std::f64::consts::PI).abs() < 1e-12);
+        assert!((from_upright(0.0) - std::f64::consts::PI).abs() < 1e-12);
+        assert!((from_upright(3.0 * std::f64::consts::PI + 0.1) - 0.1).abs() < 1e-9);
+    }
+
+    /// Every scenario runs end to end (tiny settings) and writes its CSV, plots and summary.
+    #[test]
+    fn every_scenario_runs_and_writes_its_files() {
+        let dir = std::env::temp_dir().join(format!("mppi-sim-scen-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        for (s, extra) in [
+            (Scenario::Cartpole, ""),
+            (Scenario::Racecar, ""),
+            (Scenario::Quadrotor, ""),
+            (Scenario::Team, ""),
+            (Scenario::Team, "vehicles9"),
+        ] {
+            let (name, text) = builtin(s);
+            let mut e = Experiment::parse(text, Path::new(name)).unwrap();
+            e.sim.duration = 0.06;
+            e.sim.substeps = 2;
+            if extra == "vehicles9" {
+                e.team.vehicles = 9;
+                e.forest.speed = 3.0;
+            }
+            let o = Overrides {
+                rollouts: Some(3),
+                nu: None,
+                seed: Some(1),
+            };
+            let out = dir.join(format!("{}{extra}", s.name()));
+            let r = run(&e, EngineKind::Cpu, &o, Some(&out)).unwrap();
+            assert_eq!(r.metrics.steps, 3, "{}", s.name());
+            assert_eq!(r.rollouts, 3);
+            for f in &r.files {
+                assert!(f.exists(), "{}", f.display());
+            }
+            assert!(
+                r.files
+                    .iter()
+                    .any(|f| f.extension().is_some_and(|x| x == "png"))
+            );
+            assert!(r.summary().contains(s.name()));
+        }
+        let (name, text) = builtin(Scenario::Team);
+        let mut e = Experiment::parse(text, Path::new(name)).unwrap();
+        e.team.vehicles = 4;
+        assert!(run(&e, EngineKind::Cpu, &Overrides::default(), None).is_err());
+        let (name, text) = builtin(Scenario::Cartpole);
+        let e = Experiment::parse(text, Path::new(name)).unwrap();
+        assert!(run(&e, EngineKind::Gpu, &Overrides::default(), None).is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
