@@ -61,6 +61,13 @@ enum Command {
         #[command(flatten)]
         knobs: Knobs,
     },
+    /// MPPI against MPC-DDP, and the team success rates (Figs. 3-5, 7-10): a
+    /// `fig*.toml` of kind fig3, fig4-5, fig7-8 or fig9-10 (see `mppi_sim::compare`).
+    #[cfg(feature = "ddp")]
+    Compare {
+        /// The comparison TOML.
+        file: PathBuf,
+    },
     /// Run (or resume) a sweep file.
     Sweep {
         /// The sweep TOML.
@@ -121,6 +128,11 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
             let exp = Experiment::load(file)?;
             let out = cli.out.clone().unwrap_or_else(|| exp.output.dir.clone());
             single(&exp, engine, knobs, &out)
+        }
+        #[cfg(feature = "ddp")]
+        Command::Compare { file } => {
+            print!("{}", mppi_sim::compare::run_file(file, cli.out.as_deref())?);
+            Ok(())
         }
         Command::Sweep { file, quiet } => {
             let sweep = Sweep::load(file)?;
