@@ -66,10 +66,13 @@ done
 section "cargo test (workspace: unit, integration, property and doc tests)"
 cargo test --workspace --release
 
-for extra in scripts/ci-*.sh; do
-  [ -e "$extra" ] || continue
-  section "$extra"
-  bash "$extra"
-done
+section "firmware under QEMU (both scenarios, faults, parity, no-panic proof)"
+bash scripts/firmware-ci.sh
+
+section "experiments end to end (reduced sizes)"
+bash scripts/ci-experiments.sh
+
+section "fuzzing (short runs of every target)"
+FUZZ_SECONDS="${FUZZ_SECONDS:-20}" bash scripts/ci-fuzz.sh
 
 section "all tests passed"

@@ -6,260 +6,274 @@
 //! all costs and top-32: the answer frames are built here (unmeasured, as a host would), then the
 //! measured part is what the firmware does with them: decode with CRC, weights, noise
 //! regeneration, update. The request (encode, CRC) is measured apart.
-#![no_std]
-#![no_main]
+#![cfg_attr(target_os = "none", no_std, no_main)]
 
-use mppi_core::ReferenceEngine;
-use mppi_core::link::{self, CHUNK_COSTS, CostChunk, MAX_FRAME, Message, ResponseMode, TopN};
-use mppi_core::nalgebra::SVector;
-use mppi_core::rollout::{RolloutBuffers, simulate};
-use mppi_firmware::board;
-use mppi_firmware::client::{ClientConfig, Link, OffloadClient, Outcome};
-use mppi_firmware::scenario::{self, CartPoleMppi, DT, HORIZON};
+// The image only exists for the MCU target; on a host (where `cargo build --workspace` sees this
+// crate as a path dependency of `tests`) the binary is a stub that says so.
+#[cfg(target_os = "none")]
+mod mcu {
+    use mppi_core::ReferenceEngine;
+    use mppi_core::link::{self, CHUNK_COSTS, CostChunk, MAX_FRAME, Message, ResponseMode, TopN};
+    use mppi_core::nalgebra::SVector;
+    use mppi_core::rollout::{RolloutBuffers, simulate};
+    use mppi_firmware::board;
+    use mppi_firmware::client::{ClientConfig, Link, OffloadClient, Outcome};
+    use mppi_firmware::scenario::{self, CartPoleMppi, DT, HORIZON};
 
-const KMAX: usize = 1024;
-const TOP: usize = 32;
+    const KMAX: usize = 1024;
+    const TOP: usize = 32;
 
-struct NullLink;
-impl Link for NullLink {
-    fn send(&mut self, _bytes: &[u8]) {}
-    fn recv(&mut self) -> Option<u8> {
-        None
+    struct NullLink;
+    impl Link for NullLink {
+        fn send(&mut self, _bytes: &[u8]) {}
+        fn recv(&mut self) -> Option<u8> {
+            None
+        }
     }
-}
 
-/// Ticks of exactly `2 n` instructions (`subs; bne` per iteration).
-#[allow(unsafe_code)]
-fn calibrate(n: u32) -> u64 {
-    let t0 = board::ticks();
-    // SAFETY: a register-only countdown loop.
-    unsafe {
-        core::arch::asm!("1:", "subs {0}, {0}, #1", "bne 1b", inout(reg) n => _, options(nomem, nostack));
-    }
-    board::ticks() - t0
-}
-
-/// A mid-swing state for iteration `i`.
-fn state(i: u32) -> SVector<f32, 4> {
-    SVector::<f32, 4>::new(0.1 * i as f32, 1.0 + 0.5 * i as f32, 0.2, -0.5)
-}
-
-fn local(k: usize, iters: u32) {
-    let Ok(mut mppi) = CartPoleMppi::new(scenario::params(k, 3)) else {
-        board::exit(false)
-    };
-    let mut engine =
-        ReferenceEngine::<_, _, f32, 1, HORIZON>::new(scenario::model(), scenario::cost());
-    let (mut sum, mut max) = (0u64, 0u64);
-    for i in 0..iters {
-        let x = state(i);
+    /// Ticks of exactly `2 n` instructions (`subs; bne` per iteration).
+    #[allow(unsafe_code)]
+    fn calibrate(n: u32) -> u64 {
         let t0 = board::ticks();
-        let Ok(_) = mppi.step(&mut engine, &x, i as f32 * DT);
-        let dt = board::ticks() - t0;
-        sum += dt;
-        max = max.max(dt);
+        // SAFETY: a register-only countdown loop.
+        unsafe {
+            core::arch::asm!("1:", "subs {0}, {0}, #1", "bne 1b", inout(reg) n => _, options(nomem, nostack));
+        }
+        board::ticks() - t0
     }
-    defmt::info!(
-        "BENCH local K={=usize} N={=usize} iters={=u32} ticks mean={=u64} max={=u64}",
-        k,
-        HORIZON,
-        iters,
-        sum / u64::from(iters),
-        max
-    );
-}
 
-fn offload(
-    mode: ResponseMode,
-    iters: u32,
-    client: &mut OffloadClient<KMAX>,
-    frames: &mut [u8; 8 * MAX_FRAME],
-) {
-    let k = 1024;
-    let Ok(mut mppi) = CartPoleMppi::new(scenario::params(k, 3)) else {
-        board::exit(false)
-    };
-    let config = ClientConfig {
-        mode,
-        timeout: 0,
-        mass_budget: 1e-3,
-    };
-    if client.configure(config, &mppi).is_err() {
-        board::exit(false)
+    /// A mid-swing state for iteration `i`.
+    fn state(i: u32) -> SVector<f32, 4> {
+        SVector::<f32, 4>::new(0.1 * i as f32, 1.0 + 0.5 * i as f32, 0.2, -0.5)
     }
-    let mut costs = [0.0f32; KMAX];
-    let mut buf = RolloutBuffers::<f32, 1, HORIZON>::default();
-    let (mut req_sum, mut upd_sum, mut upd_max, mut fed_sum) = (0u64, 0u64, 0u64, 0u32);
-    let mut missing_max = 0.0f32;
-    for i in 0..iters {
-        let x = state(i);
-        let t0 = board::ticks();
-        if client
-            .send_request(&mut mppi, &x, 0.0, &mut NullLink)
-            .is_err()
-        {
+
+    fn local(k: usize, iters: u32) {
+        let Ok(mut mppi) = CartPoleMppi::new(scenario::params(k, 3)) else {
+            board::exit(false)
+        };
+        let mut engine =
+            ReferenceEngine::<_, _, f32, 1, HORIZON>::new(scenario::model(), scenario::cost());
+        let (mut sum, mut max) = (0u64, 0u64);
+        for i in 0..iters {
+            let x = state(i);
+            let t0 = board::ticks();
+            let Ok(_) = mppi.step(&mut engine, &x, i as f32 * DT);
+            let dt = board::ticks() - t0;
+            sum += dt;
+            max = max.max(dt);
+        }
+        defmt::info!(
+            "BENCH local K={=usize} N={=usize} iters={=u32} ticks mean={=u64} max={=u64}",
+            k,
+            HORIZON,
+            iters,
+            sum / u64::from(iters),
+            max
+        );
+    }
+
+    fn offload(
+        mode: ResponseMode,
+        iters: u32,
+        client: &mut OffloadClient<KMAX>,
+        frames: &mut [u8; 8 * MAX_FRAME],
+    ) {
+        let k = 1024;
+        let Ok(mut mppi) = CartPoleMppi::new(scenario::params(k, 3)) else {
+            board::exit(false)
+        };
+        let config = ClientConfig {
+            mode,
+            timeout: 0,
+            mass_budget: 1e-3,
+        };
+        if client.configure(config, &mppi).is_err() {
             board::exit(false)
         }
-        req_sum += board::ticks() - t0;
-        // The host's part (unmeasured): costs of this plan version, then the answer frames.
-        let it = mppi.iteration();
-        for (kk, c) in costs.iter_mut().enumerate() {
-            *c = simulate(
-                &scenario::model(),
-                &scenario::cost(),
-                mppi.config(),
-                &x,
-                0.0,
-                mppi.plan(),
-                it,
-                kk as u32,
-                &mut buf,
-            );
-        }
-        let mut len = 0;
-        let mut put = |m: &Message| {
-            if let Ok(n) = link::encode(client.seq(), m, frames.get_mut(len..).unwrap_or(&mut [])) {
-                len += n;
+        let mut costs = [0.0f32; KMAX];
+        let mut buf = RolloutBuffers::<f32, 1, HORIZON>::default();
+        let (mut req_sum, mut upd_sum, mut upd_max, mut fed_sum) = (0u64, 0u64, 0u64, 0u32);
+        let mut missing_max = 0.0f32;
+        for i in 0..iters {
+            let x = state(i);
+            let t0 = board::ticks();
+            if client
+                .send_request(&mut mppi, &x, 0.0, &mut NullLink)
+                .is_err()
+            {
+                board::exit(false)
             }
-        };
-        match mode {
-            ResponseMode::AllCosts => {
-                for (j, chunk) in costs.chunks(CHUNK_COSTS).enumerate() {
-                    if let Ok(c) = CostChunk::new(it, k as u32, (j * CHUNK_COSTS) as u32, 0, chunk)
+            req_sum += board::ticks() - t0;
+            // The host's part (unmeasured): costs of this plan version, then the answer frames.
+            let it = mppi.iteration();
+            for (kk, c) in costs.iter_mut().enumerate() {
+                *c = simulate(
+                    &scenario::model(),
+                    &scenario::cost(),
+                    mppi.config(),
+                    &x,
+                    0.0,
+                    mppi.plan(),
+                    it,
+                    kk as u32,
+                    &mut buf,
+                );
+            }
+            let mut len = 0;
+            let mut put = |m: &Message| {
+                if let Ok(n) =
+                    link::encode(client.seq(), m, frames.get_mut(len..).unwrap_or(&mut []))
+                {
+                    len += n;
+                }
+            };
+            match mode {
+                ResponseMode::AllCosts => {
+                    for (j, chunk) in costs.chunks(CHUNK_COSTS).enumerate() {
+                        if let Ok(c) =
+                            CostChunk::new(it, k as u32, (j * CHUNK_COSTS) as u32, 0, chunk)
+                        {
+                            put(&Message::Costs(c));
+                        }
+                    }
+                }
+                ResponseMode::TopN(_) => {
+                    let mut pairs = [(0u32, 0.0f32); TOP];
+                    let sel = link::select_top(&costs, scenario::LAMBDA, &mut pairs);
+                    if let Ok(t) =
+                        TopN::new(it, k as u32, 0, sel.dropped_mass, sel.min_cost, &pairs)
                     {
-                        put(&Message::Costs(c));
+                        put(&Message::Top(t));
                     }
                 }
             }
-            ResponseMode::TopN(_) => {
-                let mut pairs = [(0u32, 0.0f32); TOP];
-                let sel = link::select_top(&costs, scenario::LAMBDA, &mut pairs);
-                if let Ok(t) = TopN::new(it, k as u32, 0, sel.dropped_mass, sel.min_cost, &pairs) {
-                    put(&Message::Top(t));
+            // The firmware's part (measured): decode, weights, noise, update.
+            let t0 = board::ticks();
+            let out = client.receive(frames.get(..len).unwrap_or(&[]), &mut mppi);
+            let dt = board::ticks() - t0;
+            match out {
+                Some(Outcome::Updated {
+                    fed, missing_mass, ..
+                }) => {
+                    fed_sum += fed;
+                    missing_max = missing_max.max(missing_mass);
+                }
+                _ => {
+                    defmt::error!("no update from the answer frames");
+                    board::exit(false)
                 }
             }
+            upd_sum += dt;
+            upd_max = upd_max.max(dt);
+            mppi.advance();
         }
-        // The firmware's part (measured): decode, weights, noise, update.
-        let t0 = board::ticks();
-        let out = client.receive(frames.get(..len).unwrap_or(&[]), &mut mppi);
-        let dt = board::ticks() - t0;
-        match out {
-            Some(Outcome::Updated {
-                fed, missing_mass, ..
-            }) => {
-                fed_sum += fed;
-                missing_max = missing_max.max(missing_mass);
-            }
-            _ => {
-                defmt::error!("no update from the answer frames");
-                board::exit(false)
-            }
-        }
-        upd_sum += dt;
-        upd_max = upd_max.max(dt);
-        mppi.advance();
-    }
-    defmt::info!(
-        "BENCH offload mode={=str} K={=usize} N={=usize} iters={=u32} request ticks mean={=u64} update ticks mean={=u64} max={=u64} fed mean={=u32} missing_mass_max={=f32}",
-        if matches!(mode, ResponseMode::AllCosts) {
-            "all"
-        } else {
-            "top32"
-        },
-        k,
-        HORIZON,
-        iters,
-        req_sum / u64::from(iters),
-        upd_sum / u64::from(iters),
-        upd_max,
-        fed_sum / iters,
-        missing_max
-    );
-}
-
-/// Where a rollout step's instructions go: normals (Box-Muller, from the core), the model's
-/// Euler step, the running cost, and one whole rollout (N = 50 steps, noise, cost, likelihood
-/// terms, cost-to-go).
-fn parts() {
-    use mppi_core::{Cost, Dynamics};
-    let reps = 1000u32;
-    let mut s = mppi_core::noise::NormalStream::<f32>::new(1, 2, 3);
-    let mut acc = 0.0f32;
-    let t0 = board::ticks();
-    for _ in 0..reps {
-        acc += s.next_normal();
-    }
-    let normals = board::ticks() - t0;
-    let mut x = state(1);
-    let u = SVector::<f32, 1>::new(0.5);
-    let t0 = board::ticks();
-    for _ in 0..reps {
-        x = core::hint::black_box(scenario::model().step(&x, &u, 0.0, DT));
-    }
-    let model = board::ticks() - t0;
-    let t0 = board::ticks();
-    for i in 0..reps {
-        acc += scenario::cost().running(&core::hint::black_box(x), i as usize);
-    }
-    let cost = board::ticks() - t0;
-    let Ok(mppi) = CartPoleMppi::new(scenario::params(64, 3)) else {
-        board::exit(false)
-    };
-    let mut buf = RolloutBuffers::<f32, 1, HORIZON>::default();
-    let t0 = board::ticks();
-    for k in 0..10 {
-        acc += simulate(
-            &scenario::model(),
-            &scenario::cost(),
-            mppi.config(),
-            &state(1),
-            0.0,
-            mppi.plan(),
-            0,
+        defmt::info!(
+            "BENCH offload mode={=str} K={=usize} N={=usize} iters={=u32} request ticks mean={=u64} update ticks mean={=u64} max={=u64} fed mean={=u32} missing_mass_max={=f32}",
+            if matches!(mode, ResponseMode::AllCosts) {
+                "all"
+            } else {
+                "top32"
+            },
             k,
-            &mut buf,
+            HORIZON,
+            iters,
+            req_sum / u64::from(iters),
+            upd_sum / u64::from(iters),
+            upd_max,
+            fed_sum / iters,
+            missing_max
         );
     }
-    let rollout = board::ticks() - t0;
-    let bytes = [0x5Au8; 4000];
-    let t0 = board::ticks();
-    let crc = link::crc32(core::hint::black_box(&bytes));
-    let crc_ticks = board::ticks() - t0;
-    defmt::info!(
-        "BENCH parts ticks per 1000: normals={=u64} model_steps={=u64} costs={=u64}; per rollout of N=50: {=u64}; crc32 of 4000 B: {=u64} (checksums {=f32} {=u32})",
-        normals,
-        model,
-        cost,
-        rollout / 10,
-        crc_ticks,
-        acc,
-        crc
-    );
+
+    /// Where a rollout step's instructions go: normals (Box-Muller, from the core), the model's
+    /// Euler step, the running cost, and one whole rollout (N = 50 steps, noise, cost, likelihood
+    /// terms, cost-to-go).
+    fn parts() {
+        use mppi_core::{Cost, Dynamics};
+        let reps = 1000u32;
+        let mut s = mppi_core::noise::NormalStream::<f32>::new(1, 2, 3);
+        let mut acc = 0.0f32;
+        let t0 = board::ticks();
+        for _ in 0..reps {
+            acc += s.next_normal();
+        }
+        let normals = board::ticks() - t0;
+        let mut x = state(1);
+        let u = SVector::<f32, 1>::new(0.5);
+        let t0 = board::ticks();
+        for _ in 0..reps {
+            x = core::hint::black_box(scenario::model().step(&x, &u, 0.0, DT));
+        }
+        let model = board::ticks() - t0;
+        let t0 = board::ticks();
+        for i in 0..reps {
+            acc += scenario::cost().running(&core::hint::black_box(x), i as usize);
+        }
+        let cost = board::ticks() - t0;
+        let Ok(mppi) = CartPoleMppi::new(scenario::params(64, 3)) else {
+            board::exit(false)
+        };
+        let mut buf = RolloutBuffers::<f32, 1, HORIZON>::default();
+        let t0 = board::ticks();
+        for k in 0..10 {
+            acc += simulate(
+                &scenario::model(),
+                &scenario::cost(),
+                mppi.config(),
+                &state(1),
+                0.0,
+                mppi.plan(),
+                0,
+                k,
+                &mut buf,
+            );
+        }
+        let rollout = board::ticks() - t0;
+        let bytes = [0x5Au8; 4000];
+        let t0 = board::ticks();
+        let crc = link::crc32(core::hint::black_box(&bytes));
+        let crc_ticks = board::ticks() - t0;
+        defmt::info!(
+            "BENCH parts ticks per 1000: normals={=u64} model_steps={=u64} costs={=u64}; per rollout of N=50: {=u64}; crc32 of 4000 B: {=u64} (checksums {=f32} {=u32})",
+            normals,
+            model,
+            cost,
+            rollout / 10,
+            crc_ticks,
+            acc,
+            crc
+        );
+    }
+
+    #[cortex_m_rt::entry]
+    fn main() -> ! {
+        // In .bss, like the offload firmware's.
+        static mut CLIENT: OffloadClient<KMAX> = OffloadClient::empty(ClientConfig {
+            mode: ResponseMode::AllCosts,
+            timeout: 0,
+            mass_budget: 0.0,
+        });
+        static mut FRAMES: [u8; 8 * MAX_FRAME] = [0; 8 * MAX_FRAME];
+        board::init();
+        let args = board::Args::read();
+        let iters = (args.num("iters", 5) as u32).max(1);
+        let n = 5_000_000;
+        defmt::info!(
+            "BENCH calibration instructions={=u32} ticks={=u64}",
+            2 * n,
+            calibrate(n)
+        );
+        parts();
+        local(64, iters);
+        local(256, iters);
+        offload(ResponseMode::AllCosts, iters, CLIENT, FRAMES);
+        offload(ResponseMode::TopN(TOP as u16), iters, CLIENT, FRAMES);
+        defmt::info!("BENCH stack_peak={=usize} B", board::stack_peak());
+        board::exit(true)
+    }
 }
 
-#[cortex_m_rt::entry]
-fn main() -> ! {
-    // In .bss, like the offload firmware's.
-    static mut CLIENT: OffloadClient<KMAX> = OffloadClient::empty(ClientConfig {
-        mode: ResponseMode::AllCosts,
-        timeout: 0,
-        mass_budget: 0.0,
-    });
-    static mut FRAMES: [u8; 8 * MAX_FRAME] = [0; 8 * MAX_FRAME];
-    board::init();
-    let args = board::Args::read();
-    let iters = (args.num("iters", 5) as u32).max(1);
-    let n = 5_000_000;
-    defmt::info!(
-        "BENCH calibration instructions={=u32} ticks={=u64}",
-        2 * n,
-        calibrate(n)
-    );
-    parts();
-    local(64, iters);
-    local(256, iters);
-    offload(ResponseMode::AllCosts, iters, CLIENT, FRAMES);
-    offload(ResponseMode::TopN(TOP as u16), iters, CLIENT, FRAMES);
-    defmt::info!("BENCH stack_peak={=usize} B", board::stack_peak());
-    board::exit(true)
+#[cfg(not(target_os = "none"))]
+fn main() {
+    eprintln!("this image runs on thumbv7em-none-eabihf under QEMU: see scripts/firmware-ci.sh");
 }
