@@ -5,7 +5,12 @@
 //! mppi-sim racecar | quadrotor | team    # the other Sec. VI platforms
 //! mppi-sim run experiments/x.toml        # any experiment file
 //! mppi-sim sweep experiments/fig2.toml   # a sweep: CSV, table, plot; resumable
+//! mppi-sim bench --quick                 # the CPU engines' benchmark suite (= mppi-bench)
 //! ```
+//!
+//! `--engine cpu|gpu|auto|reference` (default `auto`: a hardware GPU if present, else the
+//! threaded CPU engine) and `--on-engine-error stop|fallback` (default `stop`) apply to every
+//! scenario.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -21,9 +26,14 @@ use mppi_sim::experiment::{Experiment, Overrides, Scenario, Sweep, builtin, run,
     about = "MPPI (Williams et al. 2017) simulations: cart-pole, race car, quadrotor, teams"
 )]
 struct Cli {
-    /// Rollout engine: cpu (the core's reference engine), gpu, or auto.
+    /// Rollout engine: cpu (threaded, all cores), gpu (any adapter, software included),
+    /// auto (a hardware GPU, else cpu; the default) or reference (the core's single-threaded
+    /// engine). For `bench`: the benchmark's engines (repeatable).
     #[arg(long, global = true)]
-    engine: Option<String>,
+    engine: Vec<String>,
+    /// On an engine error mid-run: stop (the default) or fallback to the CPU engine.
+    #[arg(long, global = true)]
+    on_engine_error: Option<String>,
     /// Output directory (default: the file's `[output] dir`, `out` for named scenarios).
     #[arg(long, global = true)]
     out: Option<PathBuf>,
@@ -69,6 +79,21 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// The CPU engines' whole-control-step benchmark (the options of `mppi-bench`; the
+    /// engines by `--engine batch|batch-baseline|threaded-scalar|reference-1-thread`; output in
+    /// `--out`, default `target/mppi-bench`).
+    Bench {
+        /// A smoke run: the smallest sizes only.
+        #[arg(long)]
+        quick: bool,
+        /// Suites: diffdrive, quadrotor, cartpole, scaling-n, scaling-threads (repeatable;
+        /// default all).
+        #[arg(long)]
+        suite: Vec<String>,
+        /// Exactly this many timed control steps per case.
+        #[arg(long)]
+        samples: Option<usize>,
+    },
 }
 
 fn main() -> ExitCode {
@@ -79,6 +104,60 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+fn bench(
+    quick: bool,
+    suites: &[String],
+    engines: &[String],
+    samples: Option<usize>,
+    out: &Path,
+) -> Result<(), Box<dyn std::error::Error>> {
+    use mppi_sim::batch::bench::{self, BenchOptions};
+    let mut opts = if quick {
+        BenchOptions::quick()
+    } else {
+        BenchOptions::default()
+    };
+    opts.suites = suites.to_vec();
+    opts.engines = engines
+        .iter()
+        .map(|e| {
+            bench::EngineKind::from_name(e).ok_or_else(|| {
+                format!(
+                    "bench: unknown engine `{e}` (expected batch, batch-baseline, \
+                     threaded-scalar or reference-1-thread)"
+                )
+            })
+        })
+        .collect::<Result<_, _>>()?;
+    match samples {
+        Some(0) => return Err("--samples needs a positive count".into()),
+        Some(n) => {
+            opts.min_samples = n;
+            opts.max_samples = n;
+            opts.budget = std::time::Duration::ZERO;
+        }
+        None => {}
+    }
+    let machine = bench::Machine::detect();
+    println!(
+        "machine: {} ({} threads, batched engine uses {})",
+        machine.cpu, machine.threads, machine.isa
+    );
+    let (_, _, files) =
+        bench::run_and_write(&opts, out, |r| println!("{}", bench::format_record(r)))?;
+    for f in files {
+        println!("wrote {}", f.display());
+    }
+    Ok(())
+}
+
+fn with_policy(mut exp: Experiment, policy: Option<&str>) -> Experiment {
+    if let Some(p) = policy {
+        exp.on_engine_error = Some(p.to_string());
+    }
+    exp
 }
 
 fn single(
@@ -100,10 +179,33 @@ fn single(
 
 fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     let cli = Cli::parse();
-    let engine: Option<EngineKind> = cli.engine.as_deref().map(str::parse).transpose()?;
+    if let Command::Bench {
+        quick,
+        suite,
+        samples,
+    } = &cli.command
+    {
+        let out = cli
+            .out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("target/mppi-bench"));
+        return bench(*quick, suite, &cli.engine, *samples, &out);
+    }
+    let engine: Option<EngineKind> = match cli.engine.as_slice() {
+        [] => None,
+        [one] => Some(one.parse()?),
+        _ => return Err("--engine is given more than once".into()),
+    };
+    let policy = cli.on_engine_error.as_deref();
+    if let Some(p) = policy {
+        p.parse::<mppi_sim::engine::ErrorPolicy>()?;
+    }
     let named = |s: Scenario| -> Result<Experiment, Box<dyn std::error::Error>> {
         let (name, text) = builtin(s);
-        Ok(Experiment::parse(text, Path::new(name))?)
+        Ok(with_policy(
+            Experiment::parse(text, Path::new(name))?,
+            policy,
+        ))
     };
     match &cli.command {
         Command::Cartpole(k) | Command::Racecar(k) | Command::Quadrotor(k) | Command::Team(k) => {
@@ -118,12 +220,13 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
             single(&exp, engine, k, &out)
         }
         Command::Run { file, knobs } => {
-            let exp = Experiment::load(file)?;
+            let exp = with_policy(Experiment::load(file)?, policy);
             let out = cli.out.clone().unwrap_or_else(|| exp.output.dir.clone());
             single(&exp, engine, knobs, &out)
         }
         Command::Sweep { file, quiet } => {
-            let sweep = Sweep::load(file)?;
+            let mut sweep = Sweep::load(file)?;
+            sweep.experiment = with_policy(sweep.experiment, policy);
             let engine = sweep.experiment.engine_kind(engine)?;
             let out = cli.out.clone().unwrap_or_else(|| sweep.spec.output.clone());
             let report = run_sweep(&sweep, engine, &out, !quiet)?;
@@ -137,5 +240,6 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
             }
             Ok(())
         }
+        Command::Bench { .. } => Ok(()),
     }
 }

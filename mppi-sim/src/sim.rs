@@ -110,6 +110,47 @@ pub struct Episode<const NX: usize, const NU: usize> {
     pub metrics: Metrics,
 }
 
+/// Why an episode stopped early with an error.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SimError<E> {
+    /// The engine failed an iteration (e.g. the GPU device was lost).
+    Engine {
+        /// Control period in which it failed (0-based; warm-up iterations count as 0).
+        step: usize,
+        /// Simulated time \[s\].
+        time: f64,
+        /// The engine's error.
+        error: E,
+    },
+    /// The true state or every rollout's cost became non-finite (a model blowing up).
+    NonFinite {
+        /// Control period in which it was detected (0-based).
+        step: usize,
+        /// Simulated time \[s\].
+        time: f64,
+        /// What was non-finite.
+        what: String,
+    },
+}
+
+impl<E: std::fmt::Display> std::fmt::Display for SimError<E> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            SimError::Engine { step, time, error } => write!(
+                f,
+                "the rollout engine failed at step {step} (t = {time:.3} s): {error}; \
+                 episode stopped (--on-engine-error fallback continues on the CPU engine)"
+            ),
+            SimError::NonFinite { step, time, what } => write!(
+                f,
+                "{what} at step {step} (t = {time:.3} s); episode stopped"
+            ),
+        }
+    }
+}
+
+impl<E: std::fmt::Debug + std::fmt::Display> std::error::Error for SimError<E> {}
+
 /// A standard normal by Box-Muller from two 32-bit draws.
 fn normal(rng: &mut Pcg32) -> f64 {
     let u1 = (f64::from(rng.next_u32()) + 1.0) / 4_294_967_296.0;
@@ -132,7 +173,7 @@ pub fn run_episode<P, E, M, const NX: usize, const NU: usize, const N: usize>(
     x0: &SVector<f64, NX>,
     settings: &SimSettings,
     mut before_replan: impl FnMut(&mut E, f64, &SVector<f64, NX>),
-) -> Result<Episode<NX, NU>, E::Error>
+) -> Result<Episode<NX, NU>, SimError<E::Error>>
 where
     P: Dynamics<f64, NX, NU> + ?Sized,
     E: RolloutEngine<f64, NX, NU, N> + ?Sized,
@@ -168,18 +209,50 @@ where
 
     before_replan(engine, 0.0, &x);
     for _ in 0..settings.warmup_iterations {
-        mppi.improve(engine, &x, 0.0)?;
+        mppi.improve(engine, &x, 0.0)
+            .map_err(|error| SimError::Engine {
+                step: 0,
+                time: 0.0,
+                error,
+            })?;
     }
 
     for k in 0..steps {
         let t = k as f64 * dt;
         before_replan(engine, t, &x);
         let start = Instant::now();
-        let out = mppi.step(engine, &x, t)?;
+        let out = mppi.step(engine, &x, t).map_err(|error| SimError::Engine {
+            step: k,
+            time: t,
+            error,
+        })?;
         ep.compute_s.push(start.elapsed().as_secs_f64());
         ep.effective_samples.push(out.status.effective_samples);
         if out.status.degenerate {
             ep.metrics.degenerate_updates += 1;
+            // Every rollout non-finite: the model blew up along all of them, and the plan can
+            // no longer improve; going on would only fly the stale plan.
+            if out.status.rollouts > 0 && out.status.non_finite == out.status.rollouts {
+                return Err(SimError::NonFinite {
+                    step: k,
+                    time: t,
+                    what: format!(
+                        "the controller's update was degenerate: all {} rollout costs were \
+                         non-finite (the model's state blew up)",
+                        out.status.rollouts
+                    ),
+                });
+            }
+        }
+        if !out.control.iter().all(|u| u.is_finite()) {
+            return Err(SimError::NonFinite {
+                step: k,
+                time: t,
+                what: format!(
+                    "the controller returned a non-finite control {:?}",
+                    out.control.as_slice()
+                ),
+            });
         }
 
         x = rk4(plant, &x, &out.control, t, dt, settings.substeps);
@@ -189,6 +262,13 @@ where
             }
         }
         let t_next = t + dt;
+        if !x.iter().all(|v| v.is_finite()) {
+            return Err(SimError::NonFinite {
+                step: k,
+                time: t_next,
+                what: format!("the true state became non-finite: x = {:?}", x.as_slice()),
+            });
+        }
         let q = monitor.cost(&x, t_next);
         ep.metrics.total_cost += q * dt;
         ep.times.push(t_next);

@@ -13,7 +13,7 @@ use mppi_core::{MppiParams, Weighting};
 use nalgebra::{SMatrix, SVector};
 use serde::Deserialize;
 
-use crate::engine::EngineKind;
+use crate::engine::{EngineKind, ErrorPolicy};
 use crate::env::forest::ForestConfig;
 use crate::env::obstacles::Rect;
 use crate::models::cartpole::CartPoleVelocity;
@@ -434,6 +434,10 @@ pub struct Experiment {
     /// Engine name: `cpu`, `gpu` or `auto` (the CLI's `--engine` overrides it).
     #[serde(default)]
     pub engine: Option<String>,
+    /// What an engine error mid-run does: `stop` (default) or `fallback` to the CPU engine
+    /// (the CLI's `--on-engine-error` overrides it).
+    #[serde(default)]
+    pub on_engine_error: Option<String>,
     /// Controller parameters.
     pub controller: ControllerToml,
     /// Closed-loop settings.
@@ -532,6 +536,16 @@ impl Experiment {
                 .parse()
                 .map_err(|e: crate::engine::EngineError| self.error("", "engine", e.0)),
             (None, None) => Ok(EngineKind::Auto),
+        }
+    }
+
+    /// The engine-failure policy: the file's `on_engine_error`, else `stop`.
+    pub fn engine_error_policy(&self) -> Result<ErrorPolicy, ConfigError> {
+        match &self.on_engine_error {
+            Some(name) => name
+                .parse()
+                .map_err(|e: crate::engine::EngineError| self.error("", "on_engine_error", e.0)),
+            None => Ok(ErrorPolicy::Stop),
         }
     }
 

@@ -18,13 +18,21 @@ use crate::costs::cartpole::CartPoleCost;
 use crate::costs::quadrotor::{ForestCost, ForestScene};
 use crate::costs::racecar::RaceTrackCost;
 use crate::costs::team::TeamForestCost;
-use crate::engine::{EngineKind, make_engine};
+use crate::engine::{
+    BoxedEngine, EngineKind, ErrorPolicy, FallbackEngine, GpuSupport, cpu_engine, make_engine,
+};
 use crate::env::forest::{Forest, OwnedGrid};
 use crate::models::cartpole::CartPoleVelocity;
 use crate::models::quadrotor::{QUAD_NX, Quadrotor};
 use crate::models::team::{BODY_NX, Team};
 use crate::plot::{CartPoleFigure, ForestFigure, PathFigure, render};
 use crate::sim::{Episode, Metrics, Monitor, run_episode};
+use mppi_core::{Dynamics, MppiParams};
+use mppi_host_gpu::gpu::GpuModel;
+use mppi_host_gpu::gpu::Launch;
+use mppi_host_gpu::gpu::models::{
+    CartPole, CartPoleParams, QuadTeam, Quadrotor as GpuQuad, RaceCar, RaceCarParams,
+};
 
 /// Cart-pole horizon: 1 s at 50 Hz (Sec. VI.A).
 pub const CARTPOLE_N: usize = 50;
@@ -71,6 +79,8 @@ pub struct RunReport {
     pub scenario: Scenario,
     /// The engine that ran it.
     pub engine: &'static str,
+    /// Which engine was selected and why (with the adapter), and any fallback during the run.
+    pub engine_detail: String,
     /// Rollouts, `nu`, `lambda` actually used.
     pub rollouts: usize,
     /// Exploration factor.
@@ -94,6 +104,9 @@ impl RunReport {
         let mut s = String::new();
         let _ = writeln!(s, "scenario        {}", self.scenario.name());
         let _ = writeln!(s, "engine          {}", self.engine);
+        for line in self.engine_detail.lines() {
+            let _ = writeln!(s, "                {line}");
+        }
         let _ = writeln!(s, "rollouts        {}", self.rollouts);
         let _ = writeln!(s, "nu / lambda     {} / {:e}", self.nu, self.lambda);
         let _ = writeln!(
@@ -170,6 +183,63 @@ fn write_episode<const NX: usize, const NU: usize>(
     Ok(path)
 }
 
+/// The engine for a scenario: [`make_engine`], wrapped in a [`FallbackEngine`] when the
+/// experiment's policy is `fallback` and the engine is not already the CPU one. Prints the
+/// selection line.
+fn build_engine<'a, D, C, M, const NX: usize, const NU: usize, const N: usize>(
+    exp: &Experiment,
+    kind: EngineKind,
+    dynamics: D,
+    cost: C,
+    params: &MppiParams<f64, NU>,
+    gpu: GpuSupport<M, C>,
+) -> Result<(BoxedEngine<'a, C, NX, NU, N>, String), Box<dyn Error>>
+where
+    D: Dynamics<f64, NX, NU> + Clone + Sync + Send + 'a,
+    C: Cost<f64, NX> + Clone + Sync + Send + 'a,
+    M: GpuModel<NX, NU> + Clone + 'a,
+{
+    let policy = exp.engine_error_policy()?;
+    let built = make_engine(kind, dynamics.clone(), cost, params, gpu)?;
+    println!("{}", built.describe);
+    let engine: BoxedEngine<'a, C, NX, NU, N> =
+        if policy == ErrorPolicy::Fallback && !built.engine.name().starts_with("cpu") {
+            Box::new(FallbackEngine::new(
+                built.engine,
+                Box::new(move |c| cpu_engine(dynamics, c)),
+            ))
+        } else {
+            built.engine
+        };
+    Ok((engine, built.describe))
+}
+
+/// The detail line of the report: the selection and any fallback.
+fn detail<C, const NX: usize, const NU: usize, const N: usize>(
+    describe: String,
+    engine: &BoxedEngine<'_, C, NX, NU, N>,
+) -> String {
+    match engine.note() {
+        Some(n) => format!("{describe}\n{n}"),
+        None => describe,
+    }
+}
+
+/// Why the forest scenarios do not run on the GPU engine (`None`: they would).
+fn forest_gpu_gap(quad: &Quadrotor<f64>, moving: bool) -> Option<String> {
+    let mut gaps = Vec::new();
+    if quad.control_offset != 0.0 {
+        gaps.push(
+            "hover-relative rotor controls (control_offset: the GPU quadrotor's controls are \
+             absolute rpm, so its control cost u^T R du would differ)",
+        );
+    }
+    if moving {
+        gaps.push("moving obstacles (the GPU obstacle grid is static)");
+    }
+    (!gaps.is_empty()).then(|| gaps.join(" and "))
+}
+
 /// Runs `exp` with `overrides` on `engine`; with `out`, writes the CSV, plots and summary there.
 pub fn run(
     exp: &Experiment,
@@ -240,7 +310,24 @@ fn cartpole(
     let settings = exp.sim_settings::<4>()?;
     let x0 = exp.initial_state(CartPoleVelocity::hanging())?;
     let mut mppi = Mppi::<f64, 4, 1, CARTPOLE_N>::new(params)?;
-    let mut engine = make_engine::<_, _, 4, 1, CARTPOLE_N>(kind, model, cost)?;
+    let gpu = GpuSupport::Supported {
+        model: CartPole {
+            params: CartPoleParams {
+                gravity: model.gravity as f32,
+                length: model.pole_length as f32,
+                gain: model.velocity_gain as f32,
+                w_p: cost.position as f32,
+                w_theta: cost.angle as f32,
+                w_thetadot: cost.angular_velocity as f32,
+                w_pdot: cost.velocity as f32,
+                w_terminal: 0.0,
+            },
+        },
+        sync: |_, _| false,
+        launch: Launch::PerRollout,
+    };
+    let (mut engine, describe) =
+        build_engine::<_, _, _, 4, 1, CARTPOLE_N>(exp, kind, model, cost, &params, gpu)?;
     let ep = run_episode(
         &model,
         &mut mppi,
@@ -282,6 +369,7 @@ fn cartpole(
     Ok(RunReport {
         scenario: Scenario::Cartpole,
         engine: engine.name(),
+        engine_detail: detail(describe, &engine),
         rollouts: params.rollouts,
         nu: params.nu,
         lambda: params.lambda,
@@ -322,7 +410,32 @@ fn racecar(
         0.0, -6.0, 0.0, 3.0, 0.0, 0.0, 0.0, 0.0,
     ]))?;
     let mut mppi = Mppi::<f64, 8, 2, RACECAR_N>::new(params)?;
-    let mut engine = make_engine::<_, _, 8, 2, RACECAR_N>(kind, model, cost)?;
+    let gpu = GpuSupport::Supported {
+        model: RaceCar {
+            params: RaceCarParams {
+                mass: model.mass as f32,
+                yaw_inertia: model.yaw_inertia as f32,
+                front_axle: model.front_axle as f32,
+                rear_axle: model.rear_axle as f32,
+                cornering_stiffness: model.cornering_stiffness as f32,
+                friction: model.friction as f32,
+                steer_gain: model.steer_gain as f32,
+                force_gain: model.force_gain as f32,
+                min_speed: model.min_speed as f32,
+                gravity: model.gravity as f32,
+                semi_axis_x: cost.semi_axis_x as f32,
+                semi_axis_y: cost.semi_axis_y as f32,
+                w_track: cost.track as f32,
+                target_speed: cost.target_speed as f32,
+                w_speed: cost.speed as f32,
+                pad: 0.0,
+            },
+        },
+        sync: |_, _| false,
+        launch: Launch::PerRollout,
+    };
+    let (mut engine, describe) =
+        build_engine::<_, _, _, 8, 2, RACECAR_N>(exp, kind, model, cost, &params, gpu)?;
     let ep = run_episode(
         &model,
         &mut mppi,
@@ -380,6 +493,7 @@ fn racecar(
     Ok(RunReport {
         scenario: Scenario::Racecar,
         engine: engine.name(),
+        engine_detail: detail(describe, &engine),
         rollouts: params.rollouts,
         nu: params.nu,
         lambda: params.lambda,
@@ -509,7 +623,16 @@ fn quadrotor(
     let moving = setup.forest.is_moving();
     let carrot = exp.forest.carrot;
     let mut mppi = Mppi::<f64, QUAD_NX, 4, QUADROTOR_N>::new(params)?;
-    let mut engine = make_engine::<_, _, QUAD_NX, 4, QUADROTOR_N>(kind, model, cost)?;
+    let gpu = match forest_gpu_gap(&model, moving) {
+        Some(gap) => GpuSupport::Missing(gap),
+        // Not reached with the built-in hover-relative quadrotor; mapping the forest and the
+        // goal onto the GPU model is left for when the GPU quadrotor takes a control offset.
+        None => {
+            GpuSupport::<GpuQuad, _>::Missing("the forest scene on the device (not wired)".into())
+        }
+    };
+    let (mut engine, describe) =
+        build_engine::<_, _, _, QUAD_NX, 4, QUADROTOR_N>(exp, kind, model, cost, &params, gpu)?;
     let ep = run_episode(
         &model,
         &mut mppi,
@@ -568,6 +691,7 @@ fn quadrotor(
     Ok(RunReport {
         scenario: Scenario::Quadrotor,
         engine: engine.name(),
+        engine_detail: detail(describe, &engine),
         rollouts: params.rollouts,
         nu: params.nu,
         lambda: params.lambda,
@@ -640,7 +764,14 @@ fn team<const M: usize, const NX: usize, const NU: usize>(
     let moving = setup.forest.is_moving();
     let carrot = exp.forest.carrot;
     let mut mppi = Mppi::<f64, NX, NU, TEAM_N>::new(params)?;
-    let mut engine = make_engine::<_, _, NX, NU, TEAM_N>(kind, model, cost)?;
+    let gpu = match forest_gpu_gap(&quad, moving) {
+        Some(gap) => GpuSupport::Missing(gap),
+        None => {
+            GpuSupport::<QuadTeam, _>::Missing("the forest scene on the device (not wired)".into())
+        }
+    };
+    let (mut engine, describe) =
+        build_engine::<_, _, _, NX, NU, TEAM_N>(exp, kind, model, cost, &params, gpu)?;
     let ep = run_episode(
         &model,
         &mut mppi,
@@ -693,6 +824,7 @@ fn team<const M: usize, const NX: usize, const NU: usize>(
     Ok(RunReport {
         scenario: Scenario::Team,
         engine: engine.name(),
+        engine_detail: detail(describe, &engine),
         rollouts: params.rollouts,
         nu: params.nu,
         lambda: params.lambda,
@@ -767,9 +899,26 @@ mod tests {
         let mut e = Experiment::parse(text, Path::new(name)).unwrap();
         e.team.vehicles = 4;
         assert!(run(&e, EngineKind::Cpu, &Overrides::default(), None).is_err());
-        let (name, text) = builtin(Scenario::Cartpole);
-        let e = Experiment::parse(text, Path::new(name)).unwrap();
-        assert!(run(&e, EngineKind::Gpu, &Overrides::default(), None).is_err());
+        // The GPU quadrotor lacks the hover-relative controls the forest scenarios use:
+        // `gpu` is refused naming it (before any adapter is looked for), `auto` takes the CPU.
+        let (name, text) = builtin(Scenario::Quadrotor);
+        let mut e = Experiment::parse(text, Path::new(name)).unwrap();
+        e.sim.duration = 0.02;
+        e.output.plots = false;
+        let err = run(&e, EngineKind::Gpu, &Overrides::default(), None).unwrap_err();
+        assert!(err.to_string().contains("hover-relative"), "{err}");
+        let tiny = Overrides {
+            rollouts: Some(3),
+            ..Overrides::default()
+        };
+        let r = run(&e, EngineKind::Auto, &tiny, None).unwrap();
+        assert_eq!(r.engine, "cpu-threaded");
+        assert!(
+            r.engine_detail.contains("hover-relative"),
+            "{}",
+            r.engine_detail
+        );
+        assert!(r.summary().contains("hover-relative"));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
