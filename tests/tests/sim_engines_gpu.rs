@@ -1,0 +1,113 @@
+//! The CLI's engine path on the GPU: `run(.., EngineKind::Gpu, ..)` (what `mppi-sim cartpole
+//! --engine gpu` calls) on any adapter (lavapipe in CI: `WGPU_BACKEND=vulkan`) agrees with the
+//! threaded CPU engine, and `auto` never takes a software adapter.
+
+mod gpu_common;
+
+use std::path::{Path, PathBuf};
+
+use mppi_sim::engine::EngineKind;
+use mppi_sim::experiment::{Experiment, Overrides, Scenario, builtin, run};
+
+/// Controls compared (the first control periods).
+const STEPS: usize = 3;
+/// `|u_gpu - u_cpu| <= TOL`: 0.1% of the sampling standard deviation `sigma sqrt(nu / dt)`
+/// = 7.07. The GPU engine is f32 (noise, rollouts and update rounded to f32) against the f64
+/// CPU engine, and the difference compounds through the warm-started plan and the plant: on
+/// lavapipe the first three differ by 5e-5, 1e-5 and 3.4e-3. A wrong noise stream, model or
+/// weighting differs by O(1).
+const TOL: f64 = 1e-3 * 7.07;
+
+/// A tiny cart-pole run: K = 256, 3 control periods, temperature high enough that the weights
+/// are smooth (so an f32 rounding cannot flip an arg-min).
+fn tiny() -> Experiment {
+    let (name, text) = builtin(Scenario::Cartpole);
+    let mut e = Experiment::parse(text, Path::new(name)).unwrap();
+    e.controller.rollouts = 256;
+    e.controller.nu = 1.0;
+    e.controller.control_weight = None;
+    e.controller.lambda = Some(100.0);
+    e.controller.noise_std = vec![1.0];
+    e.sim.duration = STEPS as f64 * 0.02;
+    e.sim.substeps = 2;
+    e.sim.initial_state = Some(vec![0.0, 0.3, 0.0, 0.0]);
+    e.output.plots = false;
+    e
+}
+
+fn controls(dir: &Path) -> Vec<f64> {
+    let text = std::fs::read_to_string(dir.join("episode.csv")).unwrap();
+    // Columns: t, p, theta, p_dot, theta_dot, u, q; the last row has no control.
+    text.lines()
+        .skip(1)
+        .filter_map(|l| l.split(',').nth(5).and_then(|u| u.parse::<f64>().ok()))
+        .collect()
+}
+
+fn out_dir(tag: &str) -> PathBuf {
+    std::env::temp_dir().join(format!("mppi-sim-engines-{tag}-{}", std::process::id()))
+}
+
+#[test]
+fn cartpole_episode_on_the_gpu_engine_agrees_with_the_cpu_engine() {
+    if gpu_common::context("cartpole_episode_on_the_gpu_engine_agrees_with_the_cpu_engine")
+        .is_none()
+    {
+        return;
+    }
+    let exp = tiny();
+    let (gdir, cdir) = (out_dir("gpu"), out_dir("cpu"));
+    let g = run(&exp, EngineKind::Gpu, &Overrides::default(), Some(&gdir)).unwrap();
+    let c = run(&exp, EngineKind::Cpu, &Overrides::default(), Some(&cdir)).unwrap();
+    assert_eq!(g.engine, "gpu");
+    assert!(
+        g.engine_detail.starts_with("engine: gpu on "),
+        "{}",
+        g.engine_detail
+    );
+    assert_eq!(c.engine, "cpu-threaded");
+    let (ug, uc) = (controls(&gdir), controls(&cdir));
+    assert_eq!((ug.len(), uc.len()), (STEPS, STEPS));
+    for (i, (a, b)) in ug.iter().zip(uc.iter()).enumerate() {
+        eprintln!("step {i}: gpu {a:.6}, cpu {b:.6}, diff {:e}", (a - b).abs());
+        assert!((a - b).abs() <= TOL, "step {i}: gpu {a} vs cpu {b}");
+    }
+    let _ = std::fs::remove_dir_all(&gdir);
+    let _ = std::fs::remove_dir_all(&cdir);
+}
+
+#[test]
+fn auto_never_takes_a_software_adapter() {
+    // Runs everywhere: with no GPU, or only lavapipe, `auto` must be the CPU engine.
+    let mut exp = tiny();
+    exp.controller.rollouts = 16;
+    exp.sim.duration = 0.02;
+    let r = run(&exp, EngineKind::Auto, &Overrides::default(), None).unwrap();
+    eprintln!("auto: {}", r.engine_detail);
+    // `describe` marks a software adapter it took with "[software adapter"; the reason `auto`
+    // gives for refusing one may mention software adapters, which is fine.
+    assert!(
+        !r.engine_detail.contains("[software adapter"),
+        "{}",
+        r.engine_detail
+    );
+    match r.engine {
+        "gpu" => assert!(
+            r.engine_detail.contains("hardware GPU"),
+            "{}",
+            r.engine_detail
+        ),
+        "cpu-threaded" => assert!(
+            r.engine_detail.starts_with("engine: cpu (auto"),
+            "{}",
+            r.engine_detail
+        ),
+        other => panic!("auto took {other}"),
+    }
+    // The policy itself, without the scenario: a GPU selection is never a software adapter.
+    if let mppi_host_gpu::select::Selection::Gpu(ctx) =
+        mppi_host_gpu::select::select_engine(mppi_host_gpu::select::EngineKind::Auto).unwrap()
+    {
+        assert!(!ctx.is_software(), "{}", ctx.adapter_description());
+    }
+}
