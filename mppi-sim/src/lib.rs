@@ -38,3 +38,9 @@ pub mod sim;
 
 #[cfg(feature = "std")]
 pub mod batch;
+
+#[cfg(feature = "ddp")]
+pub mod ddp;
+
+#[cfg(feature = "ddp")]
+pub mod compare;

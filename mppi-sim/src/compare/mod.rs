@@ -1,0 +1,161 @@
+//! The paper's MPPI-vs-MPC-DDP comparisons (Figs. 3-5, 7-8) and the team success rates
+//! (Figs. 9-10), as library functions driven by TOML files in `mppi-sim/experiments/compare/`.
+//!
+//! Each runner writes CSV files and SVG plots into an output folder and returns a short CSV
+//! summary. `mppi-sim compare <file.toml>` (or `mppi-compare <file.toml>`) runs one file.
+
+pub mod forest;
+pub mod offset;
+pub mod racecar;
+pub mod stats;
+pub mod svg;
+pub mod team;
+
+use std::path::Path;
+
+use serde::Deserialize;
+
+/// An experiment failed: a bad file, a bad setting, or an I/O error.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct CompareError(pub String);
+
+impl CompareError {
+    fn from_debug(e: impl core::fmt::Debug) -> Self {
+        Self(format!("{e:?}"))
+    }
+}
+
+impl core::fmt::Display for CompareError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for CompareError {}
+
+fn write_file(path: &Path, text: &str) -> Result<(), CompareError> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| CompareError(format!("{}: {e}", dir.display())))?;
+    }
+    std::fs::write(path, text).map_err(|e| CompareError(format!("{}: {e}", path.display())))
+}
+
+#[derive(Deserialize)]
+struct Kind {
+    kind: String,
+}
+
+/// Parses a TOML document into its experiment's settings without running it.
+pub fn check_toml(text: &str) -> Result<(), CompareError> {
+    let parse_err = |e: toml::de::Error| CompareError(format!("experiment file: {e}"));
+    let kind: Kind = toml::from_str(text).map_err(parse_err)?;
+    match kind.kind.as_str() {
+        "fig3" | "fig4-5" => toml::from_str::<racecar::RaceConfig>(text).map(drop),
+        "fig7-8" => toml::from_str::<forest::ForestExperiment>(text).map(drop),
+        "fig9-10" => toml::from_str::<team::TeamExperiment>(text).map(drop),
+        other => return Err(CompareError(format!("experiment kind `{other}` unknown"))),
+    }
+    .map_err(parse_err)
+}
+
+/// Runs the experiment a TOML document describes (its `kind` picks the runner), writing into
+/// `out`. Returns the summary CSV.
+pub fn run_toml(text: &str, out: &Path) -> Result<String, CompareError> {
+    let parse_err = |e: toml::de::Error| CompareError(format!("experiment file: {e}"));
+    let kind: Kind = toml::from_str(text).map_err(parse_err)?;
+    match kind.kind.as_str() {
+        "fig3" => racecar::fig3(&toml::from_str(text).map_err(parse_err)?, out),
+        "fig4-5" => racecar::fig4_5(&toml::from_str(text).map_err(parse_err)?, out),
+        "fig7-8" => forest::fig7_8(&toml::from_str(text).map_err(parse_err)?, out),
+        "fig9-10" => team::fig9_10(&toml::from_str(text).map_err(parse_err)?, out),
+        other => Err(CompareError(format!(
+            "experiment kind `{other}` unknown (expected fig3, fig4-5, fig7-8, fig9-10)"
+        ))),
+    }
+}
+
+/// Runs the experiment file `path`, writing into `out` (default
+/// `target/experiments/<file stem>`). Returns the summary CSV.
+pub fn run_file(path: &Path, out: Option<&Path>) -> Result<String, CompareError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| CompareError(format!("{}: {e}", path.display())))?;
+    let default_out = || {
+        let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned());
+        std::path::PathBuf::from("target/experiments").join(stem.unwrap_or_else(|| "out".into()))
+    };
+    let out = out.map_or_else(default_out, Path::to_path_buf);
+    run_toml(&text, &out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tmp(name: &str) -> std::path::PathBuf {
+        std::env::temp_dir().join(format!("mppi-compare-test-{}-{name}", std::process::id()))
+    }
+
+    #[test]
+    fn every_kind_runs_a_tiny_file_and_writes_its_outputs() {
+        let cases = [
+            (
+                "kind = \"fig3\"\nduration = 0.1\nnu = [100.0]\nrollouts = [5]\nseeds = 2\n",
+                &["fig3.svg", "fig3_summary.csv", "fig3_runs.csv"][..],
+            ),
+            (
+                "kind = \"fig4-5\"\nduration = 0.1\nnu = [100.0]\nrollouts = [5]\n",
+                &["fig4.svg", "fig5.svg", "fig4-5_traj.csv"][..],
+            ),
+            (
+                "kind = \"fig7-8\"\nspacings = [5.0]\nforests = 1\nrollouts = 5\ntime_limit = 0.1\npath_spacing = 5.0\n",
+                &["fig7.svg", "fig8.svg", "fig8_summary.csv"][..],
+            ),
+            (
+                "kind = \"fig9-10\"\nteams = [3]\nrollouts = [5]\nspeeds = [0.0, 3.0]\nseeds = 1\ntime_limit = 0.1\n",
+                &["fig9.svg", "fig10.svg", "fig10_summary.csv"][..],
+            ),
+        ];
+        for (i, (text, files)) in cases.iter().enumerate() {
+            let out = tmp(&i.to_string());
+            let summary = run_toml(text, &out).unwrap();
+            assert!(summary.lines().count() >= 2, "{summary}");
+            for f in *files {
+                assert!(out.join(f).is_file(), "{} missing", f);
+            }
+            let _ = std::fs::remove_dir_all(&out);
+        }
+    }
+
+    #[test]
+    fn every_shipped_comparison_file_parses() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/compare");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                let text = std::fs::read_to_string(&path).unwrap();
+                check_toml(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                n += 1;
+            }
+        }
+        assert!(n >= 8, "{n} files");
+    }
+
+    #[test]
+    fn unknown_kind_and_unknown_field_are_errors() {
+        let out = tmp("bad");
+        assert!(
+            run_toml("kind = \"fig99\"\n", &out)
+                .unwrap_err()
+                .0
+                .contains("fig99")
+        );
+        assert!(
+            run_toml("kind = \"fig3\"\nnuu = [1.0]\n", &out)
+                .unwrap_err()
+                .0
+                .contains("nuu")
+        );
+    }
+}
