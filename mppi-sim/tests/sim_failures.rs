@@ -261,3 +261,23 @@ fn an_interrupted_sweep_leaves_no_half_written_csv_and_resumes() {
     assert!(!out.join("results.csv.tmp").exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn the_engine_error_policy_parses_from_toml_and_names_a_bad_value() {
+    use mppi_sim::engine::ErrorPolicy;
+    use mppi_sim::experiment::Experiment;
+    let base = "scenario = \"cartpole\"\n[controller]\nrollouts = 4\nnu = 1.0\nlambda = 1e-4\n\
+                noise_std = [0.01]\n";
+    let path = std::path::Path::new("x.toml");
+    let e = Experiment::parse(base, path).unwrap();
+    assert_eq!(e.engine_error_policy().unwrap(), ErrorPolicy::Stop);
+    let e = Experiment::parse(&format!("on_engine_error = \"fallback\"\n{base}"), path).unwrap();
+    assert_eq!(e.engine_error_policy().unwrap(), ErrorPolicy::Fallback);
+    let e = Experiment::parse(&format!("on_engine_error = \"retry\"\n{base}"), path).unwrap();
+    let err = e.engine_error_policy().unwrap_err();
+    assert_eq!(
+        (err.field.as_deref(), err.line),
+        (Some("on_engine_error"), Some(1))
+    );
+    assert!(err.message.contains("stop or fallback"), "{}", err.message);
+}

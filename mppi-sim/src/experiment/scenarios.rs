@@ -184,8 +184,8 @@ fn write_episode<const NX: usize, const NU: usize>(
 }
 
 /// The engine for a scenario: [`make_engine`], wrapped in a [`FallbackEngine`] when the
-/// experiment's policy is `fallback` and the engine is not already the CPU one. Prints the
-/// selection line.
+/// experiment's policy is `fallback` and the engine is not already the CPU one. The selection
+/// line goes into the report's summary (not printed here: sweeps run many).
 fn build_engine<'a, D, C, M, const NX: usize, const NU: usize, const N: usize>(
     exp: &Experiment,
     kind: EngineKind,
@@ -201,7 +201,6 @@ where
 {
     let policy = exp.engine_error_policy()?;
     let built = make_engine(kind, dynamics.clone(), cost, params, gpu)?;
-    println!("{}", built.describe);
     let engine: BoxedEngine<'a, C, NX, NU, N> =
         if policy == ErrorPolicy::Fallback && !built.engine.name().starts_with("cpu") {
             Box::new(FallbackEngine::new(

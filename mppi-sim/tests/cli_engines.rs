@@ -1,0 +1,90 @@
+//! The CLI's engine flags: the selection line on stdout, a refused engine is a non-zero exit
+//! with the reason on stderr, and `bench` runs.
+
+use std::process::Command;
+
+fn mppi_sim() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_mppi-sim"))
+}
+
+fn tmp(tag: &str) -> std::path::PathBuf {
+    std::env::temp_dir().join(format!("mppi-sim-cli-{tag}-{}", std::process::id()))
+}
+
+#[test]
+fn gpu_is_refused_for_the_forest_naming_the_missing_feature() {
+    let out = mppi_sim()
+        .args(["--engine", "gpu", "--out"])
+        .arg(tmp("quad"))
+        .args(["quadrotor", "--rollouts", "4"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("hover-relative rotor controls"), "{err}");
+}
+
+#[test]
+fn a_cpu_run_says_which_engine_and_why_and_a_bad_policy_is_refused() {
+    let dir = tmp("run");
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("tiny.toml");
+    std::fs::write(
+        &file,
+        "scenario = \"cartpole\"\n[controller]\nrollouts = 8\nnu = 10.0\nlambda = 1e-4\n\
+         noise_std = [0.01]\n[sim]\nduration = 0.04\nsubsteps = 1\n[output]\nplots = false\n",
+    )
+    .unwrap();
+    let out = mppi_sim()
+        .args(["--engine", "cpu", "--on-engine-error", "fallback", "--out"])
+        .arg(&dir)
+        .arg("run")
+        .arg(&file)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("engine          cpu-threaded"), "{stdout}");
+    assert!(
+        stdout.contains("engine: cpu (asked for with --engine cpu)"),
+        "{stdout}"
+    );
+    let bad = mppi_sim()
+        .args(["--on-engine-error", "retry", "run"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("stop or fallback"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bench_runs_one_small_case_and_refuses_an_unknown_engine() {
+    let dir = tmp("bench");
+    let out = mppi_sim()
+        .args(["bench", "--quick", "--suite", "cartpole", "--samples", "1"])
+        .args(["--engine", "threaded-scalar", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("threaded-scalar"), "{stdout}");
+    assert!(dir.join("cpu_bench.csv").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = mppi_sim()
+        .args(["bench", "--engine", "warp-drive"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("threaded-scalar"));
+}
