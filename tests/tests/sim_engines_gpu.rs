@@ -111,3 +111,50 @@ fn auto_never_takes_a_software_adapter() {
         assert!(!ctx.is_software(), "{}", ctx.adapter_description());
     }
 }
+
+#[test]
+fn the_adapter_revalidates_its_f32_config_when_the_f64_parameters_change() {
+    use mppi_core::{MppiParams, Plan, RolloutEngine};
+    use mppi_host_gpu::gpu::Launch;
+    use mppi_host_gpu::gpu::models::CartPole;
+    use mppi_sim::costs::cartpole::CartPoleCost;
+    use mppi_sim::engine::GpuAdapter;
+    use nalgebra::SVector;
+    let Some(ctx) = gpu_common::context(
+        "the_adapter_revalidates_its_f32_config_when_the_f64_parameters_change",
+    ) else {
+        return;
+    };
+    const N: usize = 20;
+    let a = MppiParams::<f64, 1>::isotropic(100.0, 1.0, 0.02, 64, 1.0);
+    let mut b = a;
+    b.nu = 4.0;
+    b.seed = 3;
+    let (ca, cb) = (a.validate(N).unwrap(), b.validate(N).unwrap());
+    let build = || {
+        GpuAdapter::<CartPole, CartPoleCost<f64>, 4, 1, N>::new(
+            &ctx,
+            CartPole::default(),
+            CartPoleCost::default(),
+            |_, _| false,
+            Launch::PerRollout,
+            &a,
+        )
+        .unwrap()
+    };
+    let x0 = SVector::<f64, 4>::new(0.0, 0.3, 0.0, 0.0);
+    let mut reused = build();
+    let mut p = Plan::<f64, 1, N>::filled(SVector::zeros());
+    reused.improve(&ca, &x0, 0.0, &mut p, 0).unwrap();
+    let mut got = Plan::<f64, 1, N>::filled(SVector::zeros());
+    reused.improve(&cb, &x0, 0.0, &mut got, 1).unwrap();
+    // A fresh engine built for `a` and run on `b` alone: the same bits if `b` was revalidated.
+    let mut fresh = build();
+    let mut want = Plan::<f64, 1, N>::filled(SVector::zeros());
+    fresh.improve(&cb, &x0, 0.0, &mut want, 1).unwrap();
+    assert_eq!(got, want);
+    // And `b` differs from `a` (else the check above proves nothing).
+    let mut with_a = Plan::<f64, 1, N>::filled(SVector::zeros());
+    build().improve(&ca, &x0, 0.0, &mut with_a, 1).unwrap();
+    assert_ne!(got, with_a);
+}
