@@ -13,7 +13,7 @@
 //!
 //! The running cost scores the state a step produces (`q(x_{i+1})`, Algorithm 1 lines 12-13) and
 //! may end a rollout early (the paper's crash indicator, Sec. VI.C): once
-//! [`Cost::terminated`] says so, the rollout stops simulating and the state stays frozen for the
+//! [`Cost::terminated_at`] says so for the state a step produced, the rollout stops simulating and the state stays frozen for the
 //! rest of the horizon while the running cost keeps being charged at the frozen state.
 
 use nalgebra::{SMatrix, SVector};
@@ -80,6 +80,15 @@ pub trait Cost<T: Real, const NX: usize> {
         let _ = x;
         false
     }
+
+    /// Whether the rollout ends at `x`, the state reached at the end of step `step` (so a
+    /// time-varying scene, such as moving obstacles, can be checked at that step's time). The
+    /// rollouts call this one. Defaults to [`terminated`](Cost::terminated).
+    #[inline]
+    fn terminated_at(&self, x: &SVector<T, NX>, step: usize) -> bool {
+        let _ = step;
+        self.terminated(x)
+    }
 }
 
 impl<T: Real, const NX: usize, const NU: usize, D: Dynamics<T, NX, NU> + ?Sized> Dynamics<T, NX, NU>
@@ -116,6 +125,10 @@ impl<T: Real, const NX: usize, C: Cost<T, NX> + ?Sized> Cost<T, NX> for &C {
     #[inline]
     fn terminated(&self, x: &SVector<T, NX>) -> bool {
         (**self).terminated(x)
+    }
+    #[inline]
+    fn terminated_at(&self, x: &SVector<T, NX>, step: usize) -> bool {
+        (**self).terminated_at(x, step)
     }
 }
 

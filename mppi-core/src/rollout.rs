@@ -10,7 +10,7 @@
 //! S~_i    = phi(x_N) + sum_{j >= i} c_j          (cost-to-go; S~_0 is the total)
 //! ```
 //!
-//! Once [`Cost::terminated`] holds, the state is frozen and `q` keeps being charged there.
+//! Once [`Cost::terminated_at`] holds for the state a step produced, the state is frozen and `q` keeps being charged there.
 //! Sums use Kahan compensation: with the paper's `lambda = 1e-4`, the rounding of a plain `f32`
 //! running sum of costs near `2e3` is several `lambda` (see `docs/numerics.md`).
 
@@ -117,7 +117,7 @@ where
         let du = noise.next_clamped(u);
         if !frozen {
             x = dynamics.step(&x, &(u + du), t, dt);
-            frozen = cost.terminated(&x);
+            frozen = cost.terminated_at(&x, i);
         }
         *du_out = du;
         *c_out = dt * (cost.running(&x, i) + control_terms(u, &du, r, coeff));

@@ -143,10 +143,9 @@ pub(crate) fn body_terms<T: Real, const NX: usize>(
 
 /// The MPPI cost of one quadrotor flying through the forest to `goal` (Sec. VI.C).
 ///
-/// [`terminated`](Cost::terminated) reports a crash (ground or trunk), which freezes the
-/// rollout; the frozen state keeps paying `1000 C` every step. The core's `terminated(x)` gets no
-/// step index, so it checks moving obstacles at their positions at `start_time`; the running
-/// cost (and its `1000 C`) uses the correct time for every step.
+/// [`terminated_at`](Cost::terminated_at) reports a crash (ground or trunk) with the trunks
+/// where they are at that step's time, which freezes the rollout; the frozen state keeps paying
+/// `1000 C` every step. [`terminated`](Cost::terminated) (no step) checks at `start_time`.
 #[derive(Clone, Copy, Debug)]
 pub struct ForestCost<T, G> {
     /// The world.
@@ -165,6 +164,11 @@ impl<T: Real, G: ObstacleIndex<T>> Cost<T, QUAD_NX> for ForestCost<T, G> {
     fn terminated(&self, x: &SVector<T, QUAD_NX>) -> bool {
         let (p, _, _) = body_terms(x, 0);
         self.scene.crashed(&p, self.scene.start_time)
+    }
+
+    fn terminated_at(&self, x: &SVector<T, QUAD_NX>, step: usize) -> bool {
+        let (p, _, _) = body_terms(x, 0);
+        self.scene.crashed(&p, self.scene.time_of(step))
     }
 }
 
@@ -307,6 +311,13 @@ mod tests {
             let x = q.hover_state(11.0, 0.0, 2.0);
             assert!(cost.running(&x, 49) > 1000.0);
             assert!(cost.running(&x, 0) < 1000.0);
+            // The crash that freezes a rollout is dated the same way.
+            assert!(cost.terminated_at(&x, 49));
+            assert!(!cost.terminated_at(&x, 0));
+            assert!(
+                !cost.terminated(&x),
+                "at start_time the trunk is still at x = 8"
+            );
         });
     }
 

@@ -86,6 +86,12 @@ impl<T: Real, G: ObstacleIndex<T>, const M: usize, const NX: usize> TeamForestCo
 }
 
 impl<T: Real, G: ObstacleIndex<T>, const M: usize, const NX: usize> TeamForestCost<T, G, M, NX> {
+    /// Whether any vehicle hits the ground or a trunk (trunks as at time `t`), or two vehicles
+    /// collide.
+    pub fn crashed_at(&self, x: &SVector<T, NX>, t: T) -> bool {
+        (0..M).any(|i| self.scene.crashed(&body_terms(x, BODY_NX * i).0, t)) || self.collided(x)
+    }
+
     /// `q(x)` with the obstacles at time `t`.
     pub fn running_at(&self, x: &SVector<T, NX>, t: T) -> T {
         let mut q = self.separation(x);
@@ -105,8 +111,11 @@ impl<T: Real, G: ObstacleIndex<T>, const M: usize, const NX: usize> Cost<T, NX>
     }
 
     fn terminated(&self, x: &SVector<T, NX>) -> bool {
-        let t = self.scene.start_time;
-        (0..M).any(|i| self.scene.crashed(&body_terms(x, BODY_NX * i).0, t)) || self.collided(x)
+        self.crashed_at(x, self.scene.start_time)
+    }
+
+    fn terminated_at(&self, x: &SVector<T, NX>, step: usize) -> bool {
+        self.crashed_at(x, self.scene.time_of(step))
     }
 }
 

@@ -108,6 +108,9 @@ impl<M: Cost<f64, NX>, const NX: usize> Cost<f64, NX> for Generic<M> {
     fn terminated(&self, x: &SVector<f64, NX>) -> bool {
         self.0.terminated(x)
     }
+    fn terminated_at(&self, x: &SVector<f64, NX>, step: usize) -> bool {
+        self.0.terminated_at(x, step)
+    }
 }
 
 impl<M, const NX: usize> DiffCost<NX> for Generic<M>
