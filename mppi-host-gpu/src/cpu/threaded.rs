@@ -2,7 +2,8 @@
 //!
 //! Every rollout is [`mppi_core::rollout::simulate`] itself, so each rollout's costs and
 //! perturbations are bit for bit the reference engine's. Rollouts are grouped in chunks of
-//! [`CHUNK`]; each chunk is accumulated as the core does, and the chunks are merged in order.
+//! [`CHUNK`]; each chunk is the core's [`Accumulator`], and the chunks are merged in order with
+//! [`Accumulator::merge`].
 //! With `K <= CHUNK` the plan equals [`ReferenceEngine`](mppi_core::ReferenceEngine)'s bit for bit;
 //! beyond, it differs only by the rounding of the merge, and never with the thread count.
 
@@ -13,8 +14,8 @@ use mppi_core::rollout::{RolloutBuffers, simulate};
 use mppi_core::{Config, Cost, Dynamics, Plan, Real, RolloutEngine, UpdateStatus, Weighting};
 use rayon::prelude::*;
 
-use super::accumulate::{ChunkAccumulator, merge_in_order};
 use super::pool::{CHUNK, Workers, chunk_count};
+use mppi_core::Accumulator;
 
 /// A multi-threaded engine over any [`Dynamics`] and [`Cost`].
 #[derive(Debug)]
@@ -22,7 +23,7 @@ pub struct ThreadedEngine<D, C, T: Real, const NU: usize, const N: usize> {
     dynamics: D,
     cost: C,
     workers: Workers,
-    chunks: Vec<ChunkAccumulator<T, NU, N>>,
+    chunks: Vec<Accumulator<T, NU, N>>,
 }
 
 impl<D, C, T: Real, const NU: usize, const N: usize> ThreadedEngine<D, C, T, NU, N> {
@@ -80,7 +81,7 @@ where
         iteration: u64,
     ) -> Result<UpdateStatus<T>, Infallible> {
         let k_total = config.rollouts();
-        let empty = ChunkAccumulator::for_config(config);
+        let empty = Accumulator::for_config(config);
         self.chunks.clear();
         self.chunks.resize(chunk_count(k_total), empty);
         let (dynamics, cost, plan_ref) = (&self.dynamics, &self.cost, &*plan);
@@ -107,4 +108,17 @@ where
             None => UpdateStatus::degenerate(0, 0),
         })
     }
+}
+
+/// Merges the chunks into the first, in chunk order (so the result does not depend on which
+/// thread ran which chunk).
+fn merge_in_order<T: Real, const NU: usize, const N: usize>(
+    chunks: &mut [Accumulator<T, NU, N>],
+) -> Option<&Accumulator<T, NU, N>> {
+    let (first, rest) = chunks.split_first_mut()?;
+    for c in rest.iter() {
+        // Same configuration for every chunk: the merge cannot be refused.
+        first.merge(c);
+    }
+    Some(first)
 }
