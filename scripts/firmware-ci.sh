@@ -10,9 +10,10 @@ set -euo pipefail
 
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 cd "$ROOT"
-OUT="$ROOT/target/firmware-ci"
-ELFS="$ROOT/target/thumbv7em-none-eabihf/release"
-HOST="$ROOT/target/release/offload-host"
+TARGET_DIR="${CARGO_TARGET_DIR:-$ROOT/target}"
+OUT="$TARGET_DIR/firmware-ci"
+ELFS="$TARGET_DIR/thumbv7em-none-eabihf/release"
+HOST="$TARGET_DIR/release/offload-host"
 mkdir -p "$OUT"
 QEMU=(qemu-system-arm -cpu cortex-m4 -machine mps2-an386 -display none -monitor none
       -semihosting-config enable=on,target=native)

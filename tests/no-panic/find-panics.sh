@@ -4,7 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 cargo build --release --features find-panics "$@" >/dev/null 2>&1
-elf=target/thumbv7em-none-eabihf/release/mppi-no-panic
+elf="${CARGO_TARGET_DIR:-target}/thumbv7em-none-eabihf/release/mppi-no-panic"
 objdump=$(ls ~/.rustup/toolchains/*/lib/rustlib/*/bin/llvm-objdump | head -1)
 "$objdump" -d --demangle "$elf" | awk '
   /^[0-9a-f]+ <.*>:$/ { fn = $0 }
