@@ -9,7 +9,8 @@ use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use mppi_core::nalgebra::{SMatrix, SVector};
 use mppi_core::noise::NormalStream;
 use mppi_core::{Cost, Dynamics, MppiParams, Plan, RolloutEngine};
-use mppi_host_gpu::cpu::{BatchEngine, BatchModel, Isa, LaneNormals, ThreadedEngine, lanes};
+use mppi_host_gpu::cpu::lanes::{self, Arith, Unfused};
+use mppi_host_gpu::cpu::{BatchEngine, BatchModel, Isa, LaneNormals, ThreadedEngine};
 
 /// A pendulum with a torque input, in scalar and lane form.
 #[derive(Clone, Copy)]
@@ -33,20 +34,20 @@ impl Cost<f32, 2> for Pendulum {
 
 impl<const L: usize> BatchModel<2, 1, L> for Pendulum {
     #[inline(always)]
-    fn step(&self, x: &mut [[f32; L]; 2], v: &[[f32; L]; 1], _t: f32, dt: f32) {
+    fn step<A: Arith>(&self, x: &mut [[f32; L]; 2], v: &[[f32; L]; 1], _t: f32, dt: f32) {
         let [th, om] = x;
         for i in 0..L {
-            let (s, _) = lanes::sin_cos(th[i]);
+            let (s, _) = lanes::sin_cos::<A>(th[i]);
             let w = om[i];
             th[i] += w * dt;
             om[i] += (-9.81 * s + v[0][i]) * dt;
         }
     }
     #[inline(always)]
-    fn running(&self, x: &[[f32; L]; 2], _step: usize) -> [f32; L] {
+    fn running<A: Arith>(&self, x: &[[f32; L]; 2], _step: usize) -> [f32; L] {
         let mut q = [0.0; L];
         for (i, q) in q.iter_mut().enumerate() {
-            *q = (1.0 + lanes::cos(x[0][i])) * 10.0 + 0.1 * x[1][i] * x[1][i];
+            *q = (1.0 + lanes::cos::<A>(x[0][i])) * 10.0 + 0.1 * x[1][i] * x[1][i];
         }
         q
     }
@@ -70,7 +71,7 @@ fn noise(c: &mut Criterion) {
             let mut s = LaneNormals::<16>::new(1, 2, 0);
             let mut acc = [0.0f32; 16];
             for _ in 0..64 {
-                for (a, z) in acc.iter_mut().zip(s.next_normal()) {
+                for (a, z) in acc.iter_mut().zip(s.next_normal::<Unfused>()) {
                     *a += z;
                 }
             }
@@ -98,14 +99,14 @@ fn lane_math(c: &mut Criterion) {
         });
     };
     run("libm expf", f32::exp);
-    run("lanes::exp", lanes::exp);
+    run("lanes::exp", lanes::exp::<Unfused>);
     run("libm sinf + cosf", |x| x.sin() + x.cos());
     run("lanes::sin_cos", |x| {
-        let (s, c) = lanes::sin_cos(x);
+        let (s, c) = lanes::sin_cos::<Unfused>(x);
         s + c
     });
     run("libm logf", f32::ln);
-    run("lanes::ln", lanes::ln);
+    run("lanes::ln", lanes::ln::<Unfused>);
     g.finish();
 }
 

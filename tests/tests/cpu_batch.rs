@@ -3,7 +3,7 @@
 
 use mppi_core::nalgebra::SVector;
 use mppi_core::{Cost, Dynamics, MppiParams, Plan, ReferenceEngine, RolloutEngine, Weighting};
-use mppi_host_gpu::cpu::{BatchEngine, BatchModel, Isa, Workers};
+use mppi_host_gpu::cpu::{BatchEngine, BatchModel, Isa, Workers, chunk_len};
 use mppi_sim::batch::{CartPole, DiffDrive, Quadrotor};
 
 /// The plans after `iterations` improvements from `x0` (iteration numbers 0, 1, ...).
@@ -177,8 +177,39 @@ fn quadrotor_crashes_freeze_like_the_reference() {
     check_agreement::<_, 16, 4, 30>("quadrotor crash", q, p, x0, 1, 4.0, 1e-2);
 }
 
+/// Plans that must agree bit for bit: the same thread-independent order, and the same kind of
+/// multiply-add (`Isa::fused`); across kinds, within `tol` of the largest control.
+fn check_paths(all: &[((usize, Isa), Vec<u32>)], tol: f32) {
+    for fused in [false, true] {
+        let group: Vec<_> = all
+            .iter()
+            .filter(|((_, i), _)| i.fused() == fused)
+            .collect();
+        if group.is_empty() {
+            eprintln!("no available instruction set with fused = {fused}: that group skipped");
+        }
+        for (what, b) in group.iter().skip(1) {
+            assert_eq!(b, &group[0].1, "{what:?} differs from {:?}", group[0].0);
+        }
+    }
+    let floats = |b: &[u32]| b.iter().map(|v| f32::from_bits(*v)).collect::<Vec<_>>();
+    let first = floats(&all[0].1);
+    let scale = first.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-6);
+    for (what, b) in &all[1..] {
+        let worst = floats(b)
+            .iter()
+            .zip(&first)
+            .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+        eprintln!(
+            "{what:?} vs {:?}: worst difference {:.2e} of {scale:.3}",
+            all[0].0, worst
+        );
+        assert!(worst <= tol * scale, "{what:?}: {worst} > {tol} x {scale}");
+    }
+}
+
 #[test]
-fn plans_are_bitwise_independent_of_threads_and_instruction_set() {
+fn plans_are_bitwise_independent_of_threads_and_of_paths_with_the_same_arithmetic() {
     let q = Quadrotor::benchmark();
     let p = q.benchmark_params(1000);
     let x0 = q.hover_state();
@@ -200,14 +231,12 @@ fn plans_are_bitwise_independent_of_threads_and_instruction_set() {
             ));
         }
     }
-    for (what, b) in &all[1..] {
-        assert_eq!(b, &all[0].1, "{what:?} differs from {:?}", all[0].0);
-    }
+    check_paths(&all, 1e-3);
     // Diff-drive (cost-to-go weighting, bounds active) and a rollout count that is not a
     // multiple of the lane width nor of the chunk size.
     let p = DiffDrive::benchmark_params(1001);
     let x0 = DiffDrive::benchmark_start();
-    let mut first = None;
+    let mut all = Vec::new();
     for threads in [1, 2, 4] {
         for isa in Isa::ALL.into_iter().filter(|i| i.is_available()) {
             // The default lane width (32).
@@ -216,13 +245,33 @@ fn plans_are_bitwise_independent_of_threads_and_instruction_set() {
                 Workers::with_threads(threads).unwrap(),
             );
             e.set_isa(isa).unwrap();
-            let b = bits(&improve::<_, 3, 2, 100>(&mut e, &p, &x0, 2));
-            match &first {
-                None => first = Some(b),
-                Some(f) => assert_eq!(&b, f, "threads {threads}, {isa}"),
-            }
+            all.push((
+                (threads, isa),
+                bits(&improve::<_, 3, 2, 100>(&mut e, &p, &x0, 2)),
+            ));
         }
     }
+    check_paths(&all, 1e-3);
+    // Cart-pole at K = 4100: chunks of 256 rollouts (`chunk_len`), the last one partial, on a
+    // thread count that does not divide the chunk count.
+    let p = CartPole::benchmark_params(4100);
+    assert_eq!(chunk_len(4100), 256);
+    let x0 = SVector::<f32, 5>::new(0.1, 0.0, 0.3, 0.0, 0.0);
+    let mut all = Vec::new();
+    for threads in [1, 3] {
+        for isa in Isa::ALL.into_iter().filter(|i| i.is_available()) {
+            let mut e = BatchEngine::<_, 1, 50>::with_workers(
+                CartPole::default(),
+                Workers::with_threads(threads).unwrap(),
+            );
+            e.set_isa(isa).unwrap();
+            all.push((
+                (threads, isa),
+                bits(&improve::<_, 5, 1, 50>(&mut e, &p, &x0, 3)),
+            ));
+        }
+    }
+    check_paths(&all, 1e-3);
 }
 
 #[test]

@@ -13,6 +13,7 @@
 //! code may order its operations differently from its scalar code.
 
 use core::convert::Infallible;
+use std::sync::Mutex;
 
 use mppi_core::nalgebra::SVector;
 use mppi_core::{Config, Plan, RolloutEngine, UpdateStatus, Weighting};
@@ -20,9 +21,9 @@ use rayon::prelude::*;
 
 use super::accumulate::{ChunkAccumulator, Slot, merge_in_order};
 use super::isa::Isa;
-use super::lanes;
+use super::lanes::{self, Arith, Fused};
 use super::noise::LaneNormals;
-use super::pool::{CHUNK, CpuEngineError, Workers, chunk_count};
+use super::pool::{CHUNK, CpuEngineError, Workers};
 
 /// A model (dynamics and state cost) evaluated on `L` rollouts at once.
 ///
@@ -33,6 +34,11 @@ use super::pool::{CHUNK, CpuEngineError, Workers, chunk_count};
 /// [`lanes`](super::lanes) functions instead of libm; plain loops rather than
 /// `core::array::from_fn`, whose closure is not inlined) so they are compiled into the
 /// engine's vectorised loop for each instruction set.
+///
+/// Every method takes the engine path's [`Arith`]: pass it on to the [`lanes`](super::lanes)
+/// functions (`lanes::sin_cos::<A>(x)`), and use [`Arith::madd`] for `a * b + c` where a
+/// fused multiply-add is welcome. Code that ignores it is still correct; it just does not
+/// fuse.
 pub trait BatchModel<const NX: usize, const NU: usize, const L: usize>: Sync {
     /// Whether [`terminated`](BatchModel::terminated) can ever hold (skips the freeze logic
     /// when `false`).
@@ -40,14 +46,14 @@ pub trait BatchModel<const NX: usize, const NU: usize, const L: usize>: Sync {
 
     /// One explicit Euler step of length `dt` from `x` in place, under the (already
     /// perturbed and clamped) controls `v` (Algorithm 1, line 12).
-    fn step(&self, x: &mut [[f32; L]; NX], v: &[[f32; L]; NU], t: f32, dt: f32);
+    fn step<A: Arith>(&self, x: &mut [[f32; L]; NX], v: &[[f32; L]; NU], t: f32, dt: f32);
 
     /// Running cost `q(x, step)` per unit time of the state reached at the end of `step`.
-    fn running(&self, x: &[[f32; L]; NX], step: usize) -> [f32; L];
+    fn running<A: Arith>(&self, x: &[[f32; L]; NX], step: usize) -> [f32; L];
 
     /// Terminal cost `phi(x_N)`. Defaults to zero.
     #[inline(always)]
-    fn terminal(&self, x: &[[f32; L]; NX]) -> [f32; L] {
+    fn terminal<A: Arith>(&self, x: &[[f32; L]; NX]) -> [f32; L] {
         let _ = x;
         [0.0; L]
     }
@@ -55,7 +61,7 @@ pub trait BatchModel<const NX: usize, const NU: usize, const L: usize>: Sync {
     /// Whether each rollout ends at `x` (a crash; the state then stays frozen). Defaults to
     /// never.
     #[inline(always)]
-    fn terminated(&self, x: &[[f32; L]; NX]) -> [bool; L] {
+    fn terminated<A: Arith>(&self, x: &[[f32; L]; NX]) -> [bool; L] {
         let _ = x;
         [false; L]
     }
@@ -64,8 +70,31 @@ pub trait BatchModel<const NX: usize, const NU: usize, const L: usize>: Sync {
     /// same state, for models that share work between them (the engine calls this after every
     /// step when [`CAN_TERMINATE`](BatchModel::CAN_TERMINATE)).
     #[inline(always)]
-    fn running_and_terminated(&self, x: &[[f32; L]; NX], step: usize) -> ([f32; L], [bool; L]) {
-        (self.running(x, step), self.terminated(x))
+    fn running_and_terminated<A: Arith>(
+        &self,
+        x: &[[f32; L]; NX],
+        step: usize,
+    ) -> ([f32; L], [bool; L]) {
+        (self.running::<A>(x, step), self.terminated::<A>(x))
+    }
+
+    /// [`running`](BatchModel::running) at `x` and then [`step`](BatchModel::step) from the
+    /// same `x`, for models whose cost and dynamics share work at a state (the cart-pole's
+    /// sine and cosine of the pole angle). Models that cannot terminate get this call after
+    /// every step but the last, in place of `running`; an override must give the same values
+    /// as the default.
+    #[inline(always)]
+    fn running_then_step<A: Arith>(
+        &self,
+        x: &mut [[f32; L]; NX],
+        v: &[[f32; L]; NU],
+        step: usize,
+        t: f32,
+        dt: f32,
+    ) -> [f32; L] {
+        let q = self.running::<A>(x, step);
+        self.step::<A>(x, v, t, dt);
+        q
     }
 }
 
@@ -108,12 +137,41 @@ struct Ctx<'a, M, const NX: usize, const NU: usize, const N: usize> {
     plan: [[f32; NU]; N],
     iteration: u64,
     rollouts: u32,
+    /// Rollouts per chunk ([`chunk_len`]).
+    chunk: u32,
 }
 
 /// The perturbations and cost-to-go of one block of `L` rollouts.
 struct Block<const NU: usize, const N: usize, const L: usize> {
     du: [[[f32; L]; NU]; N],
     ctg: [[f32; L]; N],
+}
+
+/// One thread's working memory, reused across chunks and iterations (allocating it per chunk
+/// cost page faults and cache misses on every control step).
+struct Scratch<const NU: usize, const N: usize, const L: usize> {
+    blocks: Vec<Block<NU, N, L>>,
+    weights: Vec<[f32; L]>,
+    /// Per time slot, the lane-wise minimum cost-to-go over the chunk's blocks.
+    mins: Vec<[f32; L]>,
+}
+
+impl<const NU: usize, const N: usize, const L: usize> Default for Scratch<NU, N, L> {
+    fn default() -> Self {
+        Self {
+            blocks: Vec::new(),
+            weights: Vec::new(),
+            mins: Vec::new(),
+        }
+    }
+}
+
+impl<const NU: usize, const N: usize, const L: usize> core::fmt::Debug for Scratch<NU, N, L> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Scratch")
+            .field("blocks", &self.blocks.len())
+            .finish_non_exhaustive()
+    }
 }
 
 /// The batched, threaded engine for a [`BatchModel`] (in `f32`).
@@ -128,6 +186,8 @@ pub struct BatchEngine<M, const NU: usize, const N: usize, const L: usize = 32> 
     workers: Workers,
     isa: Isa,
     chunks: Vec<ChunkAccumulator<f32, NU, N>>,
+    /// One per worker thread, plus one for a caller outside the pool.
+    scratch: Vec<Mutex<Scratch<NU, N, L>>>,
 }
 
 impl<M, const NU: usize, const N: usize, const L: usize> BatchEngine<M, NU, N, L> {
@@ -145,6 +205,7 @@ impl<M, const NU: usize, const N: usize, const L: usize> BatchEngine<M, NU, N, L
             workers,
             isa: Isa::from_env_or_detect(),
             chunks: Vec::new(),
+            scratch: Vec::new(),
         }
     }
 
@@ -202,16 +263,30 @@ where
             plan: core::array::from_fn(|i| core::array::from_fn(|j| plan.steps()[i][j])),
             iteration,
             rollouts: config.rollouts(),
+            chunk: chunk_len(config.rollouts()),
         };
         let empty = ChunkAccumulator::for_config(config);
         self.chunks.clear();
-        self.chunks.resize(chunk_count(ctx.rollouts), empty);
-        let (chunks, isa) = (&mut self.chunks, self.isa);
+        self.chunks
+            .resize(ctx.rollouts.div_ceil(ctx.chunk) as usize, empty);
+        let threads = self.workers.threads();
+        if self.scratch.len() <= threads {
+            self.scratch.resize_with(threads + 1, Default::default);
+        }
+        let (chunks, scratch, isa) = (&mut self.chunks, &self.scratch, self.isa);
         self.workers.install(|| {
-            chunks
-                .par_iter_mut()
-                .enumerate()
-                .for_each(|(c, acc)| run_chunk::<M, NX, NU, N, L>(isa, &ctx, acc, c));
+            chunks.par_iter_mut().enumerate().for_each(|(c, acc)| {
+                // A thread only takes its own slot, so the lock is never contended; should
+                // it be (or poisoned), the chunk runs on fresh memory instead.
+                let slot = rayon::current_thread_index().map_or(threads, |i| i.min(threads));
+                let mut fresh = Scratch::default();
+                let mut held = scratch.get(slot).and_then(|m| m.try_lock().ok());
+                let s = match held.as_deref_mut() {
+                    Some(s) => s,
+                    None => &mut fresh,
+                };
+                run_chunk::<M, NX, NU, N, L>(isa, &ctx, acc, c, s);
+            });
         });
         Ok(match merge_in_order(&mut self.chunks) {
             Some(acc) => acc.apply(plan, config),
@@ -220,11 +295,23 @@ where
     }
 }
 
+/// Rollouts per chunk of the batched engine: [`CHUNK`] up to `K = 32 CHUNK`, then growing
+/// with `K` up to four times that, keeping at least 16 chunks for the threads.
+///
+/// A function of `K` alone, so the plan still does not depend on the thread count. Longer
+/// chunks amortise the per-chunk work (a horizontal minimum and sums per time slot, and one
+/// log-sum-exp merge per slot, all `O(N L)` against the chunk's `O(N K_chunk)` rollout work).
+pub fn chunk_len(rollouts: u32) -> u32 {
+    let chunk = CHUNK as u32;
+    chunk * (rollouts / (16 * chunk)).clamp(1, 4)
+}
+
 fn run_chunk<M, const NX: usize, const NU: usize, const N: usize, const L: usize>(
     isa: Isa,
     ctx: &Ctx<'_, M, NX, NU, N>,
     acc: &mut ChunkAccumulator<f32, NU, N>,
     chunk: usize,
+    scratch: &mut Scratch<NU, N, L>,
 ) where
     M: BatchModel<NX, NU, L>,
 {
@@ -235,7 +322,7 @@ fn run_chunk<M, const NX: usize, const NU: usize, const N: usize, const L: usize
             // AVX2 and FMA on this processor (`Isa::detect`, `BatchEngine::set_isa`).
             #[allow(unsafe_code)]
             unsafe {
-                run_chunk_avx2::<M, NX, NU, N, L>(ctx, acc, chunk)
+                run_chunk_avx2::<M, NX, NU, N, L>(ctx, acc, chunk, scratch)
             }
         }
         #[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
@@ -244,10 +331,10 @@ fn run_chunk<M, const NX: usize, const NU: usize, const N: usize, const L: usize
             // FMA were detected.
             #[allow(unsafe_code)]
             unsafe {
-                run_chunk_avx512::<M, NX, NU, N, L>(ctx, acc, chunk)
+                run_chunk_avx512::<M, NX, NU, N, L>(ctx, acc, chunk, scratch)
             }
         }
-        _ => run_chunk_impl::<M, NX, NU, N, L>(ctx, acc, chunk),
+        _ => run_chunk_impl::<M, BaselineArith, NX, NU, N, L>(ctx, acc, chunk, scratch),
     }
 }
 
@@ -257,10 +344,11 @@ fn run_chunk_avx512<M, const NX: usize, const NU: usize, const N: usize, const L
     ctx: &Ctx<'_, M, NX, NU, N>,
     acc: &mut ChunkAccumulator<f32, NU, N>,
     chunk: usize,
+    scratch: &mut Scratch<NU, N, L>,
 ) where
     M: BatchModel<NX, NU, L>,
 {
-    run_chunk_impl::<M, NX, NU, N, L>(ctx, acc, chunk)
+    run_chunk_impl::<M, Fused, NX, NU, N, L>(ctx, acc, chunk, scratch)
 }
 
 #[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
@@ -269,11 +357,21 @@ fn run_chunk_avx2<M, const NX: usize, const NU: usize, const N: usize, const L: 
     ctx: &Ctx<'_, M, NX, NU, N>,
     acc: &mut ChunkAccumulator<f32, NU, N>,
     chunk: usize,
+    scratch: &mut Scratch<NU, N, L>,
 ) where
     M: BatchModel<NX, NU, L>,
 {
-    run_chunk_impl::<M, NX, NU, N, L>(ctx, acc, chunk)
+    run_chunk_impl::<M, Fused, NX, NU, N, L>(ctx, acc, chunk, scratch)
 }
+
+/// The multiply-add of the baseline path: fused where the build target itself has FMA
+/// (aarch64, or x86-64 built with `fma`), separate on plain x86-64 (SSE2), where `mul_add`
+/// would be a library call.
+#[cfg(any(target_arch = "aarch64", target_feature = "fma"))]
+pub(crate) type BaselineArith = Fused;
+/// The multiply-add of the baseline path (see the other definition).
+#[cfg(not(any(target_arch = "aarch64", target_feature = "fma")))]
+pub(crate) type BaselineArith = lanes::Unfused;
 
 /// All blocks of one chunk; inlined into each instruction-set wrapper.
 ///
@@ -281,36 +379,49 @@ fn run_chunk_avx2<M, const NX: usize, const NU: usize, const N: usize, const L: 
 /// the chunk's minimum, with lane-wise sums across blocks (so the reductions vectorise) and
 /// one fixed-order horizontal sum per slot.
 #[inline(always)]
-fn run_chunk_impl<M, const NX: usize, const NU: usize, const N: usize, const L: usize>(
+fn run_chunk_impl<M, A: Arith, const NX: usize, const NU: usize, const N: usize, const L: usize>(
     ctx: &Ctx<'_, M, NX, NU, N>,
     acc: &mut ChunkAccumulator<f32, NU, N>,
     chunk: usize,
+    scratch: &mut Scratch<NU, N, L>,
 ) where
     M: BatchModel<NX, NU, L>,
 {
-    let start = chunk * CHUNK;
-    let end = (start + CHUNK).min(ctx.rollouts as usize);
+    let len = ctx.chunk as usize;
+    let start = chunk * len;
+    let end = (start + len).min(ctx.rollouts as usize);
     let count = (end.saturating_sub(start)).div_ceil(L);
-    let mut blocks: Vec<Block<NU, N, L>> = Vec::with_capacity(count);
-    // Built in place (a block is `N (NU + 1) L` floats: no copies on the stack).
-    blocks.resize_with(count, || Block {
-        du: [[[0.0; L]; NU]; N],
-        ctg: [[0.0; L]; N],
-    });
+    if scratch.blocks.len() < count {
+        // Built in place (a block is `N (NU + 1) L` floats: no copies on the stack).
+        scratch.blocks.resize_with(count, || Block {
+            du: [[[0.0; L]; NU]; N],
+            ctg: [[0.0; L]; N],
+        });
+    }
+    // Every entry is overwritten by `simulate_block`.
+    let (blocks, w, mins) = (
+        &mut scratch.blocks[..count],
+        &mut scratch.weights,
+        &mut scratch.mins,
+    );
+    mins.clear();
+    mins.resize(N, [f32::INFINITY; L]);
     let mut non_finite = 0u32;
     for (b, block) in blocks.iter_mut().enumerate() {
         let k0 = start + b * L;
         let valid = (end - k0).min(L);
-        simulate_block(ctx, k0 as u32, block);
+        simulate_block::<M, A, NX, NU, N, L>(ctx, k0 as u32, block);
         if let Some(first) = block.ctg.first() {
             let bad = first.iter().take(valid).filter(|c| !c.is_finite()).count();
             non_finite = non_finite.saturating_add(bad as u32);
         }
-        // Lanes past K, and non-finite costs, take no part: `+inf` gets weight 0.
-        for c in block.ctg.iter_mut() {
-            for (l, v) in c.iter_mut().enumerate() {
+        // Lanes past K, and non-finite costs, take no part: `+inf` gets weight 0. The same
+        // pass keeps the lane-wise minima the weights are taken against.
+        for (c, m) in block.ctg.iter_mut().zip(mins.iter_mut()) {
+            for (l, (v, m)) in c.iter_mut().zip(m.iter_mut()).enumerate() {
                 let keep = l < valid && v.is_finite();
                 *v = if keep { *v } else { f32::INFINITY };
+                *m = if *v < *m { *v } else { *m };
             }
         }
     }
@@ -321,66 +432,60 @@ fn run_chunk_impl<M, const NX: usize, const NU: usize, const N: usize, const L: 
         .rollouts
         .saturating_add((end.saturating_sub(start)) as u32);
     *parts.non_finite = parts.non_finite.saturating_add(non_finite);
+    // The total cost is step 0's cost-to-go; its slot carries the status for both weightings.
+    let Some(first_min) = mins.first() else {
+        return;
+    };
     match ctx.weighting {
         Weighting::Total => {
-            let w = weights(&blocks, 0, inv_lambda, total);
-            if let Some(w) = w {
+            w.clear();
+            let any =
+                weigh::<A, NU, N, L>(blocks, 0, first_min, inv_lambda, total, |_, wb| w.push(*wb));
+            if any {
                 for (i, a) in sums.iter_mut().enumerate() {
-                    weighted_sum(&blocks, &w, i, a);
+                    let mut acc = [[0.0f32; L]; NU];
+                    for (b, wb) in blocks.iter().zip(w.iter()) {
+                        add_weighted::<A, NU, N, L>(&mut acc, b, wb, i);
+                    }
+                    store_sums(&acc, a);
                 }
             }
         }
         Weighting::CostToGo => {
-            let _ = weights(&blocks, 0, inv_lambda, total);
-            let mut w = Vec::with_capacity(blocks.len());
-            for (i, (slot, a)) in slots.iter_mut().zip(sums.iter_mut()).enumerate() {
-                w.clear();
-                if weights_into(&blocks, i, inv_lambda, slot, &mut w) {
-                    weighted_sum(&blocks, &w, i, a);
+            let per_slot = slots.iter_mut().zip(sums.iter_mut()).zip(mins.iter());
+            for (i, ((slot, a), m)) in per_slot.enumerate() {
+                // The weighted sums in the same pass as the weights: no weights stored.
+                let mut acc = [[0.0f32; L]; NU];
+                let any = weigh::<A, NU, N, L>(blocks, i, m, inv_lambda, slot, |b, wb| {
+                    add_weighted::<A, NU, N, L>(&mut acc, b, wb, i)
+                });
+                if any {
+                    store_sums(&acc, a);
                 }
             }
-        }
-    }
-}
-
-/// Log-weights below this are treated as zero weight (see [`weights_into`]).
-const WEIGHT_FLOOR: f32 = -40.0;
-
-/// The weights of step `i`'s slot (see [`weights_into`]), allocated.
-#[inline(always)]
-fn weights<const NU: usize, const N: usize, const L: usize>(
-    blocks: &[Block<NU, N, L>],
-    i: usize,
-    inv_lambda: f32,
-    slot: &mut Slot<f32>,
-) -> Option<Vec<[f32; L]>> {
-    let mut w = Vec::with_capacity(blocks.len());
-    weights_into(blocks, i, inv_lambda, slot, &mut w).then_some(w)
-}
-
-/// Sets `slot` to the chunk's log-sum-exp state for the costs `ctg[i]` of every block and
-/// writes the lane weights `exp(-(c - min) / lambda)` (0 for non-finite costs) into `w`.
-/// Returns `false` (slot left empty) when no cost was finite.
-#[inline(always)]
-fn weights_into<const NU: usize, const N: usize, const L: usize>(
-    blocks: &[Block<NU, N, L>],
-    i: usize,
-    inv_lambda: f32,
-    slot: &mut Slot<f32>,
-    w: &mut Vec<[f32; L]>,
-) -> bool {
-    let mut lane_min = [f32::INFINITY; L];
-    for b in blocks {
-        if let Some(c) = b.ctg.get(i) {
-            for (m, v) in lane_min.iter_mut().zip(c) {
-                // NaN compares false and never becomes the minimum.
-                *m = if *v < *m { *v } else { *m };
+            if let Some(s0) = slots.first() {
+                *total = *s0;
             }
         }
     }
-    let min = lane_min
-        .iter()
-        .fold(f32::INFINITY, |m, v| if *v < m { *v } else { m });
+}
+
+/// Log-weights below this are treated as zero weight (see [`weigh`]).
+const WEIGHT_FLOOR: f32 = -40.0;
+
+/// Sets `slot` to the chunk's log-sum-exp state for the costs `ctg[i]` of every block (whose
+/// lane-wise minimum is `lane_min`) and hands each block's lane weights `exp(-(c - min) / lambda)` (0 for non-finite costs) to
+/// `each(block, weights)`. Returns `false` (slot left empty) when no cost was finite.
+#[inline(always)]
+fn weigh<A: Arith, const NU: usize, const N: usize, const L: usize>(
+    blocks: &[Block<NU, N, L>],
+    i: usize,
+    lane_min: &[f32; L],
+    inv_lambda: f32,
+    slot: &mut Slot<f32>,
+    mut each: impl FnMut(&Block<NU, N, L>, &[f32; L]),
+) -> bool {
+    let min = lanes::min(lane_min);
     if !min.is_finite() {
         return false;
     }
@@ -397,49 +502,117 @@ fn weights_into<const NU: usize, const N: usize, const L: usize>(
                 // they change no f32 sum, and their squares and products would be subnormal,
                 // which costs a microcode assist per operation (a 3x slowdown measured on
                 // the diff-drive protocol).
-                *wl = if x < WEIGHT_FLOOR { 0.0 } else { lanes::exp(x) };
+                *wl = if x < WEIGHT_FLOOR {
+                    0.0
+                } else {
+                    lanes::exp::<A>(x)
+                };
             }
         }
         for ((s, q), wl) in sum.iter_mut().zip(sum_sq.iter_mut()).zip(&wb) {
             *s += *wl;
-            *q += *wl * *wl;
+            *q = A::madd(*wl, *wl, *q);
         }
-        w.push(wb);
+        each(b, &wb);
     }
     *slot = Slot {
         min,
-        sum: sum.iter().sum(),
-        sum_sq: sum_sq.iter().sum(),
+        sum: lanes::sum(&sum),
+        sum_sq: lanes::sum(&sum_sq),
     };
     true
 }
 
-/// `a = sum over blocks and lanes of w du_i` (lane-wise across blocks, then horizontally).
+/// Adds `w du_i` of one block to the lane sums `acc`.
 #[inline(always)]
-fn weighted_sum<const NU: usize, const N: usize, const L: usize>(
-    blocks: &[Block<NU, N, L>],
-    w: &[[f32; L]],
+fn add_weighted<A: Arith, const NU: usize, const N: usize, const L: usize>(
+    acc: &mut [[f32; L]; NU],
+    b: &Block<NU, N, L>,
+    w: &[f32; L],
     i: usize,
-    a: &mut SVector<f32, NU>,
 ) {
-    let mut lanes_acc = [[0.0f32; L]; NU];
-    for (b, wb) in blocks.iter().zip(w) {
-        if let Some(du) = b.du.get(i) {
-            for (acc, d) in lanes_acc.iter_mut().zip(du) {
-                for ((s, wl), dl) in acc.iter_mut().zip(wb).zip(d) {
-                    *s += wl * dl;
-                }
+    if let Some(du) = b.du.get(i) {
+        for (acc, d) in acc.iter_mut().zip(du) {
+            for ((s, wl), dl) in acc.iter_mut().zip(w).zip(d) {
+                *s = A::madd(*wl, *dl, *s);
             }
         }
     }
-    for (aj, acc) in a.iter_mut().zip(lanes_acc.iter()) {
-        *aj = acc.iter().sum();
+}
+
+/// `a` = the horizontal sums of the lane sums `acc`.
+#[inline(always)]
+fn store_sums<const NU: usize, const L: usize>(acc: &[[f32; L]; NU], a: &mut SVector<f32, NU>) {
+    for (aj, acc) in a.iter_mut().zip(acc.iter()) {
+        *aj = lanes::sum(acc);
+    }
+}
+
+/// The perturbed, clamped controls of one step (Algorithm 1 line 11) for plan entry `u`,
+/// with `du = v - u` stored in `du_out`.
+#[inline(always)]
+fn sample<A: Arith, const NU: usize, const L: usize>(
+    p: &Prepared<NU>,
+    u: &[f32; NU],
+    normals: &mut LaneNormals<L>,
+    du_out: &mut [[f32; L]; NU],
+) -> [[f32; L]; NU] {
+    // A plain loop, not `array::from_fn`: its closure is not inlined into the
+    // instruction-set wrapper and would run the noise at the baseline width.
+    let mut eps = [[0.0f32; L]; NU];
+    for e in eps.iter_mut() {
+        *e = normals.next_normal::<A>();
+    }
+    let mut v = [[0.0f32; L]; NU];
+    for (j, (vj, duj)) in v.iter_mut().zip(du_out.iter_mut()).enumerate() {
+        for (l, (vl, dul)) in vj.iter_mut().zip(duj.iter_mut()).enumerate() {
+            let mut raw = 0.0f32;
+            for (cm, em) in p.chol[j].iter().zip(eps.iter()) {
+                raw = A::madd(*cm, em[l], raw);
+            }
+            let s = A::madd(raw, p.scale, u[j]).max(p.lo[j]).min(p.hi[j]);
+            *vl = s;
+            *dul = s - u[j];
+        }
+    }
+    v
+}
+
+/// One step's cost `c_i = dt (q_i + coeff du^T R du + u^T R du + 1/2 u^T R u)` per lane (`u` is
+/// shared by the lanes).
+#[inline(always)]
+fn charge<A: Arith, const NU: usize, const L: usize>(
+    p: &Prepared<NU>,
+    u: &[f32; NU],
+    q: &[f32; L],
+    du: &[[f32; L]; NU],
+    c_out: &mut [f32; L],
+) {
+    let mut half_uru = 0.0f32;
+    let mut ru = [0.0f32; NU];
+    for (j, rj) in ru.iter_mut().enumerate() {
+        for (m, um) in u.iter().enumerate() {
+            *rj += p.r[j][m] * um;
+        }
+        half_uru += u[j] * *rj;
+    }
+    half_uru *= 0.5;
+    for (l, c) in c_out.iter_mut().enumerate() {
+        let mut ctrl = half_uru;
+        for ((rj, duj), uj) in p.r.iter().zip(du.iter()).zip(u.iter()) {
+            let mut r_du = 0.0f32;
+            for (rjm, dum) in rj.iter().zip(du.iter()) {
+                r_du = A::madd(*rjm, dum[l], r_du);
+            }
+            ctrl = A::madd(A::madd(p.coeff, duj[l], *uj), r_du, ctrl);
+        }
+        *c = p.dt * (q[l] + ctrl);
     }
 }
 
 /// Simulates rollouts `k0 .. k0 + L` (Algorithm 1 lines 10-13, as the core's `simulate`).
 #[inline(always)]
-fn simulate_block<M, const NX: usize, const NU: usize, const N: usize, const L: usize>(
+fn simulate_block<M, A: Arith, const NX: usize, const NU: usize, const N: usize, const L: usize>(
     ctx: &Ctx<'_, M, NX, NU, N>,
     k0: u32,
     out: &mut Block<NU, N, L>,
@@ -456,78 +629,47 @@ fn simulate_block<M, const NX: usize, const NU: usize, const N: usize, const L: 
     // vectorise, bitwise selects do.
     let mut frozen = [0u32; L];
     if M::CAN_TERMINATE {
-        for (f, t) in frozen.iter_mut().zip(model.terminated(&x)) {
+        for (f, t) in frozen.iter_mut().zip(model.terminated::<A>(&x)) {
             *f = u32::from(t).wrapping_neg();
         }
     }
     let mut normals = LaneNormals::<L>::new(p.seed, ctx.iteration, k0);
     let mut t = ctx.t0;
-    for (i, (u, (du_out, c_out))) in ctx
-        .plan
-        .iter()
-        .zip(out.du.iter_mut().zip(out.ctg.iter_mut()))
-        .enumerate()
-    {
-        // A plain loop, not `array::from_fn`: its closure is not inlined into the
-        // instruction-set wrapper and would run the noise at the baseline width.
-        let mut eps = [[0.0f32; L]; NU];
-        for e in eps.iter_mut() {
-            *e = normals.next_normal();
-        }
-        let mut v = [[0.0f32; L]; NU];
-        for (j, (vj, duj)) in v.iter_mut().zip(du_out.iter_mut()).enumerate() {
-            for (l, (vl, dul)) in vj.iter_mut().zip(duj.iter_mut()).enumerate() {
-                let mut raw = 0.0f32;
-                for (cm, em) in p.chol[j].iter().zip(eps.iter()) {
-                    raw += cm * em[l];
-                }
-                let s = (u[j] + raw * p.scale).max(p.lo[j]).min(p.hi[j]);
-                *vl = s;
-                *dul = s - u[j];
-            }
-        }
-        let q = if M::CAN_TERMINATE {
+    if M::CAN_TERMINATE {
+        for i in 0..N {
+            let v = sample::<A, NU, L>(p, &ctx.plan[i], &mut normals, &mut out.du[i]);
             let prev = x;
-            model.step(&mut x, &v, t, p.dt);
+            model.step::<A>(&mut x, &v, t, p.dt);
             for (xj, pj) in x.iter_mut().zip(prev.iter()) {
                 for ((xl, pl), f) in xj.iter_mut().zip(pj).zip(frozen.iter()) {
                     *xl = f32::from_bits((pl.to_bits() & f) | (xl.to_bits() & !f));
                 }
             }
-            let (q, now) = model.running_and_terminated(&x, i);
+            let (q, now) = model.running_and_terminated::<A>(&x, i);
             for (f, n) in frozen.iter_mut().zip(now) {
                 *f |= u32::from(n).wrapping_neg();
             }
-            q
-        } else {
-            model.step(&mut x, &v, t, p.dt);
-            model.running(&x, i)
-        };
-        // Control terms: coeff du^T R du + u^T R du + 1/2 u^T R u (u is shared by the lanes).
-        let mut half_uru = 0.0f32;
-        let mut ru = [0.0f32; NU];
-        for (j, rj) in ru.iter_mut().enumerate() {
-            for (m, um) in u.iter().enumerate() {
-                *rj += p.r[j][m] * um;
-            }
-            half_uru += u[j] * *rj;
+            charge::<A, NU, L>(p, &ctx.plan[i], &q, &out.du[i], &mut out.ctg[i]);
+            t += p.dt;
         }
-        half_uru *= 0.5;
-        for (l, c) in c_out.iter_mut().enumerate() {
-            let mut ctrl = half_uru;
-            for ((rj, duj), uj) in p.r.iter().zip(du_out.iter()).zip(u.iter()) {
-                let mut r_du = 0.0f32;
-                for (rjm, dum) in rj.iter().zip(du_out.iter()) {
-                    r_du += rjm * dum[l];
-                }
-                ctrl += (p.coeff * duj[l] + uj) * r_du;
-            }
-            *c = p.dt * (q[l] + ctrl);
-        }
+    } else if N > 0 {
+        // Step `i + 1`'s controls are drawn before step `i`'s cost, so the cost at `x_{i+1}`
+        // and the step from it are one call: the same values in the same order as
+        // `step` then `running` per step.
+        let v = sample::<A, NU, L>(p, &ctx.plan[0], &mut normals, &mut out.du[0]);
+        model.step::<A>(&mut x, &v, t, p.dt);
         t += p.dt;
+        for i in 0..N - 1 {
+            let v = sample::<A, NU, L>(p, &ctx.plan[i + 1], &mut normals, &mut out.du[i + 1]);
+            let q = model.running_then_step::<A>(&mut x, &v, i, t, p.dt);
+            t += p.dt;
+            charge::<A, NU, L>(p, &ctx.plan[i], &q, &out.du[i], &mut out.ctg[i]);
+        }
+        let q = model.running::<A>(&x, N - 1);
+        charge::<A, NU, L>(p, &ctx.plan[N - 1], &q, &out.du[N - 1], &mut out.ctg[N - 1]);
     }
     // Cost-to-go, backwards, compensated (the core's KahanSum as selects).
-    let mut sum = model.terminal(&x);
+    let mut sum = model.terminal::<A>(&x);
     let mut comp = [0.0f32; L];
     for c in out.ctg.iter_mut().rev() {
         for ((s, k), v) in sum.iter_mut().zip(comp.iter_mut()).zip(c.iter_mut()) {

@@ -2,10 +2,14 @@
 //!
 //! The crate is built for the target's baseline (no `target-cpu=native`: a binary built on one
 //! machine must not die of an illegal instruction on another). The batched rollout loop is
-//! compiled twice, once for the baseline and once with `#[target_feature(enable = "avx2,fma")]`,
-//! and [`Isa::detect`] picks the widest the processor reports. No fused multiply-add is written
-//! and the compiler does not contract `a * b + c` on its own, so both paths compute the same
-//! bits (tested).
+//! compiled once per level (the baseline, `#[target_feature(enable = "avx2,fma")]` and AVX-512),
+//! and [`Isa::detect`] picks the widest the processor reports.
+//!
+//! The AVX2 and AVX-512 paths evaluate the lane code's multiply-adds fused (one rounding,
+//! [`lanes::Fused`](super::lanes::Fused)); x86-64's SSE2 baseline has no FMA and evaluates
+//! them as a multiply and an add ([`lanes::Unfused`](super::lanes::Unfused)). IEEE 754 fixes
+//! the result of each, so paths with the same [`Isa::fused`] give the same plan bit for bit
+//! (tested), whatever the processor; the unfused baseline agrees with them within rounding.
 
 /// An instruction-set level of the batched engine's hot loop.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -58,6 +62,15 @@ impl Isa {
             Isa::Baseline => true,
             Isa::Avx2 => avx2_available(),
             Isa::Avx512 => avx512_available(),
+        }
+    }
+
+    /// Whether this level's hot loop uses fused multiply-adds. Levels that agree on this
+    /// give bitwise the same plans.
+    pub fn fused(self) -> bool {
+        match self {
+            Isa::Baseline => <super::batch::BaselineArith as super::lanes::Arith>::FUSED,
+            Isa::Avx2 | Isa::Avx512 => true,
         }
     }
 

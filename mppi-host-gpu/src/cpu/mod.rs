@@ -6,8 +6,9 @@
 //!   of `L` so the compiler vectorises dynamics, costs and noise across rollouts; the widest
 //!   instruction set the processor has is chosen at run time ([`Isa`]).
 //!
-//! Both are deterministic: chunks of [`CHUNK`] rollouts are accumulated independently and
-//! merged in chunk order, so the plan is the same bit for bit whatever the number of threads.
+//! Both are deterministic: chunks of rollouts ([`CHUNK`]; the batched engine's length grows
+//! with `K`, [`chunk_len`]) are accumulated independently and merged in chunk order, so the
+//! plan is the same bit for bit whatever the number of threads.
 
 mod accumulate;
 mod batch;
@@ -18,7 +19,7 @@ mod pool;
 mod threaded;
 
 pub use accumulate::ChunkAccumulator;
-pub use batch::{BatchEngine, BatchModel};
+pub use batch::{BatchEngine, BatchModel, chunk_len};
 pub use isa::Isa;
 pub use noise::LaneNormals;
 pub use pool::{CHUNK, CpuEngineError, Workers};

@@ -3,13 +3,13 @@
 //! Lane `l` holds the PCG32 stream of rollout `k0 + l` exactly as
 //! [`mppi_core::noise::rollout_rng`] derives it, so the 32-bit words are bit for bit the core's.
 //! Box-Muller uses the same formula as [`mppi_core::noise::box_muller`] with the branch-free
-//! [`lanes`](super::lanes) `ln`/`sin_cos` (within 2 ulp of libm's), so the normals agree with
-//! the core's to a few ulp. All lanes consume in lockstep (step-major, a spare carried), the
+//! [`lanes`](super::lanes) `ln`/`sin_cos` (within 2 ulp of libm's, fused or not), so the normals
+//! agree with the core's to a few ulp. All lanes consume in lockstep (step-major, a spare carried), the
 //! same order as the core's per-rollout stream.
 
 use mppi_core::noise::rollout_state;
 
-use super::lanes;
+use super::lanes::{self, Arith};
 
 const PCG_MUL: u64 = 6_364_136_223_846_793_005;
 const TWO_POW_M24: f32 = 1.0 / 16_777_216.0;
@@ -63,9 +63,10 @@ impl<const L: usize> LaneNormals<L> {
         out
     }
 
-    /// The next standard normal of every lane.
+    /// The next standard normal of every lane, with the lane functions' multiply-adds
+    /// evaluated as `A` says.
     #[inline(always)]
-    pub fn next_normal(&mut self) -> [f32; L] {
+    pub fn next_normal<A: Arith>(&mut self) -> [f32; L] {
         if self.has_spare {
             self.has_spare = false;
             return self.spare;
@@ -78,8 +79,8 @@ impl<const L: usize> LaneNormals<L> {
             // converts natively).
             let u1 = ((a >> 8) + 1) as i32 as f32 * TWO_POW_M24;
             let u2 = (b >> 8) as i32 as f32 * TWO_POW_M24;
-            let r = (-2.0 * lanes::ln(u1)).sqrt();
-            let (s, c) = lanes::sin_cos(core::f32::consts::TAU * u2);
+            let r = (-2.0 * lanes::ln::<A>(u1)).sqrt();
+            let (s, c) = lanes::sin_cos::<A>(core::f32::consts::TAU * u2);
             *z0 = r * c;
             *z1 = r * s;
         }
@@ -106,13 +107,12 @@ mod tests {
         }
     }
 
-    #[test]
-    fn normals_agree_with_the_core_within_a_few_ulp() {
+    fn normals_agree_with_the_core<A: Arith>() {
         let mut lanes = LaneNormals::<4>::new(9, 0, 0);
         let mut refs: Vec<_> = (0..4).map(|l| NormalStream::<f32>::new(9, 0, l)).collect();
         let mut worst = 0.0f32;
         for _ in 0..10_001 {
-            let got = lanes.next_normal();
+            let got = lanes.next_normal::<A>();
             for (l, r) in refs.iter_mut().enumerate() {
                 let want = r.next_normal();
                 worst = worst.max((got[l] - want).abs() / (1.0 + want.abs()));
@@ -120,7 +120,14 @@ mod tests {
         }
         assert!(
             worst < 4.0 * f32::EPSILON * 8.0,
-            "worst relative error {worst}"
+            "fused {}: worst relative error {worst}",
+            A::FUSED
         );
+    }
+
+    #[test]
+    fn normals_agree_with_the_core_within_a_few_ulp_fused_and_unfused() {
+        normals_agree_with_the_core::<lanes::Unfused>();
+        normals_agree_with_the_core::<lanes::Fused>();
     }
 }

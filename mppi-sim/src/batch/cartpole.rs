@@ -16,7 +16,8 @@
 
 use mppi_core::nalgebra::{SMatrix, SVector};
 use mppi_core::{Cost, Dynamics, MppiParams, Real};
-use mppi_host_gpu::cpu::{BatchModel, lanes};
+use mppi_host_gpu::cpu::BatchModel;
+use mppi_host_gpu::cpu::lanes::{self, Arith};
 
 /// The cart-pole of Appendix C with the swing-up cost.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -86,9 +87,25 @@ impl<T: Real> Cost<T, 5> for CartPole {
     }
 }
 
-impl<const L: usize> BatchModel<5, 1, L> for CartPole {
+impl CartPole {
+    /// Lane `i`'s `q(x)`, given `cos theta`.
     #[inline(always)]
-    fn step(&self, x: &mut [[f32; L]; 5], v: &[[f32; L]; 1], _t: f32, dt: f32) {
+    fn state_cost<A: Arith, const L: usize>(x: &[[f32; L]; 5], i: usize, cos_theta: f32) -> f32 {
+        let up = 1.0 + cos_theta;
+        let q = A::madd(500.0 * up, up, x[0][i] * x[0][i]);
+        A::madd(x[1][i], x[1][i], A::madd(x[3][i], x[3][i], q))
+    }
+
+    /// Lane `i`'s explicit Euler step, given `(sin theta, cos theta)`.
+    #[inline(always)]
+    fn step_lane<A: Arith, const L: usize>(
+        &self,
+        x: &mut [[f32; L]; 5],
+        v: &[[f32; L]; 1],
+        i: usize,
+        (s, c): (f32, f32),
+        dt: f32,
+    ) {
         let (mc, mp, l, g, k) = (
             self.cart_mass,
             self.pole_mass,
@@ -96,30 +113,123 @@ impl<const L: usize> BatchModel<5, 1, L> for CartPole {
             self.gravity,
             self.motor_rate,
         );
-        let inv_l = 1.0 / l;
         let [p, pd, th, thd, f] = x;
+        let (td, fi) = (thd[i], f[i]);
+        // One division instead of two.
+        let inv = 1.0 / A::madd(mp * s, s, mc);
+        let ltd2 = l * td * td;
+        let xdd = A::madd(mp * s, A::madd(g, c, ltd2), fi) * inv;
+        let tdd = A::madd(-fi, c, -(mp * ltd2 * c + (mc + mp) * g) * s) * (inv * (1.0 / l));
+        p[i] = A::madd(pd[i], dt, p[i]);
+        pd[i] = A::madd(xdd, dt, pd[i]);
+        th[i] = A::madd(td, dt, th[i]);
+        thd[i] = A::madd(tdd, dt, thd[i]);
+        f[i] = A::madd(k * dt, v[0][i] - fi, fi);
+    }
+}
+
+impl<const L: usize> BatchModel<5, 1, L> for CartPole {
+    #[inline(always)]
+    fn step<A: Arith>(&self, x: &mut [[f32; L]; 5], v: &[[f32; L]; 1], _t: f32, dt: f32) {
         for i in 0..L {
-            let (s, c) = lanes::sin_cos(th[i]);
-            let (td, fi) = (thd[i], f[i]);
-            // One division instead of two.
-            let inv = 1.0 / (mc + mp * s * s);
-            let xdd = (fi + mp * s * (l * td * td + g * c)) * inv;
-            let tdd = (-fi * c - mp * l * td * td * c * s - (mc + mp) * g * s) * (inv * inv_l);
-            p[i] += pd[i] * dt;
-            pd[i] += xdd * dt;
-            th[i] += td * dt;
-            thd[i] += tdd * dt;
-            f[i] += (-k * fi + k * v[0][i]) * dt;
+            let sc = lanes::sin_cos::<A>(x[2][i]);
+            self.step_lane::<A, L>(x, v, i, sc, dt);
         }
     }
 
+    /// One `sin_cos` of the pole angle for the cost and the step (`lanes::cos` is
+    /// `sin_cos(..).1` bit for bit, so this equals `running` then `step`).
     #[inline(always)]
-    fn running(&self, x: &[[f32; L]; 5], _step: usize) -> [f32; L] {
+    fn running_then_step<A: Arith>(
+        &self,
+        x: &mut [[f32; L]; 5],
+        v: &[[f32; L]; 1],
+        _step: usize,
+        _t: f32,
+        dt: f32,
+    ) -> [f32; L] {
         let mut q = [0.0; L];
         for (i, q) in q.iter_mut().enumerate() {
-            let up = 1.0 + lanes::cos(x[2][i]);
-            *q = x[0][i] * x[0][i] + 500.0 * up * up + x[3][i] * x[3][i] + x[1][i] * x[1][i];
+            let sc = lanes::sin_cos::<A>(x[2][i]);
+            *q = Self::state_cost::<A, L>(x, i, sc.1);
+            self.step_lane::<A, L>(x, v, i, sc, dt);
         }
         q
+    }
+
+    #[inline(always)]
+    fn running<A: Arith>(&self, x: &[[f32; L]; 5], _step: usize) -> [f32; L] {
+        let mut q = [0.0; L];
+        for (i, q) in q.iter_mut().enumerate() {
+            *q = Self::state_cost::<A, L>(x, i, lanes::cos::<A>(x[2][i]));
+        }
+        q
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mppi_host_gpu::cpu::lanes::{Fused, Unfused};
+
+    fn lanes_state() -> ([[f32; 8]; 5], [[f32; 8]; 1]) {
+        let mut x = [[0.0f32; 8]; 5];
+        for (j, xj) in x.iter_mut().enumerate() {
+            for (l, v) in xj.iter_mut().enumerate() {
+                *v = ((j * 8 + l) as f32 * 0.91).sin() * (1.0 + 3.0 * j as f32);
+            }
+        }
+        let v = [core::array::from_fn(|l| (l as f32 - 3.5) * 2.0)];
+        (x, v)
+    }
+
+    fn fused_equals_separate<A: Arith>() {
+        let c = CartPole::default();
+        let (x, v) = lanes_state();
+        let mut a = x;
+        let qa = BatchModel::<5, 1, 8>::running_then_step::<A>(&c, &mut a, &v, 3, 0.1, 0.02);
+        let mut b = x;
+        let qb = BatchModel::<5, 1, 8>::running::<A>(&c, &b, 3);
+        BatchModel::<5, 1, 8>::step::<A>(&c, &mut b, &v, 0.1, 0.02);
+        assert_eq!(qa.map(f32::to_bits), qb.map(f32::to_bits));
+        assert_eq!(
+            a.map(|r| r.map(f32::to_bits)),
+            b.map(|r| r.map(f32::to_bits))
+        );
+    }
+
+    #[test]
+    fn shared_trigonometry_equals_cost_then_step_bit_for_bit() {
+        fused_equals_separate::<Fused>();
+        fused_equals_separate::<Unfused>();
+    }
+
+    #[test]
+    fn lanes_agree_with_the_scalar_model_in_f64() {
+        let c = CartPole::default();
+        let (x, v) = lanes_state();
+        for arith_fused in [false, true] {
+            let mut y = x;
+            let q = if arith_fused {
+                BatchModel::<5, 1, 8>::running_then_step::<Fused>(&c, &mut y, &v, 0, 0.0, 0.02)
+            } else {
+                BatchModel::<5, 1, 8>::running_then_step::<Unfused>(&c, &mut y, &v, 0, 0.0, 0.02)
+            };
+            for l in 0..8 {
+                let xs = SVector::<f64, 5>::from_fn(|j, _| f64::from(x[j][l]));
+                let want_q = Cost::<f64, 5>::running(&c, &xs, 0);
+                let u = SVector::<f64, 1>::new(f64::from(v[0][l]));
+                let want = Dynamics::<f64, 5, 1>::step(&c, &xs, &u, 0.0, 0.02);
+                assert!((f64::from(q[l]) - want_q).abs() <= 1e-5 * (1.0 + want_q.abs()));
+                for j in 0..5 {
+                    let got = f64::from(y[j][l]);
+                    assert!(
+                        (got - want[j]).abs() <= 1e-5 * (1.0 + want[j].abs()),
+                        "fused {arith_fused}, lane {l}, state {j}: {got} vs {}",
+                        want[j]
+                    );
+                }
+            }
+        }
     }
 }

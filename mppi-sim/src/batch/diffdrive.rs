@@ -10,7 +10,8 @@
 
 use mppi_core::nalgebra::{SMatrix, SVector};
 use mppi_core::{Cost, Dynamics, MppiParams, Real};
-use mppi_host_gpu::cpu::{BatchModel, lanes};
+use mppi_host_gpu::cpu::BatchModel;
+use mppi_host_gpu::cpu::lanes::{self, Arith};
 
 /// A square costmap with values at cell centres, interpolated bilinearly.
 #[derive(Clone, Debug, PartialEq)]
@@ -155,18 +156,19 @@ impl<T: Real> Cost<T, 3> for DiffDrive {
 
 impl<const L: usize> BatchModel<3, 2, L> for DiffDrive {
     #[inline(always)]
-    fn step(&self, x: &mut [[f32; L]; 3], v: &[[f32; L]; 2], _t: f32, dt: f32) {
+    fn step<A: Arith>(&self, x: &mut [[f32; L]; 3], v: &[[f32; L]; 2], _t: f32, dt: f32) {
         let [px, py, th] = x;
         for i in 0..L {
-            let (s, c) = lanes::sin_cos(th[i]);
-            px[i] += v[0][i] * c * dt;
-            py[i] += v[0][i] * s * dt;
-            th[i] += v[1][i] * dt;
+            let (s, c) = lanes::sin_cos::<A>(th[i]);
+            let vdt = v[0][i] * dt;
+            px[i] = A::madd(vdt, c, px[i]);
+            py[i] = A::madd(vdt, s, py[i]);
+            th[i] = A::madd(v[1][i], dt, th[i]);
         }
     }
 
     #[inline(always)]
-    fn running(&self, x: &[[f32; L]; 3], _step: usize) -> [f32; L] {
+    fn running<A: Arith>(&self, x: &[[f32; L]; 3], _step: usize) -> [f32; L] {
         let mut q = [0.0; L];
         for (i, q) in q.iter_mut().enumerate() {
             let (ex, ey, et) = (

@@ -19,7 +19,8 @@
 
 use mppi_core::nalgebra::{SMatrix, SVector};
 use mppi_core::{Cost, Dynamics, MppiParams, Real};
-use mppi_host_gpu::cpu::{BatchModel, lanes};
+use mppi_host_gpu::cpu::BatchModel;
+use mppi_host_gpu::cpu::lanes::{self, Arith};
 
 /// Appendix E's quadrotor in a forest of equal cylinders.
 #[derive(Clone, Debug, PartialEq)]
@@ -119,12 +120,12 @@ impl Quadrotor {
     /// [`nearest_sq`](Self::nearest_sq) of every lane: trees outside, lanes inside, so the
     /// inner loop vectorises across rollouts.
     #[inline(always)]
-    fn nearest_sq_lanes<const L: usize>(&self, x: &[f32; L], y: &[f32; L]) -> [f32; L] {
+    fn nearest_sq_lanes<A: Arith, const L: usize>(&self, x: &[f32; L], y: &[f32; L]) -> [f32; L] {
         let mut best = [f32::INFINITY; L];
         for t in &self.trees {
             for ((b, px), py) in best.iter_mut().zip(x).zip(y) {
                 let (dx, dy) = (px - t[0], py - t[1]);
-                let d = dx * dx + dy * dy;
+                let d = A::madd(dx, dx, dy * dy);
                 *b = if d < *b { d } else { *b };
             }
         }
@@ -217,11 +218,20 @@ impl<T: Real> Cost<T, 16> for Quadrotor {
     }
 }
 
+impl Quadrotor {
+    /// `2.5 (ex^2 + ey^2) + 150 ez^2 + 50 psi^2 + |v|^2` of Sec. VI.C's cost.
+    #[inline(always)]
+    fn goal_cost<A: Arith>(ex: f32, ey: f32, ez: f32, psi: f32, v2: f32) -> f32 {
+        let q = A::madd(2.5 * ex, ex, A::madd(2.5 * ey, ey, v2));
+        A::madd(150.0 * ez, ez, A::madd(50.0 * psi, psi, q))
+    }
+}
+
 impl<const L: usize> BatchModel<16, 4, L> for Quadrotor {
     const CAN_TERMINATE: bool = true;
 
     #[inline(always)]
-    fn step(&self, x: &mut [[f32; L]; 16], v: &[[f32; L]; 4], _t: f32, dt: f32) {
+    fn step<A: Arith>(&self, x: &mut [[f32; L]; 16], v: &[[f32; L]; 4], _t: f32, dt: f32) {
         let [ix, iy, iz] = self.inertia;
         let (kf, km_, mass, g, arm) = (
             self.k_force,
@@ -234,9 +244,9 @@ impl<const L: usize> BatchModel<16, 4, L> for Quadrotor {
         // Reciprocals once: a multiply per lane instead of a division.
         let (jx, jy, jz, inv_mass) = (1.0 / ix, 1.0 / iy, 1.0 / iz, 1.0 / mass);
         for i in 0..L {
-            let (sph, cph) = lanes::sin_cos(x[6][i]);
-            let (sth, cth) = lanes::sin_cos(x[7][i]);
-            let (sps, cps) = lanes::sin_cos(x[8][i]);
+            let (sph, cph) = lanes::sin_cos::<A>(x[6][i]);
+            let (sth, cth) = lanes::sin_cos::<A>(x[7][i]);
+            let (sps, cps) = lanes::sin_cos::<A>(x[8][i]);
             let (p, q, r) = (x[9][i], x[10][i], x[11][i]);
             // Plain arrays, not `array::from_fn` (its closure is not inlined into the
             // engine's instruction-set wrapper).
@@ -254,9 +264,9 @@ impl<const L: usize> BatchModel<16, 4, L> for Quadrotor {
                 x[3][i],
                 x[4][i],
                 x[5][i],
-                (cps * sth + cth * sph * sps) * thrust,
-                (sps * sth - cps * cth * sph) * thrust,
-                cph * cth * thrust - g,
+                A::madd(cps, sth, cth * sph * sps) * thrust,
+                A::madd(sps, sth, -(cps * cth * sph)) * thrust,
+                A::madd(cph * cth, thrust, -g),
                 p * cth + r * sth,
                 q - sph * psi_dot,
                 psi_dot,
@@ -265,32 +275,33 @@ impl<const L: usize> BatchModel<16, 4, L> for Quadrotor {
                 ((m[0] - m[1] + m[2] - m[3]) - (p * iy * q - q * ix * p)) * jz,
             ];
             for (xj, dj) in x.iter_mut().zip(d) {
-                xj[i] += dj * dt;
+                xj[i] = A::madd(dj, dt, xj[i]);
             }
             for j in 0..4 {
                 let o = x[12 + j][i];
-                x[12 + j][i] = o + (rate * (h - o) + rate * v[j][i]) * dt;
+                x[12 + j][i] = A::madd(rate * dt, (h - o) + v[j][i], o);
             }
         }
     }
 
     #[inline(always)]
-    fn running(&self, x: &[[f32; L]; 16], _step: usize) -> [f32; L] {
+    fn running<A: Arith>(&self, x: &[[f32; L]; 16], _step: usize) -> [f32; L] {
         let [gx, gy, gz] = self.goal;
         let r = self.tree_radius;
-        let near = self.nearest_sq_lanes(&x[0], &x[1]);
+        let near = self.nearest_sq_lanes::<A, L>(&x[0], &x[1]);
         let mut q = [0.0; L];
         for (i, q) in q.iter_mut().enumerate() {
             let (ex, ey, ez) = (x[0][i] - gx, x[1][i] - gy, x[2][i] - gz);
-            let v2 = x[3][i] * x[3][i] + x[4][i] * x[4][i] + x[5][i] * x[5][i];
+            let v2 = A::madd(
+                x[5][i],
+                x[5][i],
+                A::madd(x[4][i], x[4][i], x[3][i] * x[3][i]),
+            );
             let d2 = near[i];
             let d = d2.sqrt() - r;
             let crash = x[2][i] < 0.0 || d2 < r * r;
-            *q = 2.5 * (ex * ex + ey * ey)
-                + 150.0 * ez * ez
-                + 50.0 * x[8][i] * x[8][i]
-                + v2
-                + 350.0 * lanes::exp(-d / 12.0)
+            *q = Self::goal_cost::<A>(ex, ey, ez, x[8][i], v2)
+                + 350.0 * lanes::exp::<A>(-d / 12.0)
                 + if crash { 1000.0 } else { 0.0 };
         }
         q
@@ -298,32 +309,37 @@ impl<const L: usize> BatchModel<16, 4, L> for Quadrotor {
 
     /// One tree search for both (the engine asks for both after every step).
     #[inline(always)]
-    fn running_and_terminated(&self, x: &[[f32; L]; 16], _step: usize) -> ([f32; L], [bool; L]) {
+    fn running_and_terminated<A: Arith>(
+        &self,
+        x: &[[f32; L]; 16],
+        _step: usize,
+    ) -> ([f32; L], [bool; L]) {
         let [gx, gy, gz] = self.goal;
         let r = self.tree_radius;
-        let near = self.nearest_sq_lanes(&x[0], &x[1]);
+        let near = self.nearest_sq_lanes::<A, L>(&x[0], &x[1]);
         let mut q = [0.0; L];
         let mut crashed = [false; L];
         for (i, (q, c)) in q.iter_mut().zip(crashed.iter_mut()).enumerate() {
             let (ex, ey, ez) = (x[0][i] - gx, x[1][i] - gy, x[2][i] - gz);
-            let v2 = x[3][i] * x[3][i] + x[4][i] * x[4][i] + x[5][i] * x[5][i];
+            let v2 = A::madd(
+                x[5][i],
+                x[5][i],
+                A::madd(x[4][i], x[4][i], x[3][i] * x[3][i]),
+            );
             let d2 = near[i];
             let d = d2.sqrt() - r;
             *c = x[2][i] < 0.0 || d2 < r * r;
-            *q = 2.5 * (ex * ex + ey * ey)
-                + 150.0 * ez * ez
-                + 50.0 * x[8][i] * x[8][i]
-                + v2
-                + 350.0 * lanes::exp(-d / 12.0)
+            *q = Self::goal_cost::<A>(ex, ey, ez, x[8][i], v2)
+                + 350.0 * lanes::exp::<A>(-d / 12.0)
                 + if *c { 1000.0 } else { 0.0 };
         }
         (q, crashed)
     }
 
     #[inline(always)]
-    fn terminated(&self, x: &[[f32; L]; 16]) -> [bool; L] {
+    fn terminated<A: Arith>(&self, x: &[[f32; L]; 16]) -> [bool; L] {
         let r2 = self.tree_radius * self.tree_radius;
-        let near = self.nearest_sq_lanes(&x[0], &x[1]);
+        let near = self.nearest_sq_lanes::<A, L>(&x[0], &x[1]);
         let mut out = [false; L];
         for (i, o) in out.iter_mut().enumerate() {
             *o = x[2][i] < 0.0 || near[i] < r2;
@@ -335,6 +351,7 @@ impl<const L: usize> BatchModel<16, 4, L> for Quadrotor {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use mppi_host_gpu::cpu::lanes::Fused;
 
     #[test]
     fn hover_is_an_equilibrium_and_about_3170_rpm() {
@@ -376,9 +393,9 @@ mod tests {
         }
         x[0][3] = q.trees[0][0];
         x[1][3] = q.trees[0][1];
-        let (c, t) = BatchModel::<16, 4, 8>::running_and_terminated(&q, &x, 0);
-        assert_eq!(c, BatchModel::<16, 4, 8>::running(&q, &x, 0));
-        assert_eq!(t, BatchModel::<16, 4, 8>::terminated(&q, &x));
+        let (c, t) = BatchModel::<16, 4, 8>::running_and_terminated::<Fused>(&q, &x, 0);
+        assert_eq!(c, BatchModel::<16, 4, 8>::running::<Fused>(&q, &x, 0));
+        assert_eq!(t, BatchModel::<16, 4, 8>::terminated::<Fused>(&q, &x));
         assert!(t[3]);
     }
 
