@@ -151,7 +151,8 @@ struct Block<const NU: usize, const N: usize, const L: usize> {
 /// cost page faults and cache misses on every control step).
 struct Scratch<const NU: usize, const N: usize, const L: usize> {
     blocks: Vec<Block<NU, N, L>>,
-    weights: Vec<[f32; L]>,
+    /// The total-cost weights of the blocks that carry any, by block index.
+    weights: Vec<(usize, [f32; L])>,
     /// Per time slot, the lane-wise minimum cost-to-go over the chunk's blocks.
     mins: Vec<[f32; L]>,
 }
@@ -439,13 +440,16 @@ fn run_chunk_impl<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
     match ctx.weighting {
         Weighting::Total => {
             w.clear();
-            let any =
-                weigh::<A, NU, N, L>(blocks, 0, first_min, inv_lambda, total, |_, wb| w.push(*wb));
+            let any = weigh::<A, NU, N, L>(blocks, 0, first_min, inv_lambda, total, |bi, _, wb| {
+                w.push((bi, *wb))
+            });
             if any {
                 for (i, a) in sums.iter_mut().enumerate() {
                     let mut acc = [[0.0f32; L]; NU];
-                    for (b, wb) in blocks.iter().zip(w.iter()) {
-                        add_weighted::<A, NU, N, L>(&mut acc, b, wb, i);
+                    for (bi, wb) in w.iter() {
+                        if let Some(b) = blocks.get(*bi) {
+                            add_weighted::<A, NU, N, L>(&mut acc, b, wb, i);
+                        }
                     }
                     store_sums(&acc, a);
                 }
@@ -456,7 +460,7 @@ fn run_chunk_impl<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
             for (i, ((slot, a), m)) in per_slot.enumerate() {
                 // The weighted sums in the same pass as the weights: no weights stored.
                 let mut acc = [[0.0f32; L]; NU];
-                let any = weigh::<A, NU, N, L>(blocks, i, m, inv_lambda, slot, |b, wb| {
+                let any = weigh::<A, NU, N, L>(blocks, i, m, inv_lambda, slot, |_, b, wb| {
                     add_weighted::<A, NU, N, L>(&mut acc, b, wb, i)
                 });
                 if any {
@@ -474,8 +478,9 @@ fn run_chunk_impl<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
 const WEIGHT_FLOOR: f32 = -40.0;
 
 /// Sets `slot` to the chunk's log-sum-exp state for the costs `ctg[i]` of every block (whose
-/// lane-wise minimum is `lane_min`) and hands each block's lane weights `exp(-(c - min) / lambda)` (0 for non-finite costs) to
-/// `each(block, weights)`. Returns `false` (slot left empty) when no cost was finite.
+/// lane-wise minimum is `lane_min`) and hands the lane weights `exp(-(c - min) / lambda)` (0 for
+/// non-finite costs) of each block that carries any to `each(index, block, weights)`. Returns
+/// `false` (slot left empty) when no cost was finite.
 #[inline(always)]
 fn weigh<A: Arith, const NU: usize, const N: usize, const L: usize>(
     blocks: &[Block<NU, N, L>],
@@ -483,7 +488,7 @@ fn weigh<A: Arith, const NU: usize, const N: usize, const L: usize>(
     lane_min: &[f32; L],
     inv_lambda: f32,
     slot: &mut Slot<f32>,
-    mut each: impl FnMut(&Block<NU, N, L>, &[f32; L]),
+    mut each: impl FnMut(usize, &Block<NU, N, L>, &[f32; L]),
 ) -> bool {
     let min = lanes::min(lane_min);
     if !min.is_finite() {
@@ -491,29 +496,40 @@ fn weigh<A: Arith, const NU: usize, const N: usize, const L: usize>(
     }
     let mut sum = [0.0f32; L];
     let mut sum_sq = [0.0f32; L];
-    for b in blocks {
+    for (bi, b) in blocks.iter().enumerate() {
+        let Some(c) = b.ctg.get(i) else {
+            continue;
+        };
+        let mut x = [0.0f32; L];
+        let mut live = false;
+        for (xl, v) in x.iter_mut().zip(c) {
+            *xl = -(*v - min) * inv_lambda;
+            live |= *xl >= WEIGHT_FLOOR;
+        }
+        // At small temperatures most blocks carry no weight at all: skip their `exp` and
+        // their sums (adding zeros changes no bit).
+        if !live {
+            continue;
+        }
         let mut wb = [0.0f32; L];
-        if let Some(c) = b.ctg.get(i) {
-            // Costs were made `+inf` where not finite, and `exp(-inf) = 0`: no mask, so the
-            // loop has no branch and vectorises.
-            for (wl, v) in wb.iter_mut().zip(c) {
-                let x = -(*v - min) * inv_lambda;
-                // Weights below e^-40 (4e-18, against a largest weight of 1) are dropped:
-                // they change no f32 sum, and their squares and products would be subnormal,
-                // which costs a microcode assist per operation (a 3x slowdown measured on
-                // the diff-drive protocol).
-                *wl = if x < WEIGHT_FLOOR {
-                    0.0
-                } else {
-                    lanes::exp::<A>(x)
-                };
-            }
+        // Costs were made `+inf` where not finite, and `exp(-inf) = 0`: no mask, so the
+        // loop has no branch and vectorises.
+        for (wl, xl) in wb.iter_mut().zip(&x) {
+            // Weights below e^-40 (4e-18, against a largest weight of 1) are dropped: they
+            // change no f32 sum, and their squares and products would be subnormal, which
+            // costs a microcode assist per operation (a 3x slowdown measured on the
+            // diff-drive protocol).
+            *wl = if *xl < WEIGHT_FLOOR {
+                0.0
+            } else {
+                lanes::exp::<A>(*xl)
+            };
         }
         for ((s, q), wl) in sum.iter_mut().zip(sum_sq.iter_mut()).zip(&wb) {
             *s += *wl;
             *q = A::madd(*wl, *wl, *q);
         }
-        each(b, &wb);
+        each(bi, b, &wb);
     }
     *slot = Slot {
         min,
