@@ -1,5 +1,9 @@
 //! The quadrotor in the forest and the quadrotor teams on the GPU engine against mppi-sim's
-//! `Quadrotor`, `ForestCost`, `Team` and `TeamForestCost`, in both launch modes.
+//! `Quadrotor`, `ForestCost`, `Team` and `TeamForestCost`, in both launch modes: with absolute
+//! rotor commands in a static forest against an `f32` copy of the host model, and with the
+//! simulator's hover-relative controls in static and moving (3 m/s) forests against the host's
+//! own `f64` model and cost, the device model built by the simulator's mapping
+//! (`mppi_sim::engine::gpu::forest`).
 
 mod gpu_common;
 
@@ -37,6 +41,7 @@ fn field(forest: &Forest) -> ObstacleField {
             .iter()
             .map(|c| [c.x as f32, c.y as f32, c.radius as f32])
             .collect(),
+        ..ObstacleField::default()
     }
 }
 
@@ -182,4 +187,307 @@ fn per_vehicle_mode_refuses_a_coupled_noise_covariance() {
     )
     .unwrap_err();
     assert!(err.to_string().contains("block-diagonal"), "{err}");
+}
+
+// ---------------------------------------------------------------------------------------------
+// Hover-relative controls, static and moving forests, against the host's f64 model and cost.
+
+mod hover_relative {
+    use super::*;
+    use gpu_common::agree::{F64Report, check_rollouts_f64};
+    use mppi_core::Cost;
+    use mppi_host_gpu::gpu::models::HostCylinder;
+    use mppi_sim::engine::gpu::forest::{gpu_quadrotor, gpu_team};
+    use mppi_sim::env::forest::OwnedGrid;
+
+    /// States closer than this (m) to a crash boundary (trunk surface plus vehicle radius, the
+    /// ground, two vehicles' contact distance) are where an f32 rounding may flip the crash
+    /// indicator; rollouts that come that close are counted and left out of the cost check.
+    const MARGIN: f64 = 1e-4;
+    /// Start time of the rollouts: long enough that most trunks have reflected off a wall.
+    const T0: f64 = 7.3;
+
+    fn params<const NU: usize>(k: usize, weighting: Weighting, hover: f32) -> MppiParams<f32, NU> {
+        let mut p = MppiParams::<f32, NU>::isotropic(1.0, 2.0, 0.02, k, 10.0);
+        p.weighting = weighting;
+        p.seed = 11;
+        p.u_min = SVector::<f32, NU>::repeat(-hover);
+        p.u_max = SVector::<f32, NU>::repeat(hover);
+        p
+    }
+
+    fn forest(speed: f64) -> Forest {
+        Forest::generate(ForestConfig {
+            speed,
+            ..ForestConfig::default()
+        })
+    }
+
+    fn scene(forest: &Forest, built_at: f64, t0: f64) -> ForestScene<f64, OwnedGrid<f64>> {
+        let mut s = ForestScene::new(forest.grid::<f64>(built_at).unwrap());
+        s.start_time = t0;
+        s.dt = f64::from(0.02f32);
+        s
+    }
+
+    /// A trunk that stays well inside the area over the next second from `t0`, and a point
+    /// beside its path: `ahead` m ahead of it and `aside` m off its line (surface to point),
+    /// so a moving trunk sweeps past a vehicle hovering there `ahead / 3` s later; and the unit
+    /// normal of its path pointing away from it (a static trunk "moves" along +x). The first
+    /// such pair `accept` takes.
+    fn beside_a_trunk(
+        forest: &Forest,
+        t0: f64,
+        ahead: f64,
+        aside: f64,
+        accept: impl Fn([f64; 2], [f64; 2]) -> bool,
+    ) -> ([f64; 2], [f64; 2]) {
+        let a = forest.config.area;
+        let b = Some([a.x_min, a.x_max, a.y_min, a.y_max]);
+        for c in &forest.trunks {
+            let h = HostCylinder {
+                x: c.x,
+                y: c.y,
+                radius: c.radius,
+                vx: c.vx,
+                vy: c.vy,
+            };
+            let (p, v) = h.state_at(t0, b);
+            let inside = |s: f64| {
+                let (x, y) = (p[0] + v[0] * s, p[1] + v[1] * s);
+                x > a.x_min + 2.0 && x < a.x_max - 2.0 && y > a.y_min + 2.0 && y < a.y_max - 2.0
+            };
+            let speed = v[0].hypot(v[1]);
+            let (ux, uy) = if speed > 0.0 {
+                (v[0] / speed, v[1] / speed)
+            } else {
+                (1.0, 0.0)
+            };
+            let r = c.radius + aside;
+            let point = [p[0] + ahead * ux - r * uy, p[1] + ahead * uy + r * ux];
+            let normal = [-uy, ux];
+            if [0.0, 0.5, 1.0].into_iter().all(inside) && accept(point, normal) {
+                return (point, normal);
+            }
+        }
+        panic!("no trunk fits");
+    }
+
+    /// Whether `(x, y)` is at least `d` m from every trunk surface of `forest` at `t`.
+    fn clear_of(forest: &Forest, x: f64, y: f64, t: f64, d: f64) -> bool {
+        let g = forest.grid::<f64>(t).unwrap();
+        let view = g.view();
+        view.nearest(x, y, t).is_none_or(|n| n.distance >= d)
+    }
+
+    /// Distance of vehicle position `p` at time `t` to the crash boundaries of `scene`.
+    fn vehicle_margin(scene: &ForestScene<f64, OwnedGrid<f64>>, p: [f64; 3], t: f64) -> f64 {
+        let c = scene.clearance(p[0], p[1], t);
+        (c - scene.vehicle_radius)
+            .abs()
+            .min((p[2] - scene.ground_height).abs())
+    }
+
+    fn report(what: &str, r: &F64Report, k: usize) {
+        eprintln!(
+            "{what}: worst du {:e}, cost {:e}; {} of {k} rollouts crashed, {} marginal (worst \
+             cost error there {:e})",
+            r.worst.du, r.worst.cost, r.crashed, r.marginal, r.marginal_cost
+        );
+        assert!(r.marginal * 10 <= k, "{what}: too many marginal rollouts");
+    }
+
+    fn single(
+        ctx: &mppi_host_gpu::gpu::GpuContext,
+        what: &str,
+        forest: &Forest,
+        built_at: f64,
+        x0: SVector<f64, 16>,
+        k: usize,
+    ) -> F64Report {
+        let quad = SimQuad::<f64>::default().hover_relative();
+        let cost = ForestCost {
+            scene: scene(forest, built_at, T0),
+            goal: Vector3::new(43.0, 0.0, 2.0),
+        };
+        assert!(!cost.terminated(&x0), "{what}: the start is clear");
+        let model = gpu_quadrotor(&quad, &cost);
+        assert_eq!(model.params.control_offset, quad.hover_rpm() as f32);
+        let margin = |x: &SVector<f64, 16>, step: Option<usize>| {
+            let t = step.map_or(cost.scene.start_time, |i| cost.scene.time_of(i));
+            vehicle_margin(&cost.scene, [x[0], x[1], x[2]], t)
+        };
+        let hover = quad.hover_rpm() as f32;
+        let x = x0.cast::<f32>();
+        // A plan a little above hover (zero is hover with the offset).
+        let plan = Plan::<f32, 4, N>::filled(SVector::<f32, 4>::new(3.0, 4.0, 3.0, 2.0));
+        let mut out = F64Report::default();
+        for weighting in [Weighting::CostToGo, Weighting::Total] {
+            let cfg = params::<4>(k, weighting, hover).validate(N).unwrap();
+            let r = check_rollouts_f64(
+                ctx,
+                model.clone(),
+                &quad,
+                &cost,
+                &margin,
+                MARGIN,
+                &cfg,
+                GpuEngineOptions::default(),
+                x,
+                T0 as f32,
+                plan,
+                TOL,
+            );
+            report(&format!("{what} {weighting:?}"), &r, k);
+            out = r;
+        }
+        out
+    }
+
+    #[test]
+    fn hover_relative_quadrotor_in_a_static_forest_matches_the_f64_host() {
+        let Some(ctx) = gpu_common::context("hover_relative_quadrotor_in_a_static_forest") else {
+            return;
+        };
+        let quad = SimQuad::<f64>::default();
+        // Flying at 1 m/s along a trunk, 2 cm outside the crash distance: some rollouts drift
+        // into it.
+        let still = forest(0.0);
+        let ([x, y], _) = beside_a_trunk(&still, T0, 0.0, 0.15 + 0.02, |_, _| true);
+        let mut x0 = quad.hover_state(x, y, 1.5);
+        x0[3] = 1.0;
+        let r = single(&ctx, "static forest", &still, 0.0, x0, 128);
+        assert!(r.crashed >= 5 && r.crashed < 123, "{} crashes", r.crashed);
+    }
+
+    #[test]
+    fn hover_relative_quadrotor_in_a_moving_forest_matches_the_f64_host() {
+        let Some(ctx) = gpu_common::context("hover_relative_quadrotor_in_a_moving_forest") else {
+            return;
+        };
+        let moving = forest(3.0);
+        let quad = SimQuad::<f64>::default();
+        // Hovering 2 cm outside the crash distance of a trunk's path, 1.2 m ahead of it, and
+        // at least 0.8 m from every trunk surface at t0.
+        let ([x, y], _) = beside_a_trunk(&moving, T0, 1.2, 0.15 + 0.02, |p, _| {
+            clear_of(&moving, p[0], p[1], T0, 0.8)
+        });
+        let x0 = quad.hover_state(x, y, 1.5);
+        // The field dated at the rollout start (what the simulator's sync uploads), and dated
+        // at time zero with the clock at T0 (the device folds 7.3 s of motion itself).
+        let synced = single(&ctx, "moving, field at t0", &moving, T0, x0, 128);
+        let old = single(&ctx, "moving, field at 0", &moving, 0.0, x0, 128);
+        assert_eq!(synced.crashed, old.crashed);
+        // Rollouts crash into the passing trunk, and none would with the trunks frozen where
+        // they are at t0: the device must see them move.
+        assert!(synced.crashed >= 5, "{} crashes", synced.crashed);
+        assert!(synced.crashed < 128, "every rollout crashed");
+        let frozen = Forest {
+            trunks: moving
+                .trunks
+                .iter()
+                .map(|c| {
+                    let (x, y) = c.position_at(T0, Some(&moving.config.area));
+                    mppi_sim::env::obstacles::Cylinder::fixed(x, y, c.radius)
+                })
+                .collect(),
+            config: ForestConfig {
+                speed: 0.0,
+                ..moving.config
+            },
+        };
+        let still = single(&ctx, "trunks frozen at t0", &frozen, T0, x0, 128);
+        assert_eq!(still.crashed, 0, "the crashes come from the trunk's motion");
+    }
+
+    fn team_moving<const M: usize, const NX: usize, const NU: usize>(
+        launch: Launch,
+        k: usize,
+    ) -> Option<F64Report> {
+        let ctx = gpu_common::context("hover_relative_team_in_a_moving_forest")?;
+        let moving = forest(3.0);
+        let quad = SimQuad::<f64>::default().hover_relative();
+        let team = Team::<f64, M, NX, NU>::new(quad).unwrap();
+        // Vehicle 0 beside the trunk's path, the others in a line 0.9 m apart away from it
+        // (inside the 1 m separation band), each a little higher, all clear of the trunks.
+        let spot = |p: [f64; 2], n: [f64; 2], j: usize| {
+            let s = 0.9 * j as f64;
+            [p[0] + s * n[0], p[1] + s * n[1]]
+        };
+        let (p0, n) = beside_a_trunk(&moving, T0, 1.2, 0.15 + 0.02, |p, n| {
+            (0..M).all(|j| {
+                let q = spot(p, n, j);
+                clear_of(&moving, q[0], q[1], T0, 0.8)
+            })
+        });
+        let vehicles: [SVector<f64, 16>; M] = std::array::from_fn(|j| {
+            let q = spot(p0, n, j);
+            quad.hover_state(q[0], q[1], 1.5 + 0.1 * j as f64)
+        });
+        let x0 = team.stack(&vehicles);
+        let goals: [Vector3<f64>; M] =
+            std::array::from_fn(|j| Vector3::new(43.0, j as f64 * 1.2 - 1.0, 2.0));
+        let cost = TeamForestCost::<f64, _, M, NX>::new(scene(&moving, T0, T0), goals).unwrap();
+        assert!(!cost.terminated(&x0), "the start is clear");
+        let model = gpu_team(&quad, &cost).unwrap();
+        let scene = &cost.scene;
+        let margin = |x: &SVector<f64, NX>, step: Option<usize>| {
+            let t = step.map_or(scene.start_time, |i| scene.time_of(i));
+            let p = |j: usize| [x[12 * j], x[12 * j + 1], x[12 * j + 2]];
+            let mut m = f64::INFINITY;
+            for j in 0..M {
+                m = m.min(vehicle_margin(scene, p(j), t));
+                for l in j + 1..M {
+                    let (a, b) = (p(j), p(l));
+                    let r = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2))
+                        .sqrt();
+                    m = m.min((r - 2.0 * scene.vehicle_radius).abs());
+                }
+            }
+            m
+        };
+        let hover = quad.hover_rpm() as f32;
+        let plan = Plan::<f32, NU, N>::filled(SVector::<f32, NU>::from_fn(|i, _| {
+            [3.0, 4.0, 3.0, 2.0][i % 4]
+        }));
+        let opts = GpuEngineOptions {
+            launch,
+            ..GpuEngineOptions::default()
+        };
+        let cfg = params::<NU>(k, Weighting::CostToGo, hover)
+            .validate(N)
+            .unwrap();
+        let r = check_rollouts_f64(
+            &ctx,
+            model,
+            &team,
+            &cost,
+            &margin,
+            MARGIN,
+            &cfg,
+            opts,
+            x0.cast::<f32>(),
+            T0 as f32,
+            plan,
+            TOL,
+        );
+        report(&format!("team of {M}, {launch:?}, moving"), &r, k);
+        Some(r)
+    }
+
+    #[test]
+    fn hover_relative_team_of_three_in_a_moving_forest_matches_the_f64_host() {
+        for launch in [Launch::PerVehicle, Launch::PerRollout] {
+            if let Some(r) = team_moving::<3, 48, 12>(launch, 64) {
+                assert!(r.crashed >= 3, "{} crashes", r.crashed);
+            }
+        }
+    }
+
+    #[test]
+    fn hover_relative_team_of_nine_in_a_moving_forest_matches_the_f64_host() {
+        if let Some(r) = team_moving::<9, 144, 36>(Launch::PerVehicle, 32) {
+            assert!(r.crashed >= 2, "{} crashes", r.crashed);
+        }
+    }
 }

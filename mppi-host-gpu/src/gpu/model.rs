@@ -13,6 +13,11 @@
 /// fn model_terminated(x: ptr<function, array<f32, NX>>) -> bool          // crash: freeze
 /// ```
 ///
+/// The engine calls `model_terminated` on the initial state and then right after every
+/// `model_step` until it holds (the core's `terminated` and `terminated_at(x, i)`), so a model
+/// whose crash test depends on time may count its steps in a `var<private>` (the quadrotor
+/// does, for moving obstacles); `model_running` gets the step index.
+///
 /// It may read `params: Params` and `grid: array<f32>` (the [`grid`](GpuModel::grid) data;
 /// e.g. an obstacle or cost map), and the constants `NX`, `NU`, `N`. Names starting with
 /// `model_`, `vehicle_`, `team_` and the model's own helpers are free; the engine's own
@@ -60,7 +65,9 @@ pub trait GpuModel<const NX: usize, const NU: usize> {
 /// where `vehicle_running` is vehicle `j`'s share of `q` (the team's `q` is the sum of the
 /// shares, in vehicle order) and may call `team_position(l: u32) -> vec3<f32>`, the first three
 /// states of vehicle `l` after this step (the engine provides it from workgroup memory). The
-/// team is frozen as soon as any vehicle's `vehicle_terminated` holds.
+/// team is frozen as soon as any vehicle's `vehicle_terminated` holds; like
+/// `model_terminated`, it is called on the initial state and then right after every
+/// `vehicle_step` while the team is not frozen.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct VehicleBlock {
     /// Number of vehicles `M`.

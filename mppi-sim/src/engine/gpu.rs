@@ -5,7 +5,10 @@
 //! The f32 [`Config`] is cached and rebuilt only when the f64 parameters change (e.g. `nu` set
 //! between iterations). The f64 cost stays on the host: the scenario's hook may change it
 //! between iterations (a new goal), and the scenario's `sync` copies what changed into the GPU
-//! model's parameters before the next iteration.
+//! model's parameters before the next iteration ([`forest`] has the forest scenes' mapping
+//! and syncs).
+
+pub mod forest;
 
 use mppi_core::{Config, MppiParams, Plan, RolloutEngine, UpdateStatus};
 use mppi_host_gpu::gpu::{GpuContext, GpuEngine, GpuEngineOptions, GpuModel, Launch};

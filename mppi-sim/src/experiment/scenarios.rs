@@ -18,6 +18,7 @@ use crate::costs::cartpole::CartPoleCost;
 use crate::costs::quadrotor::{ForestCost, ForestScene};
 use crate::costs::racecar::RaceTrackCost;
 use crate::costs::team::TeamForestCost;
+use crate::engine::gpu::forest::{gpu_quadrotor, gpu_team, sync_quadrotor, sync_team};
 use crate::engine::{
     BoxedEngine, EngineKind, ErrorPolicy, FallbackEngine, GpuSupport, cpu_engine, make_engine,
 };
@@ -30,9 +31,7 @@ use crate::sim::{Episode, Metrics, Monitor, run_episode};
 use mppi_core::{Dynamics, MppiParams};
 use mppi_host_gpu::gpu::GpuModel;
 use mppi_host_gpu::gpu::Launch;
-use mppi_host_gpu::gpu::models::{
-    CartPole, CartPoleParams, QuadTeam, Quadrotor as GpuQuad, RaceCar, RaceCarParams,
-};
+use mppi_host_gpu::gpu::models::{CartPole, CartPoleParams, RaceCar, RaceCarParams};
 
 /// Cart-pole horizon: 1 s at 50 Hz (Sec. VI.A).
 pub const CARTPOLE_N: usize = 50;
@@ -224,19 +223,15 @@ fn detail<C, const NX: usize, const NU: usize, const N: usize>(
     }
 }
 
-/// Why the forest scenarios do not run on the GPU engine (`None`: they would).
-fn forest_gpu_gap(quad: &Quadrotor<f64>, moving: bool) -> Option<String> {
-    let mut gaps = Vec::new();
-    if quad.control_offset != 0.0 {
-        gaps.push(
-            "hover-relative rotor controls (control_offset: the GPU quadrotor's controls are \
-             absolute rpm, so its control cost u^T R du would differ)",
-        );
+/// The per-vehicle launch (Sec. V.A) needs each vehicle's noise independent of the others'.
+fn per_vehicle_launch<const NU: usize>(params: &MppiParams<f64, NU>) -> Launch {
+    let cov = &params.noise_cov;
+    let coupled = (0..NU).any(|r| (0..NU).any(|c| r / 4 != c / 4 && cov[(r, c)] != 0.0));
+    if coupled {
+        Launch::PerRollout
+    } else {
+        Launch::PerVehicle
     }
-    if moving {
-        gaps.push("moving obstacles (the GPU obstacle grid is static)");
-    }
-    (!gaps.is_empty()).then(|| gaps.join(" and "))
 }
 
 /// Runs `exp` with `overrides` on `engine`; with `out`, writes the CSV, plots and summary there.
@@ -622,13 +617,12 @@ fn quadrotor(
     let moving = setup.forest.is_moving();
     let carrot = exp.forest.carrot;
     let mut mppi = Mppi::<f64, QUAD_NX, 4, QUADROTOR_N>::new(params)?;
-    let gpu = match forest_gpu_gap(&model, moving) {
-        Some(gap) => GpuSupport::Missing(gap),
-        // Not reached with the built-in hover-relative quadrotor; mapping the forest and the
-        // goal onto the GPU model is left for when the GPU quadrotor takes a control offset.
-        None => {
-            GpuSupport::<GpuQuad, _>::Missing("the forest scene on the device (not wired)".into())
-        }
+    // The device mirrors the hover-relative model and the forest cost; the sync copies the
+    // goal, the scene's clock and the re-bucketed trunks before every iteration.
+    let gpu = GpuSupport::Supported {
+        model: gpu_quadrotor(&model, &cost),
+        sync: sync_quadrotor::<OwnedGrid<f64>>,
+        launch: Launch::PerRollout,
     };
     let (mut engine, describe) =
         build_engine::<_, _, _, QUAD_NX, 4, QUADROTOR_N>(exp, kind, model, cost, &params, gpu)?;
@@ -763,11 +757,13 @@ fn team<const M: usize, const NX: usize, const NU: usize>(
     let moving = setup.forest.is_moving();
     let carrot = exp.forest.carrot;
     let mut mppi = Mppi::<f64, NX, NU, TEAM_N>::new(params)?;
-    let gpu = match forest_gpu_gap(&quad, moving) {
-        Some(gap) => GpuSupport::Missing(gap),
-        None => {
-            GpuSupport::<QuadTeam, _>::Missing("the forest scene on the device (not wired)".into())
-        }
+    let gpu = match gpu_team(&quad, &cost) {
+        Ok(model) => GpuSupport::Supported {
+            model,
+            sync: sync_team::<OwnedGrid<f64>, M, NX>,
+            launch: per_vehicle_launch(&params),
+        },
+        Err(gap) => GpuSupport::Missing(gap),
     };
     let (mut engine, describe) =
         build_engine::<_, _, _, NX, NU, TEAM_N>(exp, kind, model, cost, &params, gpu)?;
@@ -898,26 +894,25 @@ mod tests {
         let mut e = Experiment::parse(text, Path::new(name)).unwrap();
         e.team.vehicles = 4;
         assert!(run(&e, EngineKind::Cpu, &Overrides::default(), None).is_err());
-        // The GPU quadrotor lacks the hover-relative controls the forest scenarios use:
-        // `gpu` is refused naming it (before any adapter is looked for), `auto` takes the CPU.
-        let (name, text) = builtin(Scenario::Quadrotor);
-        let mut e = Experiment::parse(text, Path::new(name)).unwrap();
-        e.sim.duration = 0.02;
-        e.output.plots = false;
-        let err = run(&e, EngineKind::Gpu, &Overrides::default(), None).unwrap_err();
-        assert!(err.to_string().contains("hover-relative"), "{err}");
-        let tiny = Overrides {
-            rollouts: Some(3),
-            ..Overrides::default()
-        };
-        let r = run(&e, EngineKind::Auto, &tiny, None).unwrap();
-        assert_eq!(r.engine, "cpu-threaded");
-        assert!(
-            r.engine_detail.contains("hover-relative"),
-            "{}",
-            r.engine_detail
-        );
-        assert!(r.summary().contains("hover-relative"));
+        // The forest scenarios are supported on the GPU engine: `auto` names no missing feature
+        // (it takes the CPU engine without a hardware GPU, for that reason alone).
+        for s in [Scenario::Quadrotor, Scenario::Team] {
+            let (name, text) = builtin(s);
+            let mut e = Experiment::parse(text, Path::new(name)).unwrap();
+            e.sim.duration = 0.02;
+            e.output.plots = false;
+            e.forest.speed = 3.0;
+            let tiny = Overrides {
+                rollouts: Some(3),
+                ..Overrides::default()
+            };
+            let r = run(&e, EngineKind::Auto, &tiny, None).unwrap();
+            assert!(
+                !r.engine_detail.contains("does not support"),
+                "{}",
+                r.engine_detail
+            );
+        }
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

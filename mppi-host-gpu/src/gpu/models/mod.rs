@@ -10,6 +10,6 @@ mod racecar;
 
 pub use cartpole::{CartPole, CartPoleForce, CartPoleForceParams, CartPoleParams};
 pub use diffdrive::{Costmap, DiffDrive, DiffDriveParams};
-pub use obstacles::ObstacleField;
+pub use obstacles::{HostCylinder, ObstacleField, reflect};
 pub use quadrotor::{MAX_TEAM, QuadParams, QuadTeam, Quadrotor};
 pub use racecar::{RaceCar, RaceCarParams};

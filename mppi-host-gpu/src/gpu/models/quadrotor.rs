@@ -51,6 +51,14 @@ pub struct QuadParams {
     pub separation_weight: f32,
     /// Team separation distance (1 m).
     pub separation_distance: f32,
+    /// Control offset `Omega_0` \[rpm\]: the rotors are commanded `u + Omega_0` (mppi-sim's
+    /// `Quadrotor::control_offset`; 0: absolute rpm, `hover_rpm()`: controls relative to hover).
+    pub control_offset: f32,
+    /// The scene's clock at the rollouts' initial state \[s\] (mppi-sim's
+    /// `ForestScene::start_time`): step `i`'s state is dated `start_time + (i + 1) clock_dt`.
+    pub start_time: f32,
+    /// The scene's step \[s\] (`ForestScene::dt`, 0.02).
+    pub clock_dt: f32,
     /// Goal `(x, y, z)` of vehicle `j` at `[3 j .. 3 j + 3]`.
     pub goals: [f32; 3 * MAX_TEAM],
 }
@@ -83,6 +91,9 @@ impl Default for QuadParams {
             ground_height: 0.0,
             separation_weight: 1000.0,
             separation_distance: 1.0,
+            control_offset: 0.0,
+            start_time: 0.0,
+            clock_dt: 0.02,
             goals,
         }
     }
@@ -92,6 +103,20 @@ impl QuadParams {
     /// Rotor speed that carries the weight, `sqrt(m g / (4 k_F))` \[rpm\].
     pub fn hover_rpm(&self) -> f32 {
         (self.mass * self.gravity / (4.0 * self.thrust_constant)).sqrt()
+    }
+
+    /// The same parameters with controls measured from hover: `control_offset = hover_rpm()`
+    /// (mppi-sim's `Quadrotor::hover_relative`).
+    pub fn hover_relative(self) -> Self {
+        Self {
+            control_offset: self.hover_rpm(),
+            ..self
+        }
+    }
+
+    /// The control that holds the rotors at hover speed, `hover_rpm() - control_offset`.
+    pub fn hover_control(&self) -> f32 {
+        self.hover_rpm() - self.control_offset
     }
 }
 
@@ -112,12 +137,13 @@ fn grid_of(forest: &ObstacleField) -> Vec<f32> {
         .unwrap_or_default()
 }
 
-/// One quadrotor (16 states, 4 rotor-speed commands in rpm) flying the forest to `goals[0..3]`.
+/// One quadrotor (16 states, 4 rotor-speed commands `u`: the rotors are commanded
+/// `u + control_offset` rpm) flying the forest to `goals[0..3]`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Quadrotor {
     /// Parameters.
     pub params: QuadParams,
-    /// The trunks (static), on the device as a bucket grid.
+    /// The trunks (static or moving), on the device as a bucket grid at the field's time.
     pub forest: ObstacleField,
 }
 

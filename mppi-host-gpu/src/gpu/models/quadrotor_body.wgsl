@@ -1,6 +1,8 @@
 // The Appendix E quadrotor (mppi-sim/src/models/quadrotor.rs), one vehicle in its 16-state
 // layout (r, r_dot, Phi, omega, Omega), and the Sec. VI.C forest cost of one vehicle.
 // Needs `params` with the fields of QuadParams and obstacle_clearance() (obstacles.wgsl).
+// The rotors are commanded v + control_offset: Omega_dot = k_m (Omega_0 - Omega) + k_m v, the
+// Rust model's drift plus its control effect.
 
 fn quad_step(x: ptr<function, array<f32, 16>>, v: array<f32, 4>, dt: f32) {
     let phi = (*x)[6];
@@ -53,21 +55,23 @@ fn quad_step(x: ptr<function, array<f32, 16>>, v: array<f32, 4>, dt: f32) {
     dx[10] = om_dot.y;
     dx[11] = om_dot.z;
     for (var i = 0u; i < 4u; i++) {
-        dx[12u + i] = -params.motor_gain * (*x)[12u + i] + params.motor_gain * v[i];
+        dx[12u + i] = params.motor_gain * (params.control_offset - (*x)[12u + i]) + params.motor_gain * v[i];
     }
     for (var s = 0u; s < 16u; s++) {
         (*x)[s] = (*x)[s] + dx[s] * dt;
     }
 }
 
-fn forest_crashed(p: vec3<f32>) -> bool {
-    return p.z <= params.ground_height || obstacle_clearance(p.x, p.y) < params.vehicle_radius;
+// ForestScene::crashed, the trunks `elapsed` seconds after the field's reference time.
+fn forest_crashed(p: vec3<f32>, elapsed: f32) -> bool {
+    return p.z <= params.ground_height || obstacle_clearance(p.x, p.y, elapsed) < params.vehicle_radius;
 }
 
-// One vehicle's q (ForestScene::vehicle_cost).
-fn forest_vehicle_cost(p: vec3<f32>, v: vec3<f32>, psi: f32, goal: vec3<f32>) -> f32 {
+// One vehicle's q (ForestScene::vehicle_cost), the trunks `elapsed` seconds after the field's
+// reference time.
+fn forest_vehicle_cost(p: vec3<f32>, v: vec3<f32>, psi: f32, goal: vec3<f32>, elapsed: f32) -> f32 {
     let e = p - goal;
-    let clearance = obstacle_clearance(p.x, p.y);
+    let clearance = obstacle_clearance(p.x, p.y, elapsed);
     let crash = p.z <= params.ground_height || clearance < params.vehicle_radius;
     let d = max(clearance, 0.0);
     var q = params.w_horizontal * (e.x * e.x + e.y * e.y) + params.w_altitude * e.z * e.z

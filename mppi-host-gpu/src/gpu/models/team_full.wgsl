@@ -33,6 +33,7 @@ fn model_step(x: ptr<function, array<f32, NX>>, v: array<f32, NU>, t: f32, dt: f
             (*x)[vehicle_index(j, k)] = s[k];
         }
     }
+    quad_steps += 1u;
 }
 
 fn model_running(x: ptr<function, array<f32, NX>>, step: u32) -> f32 {

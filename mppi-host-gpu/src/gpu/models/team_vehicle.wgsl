@@ -13,12 +13,13 @@ fn vehicle_index(j: u32, s: u32) -> u32 {
 
 fn vehicle_step(x: ptr<function, array<f32, 16>>, v: array<f32, 4>, t: f32, dt: f32) {
     quad_step(x, v, dt);
+    quad_steps += 1u;
 }
 
 fn vehicle_running(j: u32, x: ptr<function, array<f32, 16>>, step: u32) -> f32 {
     let p = vec3<f32>((*x)[0], (*x)[1], (*x)[2]);
     let v = vec3<f32>((*x)[3], (*x)[4], (*x)[5]);
-    var q = forest_vehicle_cost(p, v, (*x)[8], quad_goal(j));
+    var q = forest_vehicle_cost(p, v, (*x)[8], quad_goal(j), quad_elapsed(step + 1u));
     let limit = params.vehicle_radius + params.vehicle_radius;
     for (var l = j + 1u; l < M; l++) {
         let r = length(p - team_position(l));
@@ -39,7 +40,7 @@ fn vehicle_terminal(j: u32, x: ptr<function, array<f32, 16>>) -> f32 {
 
 fn vehicle_terminated(j: u32, x: ptr<function, array<f32, 16>>) -> bool {
     let p = vec3<f32>((*x)[0], (*x)[1], (*x)[2]);
-    if (forest_crashed(p)) {
+    if (forest_crashed(p, quad_elapsed(quad_steps))) {
         return true;
     }
     let limit = params.vehicle_radius + params.vehicle_radius;

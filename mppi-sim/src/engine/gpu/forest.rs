@@ -1,0 +1,240 @@
+//! The forest scenes (Sec. VI.C-D) on the GPU engine: mppi-sim's quadrotor, its forest cost,
+//! the team cost and the obstacle grid mapped onto `mppi-host-gpu`'s [`QuadParams`] and
+//! [`ObstacleField`], and the per-iteration syncs that keep the device scene where the host
+//! cost's is.
+//!
+//! The device sees the trunks exactly where the host cost does at each step's time: the host
+//! re-buckets its grid at the rollout start time before each replan; the sync copies that grid
+//! (centres and directions of travel at its build time, computed in `f64` with the host's
+//! reflection) and the scene's clock (`start_time`, `dt`) into the device model, whose ring
+//! search evaluates every trunk's position in closed form at `start_time + (i + 1) dt` with the
+//! same widened stopping bound as [`ObstacleGrid::nearest`]. So the device's clearance is the
+//! host's exact nearest surface to `f32` rounding (no cell-sized approximation).
+
+use mppi_host_gpu::gpu::models::{
+    HostCylinder, MAX_TEAM, ObstacleField, QuadParams, QuadTeam, Quadrotor as GpuQuad,
+};
+
+use crate::costs::quadrotor::{ForestCost, ForestScene};
+use crate::costs::team::TeamForestCost;
+use crate::env::forest::OwnedGrid;
+use crate::env::obstacles::ObstacleGrid;
+use crate::models::quadrotor::Quadrotor;
+
+/// An obstacle index the device can copy: anything that lends an [`ObstacleGrid`].
+pub trait DeviceGrid {
+    /// The grid (its layout, obstacles, build time and bounds).
+    fn obstacle_grid(&self) -> ObstacleGrid<'_, f64>;
+}
+
+impl DeviceGrid for OwnedGrid<f64> {
+    fn obstacle_grid(&self) -> ObstacleGrid<'_, f64> {
+        self.view()
+    }
+}
+
+impl DeviceGrid for ObstacleGrid<'_, f64> {
+    fn obstacle_grid(&self) -> ObstacleGrid<'_, f64> {
+        *self
+    }
+}
+
+fn count(n: usize) -> u32 {
+    u32::try_from(n).unwrap_or(u32::MAX)
+}
+
+/// The device field of `grid`: the same cells, the trunks at the grid's build time.
+pub fn obstacle_field(grid: &ObstacleGrid<'_, f64>) -> ObstacleField {
+    let l = grid.layout();
+    let trunks: Vec<HostCylinder> = grid
+        .obstacles()
+        .iter()
+        .map(|c| HostCylinder {
+            x: c.x,
+            y: c.y,
+            radius: c.radius,
+            vx: c.vx,
+            vy: c.vy,
+        })
+        .collect();
+    let bounds = grid.bounds().map(|b| [b.x_min, b.x_max, b.y_min, b.y_max]);
+    ObstacleField::at_time(
+        [l.x0, l.y0],
+        l.cell,
+        [count(l.nx), count(l.ny)],
+        &trunks,
+        bounds,
+        grid.built_at(),
+    )
+}
+
+/// The device parameters of `quad` in `scene` (dynamics, control offset, weights, crash
+/// geometry, clock), with every goal at the default (set them with the syncs).
+pub fn quad_params<G>(quad: &Quadrotor<f64>, scene: &ForestScene<f64, G>) -> QuadParams {
+    let w = &scene.weights;
+    QuadParams {
+        mass: quad.mass as f32,
+        arm_length: quad.arm_length as f32,
+        ixx: quad.inertia.x as f32,
+        iyy: quad.inertia.y as f32,
+        izz: quad.inertia.z as f32,
+        motor_gain: quad.motor_gain as f32,
+        thrust_constant: quad.thrust_constant as f32,
+        moment_constant: quad.moment_constant as f32,
+        gravity: quad.gravity as f32,
+        w_horizontal: w.horizontal as f32,
+        w_altitude: w.altitude as f32,
+        w_yaw: w.yaw as f32,
+        w_velocity: w.velocity as f32,
+        w_obstacle: w.obstacle as f32,
+        obstacle_scale: w.obstacle_scale as f32,
+        w_crash: w.crash as f32,
+        vehicle_radius: scene.vehicle_radius as f32,
+        ground_height: scene.ground_height as f32,
+        control_offset: quad.control_offset as f32,
+        start_time: scene.start_time as f32,
+        clock_dt: scene.dt as f32,
+        ..QuadParams::default()
+    }
+}
+
+/// Copies the scene's clock and, when it changed, its grid into the device model's.
+fn sync_scene<G: DeviceGrid>(
+    scene: &ForestScene<f64, G>,
+    p: &mut QuadParams,
+    field: &mut ObstacleField,
+) {
+    p.start_time = scene.start_time as f32;
+    p.clock_dt = scene.dt as f32;
+    let grid = scene.grid.obstacle_grid();
+    // A static forest is bucketed once; a moving one is re-bucketed by the simulator before
+    // every replan, which moves the build time.
+    if field.time != grid.built_at() as f32 || field.cylinders.len() != grid.obstacles().len() {
+        *field = obstacle_field(&grid);
+    }
+}
+
+/// The GPU quadrotor for `quad` flying `cost`.
+pub fn gpu_quadrotor<G: DeviceGrid>(quad: &Quadrotor<f64>, cost: &ForestCost<f64, G>) -> GpuQuad {
+    let mut m = GpuQuad {
+        params: quad_params(quad, &cost.scene),
+        forest: obstacle_field(&cost.scene.grid.obstacle_grid()),
+    };
+    sync_quadrotor(cost, &mut m);
+    m
+}
+
+/// `GpuSupport::sync` of the quadrotor: the goal, the clock and the (re-bucketed) trunks.
+pub fn sync_quadrotor<G: DeviceGrid>(cost: &ForestCost<f64, G>, m: &mut GpuQuad) -> bool {
+    let before = (m.params, m.forest.time);
+    for (d, s) in m.params.goals.iter_mut().zip(cost.goal.iter()) {
+        *d = *s as f32;
+    }
+    sync_scene(&cost.scene, &mut m.params, &mut m.forest);
+    before != (m.params, m.forest.time)
+}
+
+/// The GPU team for `M` copies of `quad` under `cost`; `Err` for more than [`MAX_TEAM`]
+/// vehicles (the device parameter block holds that many goals).
+pub fn gpu_team<G: DeviceGrid, const M: usize, const NX: usize>(
+    quad: &Quadrotor<f64>,
+    cost: &TeamForestCost<f64, G, M, NX>,
+) -> Result<QuadTeam, String> {
+    if M > MAX_TEAM {
+        return Err(format!(
+            "teams of more than {MAX_TEAM} vehicles (this one has {M})"
+        ));
+    }
+    let mut params = quad_params(quad, &cost.scene);
+    params.separation_weight = cost.separation_weight as f32;
+    params.separation_distance = cost.separation_distance as f32;
+    let mut m = QuadTeam {
+        params,
+        forest: obstacle_field(&cost.scene.grid.obstacle_grid()),
+    };
+    sync_team(cost, &mut m);
+    Ok(m)
+}
+
+/// `GpuSupport::sync` of a team: every vehicle's goal, the clock and the trunks.
+pub fn sync_team<G: DeviceGrid, const M: usize, const NX: usize>(
+    cost: &TeamForestCost<f64, G, M, NX>,
+    m: &mut QuadTeam,
+) -> bool {
+    let before = (m.params, m.forest.time);
+    for (d, s) in m.params.goals.chunks_exact_mut(3).zip(cost.goals.iter()) {
+        for (a, b) in d.iter_mut().zip(s.iter()) {
+            *a = *b as f32;
+        }
+    }
+    sync_scene(&cost.scene, &mut m.params, &mut m.forest);
+    before != (m.params, m.forest.time)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::forest::{Forest, ForestConfig};
+    use nalgebra::Vector3;
+
+    #[test]
+    fn the_field_holds_the_trunks_where_the_host_grid_has_them() {
+        let forest = Forest::generate(ForestConfig {
+            speed: 3.0,
+            ..ForestConfig::default()
+        });
+        let mut grid = forest.grid::<f64>(0.0).unwrap();
+        for t in [0.0, 4.3, 11.9] {
+            grid.rebuild(t).unwrap();
+            let view = grid.view();
+            let f = obstacle_field(&view);
+            assert_eq!(f.time, t as f32);
+            assert_eq!(f.cylinders.len(), forest.trunks.len());
+            for s in [0.0f32, 0.02, 1.5] {
+                for k in 0..forest.trunks.len() {
+                    let (hx, hy) = view.position_of(k, t + f64::from(s)).unwrap();
+                    let d = f.centre_after(k, s).unwrap();
+                    assert!((f64::from(d[0]) - hx).abs() < 2e-5, "t {t} s {s} k {k}");
+                    assert!((f64::from(d[1]) - hy).abs() < 2e-5, "t {t} s {s} k {k}");
+                }
+                // The device's scan equals the host's grid query.
+                for (x, y) in [(3.0, 1.0), (20.0, -7.5), (45.0, 0.0)] {
+                    let want = view.nearest(x, y, t + f64::from(s)).unwrap().distance;
+                    let got = f.clearance_scan(x as f32, y as f32, s);
+                    assert!((f64::from(got) - want).abs() < 1e-4, "{got} vs {want}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn syncs_copy_goals_clock_and_the_rebucketed_trunks() {
+        let forest = Forest::generate(ForestConfig {
+            speed: 3.0,
+            ..ForestConfig::default()
+        });
+        let quad = Quadrotor::<f64>::default().hover_relative();
+        let mut cost = ForestCost {
+            scene: ForestScene::new(forest.grid::<f64>(0.0).unwrap()),
+            goal: Vector3::new(43.0, 1.0, 2.0),
+        };
+        let mut m = gpu_quadrotor(&quad, &cost);
+        assert_eq!(m.params.control_offset, quad.hover_rpm() as f32);
+        assert_eq!(&m.params.goals[..3], &[43.0, 1.0, 2.0]);
+        assert!(!sync_quadrotor(&cost, &mut m), "nothing changed");
+        cost.scene.start_time = 0.5;
+        cost.scene.grid.rebuild(0.5).unwrap();
+        cost.goal.y = -2.0;
+        assert!(sync_quadrotor(&cost, &mut m));
+        assert_eq!((m.params.start_time, m.forest.time), (0.5, 0.5));
+        assert_eq!(m.params.goals[1], -2.0);
+        assert_eq!(m.forest, obstacle_field(&cost.scene.grid.view()));
+
+        let goals = [Vector3::new(43.0, -1.5, 2.0), Vector3::new(43.0, 1.5, 2.5)];
+        let team = TeamForestCost::<f64, _, 2, 32>::new(cost.scene.clone(), goals).unwrap();
+        let t = gpu_team(&quad, &team).unwrap();
+        assert_eq!(&t.params.goals[..6], &[43.0, -1.5, 2.0, 43.0, 1.5, 2.5]);
+        assert_eq!(t.params.separation_weight, 1000.0);
+        assert_eq!(t.forest.time, 0.5);
+    }
+}
