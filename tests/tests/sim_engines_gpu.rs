@@ -1,6 +1,7 @@
 //! The CLI's engine path on the GPU: `run(.., EngineKind::Gpu, ..)` (what `mppi-sim cartpole
 //! --engine gpu` calls) on any adapter (lavapipe in CI: `WGPU_BACKEND=vulkan`) agrees with the
-//! threaded CPU engine, and `auto` never takes a software adapter.
+//! threaded CPU engine, for the cart-pole and for the quadrotor in a moving forest; the teams
+//! run on it; and `auto` never takes a software adapter.
 
 mod gpu_common;
 
@@ -157,4 +158,109 @@ fn the_adapter_revalidates_its_f32_config_when_the_f64_parameters_change() {
     let mut with_a = Plan::<f64, 1, N>::filled(SVector::zeros());
     build().improve(&ca, &x0, 0.0, &mut with_a, 1).unwrap();
     assert_ne!(got, with_a);
+}
+
+/// The named columns of `episode.csv`, one vector per column, rows that have them.
+fn columns(dir: &Path, names: &[&str]) -> Vec<Vec<f64>> {
+    let text = std::fs::read_to_string(dir.join("episode.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let idx: Vec<usize> = names
+        .iter()
+        .map(|n| header.iter().position(|h| h == n).unwrap())
+        .collect();
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    idx.iter()
+        .map(|&i| {
+            rows.iter()
+                .filter_map(|r| r[i].parse::<f64>().ok())
+                .collect()
+        })
+        .collect()
+}
+
+/// The quadrotor (or team) scenario, small: `k` rollouts, `steps` control periods, trunks moving
+/// at 3 m/s, a temperature high enough that the weights are smooth.
+fn tiny_forest(s: Scenario, k: usize, steps: usize) -> Experiment {
+    let (name, text) = builtin(s);
+    let mut e = Experiment::parse(text, Path::new(name)).unwrap();
+    e.controller.rollouts = k;
+    // nu = 1: no exploration term, so the weights follow the state cost (with the files'
+    // nu = 18 or 50 that term's spread makes the best rollout take all the weight).
+    e.controller.nu = 1.0;
+    e.controller.lambda = Some(100.0);
+    e.controller.control_weight = None;
+    e.sim.duration = steps as f64 * 0.02;
+    e.sim.substeps = 2;
+    e.forest.speed = 3.0;
+    e.output.plots = false;
+    e
+}
+
+/// The sampling standard deviation `5 sqrt(1 / 0.02)` \[rpm\] of [`tiny_forest`].
+const SIGMA: f64 = 35.36;
+
+/// `|u_gpu - u_cpu| <= QUAD_TOL` \[rpm\] on every rotor command of the first control periods:
+/// 0.1% of the sampling standard deviation. The f32 GPU engine against the f64 CPU engine
+/// (measured on lavapipe: 3.7e-3 rpm for one quadrotor, 1.4e-4 / 6.4e-4 for the first commands
+/// of the teams of 3 / 9). Checked by breaking the device scene on purpose: trunks standing
+/// still over the horizon, dated one second off, or six times too thick moved the quadrotor's
+/// commands by more than 0.15 rpm and the team of 3's first ones by 0.6 to 1.9 rpm.
+const QUAD_TOL: f64 = 1e-3 * SIGMA;
+
+#[test]
+fn quadrotor_in_a_moving_forest_on_the_gpu_engine_agrees_with_the_cpu_engine() {
+    if gpu_common::context("quadrotor_in_a_moving_forest_on_the_gpu_engine").is_none() {
+        return;
+    }
+    let exp = tiny_forest(Scenario::Quadrotor, 128, STEPS);
+    let (gdir, cdir) = (out_dir("quad-gpu"), out_dir("quad-cpu"));
+    let g = run(&exp, EngineKind::Gpu, &Overrides::default(), Some(&gdir)).unwrap();
+    let c = run(&exp, EngineKind::Cpu, &Overrides::default(), Some(&cdir)).unwrap();
+    assert_eq!((g.engine, c.engine), ("gpu", "cpu-threaded"));
+    let names = ["u1", "u2", "u3", "u4"];
+    let (ug, uc) = (columns(&gdir, &names), columns(&cdir, &names));
+    let mut worst = 0.0f64;
+    for (j, (a, b)) in ug.iter().zip(uc.iter()).enumerate() {
+        assert_eq!((a.len(), b.len()), (STEPS, STEPS));
+        for (i, (x, y)) in a.iter().zip(b.iter()).enumerate() {
+            worst = worst.max((x - y).abs());
+            assert!(
+                (x - y).abs() <= QUAD_TOL,
+                "step {i} rotor {j}: gpu {x} vs cpu {y}"
+            );
+        }
+    }
+    eprintln!("quadrotor, moving forest: worst |u_gpu - u_cpu| over {STEPS} steps {worst:e} rpm");
+    let _ = std::fs::remove_dir_all(&gdir);
+    let _ = std::fs::remove_dir_all(&cdir);
+}
+
+#[test]
+fn quadrotor_teams_in_a_moving_forest_run_on_the_gpu_engine() {
+    if gpu_common::context("quadrotor_teams_in_a_moving_forest_run_on_the_gpu_engine").is_none() {
+        return;
+    }
+    for (vehicles, k) in [(3, 64), (9, 16)] {
+        let mut exp = tiny_forest(Scenario::Team, k, 2);
+        exp.team.vehicles = vehicles;
+        let (gdir, cdir) = (out_dir("team-gpu"), out_dir("team-cpu"));
+        let g = run(&exp, EngineKind::Gpu, &Overrides::default(), Some(&gdir)).unwrap();
+        run(&exp, EngineKind::Cpu, &Overrides::default(), Some(&cdir)).unwrap();
+        assert_eq!(g.engine, "gpu", "{}", g.engine_detail);
+        assert_eq!(g.metrics.steps, 2);
+        // The first command of every rotor agrees with the CPU engine's.
+        let names: Vec<String> = (0..4 * vehicles).map(|j| format!("u{j}")).collect();
+        let names: Vec<&str> = names.iter().map(String::as_str).collect();
+        let (ug, uc) = (columns(&gdir, &names), columns(&cdir, &names));
+        let worst = ug
+            .iter()
+            .zip(uc.iter())
+            .map(|(a, b)| (a[0] - b[0]).abs())
+            .fold(0.0, f64::max);
+        eprintln!("team of {vehicles}: worst first |u_gpu - u_cpu| {worst:e} rpm");
+        assert!(worst <= QUAD_TOL, "team of {vehicles}: {worst}");
+        let _ = std::fs::remove_dir_all(&gdir);
+        let _ = std::fs::remove_dir_all(&cdir);
+    }
 }
