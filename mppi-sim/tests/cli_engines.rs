@@ -12,16 +12,36 @@ fn tmp(tag: &str) -> std::path::PathBuf {
 }
 
 #[test]
-fn gpu_is_refused_for_the_forest_naming_the_missing_feature() {
+fn gpu_runs_the_moving_forest_or_names_the_missing_adapter() {
+    // The forest scenarios are supported on the GPU engine (hover-relative controls, moving
+    // trunks): `--engine gpu` runs them on any adapter, and without one fails for that reason,
+    // never for a missing feature.
+    let dir = tmp("quad");
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("quad.toml");
+    std::fs::write(
+        &file,
+        "scenario = \"quadrotor\"\n[controller]\nrollouts = 4\nnu = 18.0\nlambda = 0.01\n\
+         noise_std = [5.0]\n[sim]\nduration = 0.04\nsubsteps = 2\n[forest]\nspeed = 3.0\n\
+         [output]\nplots = false\n",
+    )
+    .unwrap();
     let out = mppi_sim()
         .args(["--engine", "gpu", "--out"])
-        .arg(tmp("quad"))
-        .args(["quadrotor", "--rollouts", "4"])
+        .arg(&dir)
+        .arg("run")
+        .arg(&file)
         .output()
         .unwrap();
-    assert!(!out.status.success());
+    let stdout = String::from_utf8_lossy(&out.stdout);
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("hover-relative rotor controls"), "{err}");
+    assert!(!err.contains("does not support"), "{err}");
+    if out.status.success() {
+        assert!(stdout.contains("engine          gpu"), "{stdout}");
+    } else {
+        assert!(err.contains("adapter"), "{err}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
