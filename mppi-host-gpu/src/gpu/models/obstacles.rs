@@ -15,7 +15,7 @@
 /// period `2 (hi - lo)`), with its derivative. A degenerate span gives `(lo, 0)`.
 pub fn reflect(s: f64, lo: f64, hi: f64) -> (f64, f64) {
     let span = hi - lo;
-    if !(span > 0.0) {
+    if span.partial_cmp(&0.0) != Some(core::cmp::Ordering::Greater) {
         return (lo, 0.0);
     }
     let period = span + span;
@@ -243,7 +243,7 @@ impl ObstacleField {
 /// The `f32` fold of `obstacles.wgsl` (`obstacle_fold`).
 fn fold(s: f32, lo: f32, hi: f32) -> f32 {
     let span = hi - lo;
-    if !(span > 0.0) {
+    if span.partial_cmp(&0.0) != Some(core::cmp::Ordering::Greater) {
         return lo;
     }
     let period = span + span;
