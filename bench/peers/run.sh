@@ -5,13 +5,14 @@
 #                                    with this project's controller on the same protocol
 #   docs/perf/peers/run.log          everything printed, with `uptime` before each run
 # Not part of CI (minutes of CPU, a multi-GB venv). Usage: bash bench/peers/run.sh
-# Env: PEERS_VENV (default /work/peers-venv, outside the repo), PEERS_QUICK=1 (smoke run).
+# Env: PEERS_VENV (default /work/peers-venv, outside the repo), PEERS_QUICK=1 (smoke run),
+# PEERS_OUT (output folder, default docs/perf/peers).
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "$0")/../.." && pwd)"
 cd "$ROOT"
 VENV="${PEERS_VENV:-/work/peers-venv}"
-OUT="docs/perf/peers"
+OUT="${PEERS_OUT:-docs/perf/peers}"
 mkdir -p "$OUT"
 
 # Versions measured in docs/perf/peers/. jax-mppi needs Python >= 3.12.
@@ -79,6 +80,13 @@ note "this project's controller (closed loop only)"
 cargo build --release --quiet --manifest-path bench/peers/rust-ref/Cargo.toml
 REF=bench/peers/rust-ref/target/release/peers-rust-ref
 REV="$(git rev-parse --short HEAD)"
+# The Python costmap must be the Rust one (checksums and lookups, printed identically).
+if diff <("$PYV" bench/peers/check_models.py --map) <("$REF" map) >/dev/null; then
+    echo "costmap: python == rust (checksum and lookups)" | tee -a "$LOG"
+else
+    echo "costmap: python and rust DIFFER" | tee -a "$LOG"
+    exit 1
+fi
 for spec in "$REACH_K $REACH cost-to-go" "$REACH_K $REACH total" "2048 $STEPS cost-to-go"; do
     # shellcheck disable=SC2086
     line="$($REF $spec)"

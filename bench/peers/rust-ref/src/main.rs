@@ -3,7 +3,8 @@
 //! The model below is copied verbatim from `mppi-sim/src/batch/diffdrive.rs` (scalar part only),
 //! so that this needs only `mppi-core` to build.
 //!
-//! Usage: `peers-rust-ref K STEPS [cost-to-go|total]`; prints one CSV line:
+//! Usage: `peers-rust-ref map` (the costmap's checksum and a few lookups), or
+//! `peers-rust-ref K STEPS [cost-to-go|total]`, which prints one CSV line:
 //! `K,steps,weighting,final_goal_distance,final_heading,first_step_within_0.2m,max_map_value,distance_at_200`.
 
 use mppi_core::nalgebra::{SMatrix, SVector};
@@ -153,6 +154,32 @@ impl<T: Real> Cost<T, 3> for DiffDrive {
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
+    if args.get(1).map(String::as_str) == Some("map") {
+        // Cross-check of bench/peers/protocol.py's map: the f64 sum of the cell values and the
+        // lookups at fixed points (`check_models.py` prints the same).
+        let m = Costmap::benchmark();
+        let sum: f64 = m.values.iter().map(|&v| f64::from(v)).sum();
+        let weighted: f64 = m
+            .values
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| f64::from(v) * (i + 1) as f64)
+            .sum();
+        println!("sum {sum:.10}");
+        println!("weighted {weighted:.6}");
+        for (x, y) in [
+            (0.0f32, 0.0f32),
+            (0.93, -0.41),
+            (1.2, 0.3),
+            (-0.9, 2.6),
+            (2.1, -2.2),
+            (2.9, 2.31),
+            (-6.0, 7.0),
+        ] {
+            println!("lookup {x} {y} {:.9}", m.lookup(x, y));
+        }
+        return;
+    }
     let k: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(256);
     let steps: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(2000);
     let weighting = match args.get(3).map(String::as_str) {
