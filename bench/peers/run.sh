@@ -3,7 +3,7 @@
 #   docs/perf/peers/peers.csv        timings per peer and K (plus goal distance of that closed loop)
 #   docs/perf/peers/closed_loop.csv  long closed loops (does the controller reach the goal?),
 #                                    with this project's controller on the same protocol
-#   docs/perf/peers/run.log          everything printed, with `uptime` before each run
+#   docs/perf/peers/run_log.txt          everything printed, with `uptime` before each run
 # Not part of CI (minutes of CPU, a multi-GB venv). Usage: bash bench/peers/run.sh
 # Env: PEERS_VENV (default /work/peers-venv, outside the repo), PEERS_QUICK=1 (smoke run),
 # PEERS_OUT (output folder, default docs/perf/peers).
@@ -51,7 +51,7 @@ else
 fi
 REACH_K=256
 
-LOG="$OUT/run.log"
+LOG="$OUT/run_log.txt"
 : >"$LOG"
 rm -f "$OUT/peers.csv" "$OUT/closed_loop.csv"
 note() { echo "== $* ($(date -u +%FT%TZ); uptime:$(uptime))" | tee -a "$LOG"; }
