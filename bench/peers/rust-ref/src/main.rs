@@ -151,7 +151,6 @@ impl<T: Real> Cost<T, 3> for DiffDrive {
     }
 }
 
-
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     if args.get(1).map(String::as_str) == Some("map") {
@@ -226,5 +225,9 @@ fn main() {
         Weighting::CostToGo => "cost-to-go",
     };
     let r = reached.map(|s| s.to_string()).unwrap_or_default();
-    println!("{k},{steps},{w},{:.4},{:.4},{r},{worst:.3},{at200:.4}", dist(&x), x[2]);
+    println!(
+        "{k},{steps},{w},{:.4},{:.4},{r},{worst:.3},{at200:.4}",
+        dist(&x),
+        x[2]
+    );
 }
