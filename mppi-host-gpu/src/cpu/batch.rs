@@ -39,6 +39,53 @@ use super::pool::{CHUNK, CpuEngineError, Workers};
 /// functions (`lanes::sin_cos::<A>(x)`), and use [`Arith::madd`] for `a * b + c` where a
 /// fused multiply-add is welcome. Code that ignores it is still correct; it just does not
 /// fuse.
+///
+/// # Example
+///
+/// A pendulum (angle from upright-down, rate; torque input) with a swing-up cost:
+///
+/// ```
+/// use mppi_core::nalgebra::SVector;
+/// use mppi_core::{Mppi, MppiParams};
+/// use mppi_host_gpu::cpu::lanes::{self, Arith};
+/// use mppi_host_gpu::cpu::{BatchEngine, BatchModel};
+///
+/// struct Pendulum;
+///
+/// impl<const L: usize> BatchModel<2, 1, L> for Pendulum {
+///     #[inline(always)]
+///     fn step<A: Arith>(&self, x: &mut [[f32; L]; 2], v: &[[f32; L]; 1], _t: f32, dt: f32) {
+///         for l in 0..L {
+///             let (s, _) = lanes::sin_cos::<A>(x[0][l]);
+///             let acc = A::madd(-9.81, s, v[0][l]);
+///             x[0][l] = A::madd(x[1][l], dt, x[0][l]);
+///             x[1][l] = A::madd(acc, dt, x[1][l]);
+///         }
+///     }
+///
+///     #[inline(always)]
+///     fn running<A: Arith>(&self, x: &[[f32; L]; 2], _step: usize) -> [f32; L] {
+///         let mut q = [0.0; L];
+///         for (l, q) in q.iter_mut().enumerate() {
+///             let up = 1.0 + lanes::cos::<A>(x[0][l]);
+///             *q = A::madd(10.0 * up, up, 0.1 * x[1][l] * x[1][l]);
+///         }
+///         q
+///     }
+/// }
+///
+/// let params = MppiParams::<f32, 1>::isotropic(1.0, 10.0, 0.02, 1024, 1.0);
+/// let mut mppi = Mppi::<f32, 2, 1, 50>::new(params)?;
+/// let mut engine = BatchEngine::<_, 1, 50>::new(Pendulum);
+/// let x0 = SVector::<f32, 2>::new(0.1, 0.0);
+/// let out = mppi.step(&mut engine, &x0, 0.0).unwrap();
+/// assert!(out.control[0].is_finite());
+/// # Ok::<(), mppi_core::ParamError>(())
+/// ```
+///
+/// Write the same model as a scalar `Dynamics + Cost` too and compare the two engines'
+/// plans ([`ReferenceEngine`](mppi_core::ReferenceEngine) against `BatchEngine`), as
+/// `tests/tests/cpu_batch.rs` does for the built-in models.
 pub trait BatchModel<const NX: usize, const NU: usize, const L: usize>: Sync {
     /// Whether [`terminated`](BatchModel::terminated) can ever hold (skips the freeze logic
     /// when `false`).
