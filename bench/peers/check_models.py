@@ -1,7 +1,7 @@
 """Checks the Python side of the protocol (not timed, not in CI; needs the peers' venv).
 
-1. Prints the costmap checksum and lookups in the format of `rust-ref map`, so the two can be
-   diffed: `diff <(python bench/peers/check_models.py --map) <(bench/peers/rust-ref/target/release/peers-rust-ref map)`.
+1. Prints the costmap checksum and lookups in the format of `peers_reference map`, so the two can be
+   diffed: `diff <(python bench/peers/check_models.py --map) <(target/release/examples/peers_reference map)`.
 2. Without `--map`: also checks that the torch and JAX batched map lookups and dynamics equal the
    scalar numpy reference of protocol.py on 2000 random points (prints the max errors).
 """

@@ -77,8 +77,8 @@ note "pytorch_mppi, 1 thread"
 
 # This project's controller (mppi_core::Mppi, ReferenceEngine) on the same protocol.
 note "this project's controller (closed loop only)"
-cargo build --release --quiet --manifest-path bench/peers/rust-ref/Cargo.toml
-REF=bench/peers/rust-ref/target/release/peers-rust-ref
+cargo build --release --quiet -p mppi-sim --example peers_reference
+REF="${CARGO_TARGET_DIR:-target}/release/examples/peers_reference"
 REV="$(git rev-parse --short HEAD)"
 # The Python costmap must be the Rust one (checksums and lookups, printed identically).
 if diff <("$PYV" bench/peers/check_models.py --map) <("$REF" map) >/dev/null; then
