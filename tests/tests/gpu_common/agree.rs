@@ -99,29 +99,14 @@ where
     let mut gpu_plan = plan;
     let status = engine.improve(config, &x0, 0.0, &mut gpu_plan, 5).unwrap();
     let data = engine.read_rollouts().unwrap();
-    let p = config.params();
-    let cfg64 = {
-        let mut q = mppi_core::MppiParams::<f64, NU>::isotropic(
-            f64::from(p.lambda),
-            f64::from(p.nu),
-            f64::from(p.dt),
-            p.rollouts,
-            1.0,
-        );
-        q.noise_cov = p.noise_cov.cast();
-        q.u_min = p.u_min.cast();
-        q.u_max = p.u_max.cast();
-        q.u_init = p.u_init.cast();
-        q.weighting = p.weighting;
-        q.validate(N).unwrap()
-    };
+    let cfg64 = config_f64(config);
     let mut acc = Accumulator::<f64, NU, N>::for_config(&cfg64);
     for k in 0..data.rollouts {
         let dus = (0..N).map(|i| {
             SVector::<f64, NU>::from_fn(|j, _| f64::from(data.perturbations[(k * N + i) * NU + j]))
         });
         let ctg: [f64; N] = std::array::from_fn(|i| f64::from(data.cost_to_go[k * N + i]));
-        match p.weighting {
+        match config.params().weighting {
             Weighting::Total => acc.add_total(ctg[0], dus),
             Weighting::CostToGo => acc.add_cost_to_go(&ctg, dus),
         }
