@@ -452,8 +452,13 @@ fn run_chunk_impl<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
         &mut scratch.weights,
         &mut scratch.mins,
     );
+    // Total-cost weighting reads only step 0's cost-to-go (the rollout's total).
+    let slots_read = match ctx.weighting {
+        Weighting::Total => 1,
+        Weighting::CostToGo => N,
+    };
     mins.clear();
-    mins.resize(N, [f32::INFINITY; L]);
+    mins.resize(slots_read, [f32::INFINITY; L]);
     let mut non_finite = 0u32;
     for (b, block) in blocks.iter_mut().enumerate() {
         let k0 = start + b * L;
@@ -464,7 +469,8 @@ fn run_chunk_impl<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
             non_finite = non_finite.saturating_add(bad as u32);
         }
         // Lanes past K, and non-finite costs, take no part: `+inf` gets weight 0. The same
-        // pass keeps the lane-wise minima the weights are taken against.
+        // pass keeps the lane-wise minima the weights are taken against (`mins` covers the
+        // slots the weighting reads).
         for (c, m) in block.ctg.iter_mut().zip(mins.iter_mut()) {
             for (l, (v, m)) in c.iter_mut().zip(m.iter_mut()).enumerate() {
                 let keep = l < valid && v.is_finite();

@@ -170,41 +170,37 @@ pub fn cos<A: Arith>(x: f32) -> f32 {
     if qi & 2 == 2 { -v } else { v }
 }
 
-/// The sum of the lanes in a fixed pairwise order (halves folded onto each other).
+/// Folds the lanes pairwise in a fixed order (halves folded onto each other): lane `l` takes
+/// `f(lane l, lane l + n - h)`, and for odd `n` the middle lane waits a round.
 ///
 /// The order does not depend on the instruction set, so every path gives the same bits; the
-/// folds are vector adds, where `iter().sum()` is a chain of `L` dependent scalar adds (the
-/// compiler may not reassociate float sums).
+/// folds are vector operations, where `iter().sum()` is a chain of `L` dependent scalar adds
+/// (the compiler may not reassociate float sums).
 #[inline(always)]
-pub fn sum<const L: usize>(x: &[f32; L]) -> f32 {
+fn fold_pairs<const L: usize>(x: &[f32; L], f: impl Fn(f32, f32) -> f32) -> f32 {
     let mut v = *x;
     let mut n = L;
     while n > 1 {
         let h = n / 2;
-        // Lane `l` takes lane `l + n - h`; for odd `n` the middle lane waits a round.
         for l in 0..h {
-            v[l] += v[l + n - h];
+            v[l] = f(v[l], v[l + n - h]);
         }
         n -= h;
     }
     v[0]
 }
 
-/// The smallest lane, by the same pairwise folds as [`sum`] (NaN lanes never win).
+/// The sum of the lanes, in the fixed pairwise order of the folds.
+#[inline(always)]
+pub fn sum<const L: usize>(x: &[f32; L]) -> f32 {
+    fold_pairs(x, |a, b| a + b)
+}
+
+/// The smallest lane, by the same pairwise folds as [`sum`] (NaN lanes never win: a NaN
+/// compares false, keeping the other lane).
 #[inline(always)]
 pub fn min<const L: usize>(x: &[f32; L]) -> f32 {
-    let mut v = *x;
-    let mut n = L;
-    while n > 1 {
-        let h = n / 2;
-        for l in 0..h {
-            let o = v[l + n - h];
-            // Compares false for NaN, keeping the other lane.
-            v[l] = if o < v[l] || v[l].is_nan() { o } else { v[l] };
-        }
-        n -= h;
-    }
-    v[0]
+    fold_pairs(x, |a, o| if o < a || a.is_nan() { o } else { a })
 }
 
 /// Applies `f` to every lane (a loop the compiler vectorises when `f` is branch-free).
