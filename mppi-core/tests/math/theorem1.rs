@@ -1,10 +1,7 @@
 //! Theorem 1 (Eq. 29-31) against a direct evaluation of the two Gaussian log-densities, and the
 //! special case of Sec. III.C against the general form.
-#![allow(clippy::needless_range_loop)] // index loops mirror the sums of the paper
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use mppi_core::likelihood::{control_terms, exploration_coeff};
 use mppi_core::theorem1::{
     ImportanceTerms, general_update, path_integral_sigma, substitution_matrix,

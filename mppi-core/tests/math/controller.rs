@@ -1,10 +1,7 @@
 //! The reference controller end to end, the split (offloaded) API, and the multi-vehicle
 //! formulation (Sec. IV).
-#![allow(clippy::needless_range_loop)] // index loops mirror the sums of the paper
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use mppi_core::rollout::{RolloutBuffers, simulate};
 use mppi_core::team::{agent_block, block_diagonal};
 use mppi_core::update::softmin_weights;

@@ -7,9 +7,7 @@
 //! the f64 weights; `cargo test -p mppi-tests --test numerics -- --nocapture` prints the table
 //! quoted in docs/numerics.md.
 
-mod common;
-
-use common::softmin_ref;
+use crate::common::softmin_ref;
 use mppi_core::rollout::KahanSum;
 use mppi_core::update::softmin_weights;
 

@@ -1,5 +1,4 @@
 //! Shared proptest strategies and an independent f64 linear-algebra reference.
-#![allow(dead_code)]
 
 use proptest::prelude::*;
 

@@ -1,9 +1,6 @@
 //! Invariants of the streaming importance-weighted update (Eq. 34).
 
-#![allow(clippy::needless_range_loop)] // index loops mirror the sums of the paper
-mod common;
-
-use common::*;
+use crate::common::*;
 use mppi_core::update::{Accumulator, softmin_weights};
 use mppi_core::{MppiParams, Plan, Weighting};
 use nalgebra::SVector;

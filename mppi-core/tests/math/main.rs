@@ -1,0 +1,16 @@
+//! The core's math against independent references, in one test binary (so a mutation run builds
+//! one executable per mutant).
+//!
+//! - `reference`: a plain-f64 implementation of every formula the controller executes, written
+//!   apart from the core and calling none of its functions;
+//! - `vectors`: reference vectors written by `tests/reference/make_vectors.py` (numpy);
+//! - the property tests of Theorem 1, the update, the controller, numerics and regressions.
+#![allow(clippy::needless_range_loop)] // index loops mirror the sums of the paper
+#![allow(dead_code)]
+
+mod common;
+mod controller;
+mod numerics;
+mod regressions;
+mod theorem1;
+mod update_props;
