@@ -14,7 +14,7 @@
 
 use nalgebra::SVector;
 
-use crate::noise::PerturbationStream;
+use crate::noise::{NoiseSource, PerturbationStream, SeededNoise};
 use crate::update::Accumulator;
 use crate::{
     Config, FeedError, MppiParams, ParamError, Plan, Real, RolloutEngine, UpdateStatus, Weighting,
@@ -153,14 +153,30 @@ impl<T: Real, const NX: usize, const NU: usize, const N: usize> Mppi<T, NX, NU, 
     /// Feeds rollout `k`'s total cost (weighting [`Weighting::Total`]); its perturbations are
     /// regenerated from the seed. A non-finite cost is counted and gets zero weight.
     pub fn feed_total(&mut self, iteration: u64, k: u32, cost: T) -> Result<(), FeedError> {
+        self.feed_total_with(&SeededNoise, iteration, k, cost)
+    }
+
+    /// [`feed_total`](Self::feed_total) with the perturbations made from `noise`'s normals (the
+    /// same source the rollouts were sampled with).
+    pub fn feed_total_with<S>(
+        &mut self,
+        noise: &S,
+        iteration: u64,
+        k: u32,
+        cost: T,
+    ) -> Result<(), FeedError>
+    where
+        S: NoiseSource<T, NU> + ?Sized,
+        S::Error: Into<FeedError>,
+    {
         self.check(iteration, k)?;
         if self.config.params().weighting != Weighting::Total {
             return Err(FeedError::WrongWeighting);
         }
-        let mut noise = PerturbationStream::new(&self.config, iteration, k);
+        let mut du = perturbations(&self.config, noise, iteration, k)?;
         let plan = &self.plan;
         self.acc
-            .add_total(cost, plan.iter().map(|u| noise.next_clamped(u)));
+            .add_total(cost, plan.iter().map(|u| du.next_clamped(u)));
         Ok(())
     }
 
@@ -171,14 +187,30 @@ impl<T: Real, const NX: usize, const NU: usize, const N: usize> Mppi<T, NX, NU, 
         k: u32,
         cost_to_go: &[T; N],
     ) -> Result<(), FeedError> {
+        self.feed_cost_to_go_with(&SeededNoise, iteration, k, cost_to_go)
+    }
+
+    /// [`feed_cost_to_go`](Self::feed_cost_to_go) with the perturbations made from `noise`'s
+    /// normals.
+    pub fn feed_cost_to_go_with<S>(
+        &mut self,
+        noise: &S,
+        iteration: u64,
+        k: u32,
+        cost_to_go: &[T; N],
+    ) -> Result<(), FeedError>
+    where
+        S: NoiseSource<T, NU> + ?Sized,
+        S::Error: Into<FeedError>,
+    {
         self.check(iteration, k)?;
         if self.config.params().weighting != Weighting::CostToGo {
             return Err(FeedError::WrongWeighting);
         }
-        let mut noise = PerturbationStream::new(&self.config, iteration, k);
+        let mut du = perturbations(&self.config, noise, iteration, k)?;
         let plan = &self.plan;
         self.acc
-            .add_cost_to_go(cost_to_go, plan.iter().map(|u| noise.next_clamped(u)));
+            .add_cost_to_go(cost_to_go, plan.iter().map(|u| du.next_clamped(u)));
         Ok(())
     }
 
@@ -201,4 +233,22 @@ impl<T: Real, const NX: usize, const NU: usize, const N: usize> Mppi<T, NX, NU, 
         self.iteration = self.iteration.wrapping_add(1);
         self.plan.shift(self.config.params().u_init)
     }
+}
+
+/// The perturbation stream of rollout `k` made from `noise`'s normals.
+fn perturbations<'a, 's, T, S, const NU: usize>(
+    config: &'a Config<T, NU>,
+    noise: &'s S,
+    iteration: u64,
+    k: u32,
+) -> Result<PerturbationStream<'a, T, NU, S::Normals<'s>>, FeedError>
+where
+    T: Real,
+    S: NoiseSource<T, NU> + ?Sized,
+    S::Error: Into<FeedError>,
+{
+    let normals = noise
+        .normals(config.params().seed, iteration, k)
+        .map_err(Into::into)?;
+    Ok(PerturbationStream::from_normals(config, normals))
 }

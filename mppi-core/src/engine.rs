@@ -6,11 +6,10 @@
 //! controller and the simulators run unchanged on any of them; for the same seed they agree
 //! with [`ReferenceEngine`] within the tolerances their tests state.
 
-use core::convert::Infallible;
-
 use nalgebra::SVector;
 
-use crate::rollout::{RolloutBuffers, simulate};
+use crate::noise::{NoiseSource, SeededNoise};
+use crate::rollout::{RolloutBuffers, simulate_with};
 use crate::update::Accumulator;
 use crate::{Config, Cost, Dynamics, Plan, Real, UpdateStatus, Weighting};
 
@@ -52,19 +51,31 @@ where
 
 /// The reference engine: rollouts one after another on the calling thread, then the streaming
 /// update, in `O(N * NU)` memory. It is what the other engines are tested against.
+///
+/// Its normals come from a [`NoiseSource`]: the seeded streams by default, or a tensor the
+/// caller supplies ([`with_noise`](Self::with_noise)), which makes its errors the source's.
 #[derive(Clone, Debug)]
-pub struct ReferenceEngine<D, C, T: Real, const NU: usize, const N: usize> {
+pub struct ReferenceEngine<D, C, T: Real, const NU: usize, const N: usize, S = SeededNoise> {
     dynamics: D,
     cost: C,
+    noise: S,
     buf: RolloutBuffers<T, NU, N>,
 }
 
 impl<D, C, T: Real, const NU: usize, const N: usize> ReferenceEngine<D, C, T, NU, N> {
-    /// An engine for a model and its cost.
+    /// An engine for a model and its cost, with the seeded noise.
     pub fn new(dynamics: D, cost: C) -> Self {
+        Self::with_noise(dynamics, cost, SeededNoise)
+    }
+}
+
+impl<D, C, T: Real, const NU: usize, const N: usize, S> ReferenceEngine<D, C, T, NU, N, S> {
+    /// An engine whose rollouts take their standard normals from `noise`.
+    pub fn with_noise(dynamics: D, cost: C, noise: S) -> Self {
         Self {
             dynamics,
             cost,
+            noise,
             buf: RolloutBuffers::default(),
         }
     }
@@ -82,14 +93,15 @@ impl<D, C, T: Real, const NU: usize, const N: usize> ReferenceEngine<D, C, T, NU
     }
 }
 
-impl<D, C, T, const NX: usize, const NU: usize, const N: usize> RolloutEngine<T, NX, NU, N>
-    for ReferenceEngine<D, C, T, NU, N>
+impl<D, C, T, S, const NX: usize, const NU: usize, const N: usize> RolloutEngine<T, NX, NU, N>
+    for ReferenceEngine<D, C, T, NU, N, S>
 where
     T: Real,
     D: Dynamics<T, NX, NU>,
     C: Cost<T, NX>,
+    S: NoiseSource<T, NU>,
 {
-    type Error = Infallible;
+    type Error = S::Error;
 
     fn improve(
         &mut self,
@@ -98,20 +110,21 @@ where
         t0: T,
         plan: &mut Plan<T, NU, N>,
         iteration: u64,
-    ) -> Result<UpdateStatus<T>, Infallible> {
+    ) -> Result<UpdateStatus<T>, S::Error> {
         let mut acc = Accumulator::<T, NU, N>::for_config(config);
         for k in 0..config.rollouts() {
-            let total = simulate(
+            let total = simulate_with(
                 &self.dynamics,
                 &self.cost,
                 config,
+                &self.noise,
                 x0,
                 t0,
                 plan,
                 iteration,
                 k,
                 &mut self.buf,
-            );
+            )?;
             let dus = self.buf.perturbations.iter().copied();
             match config.params().weighting {
                 Weighting::Total => acc.add_total(total, dus),

@@ -230,6 +230,8 @@ pub enum FeedError {
     /// A per-step cost-to-go profile was given while the weighting is by total cost, or the
     /// reverse.
     WrongWeighting,
+    /// The noise source has no normals for this rollout.
+    Noise(NoiseError),
 }
 
 impl fmt::Display for FeedError {
@@ -245,11 +247,62 @@ impl fmt::Display for FeedError {
             Self::WrongWeighting => f.write_str(
                 "cost-to-go profiles go with Weighting::CostToGo, total costs with Weighting::Total",
             ),
+            Self::Noise(e) => write!(f, "{e}"),
         }
     }
 }
 
 impl core::error::Error for FeedError {}
+
+impl From<NoiseError> for FeedError {
+    fn from(e: NoiseError) -> Self {
+        Self::Noise(e)
+    }
+}
+
+impl From<core::convert::Infallible> for FeedError {
+    fn from(never: core::convert::Infallible) -> Self {
+        match never {}
+    }
+}
+
+/// Normals supplied by the caller ([`NoiseTensor`](crate::noise::NoiseTensor)) that do not fit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[non_exhaustive]
+pub enum NoiseError {
+    /// The tensor's length is not a non-zero multiple of `N * NU`.
+    Shape {
+        /// The number of values given.
+        len: usize,
+        /// `N * NU`, the values of one rollout.
+        per_rollout: usize,
+    },
+    /// A rollout index beyond the rollouts the tensor holds.
+    MissingRollout {
+        /// The rollout asked for.
+        index: u32,
+        /// The rollouts the tensor holds.
+        rollouts: usize,
+    },
+}
+
+impl fmt::Display for NoiseError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            Self::Shape { len, per_rollout } => write!(
+                f,
+                "a noise tensor of {len} values is not a non-zero multiple of N * NU = {per_rollout}"
+            ),
+            Self::MissingRollout { index, rollouts } => write!(
+                f,
+                "the noise tensor holds {rollouts} rollouts, not rollout {index}"
+            ),
+        }
+    }
+}
+
+impl core::error::Error for NoiseError {}
 
 #[cfg(test)]
 mod tests {

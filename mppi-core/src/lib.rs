@@ -34,8 +34,9 @@ pub mod update;
 
 pub use controller::{Mppi, StepOutput, Ticket};
 pub use engine::{ReferenceEngine, RolloutEngine};
-pub use error::{FeedError, LikelihoodError, ParamError};
+pub use error::{FeedError, LikelihoodError, NoiseError, ParamError};
 pub use model::{Cost, Dynamics};
+pub use noise::{NoiseSource, NoiseTensor, SeededNoise};
 pub use params::{Config, MppiParams, Weighting};
 pub use plan::Plan;
 pub use scalar::Real;

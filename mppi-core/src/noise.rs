@@ -21,12 +21,20 @@
 //! The normals of rollout `k` are consumed in step-major order (step 0 channels `0..NU`, then
 //! step 1, ...), one stream across the whole horizon; a spare `z1` carries over to the next step.
 //! A perturbation is `du_i = sqrt(nu / dt) L eps_i` with `Sigma_u = L L^T` (lower Cholesky).
+//!
+//! The normals come from a [`NoiseSource`]: [`SeededNoise`] is the contract above, and
+//! [`NoiseTensor`] replays standard normals the caller supplies, so an implementation outside
+//! this crate can be compared with the core sample for sample (`examples/injected_noise.rs`).
+
+use core::convert::Infallible;
+use core::slice::ChunksExact;
 
 use nalgebra::SVector;
 use rand_core::Rng;
 use rand_pcg::Pcg32;
 
-use crate::{Config, Real};
+use crate::scalar::fixed;
+use crate::{Config, NoiseError, Real};
 
 /// The splitmix64 finaliser (Steele, Lea, Flood 2014), used to derive stream states.
 #[inline]
@@ -119,30 +127,184 @@ impl<T: Real> NormalStream<T> {
     }
 }
 
+/// Where the standard normals `eps_0, eps_1, ...` of each rollout come from.
+///
+/// The core turns them into perturbations `du_i = sqrt(nu/dt) L eps_i` (clamped into the bounds)
+/// wherever it samples: [`rollout::simulate_with`](crate::rollout::simulate_with), the
+/// [`ReferenceEngine`](crate::ReferenceEngine) and the split API's feeds
+/// ([`Mppi::feed_total_with`](crate::Mppi::feed_total_with)). A source that yields fewer
+/// vectors than the horizon makes the remaining perturbations NaN: that rollout's cost is
+/// non-finite and it gets zero weight.
+pub trait NoiseSource<T: Real, const NU: usize> {
+    /// Why a rollout's normals cannot be had.
+    type Error;
+    /// The per-step normals of one rollout.
+    type Normals<'a>: Iterator<Item = SVector<T, NU>>
+    where
+        Self: 'a;
+    /// The normals of rollout `k` in `iteration` (`seed` is the configuration's).
+    fn normals(&self, seed: u64, iteration: u64, k: u32) -> Result<Self::Normals<'_>, Self::Error>;
+}
+
+/// The seeded, regenerable streams of the module docs: what every engine and the firmware use.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SeededNoise;
+
+/// The normals of one seeded rollout, a step (`NU` values) at a time.
+#[derive(Clone, Debug)]
+pub struct SeededNormals<T: Real, const NU: usize>(NormalStream<T>);
+
+impl<T: Real, const NU: usize> SeededNormals<T, NU> {
+    /// The stream of rollout `k` in `iteration`.
+    pub fn new(seed: u64, iteration: u64, k: u32) -> Self {
+        Self(NormalStream::new(seed, iteration, k))
+    }
+}
+
+impl<T: Real, const NU: usize> Iterator for SeededNormals<T, NU> {
+    type Item = SVector<T, NU>;
+    #[inline]
+    fn next(&mut self) -> Option<SVector<T, NU>> {
+        Some(self.0.next_vector())
+    }
+}
+
+impl<T: Real, const NU: usize> NoiseSource<T, NU> for SeededNoise {
+    type Error = Infallible;
+    type Normals<'a> = SeededNormals<T, NU>;
+    #[inline]
+    fn normals(
+        &self,
+        seed: u64,
+        iteration: u64,
+        k: u32,
+    ) -> Result<SeededNormals<T, NU>, Infallible> {
+        Ok(SeededNormals::new(seed, iteration, k))
+    }
+}
+
+/// Standard normals supplied by the caller: a flat `K x N x NU` tensor, rollout-major, then
+/// step, then channel (`data[(k * N + i) * NU + j] = eps_{k,i}[j]`), used for every iteration.
+///
+/// ```
+/// use mppi_core::noise::{NoiseSource, NoiseTensor};
+/// // K = 2 rollouts of N = 3 steps, NU = 1.
+/// let eps = [0.5, -1.0, 2.0, 0.0, 1.0, -0.5];
+/// let tensor = NoiseTensor::<f64, 1, 3>::new(&eps)?;
+/// assert_eq!(tensor.rollouts(), 2);
+/// let row: Vec<f64> = tensor.normals(0, 0, 1).unwrap().map(|v| v[0]).collect();
+/// assert_eq!(row, [0.0, 1.0, -0.5]);
+/// assert!(tensor.normals(0, 0, 2).is_err());
+/// # Ok::<(), mppi_core::NoiseError>(())
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NoiseTensor<'a, T: Real, const NU: usize, const N: usize> {
+    data: &'a [T],
+}
+
+impl<'a, T: Real, const NU: usize, const N: usize> NoiseTensor<'a, T, NU, N> {
+    /// Wraps `data`, whose length must be a non-zero multiple of `N * NU`.
+    pub fn new(data: &'a [T]) -> Result<Self, NoiseError> {
+        let per_rollout = N.checked_mul(NU).unwrap_or(0);
+        if per_rollout == 0 || data.is_empty() || data.len() % per_rollout != 0 {
+            return Err(NoiseError::Shape {
+                len: data.len(),
+                per_rollout,
+            });
+        }
+        Ok(Self { data })
+    }
+
+    /// The number of rollouts `K` the tensor holds.
+    pub fn rollouts(&self) -> usize {
+        self.data.len() / (N * NU).max(1)
+    }
+}
+
+/// One rollout's row of a [`NoiseTensor`].
+#[derive(Clone, Debug)]
+pub struct TensorRow<'a, T, const NU: usize> {
+    steps: ChunksExact<'a, T>,
+}
+
+impl<T: Real, const NU: usize> Iterator for TensorRow<'_, T, NU> {
+    type Item = SVector<T, NU>;
+    #[inline]
+    fn next(&mut self) -> Option<SVector<T, NU>> {
+        let step = self.steps.next()?;
+        Some(SVector::<T, NU>::from_fn(|r, _| {
+            step.get(r).copied().unwrap_or_else(T::zero)
+        }))
+    }
+}
+
+impl<T: Real, const NU: usize, const N: usize> NoiseSource<T, NU> for NoiseTensor<'_, T, NU, N> {
+    type Error = NoiseError;
+    type Normals<'b>
+        = TensorRow<'b, T, NU>
+    where
+        Self: 'b;
+    fn normals(
+        &self,
+        _seed: u64,
+        _iteration: u64,
+        k: u32,
+    ) -> Result<TensorRow<'_, T, NU>, NoiseError> {
+        let per_rollout = N * NU;
+        let missing = NoiseError::MissingRollout {
+            index: k,
+            rollouts: self.rollouts(),
+        };
+        let start = (k as usize).checked_mul(per_rollout).ok_or(missing)?;
+        let row = self
+            .data
+            .get(start..start.saturating_add(per_rollout))
+            .ok_or(missing)?;
+        Ok(TensorRow {
+            steps: row.chunks_exact(NU.max(1)),
+        })
+    }
+}
+
 /// Generates the (clamped) perturbations of one rollout, step after step.
 ///
 /// With control bounds the sampled control `v = clamp(u_i + du_i)` is what the rollout applies,
 /// and the update uses the clamped perturbation `v - u_i` (so every sampled control, and every
 /// convex combination of them, respects the bounds).
 #[derive(Clone, Debug)]
-pub struct PerturbationStream<'a, T: Real, const NU: usize> {
+pub struct PerturbationStream<'a, T: Real, const NU: usize, I = SeededNormals<T, NU>> {
     config: &'a Config<T, NU>,
-    normals: NormalStream<T>,
+    normals: I,
 }
 
 impl<'a, T: Real, const NU: usize> PerturbationStream<'a, T, NU> {
     /// The perturbations of rollout `k` in `iteration`, under `config`'s seed and noise.
     pub fn new(config: &'a Config<T, NU>, iteration: u64, k: u32) -> Self {
-        Self {
+        Self::from_normals(
             config,
-            normals: NormalStream::new(config.params().seed, iteration, k),
-        }
+            SeededNormals::new(config.params().seed, iteration, k),
+        )
+    }
+}
+
+impl<'a, T, const NU: usize, I> PerturbationStream<'a, T, NU, I>
+where
+    T: Real,
+    I: Iterator<Item = SVector<T, NU>>,
+{
+    /// The perturbations made from the standard normals `normals` (see [`NoiseSource`]).
+    pub fn from_normals(config: &'a Config<T, NU>, normals: I) -> Self {
+        Self { config, normals }
     }
 
-    /// The raw (unclamped) perturbation of the next step: `sqrt(nu/dt) L eps`.
+    /// The raw (unclamped) perturbation of the next step: `sqrt(nu/dt) L eps` (NaN once the
+    /// normals run out).
     #[inline]
     pub fn next_raw(&mut self) -> SVector<T, NU> {
-        let eps = self.normals.next_vector::<NU>();
+        let eps = self
+            .normals
+            .next()
+            .unwrap_or_else(|| fixed::repeat(T::zero() / T::zero()));
         self.config.noise_chol() * eps * self.config.sample_scale()
     }
 

@@ -10,6 +10,7 @@
 
 use nalgebra::{Cholesky, SMatrix, SVector};
 
+use crate::likelihood::exploration_coeff;
 use crate::scalar::fixed;
 use crate::{ParamError, Real};
 
@@ -192,7 +193,7 @@ pub fn lambda_from_control_weight<T: Real, const NU: usize>(
 /// `(sqrt(nu/dt), (1 - 1/nu)/2)`, refusing a `nu` or `dt` so small (subnormal) that either
 /// overflows.
 fn derived<T: Real>(nu: T, dt: T) -> Result<(T, T), ParamError> {
-    let coeff = T::c(0.5) * (T::one() - T::one() / nu);
+    let coeff = exploration_coeff(nu);
     if !coeff.is_finite() {
         return Err(ParamError::OutOfRange {
             field: "nu",

@@ -17,7 +17,7 @@
 use nalgebra::SVector;
 
 use crate::likelihood::control_terms;
-use crate::noise::PerturbationStream;
+use crate::noise::{NoiseSource, PerturbationStream, SeededNoise};
 use crate::scalar::fixed;
 use crate::{Config, Cost, Dynamics, Plan, Real};
 
@@ -82,8 +82,9 @@ impl<T: Real, const NU: usize, const N: usize> Default for RolloutBuffers<T, NU,
     }
 }
 
-/// Simulates rollout `k` of `iteration` from `x0` around `plan`, starting at time `t0`.
-/// Fills `buf` and returns the total cost `S~_0` (non-finite if the rollout blew up).
+/// Simulates rollout `k` of `iteration` from `x0` around `plan`, starting at time `t0`, with the
+/// seeded noise of `config`. Fills `buf` and returns the total cost `S~_0` (non-finite if the
+/// rollout blew up).
 #[allow(clippy::too_many_arguments)]
 pub fn simulate<T, D, C, const NX: usize, const NU: usize, const N: usize>(
     dynamics: &D,
@@ -101,10 +102,51 @@ where
     D: Dynamics<T, NX, NU>,
     C: Cost<T, NX>,
 {
+    match simulate_with(
+        dynamics,
+        cost,
+        config,
+        &SeededNoise,
+        x0,
+        t0,
+        plan,
+        iteration,
+        k,
+        buf,
+    ) {
+        Ok(total) => total,
+        Err(never) => match never {},
+    }
+}
+
+/// [`simulate`] with the standard normals of `noise` (for example a [`NoiseTensor`] the caller
+/// supplies); fails only when `noise` has no normals for rollout `k`.
+///
+/// [`NoiseTensor`]: crate::noise::NoiseTensor
+#[allow(clippy::too_many_arguments)]
+pub fn simulate_with<T, D, C, S, const NX: usize, const NU: usize, const N: usize>(
+    dynamics: &D,
+    cost: &C,
+    config: &Config<T, NU>,
+    noise: &S,
+    x0: &SVector<T, NX>,
+    t0: T,
+    plan: &Plan<T, NU, N>,
+    iteration: u64,
+    k: u32,
+    buf: &mut RolloutBuffers<T, NU, N>,
+) -> Result<T, S::Error>
+where
+    T: Real,
+    D: Dynamics<T, NX, NU>,
+    C: Cost<T, NX>,
+    S: NoiseSource<T, NU> + ?Sized,
+{
     let dt = config.params().dt;
     let r = config.control_weight();
     let coeff = config.exploration_coeff();
-    let mut noise = PerturbationStream::new(config, iteration, k);
+    let normals = noise.normals(config.params().seed, iteration, k)?;
+    let mut noise = PerturbationStream::from_normals(config, normals);
     let mut x = *x0;
     let mut frozen = cost.terminated(&x);
     let mut t = t0;
@@ -129,10 +171,11 @@ where
         acc.add(*c);
         *c = acc.value();
     }
-    buf.cost_to_go
+    Ok(buf
+        .cost_to_go
         .first()
         .copied()
-        .unwrap_or_else(|| acc.value())
+        .unwrap_or_else(|| acc.value()))
 }
 
 #[cfg(test)]

@@ -8,9 +8,11 @@
 #![allow(clippy::needless_range_loop)] // index loops mirror the sums of the paper
 #![allow(dead_code)]
 
+mod against_reference;
 mod common;
 mod controller;
 mod numerics;
+mod reference;
 mod regressions;
 mod theorem1;
 mod update_props;
