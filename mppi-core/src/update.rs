@@ -80,18 +80,26 @@ impl<T: Real> Slot<T> {
             };
             (one, one)
         } else if cost < self.min {
-            let f = exp_neg((self.min - cost) * inv_lambda, cutoff);
+            let f = relative_weight(self.min, cost, inv_lambda, cutoff);
             self.min = cost;
             self.sum = self.sum * f + one;
             self.sum_sq = self.sum_sq * f * f + one;
             (one, f)
         } else {
-            let e = exp_neg((cost - self.min) * inv_lambda, cutoff);
+            let e = relative_weight(cost, self.min, inv_lambda, cutoff);
             self.sum += e;
             self.sum_sq += e * e;
             (e, one)
         }
     }
+}
+
+/// The weight `exp(-(cost - min)/lambda)` of a cost relative to the slot's minimum: the one
+/// formula of the importance weights, used by the accumulator, its merge and
+/// [`softmin_weights`].
+#[inline]
+fn relative_weight<T: Real>(cost: T, min: T, inv_lambda: T, cutoff: T) -> T {
+    exp_neg((cost - min) * inv_lambda, cutoff)
 }
 
 /// `exp(-d)` for `d >= 0`, or exactly `0` without evaluating `exp` beyond `cutoff`.
@@ -126,8 +134,8 @@ impl<T: Real> Slot<T> {
             return (zero, one);
         }
         let m = self.min.min(other.min);
-        let f1 = exp_neg((self.min - m) * inv_lambda, cutoff);
-        let f2 = exp_neg((other.min - m) * inv_lambda, cutoff);
+        let f1 = relative_weight(self.min, m, inv_lambda, cutoff);
+        let f2 = relative_weight(other.min, m, inv_lambda, cutoff);
         self.min = m;
         self.sum = self.sum * f1 + other.sum * f2;
         self.sum_sq = self.sum_sq * f1 * f1 + other.sum_sq * f2 * f2;
@@ -231,11 +239,15 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
             // Contributes nothing (and `rescale` is 1): the noise need not be generated.
             return;
         }
-        for (a, du) in self.acc.iter_mut().zip(perturbations) {
+        // A short iterator contributes zero at the missing steps; every step is rescaled.
+        let mut dus = perturbations.into_iter();
+        for a in self.acc.iter_mut() {
             if rescale != one {
                 *a *= rescale;
             }
-            *a += du * w;
+            if let Some(du) = dus.next() {
+                *a += du * w;
+            }
         }
     }
 
@@ -246,11 +258,16 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
         I: IntoIterator<Item = SVector<T, NU>>,
     {
         self.rollouts = self.rollouts.saturating_add(1);
+        // A rollout whose total `S~_0` is unusable takes no part at any step, even where its
+        // later cost-to-go is finite: it is one rollout, counted once as non-finite.
         match cost_to_go.first() {
             Some(c) if self.usable(*c) => {
                 self.total.push(*c, self.inv_lambda, self.cutoff);
             }
-            _ => self.non_finite = self.non_finite.saturating_add(1),
+            _ => {
+                self.non_finite = self.non_finite.saturating_add(1);
+                return;
+            }
         }
         // First the weights of every step, then the perturbations only as far as the last step
         // whose weight is not zero (the rest contribute nothing and need not be generated).
@@ -379,8 +396,9 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
 }
 
 /// The normalised softmin weights `w_k = exp(-(c_k - min)/lambda) / sum` of a slice of costs,
-/// written into `out` (two passes; the reference the streaming update is tested against, and
-/// what a host uses to pick the largest-weight rollouts). Non-finite costs get weight 0.
+/// written into `out` (two passes, with the accumulator's weight formula and cutoff; what a host
+/// uses to pick the largest-weight rollouts). Non-finite costs get weight 0, and so does every
+/// cost when `lambda` has no finite positive inverse.
 ///
 /// Returns the number of finite costs; with none, `out` is all zeros. Only the first
 /// `min(costs.len(), out.len())` entries are used.
@@ -392,16 +410,19 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
 /// assert!((w[0] - 2.0 / 3.0).abs() < 1e-12 && (w[1] - 1.0 / 3.0).abs() < 1e-12 && w[2] == 0.0);
 /// ```
 pub fn softmin_weights<T: Real>(costs: &[T], lambda: T, out: &mut [T]) -> usize {
+    let inv_lambda = T::one() / lambda;
+    let usable = |c: &T| c.is_finite() && inv_lambda.is_finite() && inv_lambda > T::zero();
     let min = costs
         .iter()
-        .filter(|c| c.is_finite())
+        .filter(|c| usable(c))
         .fold(T::one() / T::zero(), |m, c| m.min(*c));
+    let cutoff = weight_cutoff::<T>();
     let mut sum = T::zero();
     let mut finite = 0;
     for (w, c) in out.iter_mut().zip(costs) {
-        *w = if c.is_finite() {
+        *w = if usable(c) {
             finite += 1;
-            (-(*c - min) / lambda).exp()
+            relative_weight(*c, min, inv_lambda, cutoff)
         } else {
             T::zero()
         };

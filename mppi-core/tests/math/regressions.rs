@@ -67,3 +67,50 @@ fn subnormal_lambda_is_refused_and_never_yields_nan_weights() {
     acc.apply(&mut plan, &cfg);
     assert_eq!(plan, Plan::filled(SVector::<f32, 1>::new(0.5)));
 }
+
+/// Cost-to-go weighting: a rollout whose total `S~_0` is NaN is counted non-finite once and
+/// takes no part at any step, even where its later cost-to-go entries are finite.
+#[test]
+fn a_rollout_with_a_nan_total_has_no_weight_at_any_step() {
+    use mppi_core::Weighting;
+    use mppi_core::update::Accumulator;
+    use nalgebra::SVector;
+    let v = |x: f64| SVector::<f64, 1>::new(x);
+    let mut with_bad = Accumulator::<f64, 1, 3>::new(Weighting::CostToGo, 1.0);
+    let mut without = with_bad.clone();
+    for acc in [&mut with_bad, &mut without] {
+        acc.add_cost_to_go(&[3.0, 2.0, 1.0], [v(1.0), v(2.0), v(3.0)]);
+        acc.add_cost_to_go(&[4.0, 2.5, 0.5], [v(-1.0), v(0.5), v(-2.0)]);
+    }
+    // Finite, and far cheaper than the others, from step 1 on: it would dominate those steps.
+    with_bad.add_cost_to_go(&[f64::NAN, -50.0, -50.0], [v(100.0); 3]);
+    for i in 0..3 {
+        assert_eq!(
+            with_bad.mean_perturbation(i),
+            without.mean_perturbation(i),
+            "step {i}"
+        );
+    }
+    let st = with_bad.status();
+    assert_eq!((st.rollouts, st.non_finite), (3, 1));
+}
+
+/// Total weighting: a perturbation iterator shorter than the horizon still rescales every
+/// step when its cost is a new minimum; a rollout of relative weight e^-100 keeps that weight
+/// (it once kept full weight at the steps the short iterator did not reach).
+#[test]
+fn a_short_perturbation_iterator_still_rescales_every_step() {
+    use mppi_core::Weighting;
+    use mppi_core::update::Accumulator;
+    use nalgebra::SVector;
+    let v = |x: f64| SVector::<f64, 1>::new(x);
+    let mut acc = Accumulator::<f64, 1, 3>::new(Weighting::Total, 1.0);
+    acc.add_total(100.0, [v(1.0), v(1.0), v(1.0)]);
+    acc.add_total(0.0, [v(2.0)]);
+    let w_old = (-100.0f64).exp() / (1.0 + (-100.0f64).exp());
+    assert!((acc.mean_perturbation(0).unwrap()[0] - (2.0 * (1.0 - w_old) + w_old)).abs() < 1e-12);
+    for i in 1..3 {
+        let m = acc.mean_perturbation(i).unwrap()[0];
+        assert!((m - w_old).abs() < 1e-30, "step {i}: {m}");
+    }
+}
