@@ -11,6 +11,14 @@ use mppi_core::{Plan, Weighting};
 use nalgebra::{SMatrix, SVector};
 use proptest::prelude::*;
 
+/// The absolute tolerance of a log ratio. `Sigma >= 0.2 I`, `A = L U` with unit `L` and
+/// `|diag U| >= 0.5`, `|z|, |mu| <= 3`: the log ratios stay below about 1e5 in size, so f64
+/// rounding stays below 1e-9.
+const LOG_RATIO_TOL: f64 = 1e-7;
+/// The absolute tolerance of the special-case terms: `dt / lambda <= 20`, `|u|, |du| <= 2`,
+/// `R <= 4 + 0.3`: terms below about 1e5.
+const SPECIAL_TOL: f64 = 1e-7;
+
 fn to_mat<const N: usize>(v: &[f64]) -> SMatrix<f64, N, N> {
     SMatrix::<f64, N, N>::from_row_slice(v)
 }
@@ -32,6 +40,7 @@ macro_rules! theorem1_for_dim {
             fn $name(
                 m in square($n), am in square($n), ad in vector($n, 1.5),
                 z in vector($n, 3.0), mu in vector($n, 3.0), dt in 0.005f64..0.2,
+                lambda in 1e-3f64..10.0,
             ) {
                 let sigma = spd_from(&m, $n, 0.2);
                 let a = invertible_from(&am, &ad, $n);
@@ -40,9 +49,14 @@ macro_rules! theorem1_for_dim {
                 let muv = SVector::<f64, $n>::from_column_slice(&mu);
                 let got = terms.log_ratio(&zv, &muv, dt);
                 let want = direct_log_ratio(&sigma, &a, &z, &mu, dt, $n);
-                // Both sides are sums of terms up to ~1e4 in size; relative 1e-9 of the largest.
-                let scale = 1.0 + want.abs() + (dt * terms.q(&zv, &muv)).abs();
-                prop_assert!((got - want).abs() <= 1e-9 * scale, "dim {}: {got} vs {want}", $n);
+                prop_assert!((got - want).abs() <= LOG_RATIO_TOL, "dim {}: {got} vs {want}", $n);
+                // The pieces: log|det A| by elimination, and the cost a rollout is charged,
+                // lambda (dt/2) Q = -lambda (log p/q - log|det A|).
+                let log_det = crate::reference::log_abs_det(&a, $n);
+                prop_assert!((terms.log_det_a() - log_det).abs() <= 1e-12, "dim {}: log det", $n);
+                let charged = terms.running_cost(&zv, &muv, dt, lambda);
+                prop_assert!((charged + lambda * (want - log_det)).abs() <= lambda * LOG_RATIO_TOL,
+                    "dim {}: running cost {charged} vs {}", $n, -lambda * (want - log_det));
             }
         }
     };
@@ -65,7 +79,7 @@ macro_rules! special_case_for_dim {
             fn $name(
                 gm in square($n), gd in vector($n, 1.5), rm in square($n),
                 u in vector($n, 2.0), du in vector($n, 2.0),
-                lambda in 1e-3f64..10.0, nu in 0.2f64..2000.0, dt in 0.005f64..0.2,
+                lambda in 1e-2f64..10.0, nu in 0.2f64..2000.0, dt in 0.005f64..0.2,
             ) {
                 let g = to_mat::<$n>(&invertible_from(&gm, &gd, $n));
                 let r = to_mat::<$n>(&spd_from(&rm, $n, 0.3));
@@ -79,10 +93,15 @@ macro_rules! special_case_for_dim {
                 let z = mu + g * duv;
                 let general = dt / 2.0 * terms.q(&z, &mu);
                 let special = dt / lambda * control_terms(&uv, &duv, &r, exploration_coeff(nu));
-                let scale = 1.0 + general.abs().max(special.abs())
-                    + dt / lambda * (duv.dot(&(r * duv)) * (1.0 + 1.0 / nu) + uv.dot(&(r * uv)));
-                prop_assert!((general - special).abs() <= 1e-8 * scale,
-                    "dim {}: general {general} special {special}", $n);
+                // The special case written out by the reference: (1 - 1/nu)/2 du^T R du
+                // + u^T R du + 1/2 u^T R u, with dt/lambda.
+                let rm = crate::common::spd_from(&rm, $n, 0.3);
+                let (r_du, r_u) = (crate::reference::mat_vec(&rm, &du, $n), crate::reference::mat_vec(&rm, &u, $n));
+                let want = dt / lambda * ((1.0 - 1.0 / nu) / 2.0 * crate::reference::dot(&du, &r_du)
+                    + crate::reference::dot(&u, &r_du) + 0.5 * crate::reference::dot(&u, &r_u));
+                prop_assert!((special - want).abs() <= SPECIAL_TOL, "dim {}: special {special} reference {want}", $n);
+                prop_assert!((general - want).abs() <= SPECIAL_TOL,
+                    "dim {}: general {general} reference {want}", $n);
             }
         }
     };
@@ -122,6 +141,7 @@ proptest! {
         let mut general = Accumulator::<f64, NU, N>::new(weighting, lambda);
         let u: Vec<SVector<f64, NU>> = plan.iter().map(|v| SVector::from_column_slice(v)).collect();
         let coeff = exploration_coeff(nu);
+        let mut special_costs = Vec::with_capacity(K);
         for k in 0..K {
             let du: Vec<SVector<f64, NU>> = dus[k].iter().map(|v| SVector::from_column_slice(v)).collect();
             let mut cs = [0.0; N];
@@ -135,6 +155,7 @@ proptest! {
                 cs[i] += cs[i + 1];
                 cg[i] += cg[i + 1];
             }
+            special_costs.push(cs);
             let innov: Vec<SVector<f64, NU>> = du.iter().map(|d| g * d).collect();
             match weighting {
                 Weighting::Total => {
@@ -160,6 +181,12 @@ proptest! {
             params.validate(N).unwrap()
         };
         special.apply(&mut p, &cfg);
-        prop_assert!((p.steps()[0] - (u[0] + special.mean_perturbation(0).unwrap())).norm() < 1e-12);
+        let totals: Vec<f64> = special_costs.iter().map(|c| c[0]).collect();
+        for i in 0..N {
+            let at_i: Vec<f64> = special_costs.iter().map(|c| c[i]).collect();
+            let w = softmin_ref(if cost_to_go { &at_i } else { &totals }, lambda);
+            let want: SVector<f64, NU> = u[i] + (0..K).map(|k| SVector::<f64, NU>::from_column_slice(&dus[k][i]) * w[k]).sum::<SVector<f64, NU>>();
+            prop_assert!((p.steps()[i] - want).norm() <= 1e-9, "plan step {i}: {} vs {want}", p.steps()[i]);
+        }
     }
 }

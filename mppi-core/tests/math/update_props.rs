@@ -37,14 +37,76 @@ fn close(a: &[f64; N], b: &[f64; N], tol: f64) -> bool {
 proptest! {
     #![proptest_config(config())]
 
+    /// The weights against the reference's softmin, element by element (sign and temperature),
+    /// for `softmin_weights` and for the weights the streaming accumulator implies: rollout `k`
+    /// feeds the unit perturbation of step `k`, so step `k`'s mean is `w_k`. Costs include
+    /// non-finite ones.
     #[test]
-    fn weights_sum_to_one((costs, _) in rollouts(1..64), lambda in 0.01f64..100.0) {
+    fn weights_match_the_reference(
+        (mut costs, _) in rollouts(1..64), lambda in 0.01f64..100.0,
+        bad in prop::collection::vec((any::<prop::sample::Index>(), 0u8..3), 0..3),
+    ) {
+        for (idx, kind) in bad {
+            let b = idx.index(costs.len());
+            costs[b] = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY][kind as usize];
+        }
+        let want = crate::reference::weights(&costs, lambda);
+        let finite = costs.iter().filter(|c| c.is_finite()).count();
         let mut w = vec![0.0; costs.len()];
-        softmin_weights(&costs, lambda, &mut w);
-        prop_assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-12);
-        // The streaming accumulator's implied weights sum to 1 too: feed du = 1 everywhere.
-        let ones = vec![[1.0; N]; costs.len()];
-        prop_assert!(close(&mean_total(&costs, &ones, lambda), &[1.0; N], 1e-12));
+        prop_assert_eq!(softmin_weights(&costs, lambda, &mut w), finite);
+        let mut acc = Accumulator::<f64, 1, 64>::new(Weighting::Total, lambda);
+        for (k, c) in costs.iter().enumerate() {
+            acc.add_total(*c, (0..64).map(|i| SVector::<f64, 1>::new(if i == k { 1.0 } else { 0.0 })));
+        }
+        let st = acc.status();
+        prop_assert_eq!(st.degenerate, finite == 0);
+        prop_assert_eq!(st.non_finite as usize, costs.len() - finite);
+        for k in 0..costs.len() {
+            let want_k = if finite == 0 { 0.0 } else { want[k] };
+            prop_assert!((w[k] - want_k).abs() <= 1e-12, "softmin {k}: {} vs {want_k}", w[k]);
+            if finite > 0 {
+                let implied = acc.mean_perturbation(k).unwrap()[0];
+                prop_assert!((implied - want_k).abs() <= 1e-12, "accumulator {k}: {implied} vs {want_k}");
+            }
+        }
+        if finite > 0 {
+            let ess = crate::reference::effective_samples(&want);
+            prop_assert!((st.effective_samples - ess).abs() <= 1e-9 * costs.len() as f64);
+            let min = costs.iter().copied().filter(|c| c.is_finite()).fold(f64::INFINITY, f64::min);
+            prop_assert_eq!(st.min_cost, min);
+        }
+    }
+
+    /// The cost-to-go weighting against the reference: step `i` of rollout `k` weighted by
+    /// `softmin_k(S_{i,k})`, and the plan after `apply`, clamped.
+    #[test]
+    fn cost_to_go_update_matches_the_reference(
+        (costs, dus) in rollouts(1..64), lambda in 0.01f64..100.0,
+        tail in prop::collection::vec(prop::array::uniform4(-5.0f64..5.0), 64),
+        start in prop::array::uniform4(-1.0f64..1.0), bound in 0.5f64..3.0,
+    ) {
+        let profiles: Vec<[f64; N]> = costs.iter().zip(&tail).map(|(c, t)| {
+            let mut p = [*c; N];
+            for i in 1..N { p[i] = p[i - 1] - t[i]; }
+            p
+        }).collect();
+        let mut params = MppiParams::<f64, 1>::isotropic(lambda, 2.0, 0.1, costs.len(), 1.0);
+        params.u_min = V::new(-bound);
+        params.u_max = V::new(bound);
+        let cfg = params.validate(N).unwrap();
+        let mut acc = Accumulator::<f64, 1, N>::for_config(&cfg);
+        for (p, du) in profiles.iter().zip(&dus) {
+            acc.add_cost_to_go(p, du.map(V::new));
+        }
+        let mut plan = Plan::<f64, 1, N>::from_steps(start.map(V::new));
+        acc.apply(&mut plan, &cfg);
+        for i in 0..N {
+            let at_i: Vec<f64> = profiles.iter().map(|p| p[i]).collect();
+            let w = crate::reference::weights(&at_i, lambda);
+            let mean: f64 = w.iter().zip(&dus).map(|(w, d)| w * d[i]).sum();
+            let want = (start[i] + mean).clamp(-bound, bound);
+            prop_assert!((plan.steps()[i][0] - want).abs() <= 1e-10, "step {i}: {} vs {want}", plan.steps()[i][0]);
+        }
     }
 
     #[test]
