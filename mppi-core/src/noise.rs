@@ -206,7 +206,7 @@ impl<'a, T: Real, const NU: usize, const N: usize> NoiseTensor<'a, T, NU, N> {
     /// Wraps `data`, whose length must be a non-zero multiple of `N * NU`.
     pub fn new(data: &'a [T]) -> Result<Self, NoiseError> {
         let per_rollout = N.checked_mul(NU).unwrap_or(0);
-        if per_rollout == 0 || data.is_empty() || data.len() % per_rollout != 0 {
+        if per_rollout == 0 || data.is_empty() || !data.len().is_multiple_of(per_rollout) {
             return Err(NoiseError::Shape {
                 len: data.len(),
                 per_rollout,
