@@ -16,3 +16,4 @@ mod reference;
 mod regressions;
 mod theorem1;
 mod update_props;
+mod vectors;
