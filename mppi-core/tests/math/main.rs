@@ -16,4 +16,5 @@ mod reference;
 mod regressions;
 mod theorem1;
 mod update_props;
+mod validation;
 mod vectors;

@@ -100,3 +100,28 @@ fn kahan_f32_weights_track_f64_far_better_than_a_plain_sum() {
         e.kahan
     );
 }
+
+proptest::proptest! {
+    #![proptest_config(crate::common::config())]
+
+    /// The compensated f32 sum against an f64 sum of the same values, with terms both larger
+    /// and smaller than the running sum (the two branches of Neumaier's update): within
+    /// `2 eps |S| + n^2 eps^2 sum|x|` (its error bound), far below a plain f32 sum's error.
+    #[test]
+    fn compensated_f32_sum_stays_within_its_error_bound(
+        terms in proptest::collection::vec((-1.0f32..1.0, 0i32..7), 2..200),
+    ) {
+        let xs: Vec<f32> = terms.iter().map(|(m, e)| m * 10f32.powi(*e - 2)).collect();
+        let exact: f64 = xs.iter().map(|&x| f64::from(x)).sum();
+        let abs_sum: f64 = xs.iter().map(|&x| f64::from(x).abs()).sum();
+        let mut k = KahanSum::new(0.0f32);
+        for &x in &xs {
+            k.add(x);
+        }
+        let eps = f64::from(f32::EPSILON);
+        let n = xs.len() as f64;
+        let bound = 2.0 * eps * exact.abs() + n * n * eps * eps * abs_sum + f64::from(f32::MIN_POSITIVE);
+        let err = (f64::from(k.value()) - exact).abs();
+        proptest::prop_assert!(err <= bound, "error {err} above {bound}");
+    }
+}
