@@ -66,6 +66,9 @@ done
 section "cargo test (workspace: unit, integration, property and doc tests)"
 cargo test --workspace --release
 
+section "mutation check of the core's math (one shard; docs/mutation.md)"
+bash scripts/ci-mutants.sh
+
 section "firmware under QEMU (both scenarios, faults, parity, no-panic proof)"
 bash scripts/firmware-ci.sh
 

@@ -2,13 +2,14 @@
 
 use proptest::prelude::*;
 
-/// Cases per property: at least 1000 in CI (and by default).
+/// Cases per property: `PROPTEST_CASES`, 1000 by default (CI's test run sets 1000; its mutation
+/// shard sets 64, since a mutant fails on its first bad case).
 pub fn cases() -> u32 {
     std::env::var("PROPTEST_CASES")
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(1000)
-        .max(1000)
+        .max(1)
 }
 
 pub fn config() -> ProptestConfig {
