@@ -190,3 +190,73 @@ proptest! {
         }
     }
 }
+
+/// A double integrator `x = (p, v)`: only `v` is directly actuated (`ACTUATED_START = 1`), with
+/// a state-dependent gain so that `G_c` is not constant.
+struct Actuated;
+
+impl mppi_core::Dynamics<f64, 2, 1> for Actuated {
+    const ACTUATED_START: usize = 1;
+    fn drift(&self, x: &SVector<f64, 2>, _t: f64) -> SVector<f64, 2> {
+        SVector::<f64, 2>::new(x[1], -0.5 * x[1] + 0.2 * x[0])
+    }
+    fn control_matrix(&self, x: &SVector<f64, 2>, _t: f64) -> SMatrix<f64, 2, 1> {
+        SMatrix::<f64, 2, 1>::new(0.0, 1.0 + 0.5 * x[0] * x[0])
+    }
+}
+
+proptest! {
+    #![proptest_config(config())]
+
+    /// Prop. 1: `z = (x^c_next - x^c)/dt - f_c(x)` and `mu = G_c(x) u` on the actuated block,
+    /// by the reference's own arithmetic; for an Euler step `z - mu = G_c du`.
+    #[test]
+    fn innovation_is_the_actuated_block_of_the_step(
+        x in prop::array::uniform2(-2.0f64..2.0), u in -1.0f64..1.0, du in -3.0f64..3.0,
+        dt in 0.005f64..0.2,
+    ) {
+        use mppi_core::Dynamics;
+        let xv = SVector::<f64, 2>::from(x);
+        let next = Actuated.step(&xv, &SVector::<f64, 1>::new(u + du), 0.0, dt);
+        let (z, mu) = mppi_core::theorem1::innovation::<f64, _, 2, 1, 1>(
+            &Actuated, &xv, &next, &SVector::<f64, 1>::new(u), 0.0, dt).unwrap();
+        let g = 1.0 + 0.5 * x[0] * x[0];
+        let f_c = -0.5 * x[1] + 0.2 * x[0];
+        prop_assert!((z[0] - ((next[1] - x[1]) / dt - f_c)).abs() <= 1e-9);
+        prop_assert!((mu[0] - g * u).abs() <= 1e-12);
+        prop_assert!((z[0] - mu[0] - g * du).abs() <= 1e-6);
+    }
+}
+
+#[test]
+fn innovation_refuses_a_partition_that_does_not_match() {
+    use mppi_core::LikelihoodError;
+    use mppi_core::theorem1::innovation;
+    let (x, u) = (SVector::<f64, 2>::zeros(), SVector::<f64, 1>::zeros());
+    // NC = 2 asks for x^c = x[0..2], but the model's actuated block starts at 1.
+    assert_eq!(
+        innovation::<f64, _, 2, 1, 2>(&Actuated, &x, &x, &u, 0.0, 0.1),
+        Err(LikelihoodError::PartitionMismatch {
+            actuated_start: 1,
+            expected: 0
+        })
+    );
+    // NC larger than NX: refused even when the start (saturated at 0) matches.
+    struct Full;
+    impl mppi_core::Dynamics<f64, 2, 1> for Full {
+        fn drift(&self, _x: &SVector<f64, 2>, _t: f64) -> SVector<f64, 2> {
+            SVector::zeros()
+        }
+        fn control_matrix(&self, _x: &SVector<f64, 2>, _t: f64) -> SMatrix<f64, 2, 1> {
+            SMatrix::<f64, 2, 1>::new(1.0, 1.0)
+        }
+    }
+    assert_eq!(
+        innovation::<f64, _, 2, 1, 3>(&Full, &x, &x, &u, 0.0, 0.1),
+        Err(LikelihoodError::PartitionMismatch {
+            actuated_start: 0,
+            expected: 0
+        })
+    );
+    assert!(innovation::<f64, _, 2, 1, 1>(&Actuated, &x, &x, &u, 0.0, 0.1).is_ok());
+}
