@@ -18,7 +18,7 @@ shard="${MUTANTS_SHARD:-$((count % shards))}"
 out="${CARGO_TARGET_DIR:-target}/mutants"
 mkdir -p "$out"
 
-args=(--jobs 1 --output "$out")
+args=(--jobs 1 --output "$out" --minimum-test-timeout 240)
 if [ "$shard" != all ]; then
   args+=(--shard "$shard/$shards")
   echo "mutants: shard $shard of $shards"
