@@ -292,11 +292,18 @@ impl<T: Real, const NU: usize> Config<T, NU> {
     pub fn exploration_coeff(&self) -> T {
         self.exploration_coeff
     }
-    /// Clamps a control into `[u_min, u_max]`.
+    /// Clamps a control into `[u_min, u_max]`. NaN stays NaN: a missing or broken sample is
+    /// never turned into a bound (which would look like a valid, finite sample).
     #[inline]
     pub fn clamp(&self, u: &SVector<T, NU>) -> SVector<T, NU> {
         let p = &self.params;
-        u.zip_zip_map(&p.u_min, &p.u_max, |v, lo, hi| v.max(lo).min(hi))
+        u.zip_zip_map(&p.u_min, &p.u_max, |v, lo, hi| {
+            if v.is_nan_value() {
+                v
+            } else {
+                v.max(lo).min(hi)
+            }
+        })
     }
     /// Changes the exploration factor `nu` in place (the rest stays validated).
     pub fn set_nu(&mut self, nu: T) -> Result<(), ParamError> {

@@ -11,6 +11,7 @@
 mod against_reference;
 mod common;
 mod controller;
+mod edges;
 mod numerics;
 mod reference;
 mod regressions;
