@@ -95,7 +95,8 @@ impl<T: Real, const NX: usize, const NU: usize, const N: usize> Mppi<T, NX, NU, 
     }
 
     /// One full control step: the engine's iteration from state `x0` at time `t0`, then `u_0`
-    /// is returned and the plan shifted.
+    /// is returned and the plan shifted. The engine's plan passes the check of
+    /// [`improve`](Self::improve) first.
     pub fn step<E>(
         &mut self,
         engine: &mut E,
@@ -105,7 +106,7 @@ impl<T: Real, const NX: usize, const NU: usize, const N: usize> Mppi<T, NX, NU, 
     where
         E: RolloutEngine<T, NX, NU, N> + ?Sized,
     {
-        let status = engine.improve(&self.config, x0, t0, &mut self.plan, self.iteration)?;
+        let status = self.improve(engine, x0, t0)?;
         Ok(StepOutput {
             control: self.advance(),
             status,
@@ -114,6 +115,10 @@ impl<T: Real, const NX: usize, const NU: usize, const N: usize> Mppi<T, NX, NU, 
 
     /// Runs the engine's iteration without executing or shifting (e.g. several optimisation
     /// passes from the same state before the first control, as a warm-up).
+    ///
+    /// Whatever the engine, its plan replaces the old one only if the update was not degenerate
+    /// and every entry is finite and inside `[u_min, u_max]`. Otherwise the old plan stays and
+    /// the status is degenerate; on an engine error the old plan stays too.
     pub fn improve<E>(
         &mut self,
         engine: &mut E,
@@ -123,7 +128,28 @@ impl<T: Real, const NX: usize, const NU: usize, const N: usize> Mppi<T, NX, NU, 
     where
         E: RolloutEngine<T, NX, NU, N> + ?Sized,
     {
-        engine.improve(&self.config, x0, t0, &mut self.plan, self.iteration)
+        let before = self.plan;
+        match engine.improve(&self.config, x0, t0, &mut self.plan, self.iteration) {
+            Ok(status) if !status.degenerate && self.plan_is_admissible() => Ok(status),
+            Ok(status) => {
+                self.plan = before;
+                Ok(UpdateStatus::degenerate(status.rollouts, status.non_finite))
+            }
+            Err(e) => {
+                self.plan = before;
+                Err(e)
+            }
+        }
+    }
+
+    /// Every entry of the plan finite and inside the bounds.
+    fn plan_is_admissible(&self) -> bool {
+        let p = self.config.params();
+        self.plan.iter().all(|u| {
+            u.iter()
+                .zip(p.u_min.iter().zip(p.u_max.iter()))
+                .all(|(v, (lo, hi))| v.is_finite() && v >= lo && v <= hi)
+        })
     }
 
     /// Starts an offloaded iteration: empties the accumulator and returns the ticket.

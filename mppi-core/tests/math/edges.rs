@@ -344,3 +344,89 @@ fn theorem1_refuses_non_finite_or_overflowing_matrices() {
         Err(LikelihoodError::SingularGcal)
     );
 }
+
+/// An engine that writes a given plan and reports a given status, like a device whose answer
+/// went wrong.
+struct Forged {
+    plan: Plan<f64, 1, 2>,
+    degenerate: bool,
+    fail: bool,
+}
+
+impl RolloutEngine<f64, 1, 1, 2> for Forged {
+    type Error = &'static str;
+    fn improve(
+        &mut self,
+        _config: &mppi_core::Config<f64, 1>,
+        _x0: &SVector<f64, 1>,
+        _t0: f64,
+        plan: &mut Plan<f64, 1, 2>,
+        _iteration: u64,
+    ) -> Result<mppi_core::UpdateStatus<f64>, &'static str> {
+        *plan = self.plan;
+        if self.fail {
+            return Err("device lost");
+        }
+        let mut st = mppi_core::UpdateStatus::degenerate(4, 0);
+        if !self.degenerate {
+            st.degenerate = false;
+            st.min_cost = 1.0;
+            st.effective_samples = 2.0;
+        }
+        Ok(st)
+    }
+}
+
+#[test]
+fn no_engine_plan_replaces_the_old_one_unchecked() {
+    let mut params = MppiParams::<f64, 1>::isotropic(1.0, 2.0, 0.1, 4, 1.0);
+    params.u_min = V::new(-1.0);
+    params.u_max = V::new(1.0);
+    let start = Plan::from_steps([V::new(0.1), V::new(0.2)]);
+    let cases = [
+        (
+            Plan::from_steps([V::new(0.5), V::new(f64::NAN)]),
+            false,
+            false,
+        ),
+        (Plan::from_steps([V::new(0.5), V::new(1.5)]), false, false),
+        (
+            Plan::from_steps([V::new(-1.0 - 1e-9), V::new(0.0)]),
+            false,
+            false,
+        ),
+        (Plan::from_steps([V::new(0.5), V::new(0.5)]), true, false),
+        (Plan::from_steps([V::new(0.5), V::new(0.5)]), false, true),
+    ];
+    for (plan, degenerate, fail) in cases {
+        let mut mppi = Mppi::<f64, 1, 1, 2>::new(params).unwrap();
+        mppi.set_plan(start);
+        let mut engine = Forged {
+            plan,
+            degenerate,
+            fail,
+        };
+        match mppi.improve(&mut engine, &SVector::zeros(), 0.0) {
+            Ok(st) => assert!(st.degenerate && st.effective_samples == 0.0, "{plan:?}"),
+            Err(e) => assert_eq!(e, "device lost"),
+        }
+        assert_eq!(mppi.plan(), &start, "{plan:?}");
+        // step executes the old plan's u_0 and shifts it.
+        if !fail {
+            let out = mppi.step(&mut engine, &SVector::zeros(), 0.0).unwrap();
+            assert_eq!(out.control, V::new(0.1));
+            assert_eq!(mppi.plan(), &Plan::from_steps([V::new(0.2), V::new(0.0)]));
+        }
+    }
+    // A plan on the bounds, finite, with a good status, is taken.
+    let mut mppi = Mppi::<f64, 1, 1, 2>::new(params).unwrap();
+    let good = Plan::from_steps([V::new(-1.0), V::new(1.0)]);
+    let mut engine = Forged {
+        plan: good,
+        degenerate: false,
+        fail: false,
+    };
+    let st = mppi.improve(&mut engine, &SVector::zeros(), 0.0).unwrap();
+    assert!(!st.degenerate && st.min_cost == 1.0);
+    assert_eq!(mppi.plan(), &good);
+}
