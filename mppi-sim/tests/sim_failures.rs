@@ -281,3 +281,68 @@ fn the_engine_error_policy_parses_from_toml_and_names_a_bad_value() {
     );
     assert!(err.message.contains("stop or fallback"), "{}", err.message);
 }
+
+fn episode_with<P: Dynamics<f64, 4, 1>>(
+    plant: &P,
+    dt: f64,
+    settings: &SimSettings,
+) -> Result<mppi_sim::sim::Episode<4, 1>, SimError<std::convert::Infallible>> {
+    let mut p = params();
+    p.dt = dt;
+    let mut mppi = Mppi::<f64, 4, 1, N>::new(p).unwrap();
+    let mut engine = ReferenceEngine::new(Model::default(), Cp::default());
+    run_episode(
+        plant,
+        &mut mppi,
+        &mut engine,
+        &Swing(Cp::default()),
+        &SVector::zeros(),
+        settings,
+        |_, _, _| {},
+    )
+}
+
+#[test]
+fn an_episode_of_zero_or_too_many_steps_is_refused_not_run() {
+    let model = Model::default();
+    // 1e-10 s at 50 Hz rounds to no control period at all: nothing would be measured.
+    let err = episode_with(&model, 0.02, &settings(1e-10)).unwrap_err();
+    assert!(err.to_string().contains("0 control periods"), "{err}");
+    // 1 s at dt = 1e-30 is 1e30 periods: refused before anything is allocated.
+    let err = episode_with(&model, 1e-30, &settings(1.0)).unwrap_err();
+    assert!(err.to_string().contains("1..=1000000"), "{err}");
+}
+
+#[test]
+fn a_huge_substep_count_is_refused() {
+    let s = SimSettings {
+        substeps: usize::MAX,
+        ..settings(0.04)
+    };
+    let err = episode_with(&Model::default(), 0.02, &s).unwrap_err();
+    assert!(err.to_string().contains("substeps"), "{err}");
+}
+
+/// A plant whose state grows as `e^(50 t)`: finite for the whole episode, but far past any
+/// physical cart-pole after a second.
+#[derive(Clone, Copy)]
+struct RunsAway;
+
+impl Dynamics<f64, 4, 1> for RunsAway {
+    const ACTUATED_START: usize = <Model as Dynamics<f64, 4, 1>>::ACTUATED_START;
+    fn drift(&self, x: &SVector<f64, 4>, _t: f64) -> SVector<f64, 4> {
+        x * 50.0 + SVector::repeat(1.0)
+    }
+    fn control_matrix(&self, _x: &SVector<f64, 4>, _t: f64) -> SMatrix<f64, 4, 1> {
+        SMatrix::zeros()
+    }
+}
+
+#[test]
+fn a_finite_but_runaway_state_trips_the_state_guard() {
+    let err = episode_with(&RunsAway, 0.02, &settings(10.0)).unwrap_err();
+    let msg = err.to_string();
+    assert!(msg.contains("state guard"), "{msg}");
+    // e^(50 t) / 50 passes 1e6 between t = 0.34 s and 0.36 s.
+    assert!(msg.contains("t = 0.3"), "{msg}");
+}
