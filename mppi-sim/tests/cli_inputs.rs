@@ -95,13 +95,13 @@ fn the_base_file_runs() {
 
 #[test]
 fn a_tiny_dt_is_refused_for_its_episode_length_not_a_capacity_overflow() {
-    let err = refused("dt", "dt = 0.02", "dt = 1e-30", "controller.dt", &[]);
+    let err = refused("dt", "dt = 0.02", "dt = 1e-30", "sim.duration", &[]);
     assert!(err.contains("1..=1000000"), "{err}");
 }
 
 #[test]
 fn zero_step_episodes_are_refused() {
-    let err = refused("dt-huge", "dt = 0.02", "dt = 1e30", "controller.dt", &[]);
+    let err = refused("dt-huge", "dt = 0.02", "dt = 1e30", "sim.duration", &[]);
     assert!(err.contains("0 control periods"), "{err}");
     let err = refused(
         "short",

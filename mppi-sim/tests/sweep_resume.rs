@@ -148,7 +148,8 @@ fn damaged_lines_are_kept_aside_and_their_points_rerun() {
     sweep(&d);
     let text = csv(&d);
     let mut lines: Vec<String> = text.lines().map(String::from).collect();
-    lines[1].truncate(lines[1].len() / 2);
+    let half = lines[1].len() / 2;
+    lines[1].truncate(half);
     lines.push("garbage,,,".into());
     std::fs::write(d.join("out").join("results.csv"), lines.join("\n") + "\n").unwrap();
     let report = sweep(&d);
