@@ -9,9 +9,18 @@
 //!    (Algorithm 1; the per-iteration wall time is recorded);
 //! 3. the plant integrates `dt` with `substeps` RK4 steps under the held `u_0`, then process
 //!    noise `x += sigma sqrt(dt) eps` (per state, `eps ~ N(0, 1)`) is added;
-//! 4. the monitor scores the new true state (`q(x) dt`), checks for a crash (which ends the
+//! 4. the state guard checks every state component against the monitor's
+//!    [`state_limit`](Monitor::state_limit) (a state beyond it is a model running away, an
+//!    error, even while still finite);
+//! 5. the monitor scores the new true state (`q(x) dt`), checks for a crash (which ends the
 //!    episode) and for the goal.
+//!
+//! An episode has `round(duration / dt)` control periods, which must be in
+//! `1..=`[`MAX_PERIODS`]; `substeps` must be in `1..=`[`MAX_SUBSTEPS`] and `warmup_iterations`
+//! at most [`MAX_WARMUP`]. Anything else is refused before a byte is allocated
+//! ([`SimSettings::periods`]).
 
+use std::cmp::Ordering;
 use std::time::Instant;
 
 use mppi_core::{Dynamics, Mppi, RolloutEngine};
@@ -20,6 +29,35 @@ use rand_core::Rng;
 use rand_pcg::Pcg32;
 
 use crate::integrate::rk4;
+
+/// The most control periods of an episode: 1,000,000 (5.6 hours at 50 Hz). Each period stores a
+/// state, a control and four numbers, so the episode's record stays under about 1 GB for the
+/// largest state here (the 9-vehicle team, 144 states).
+pub const MAX_PERIODS: usize = 1_000_000;
+/// The most RK4 sub-steps per control period: 1000 (20 us at 50 Hz) resolves every model here;
+/// more only multiplies the run time.
+pub const MAX_SUBSTEPS: usize = 1000;
+/// The most warm-up iterations: 10,000 (a converged plan needs tens).
+pub const MAX_WARMUP: usize = 10_000;
+/// The default [`Monitor::state_limit`]: 1e6 in the models' SI units (m, rad, m/s, rad/s, rpm).
+/// No platform here reaches it (a cart 1000 km away, a pole at 1e6 rad/s); a state beyond it has
+/// run away.
+pub const STATE_LIMIT: f64 = 1e6;
+
+/// Why [`SimSettings`] cannot be run with a control period.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SettingsError {
+    /// The field at fault: `duration`, `substeps` or `warmup_iterations`.
+    pub field: &'static str,
+    /// What is wrong, with the allowed range.
+    pub message: String,
+}
+
+impl std::fmt::Display for SettingsError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}: {}", self.field, self.message)
+    }
+}
 
 /// How an episode is run.
 #[derive(Clone, Debug, PartialEq)]
@@ -51,8 +89,74 @@ impl Default for SimSettings {
     }
 }
 
+/// A number for messages: plain when moderate, in exponent form when tiny or huge (`1e-30`, not
+/// thirty zeros).
+pub fn num(v: f64) -> String {
+    if v != 0.0 && v.is_finite() && !(1e-4..1e9).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
+impl SimSettings {
+    /// The number of control periods, `round(duration / dt)`, once every setting is in range.
+    pub fn periods(&self, dt: f64) -> Result<usize, SettingsError> {
+        let err = |field, message: String| Err(SettingsError { field, message });
+        if !(self.duration.is_finite() && self.duration > 0.0) {
+            return err(
+                "duration",
+                format!("{} s: must be positive and finite", num(self.duration)),
+            );
+        }
+        if !(dt.is_finite() && dt > 0.0) {
+            return err(
+                "duration",
+                format!("the control period dt = {} s is not positive", num(dt)),
+            );
+        }
+        let periods = (self.duration / dt).round();
+        if !(periods >= 1.0 && periods <= MAX_PERIODS as f64) {
+            let count = if periods < 1.0 {
+                "rounds to 0 control periods".to_string()
+            } else {
+                format!("is {periods:e} control periods")
+            };
+            return err(
+                "duration",
+                format!(
+                    "duration / dt = {} s / {} s {count}; allowed 1..={MAX_PERIODS} periods \
+                     (duration in [{}, {}] s at this dt)",
+                    num(self.duration),
+                    num(dt),
+                    num(dt / 2.0),
+                    num(dt * MAX_PERIODS as f64)
+                ),
+            );
+        }
+        if !(1..=MAX_SUBSTEPS).contains(&self.substeps) {
+            return err(
+                "substeps",
+                format!("{}: allowed 1..={MAX_SUBSTEPS}", self.substeps),
+            );
+        }
+        if self.warmup_iterations > MAX_WARMUP {
+            return err(
+                "warmup_iterations",
+                format!("{}: allowed 0..={MAX_WARMUP}", self.warmup_iterations),
+            );
+        }
+        Ok(periods as usize)
+    }
+}
+
 /// What a scenario reports about the true state.
 pub trait Monitor<const NX: usize> {
+    /// The state guard: the largest magnitude any state component may reach (default
+    /// [`STATE_LIMIT`]); beyond it the episode stops with [`SimError::StateGuard`].
+    fn state_limit(&self) -> f64 {
+        STATE_LIMIT
+    }
     /// The task's running cost `q(x)` at time `t`, per unit time (the episode cost sums
     /// `q dt`).
     fn cost(&self, x: &SVector<f64, NX>, t: f64) -> f64;
@@ -131,6 +235,21 @@ pub enum SimError<E> {
         /// What was non-finite.
         what: String,
     },
+    /// A state component passed the monitor's state guard ([`Monitor::state_limit`]).
+    StateGuard {
+        /// Control period in which it was detected (0-based).
+        step: usize,
+        /// Simulated time \[s\].
+        time: f64,
+        /// Index of the state component.
+        index: usize,
+        /// Its value.
+        value: f64,
+        /// The guard.
+        limit: f64,
+    },
+    /// The settings cannot be run ([`SimSettings::periods`]); nothing was simulated.
+    Settings(SettingsError),
 }
 
 impl<E: std::fmt::Display> std::fmt::Display for SimError<E> {
@@ -145,6 +264,18 @@ impl<E: std::fmt::Display> std::fmt::Display for SimError<E> {
                 f,
                 "{what} at step {step} (t = {time:.3} s); episode stopped"
             ),
+            SimError::StateGuard {
+                step,
+                time,
+                index,
+                value,
+                limit,
+            } => write!(
+                f,
+                "the true state ran away: x[{index}] = {value:e} is past the state guard \
+                 |x| <= {limit:e} at step {step} (t = {time:.3} s); episode stopped"
+            ),
+            SimError::Settings(e) => write!(f, "the episode cannot be run: {e}"),
         }
     }
 }
@@ -180,7 +311,8 @@ where
     M: Monitor<NX> + ?Sized,
 {
     let dt = mppi.config().params().dt;
-    let steps = (settings.duration / dt).round().max(0.0) as usize;
+    let steps = settings.periods(dt).map_err(SimError::Settings)?;
+    let limit = monitor.state_limit();
     let mut rng = Pcg32::new(settings.noise_seed, 0x5eed);
     let sqrt_dt = dt.sqrt();
 
@@ -269,6 +401,17 @@ where
                 what: format!("the true state became non-finite: x = {:?}", x.as_slice()),
             });
         }
+        // Incomparable (a NaN limit) counts as past the guard.
+        let past = |v: &f64| matches!(v.abs().partial_cmp(&limit), None | Some(Ordering::Greater));
+        if let Some((index, value)) = x.iter().enumerate().find(|(_, v)| past(v)) {
+            return Err(SimError::StateGuard {
+                step: k,
+                time: t_next,
+                index,
+                value: *value,
+                limit,
+            });
+        }
         let q = monitor.cost(&x, t_next);
         ep.metrics.total_cost += q * dt;
         ep.times.push(t_next);
@@ -290,12 +433,8 @@ where
     }
 
     let m = &mut ep.metrics;
-    let simulated = m.steps as f64 * dt;
-    m.mean_cost = if simulated > 0.0 {
-        m.total_cost / simulated
-    } else {
-        0.0
-    };
+    // At least one period ran (`periods >= 1`, and every early exit comes after a push).
+    m.mean_cost = m.total_cost / (m.steps.max(1) as f64 * dt);
     m.success = m.time_to_goal.is_some() && !m.crashed;
     if !ep.compute_s.is_empty() {
         m.mean_compute_ms = 1e3 * ep.compute_s.iter().sum::<f64>() / ep.compute_s.len() as f64;
@@ -353,6 +492,32 @@ mod tests {
         );
         assert!(!ep.metrics.success);
         assert!((ep.metrics.total_cost - ep.running_costs.iter().sum::<f64>() * 0.02).abs() < 1e-9);
+    }
+
+    #[test]
+    fn periods_round_duration_over_dt_within_their_limits() {
+        let s = |duration: f64, substeps: usize, warmup_iterations: usize| SimSettings {
+            duration,
+            substeps,
+            warmup_iterations,
+            ..SimSettings::default()
+        };
+        assert_eq!(s(1.0, 10, 0).periods(0.02), Ok(50));
+        // Half a period rounds up to one; just under it is none.
+        assert_eq!(s(0.01, 1, 0).periods(0.02), Ok(1));
+        assert_eq!(s(0.0099, 1, 0).periods(0.02).unwrap_err().field, "duration");
+        assert_eq!(s(20_000.0, 1, 0).periods(0.02), Ok(MAX_PERIODS));
+        let err = s(20_000.1, 1, 0).periods(0.02).unwrap_err();
+        assert!(err.message.contains("1.000005e6 control periods"), "{err}");
+        assert!(s(1.0, 1, 0).periods(f64::NAN).is_err());
+        assert!(s(f64::NAN, 1, 0).periods(0.02).is_err());
+        assert_eq!(s(1.0, MAX_SUBSTEPS, 0).periods(0.02), Ok(50));
+        let err = s(1.0, MAX_SUBSTEPS + 1, 0).periods(0.02).unwrap_err();
+        assert_eq!(err.field, "substeps");
+        assert_eq!(s(1.0, 0, 0).periods(0.02).unwrap_err().field, "substeps");
+        assert_eq!(s(1.0, 1, MAX_WARMUP).periods(0.02), Ok(50));
+        let err = s(1.0, 1, MAX_WARMUP + 1).periods(0.02).unwrap_err();
+        assert_eq!(err.field, "warmup_iterations");
     }
 
     #[test]
