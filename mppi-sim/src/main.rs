@@ -242,6 +242,9 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
             let engine = sweep.experiment.engine_kind(engine)?;
             let out = cli.out.clone().unwrap_or_else(|| sweep.spec.output.clone());
             let report = run_sweep(&sweep, engine, &out, !quiet)?;
+            for note in &report.notes {
+                println!("note: {note}");
+            }
             println!(
                 "{} runs done, {} already in the CSV",
                 report.ran, report.skipped

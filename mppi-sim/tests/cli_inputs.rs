@@ -82,7 +82,10 @@ fn refused(tag: &str, from: &str, to: &str, field: &str, extra: &[&str]) -> Stri
         stderr.contains(&format!("field `{field}`")),
         "{to}: the error does not name {field}: {stderr}"
     );
-    assert!(stderr.contains("x.toml:"), "{to}: no file and line: {stderr}");
+    assert!(
+        stderr.contains("x.toml:"),
+        "{to}: no file and line: {stderr}"
+    );
     stderr
 }
 
@@ -202,12 +205,7 @@ fn a_sampling_scale_that_overflows_f32_is_refused() {
 fn a_state_running_away_stops_the_run_with_the_state_guard() {
     // nu = 1e24 passes the f32 check (samples ~ 7e12), but the unbounded velocity command
     // flings the cart far past the cart-pole's state guard.
-    let (ok, stdout, stderr) = run_edited(
-        "runaway",
-        "nu = 10.0",
-        "nu = 1e24",
-        &[],
-    );
+    let (ok, stdout, stderr) = run_edited("runaway", "nu = 10.0", "nu = 1e24", &[]);
     assert!(!ok, "a runaway state exited 0:\n{stdout}");
     assert!(stderr.contains("state guard"), "{stderr}");
 }
@@ -246,9 +244,12 @@ fn file_errors_carry_the_path_and_refuse_what_is_not_a_regular_file() {
     // A directory, and a FIFO (which would block a plain read forever).
     let fifo = d.join("fifo.toml");
     let made = Command::new("mkfifo").arg(&fifo).status();
-    for path in [Some(d.clone()), made.ok().filter(|s| s.success()).map(|_| fifo)]
-        .into_iter()
-        .flatten()
+    for path in [
+        Some(d.clone()),
+        made.ok().filter(|s| s.success()).map(|_| fifo),
+    ]
+    .into_iter()
+    .flatten()
     {
         let out = mppi_sim(&["run".as_ref(), path.as_os_str()], Duration::from_secs(30));
         let err = String::from_utf8_lossy(&out.stderr);

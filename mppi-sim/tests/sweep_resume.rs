@@ -39,7 +39,11 @@ fn csv(d: &Path) -> String {
 
 #[test]
 fn an_edited_base_experiment_reruns_every_point() {
-    let d = setup("edit", BASE, "nu = [1.0, 100.0]\nrollouts = [4]\nseeds = [0, 1]");
+    let d = setup(
+        "edit",
+        BASE,
+        "nu = [1.0, 100.0]\nrollouts = [4]\nseeds = [0, 1]",
+    );
     let first = sweep(&d);
     assert_eq!((first.ran, first.skipped), (4, 0));
     assert!(csv(&d).lines().next().unwrap().contains("experiment_hash"));
@@ -65,7 +69,11 @@ fn rows_of_points_no_longer_in_the_grid_leave_the_results_and_are_kept_aside() {
     let report = sweep(&d);
     assert_eq!((report.ran, report.skipped), (0, 1));
     assert_eq!(report.rows.len(), 1);
-    assert!(!report.markdown().contains("| 100 |"), "{}", report.markdown());
+    assert!(
+        !report.markdown().contains("| 100 |"),
+        "{}",
+        report.markdown()
+    );
     assert_eq!(csv(&d).lines().count(), 2, "{}", csv(&d));
     let aside = std::fs::read_to_string(d.join("out").join("results.stale.csv")).unwrap();
     assert!(aside.lines().any(|l| l.contains(",100,")), "{aside}");
@@ -156,6 +164,9 @@ fn damaged_lines_are_kept_aside_and_their_points_rerun() {
     assert_eq!((report.ran, report.skipped), (1, 1));
     assert_eq!(csv(&d).lines().count(), 3);
     let aside = std::fs::read_to_string(d.join("out").join("results.stale.csv")).unwrap();
-    assert!(aside.contains("garbage,,,") && aside.contains(&lines[1]), "{aside}");
+    assert!(
+        aside.contains("garbage,,,") && aside.contains(&lines[1]),
+        "{aside}"
+    );
     let _ = std::fs::remove_dir_all(&d);
 }

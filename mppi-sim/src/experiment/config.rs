@@ -11,14 +11,13 @@ use std::path::{Path, PathBuf};
 use mppi_core::params::lambda_from_control_weight;
 use mppi_core::{MppiParams, Weighting};
 use nalgebra::{SMatrix, SVector};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
+use super::files::{FileError, TOML_LIMIT, read_text};
+use super::limits::{available_memory, check_rollouts, check_sample_scale};
+pub use super::sections::{CartPoleToml, ForestToml, OutputToml, RaceCarToml, TeamToml};
 use crate::engine::{EngineKind, ErrorPolicy};
-use crate::env::forest::ForestConfig;
-use crate::env::obstacles::Rect;
-use crate::models::cartpole::CartPoleVelocity;
-use crate::models::racecar::RaceCar;
-use crate::sim::SimSettings;
+use crate::sim::{SimSettings, num};
 
 /// A problem with an experiment file.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -48,8 +47,19 @@ impl fmt::Display for ConfigError {
 
 impl std::error::Error for ConfigError {}
 
+impl From<FileError> for ConfigError {
+    fn from(e: FileError) -> Self {
+        Self {
+            path: e.path,
+            line: None,
+            field: None,
+            message: format!("cannot {}: {}", e.action, e.message),
+        }
+    }
+}
+
 /// The scenario an experiment runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Scenario {
     /// Sec. VI.A cart-pole swing-up (velocity-controlled variant).
@@ -75,7 +85,7 @@ impl Scenario {
 }
 
 /// `[controller]`: the MPPI parameters ([`MppiParams`]).
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct ControllerToml {
     /// Number of rollouts `K`.
@@ -83,9 +93,11 @@ pub struct ControllerToml {
     /// Exploration factor `nu`.
     pub nu: f64,
     /// Temperature `lambda`. Give `lambda` or `control_weight` (or both, if they agree).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub lambda: Option<f64>,
     /// Control weight `R` per channel (diagonal); `lambda = R_j sigma_j^2` must be the same for
     /// every channel.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub control_weight: Option<Vec<f64>>,
     /// Natural noise standard deviation per channel: `Sigma_u = diag(noise_std^2)`
     /// (`1/sqrt(rho)` in the paper).
@@ -100,13 +112,17 @@ pub struct ControllerToml {
     #[serde(default)]
     pub seed: u64,
     /// Lower control bounds (default: the scenario's).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub u_min: Option<Vec<f64>>,
     /// Upper control bounds (default: the scenario's).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub u_max: Option<Vec<f64>>,
     /// Control appended by the shift (default: the scenario's).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub u_init: Option<Vec<f64>>,
     /// Number of steps the horizon must have; each scenario's horizon is compiled in, and a file
     /// that expects another one is refused.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub horizon_steps: Option<usize>,
 }
 
@@ -115,7 +131,7 @@ fn default_dt() -> f64 {
 }
 
 /// The update's time weighting in files.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum WeightingToml {
     /// [`Weighting::CostToGo`].
@@ -126,7 +142,7 @@ pub enum WeightingToml {
 }
 
 /// `[sim]`: the closed loop ([`SimSettings`]).
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct SimToml {
     /// Episode length \[s\].
@@ -145,6 +161,7 @@ pub struct SimToml {
     #[serde(default)]
     pub warmup_iterations: usize,
     /// Initial state (default: the scenario's).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub initial_state: Option<Vec<f64>>,
 }
 
@@ -168,275 +185,18 @@ impl Default for SimToml {
     }
 }
 
-/// `[forest]`: the quadrotor scenarios' environment ([`ForestConfig`]).
-#[derive(Clone, Debug, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ForestToml {
-    /// Average trunk spacing \[m\] (3, 4 or 5).
-    #[serde(default = "default_spacing")]
-    pub spacing: f64,
-    /// Forest extent `[x_min, x_max, y_min, y_max]` \[m\].
-    #[serde(default = "default_area")]
-    pub area: [f64; 4],
-    /// Trunk radius range `[min, max]` \[m\].
-    #[serde(default = "default_radius")]
-    pub radius: [f64; 2],
-    /// Trunk speed \[m/s\] (0: static; Sec. VI.D: 3).
-    #[serde(default)]
-    pub speed: f64,
-    /// Jitter of each trunk inside its lattice cell, as a fraction of the spacing.
-    #[serde(default = "default_jitter")]
-    pub jitter: f64,
-    /// No trunk closer than this to the start or the goal \[m\].
-    #[serde(default = "default_keep_clear")]
-    pub keep_clear: f64,
-    /// Forest seed.
-    #[serde(default = "default_forest_seed")]
-    pub seed: u64,
-    /// Start `(x, y, z)` \[m\].
-    #[serde(default = "default_start")]
-    pub start: [f64; 3],
-    /// Goal `(x, y, z)` \[m\].
-    #[serde(default = "default_goal")]
-    pub goal: [f64; 3],
-    /// Distance within which the goal counts as reached \[m\] (the task also counts as done
-    /// once the vehicle is past the forest's far edge, `area[1]`).
-    #[serde(default = "default_goal_radius")]
-    pub goal_radius: f64,
-    /// Waypoint distance \[m\]: with `carrot > 0` the cost's desired position is the point this
-    /// far ahead of the vehicle towards the goal (moved every replan), not the goal itself.
-    /// 0 (default): the goal.
-    #[serde(default)]
-    pub carrot: f64,
-}
-
-fn default_spacing() -> f64 {
-    4.0
-}
-fn default_area() -> [f64; 4] {
-    [0.0, 40.0, -10.0, 10.0]
-}
-fn default_radius() -> [f64; 2] {
-    [0.25, 0.5]
-}
-fn default_jitter() -> f64 {
-    ForestConfig::default().jitter
-}
-fn default_keep_clear() -> f64 {
-    ForestConfig::default().keep_clear
-}
-fn default_forest_seed() -> u64 {
-    1
-}
-fn default_start() -> [f64; 3] {
-    [-3.0, 0.0, 2.0]
-}
-fn default_goal() -> [f64; 3] {
-    [43.0, 0.0, 2.0]
-}
-fn default_goal_radius() -> f64 {
-    1.0
-}
-
-impl Default for ForestToml {
-    fn default() -> Self {
-        Self {
-            spacing: default_spacing(),
-            area: default_area(),
-            radius: default_radius(),
-            speed: 0.0,
-            jitter: default_jitter(),
-            keep_clear: default_keep_clear(),
-            seed: default_forest_seed(),
-            start: default_start(),
-            goal: default_goal(),
-            goal_radius: default_goal_radius(),
-            carrot: 0.0,
-        }
-    }
-}
-
-impl ForestToml {
-    /// The generator settings.
-    pub fn forest_config(&self) -> ForestConfig {
-        let [x_min, x_max, y_min, y_max] = self.area;
-        ForestConfig {
-            spacing: self.spacing,
-            area: Rect {
-                x_min,
-                x_max,
-                y_min,
-                y_max,
-            },
-            radius_min: self.radius[0],
-            radius_max: self.radius[1],
-            jitter: self.jitter,
-            speed: self.speed,
-            keep_clear: self.keep_clear,
-            start: self.start,
-            goal: self.goal,
-            seed: self.seed,
-        }
-    }
-}
-
-/// `[team]`: the team scenario.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TeamToml {
-    /// Number of vehicles: 3 or 9.
-    #[serde(default = "default_vehicles")]
-    pub vehicles: usize,
-    /// Distance between neighbouring vehicles in the start and goal formations \[m\].
-    #[serde(default = "default_formation")]
-    pub formation_spacing: f64,
-}
-
-fn default_vehicles() -> usize {
-    3
-}
-fn default_formation() -> f64 {
-    1.5
-}
-
-impl Default for TeamToml {
-    fn default() -> Self {
-        Self {
-            vehicles: default_vehicles(),
-            formation_spacing: default_formation(),
-        }
-    }
-}
-
-/// `[cartpole]`: the Sec. VI.A model's parameters (defaults: the paper's / Appendix C's).
-#[derive(Clone, Debug, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct CartPoleToml {
-    /// Pole length `l` \[m\].
-    pub pole_length: f64,
-    /// Velocity-tracking gain `k_v` \[1/s\].
-    pub velocity_gain: f64,
-    /// Gravity \[m/s^2\].
-    pub gravity: f64,
-}
-
-impl Default for CartPoleToml {
-    fn default() -> Self {
-        let m = CartPoleVelocity::<f64>::default();
-        Self {
-            pole_length: m.pole_length,
-            velocity_gain: m.velocity_gain,
-            gravity: m.gravity,
-        }
-    }
-}
-
-impl CartPoleToml {
-    /// The model.
-    pub fn model(&self) -> CartPoleVelocity<f64> {
-        CartPoleVelocity {
-            pole_length: self.pole_length,
-            velocity_gain: self.velocity_gain,
-            gravity: self.gravity,
-        }
-    }
-}
-
-/// `[racecar]`: the Appendix D model's parameters (defaults: [`RaceCar::default`]) and the
-/// steering limit.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct RaceCarToml {
-    /// Mass \[kg\].
-    pub mass: f64,
-    /// Yaw inertia \[kg m^2\].
-    pub yaw_inertia: f64,
-    /// Centre of mass to front axle \[m\].
-    pub front_axle: f64,
-    /// Centre of mass to rear axle \[m\].
-    pub rear_axle: f64,
-    /// Cornering stiffness per axle \[N/rad\].
-    pub cornering_stiffness: f64,
-    /// Friction coefficient.
-    pub friction: f64,
-    /// `v_x` floor of the slip angles \[m/s\].
-    pub min_speed: f64,
-    /// Steering command limit \[rad\] (the default control bounds).
-    pub steer_limit: f64,
-}
-
-impl Default for RaceCarToml {
-    fn default() -> Self {
-        let m = RaceCar::<f64>::default();
-        Self {
-            mass: m.mass,
-            yaw_inertia: m.yaw_inertia,
-            front_axle: m.front_axle,
-            rear_axle: m.rear_axle,
-            cornering_stiffness: m.cornering_stiffness,
-            friction: m.friction,
-            min_speed: m.min_speed,
-            steer_limit: 0.6,
-        }
-    }
-}
-
-impl RaceCarToml {
-    /// The model.
-    pub fn model(&self) -> RaceCar<f64> {
-        RaceCar {
-            mass: self.mass,
-            yaw_inertia: self.yaw_inertia,
-            front_axle: self.front_axle,
-            rear_axle: self.rear_axle,
-            cornering_stiffness: self.cornering_stiffness,
-            friction: self.friction,
-            min_speed: self.min_speed,
-            ..RaceCar::default()
-        }
-    }
-}
-
-/// `[output]`.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct OutputToml {
-    /// Directory for the summary, CSV and plots (the CLI's `--out` overrides it).
-    #[serde(default = "default_out")]
-    pub dir: PathBuf,
-    /// Draw plots.
-    #[serde(default = "default_true")]
-    pub plots: bool,
-}
-
-fn default_out() -> PathBuf {
-    PathBuf::from("out")
-}
-fn default_true() -> bool {
-    true
-}
-
-impl Default for OutputToml {
-    fn default() -> Self {
-        Self {
-            dir: default_out(),
-            plots: true,
-        }
-    }
-}
-
 /// A whole experiment file.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Experiment {
     /// Which scenario.
     pub scenario: Scenario,
     /// Engine name: `cpu`, `gpu` or `auto` (the CLI's `--engine` overrides it).
-    #[serde(default)]
+    #[serde(default, skip_serializing)]
     pub engine: Option<String>,
     /// What an engine error mid-run does: `stop` (default) or `fallback` to the CPU engine
     /// (the CLI's `--on-engine-error` overrides it).
-    #[serde(default)]
+    #[serde(default, skip_serializing)]
     pub on_engine_error: Option<String>,
     /// Controller parameters.
     pub controller: ControllerToml,
@@ -455,8 +215,8 @@ pub struct Experiment {
     /// Race-car model (racecar scenario).
     #[serde(default)]
     pub racecar: RaceCarToml,
-    /// Output.
-    #[serde(default)]
+    /// Output (not part of the experiment's hash: it changes no result).
+    #[serde(default, skip_serializing)]
     pub output: OutputToml,
     /// The file's text (for locating fields in later errors).
     #[serde(skip)]
@@ -483,34 +243,67 @@ pub fn locate(source: &str, section: &str, key: &str) -> Option<usize> {
 }
 
 /// 1-based line of byte `offset` in `source`.
-fn line_of(source: &str, offset: usize) -> usize {
+pub fn line_of(source: &str, offset: usize) -> usize {
     source
         .get(..offset.min(source.len()))
         .map_or(1, |s| s.bytes().filter(|&b| b == b'\n').count() + 1)
 }
 
+/// The dotted field whose value covers byte `offset` (`controller.rollouts`): the last
+/// `key = ...` at or before that line in its section (a value may span lines), or the section
+/// itself for an offset on its header. `None` before any key.
+pub fn field_at(source: &str, offset: usize) -> Option<String> {
+    let target = line_of(source, offset);
+    let mut section = String::new();
+    let mut field = None;
+    for raw in source.lines().take(target) {
+        // Comments never hold a key (a `#` inside a key's string value is after its `=`).
+        let line = raw.split('#').next().unwrap_or("").trim();
+        if line.starts_with('[') && !line.contains('=') {
+            section = line
+                .trim_matches(|c| c == '[' || c == ']')
+                .trim()
+                .to_string();
+            field = (!section.is_empty()).then(|| section.clone());
+            continue;
+        }
+        if let Some((key, _)) = line.split_once('=') {
+            let key = key.trim().trim_matches('"');
+            if !key.is_empty() {
+                field = Some(if section.is_empty() {
+                    key.to_string()
+                } else {
+                    format!("{section}.{key}")
+                });
+            }
+        }
+    }
+    field
+}
+
+/// A `toml` parse error of `source` as a [`ConfigError`]: the line and the field of its span.
+pub fn toml_error(source: &str, path: &Path, e: &toml::de::Error) -> ConfigError {
+    ConfigError {
+        path: path.to_path_buf(),
+        line: e.span().map(|s| line_of(source, s.start)),
+        field: e.span().and_then(|s| field_at(source, s.start)),
+        message: e.message().trim().to_string(),
+    }
+}
+
 impl Experiment {
     /// Parses experiment text (`path` is used in messages only).
     pub fn parse(source: &str, path: &Path) -> Result<Self, ConfigError> {
-        let mut exp: Experiment = toml::from_str(source).map_err(|e| ConfigError {
-            path: path.to_path_buf(),
-            line: e.span().map(|s| line_of(source, s.start)),
-            field: None,
-            message: e.message().trim().to_string(),
-        })?;
+        let mut exp: Experiment =
+            toml::from_str(source).map_err(|e| toml_error(source, path, &e))?;
         exp.source = source.to_string();
         exp.path = path.to_path_buf();
         Ok(exp)
     }
 
-    /// Reads and parses an experiment file.
+    /// Reads (a regular file of at most [`TOML_LIMIT`] bytes) and parses an experiment file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let source = std::fs::read_to_string(path).map_err(|e| ConfigError {
-            path: path.to_path_buf(),
-            line: None,
-            field: None,
-            message: e.to_string(),
-        })?;
+        let source = read_text(path, TOML_LIMIT).map_err(ConfigError::from)?;
         Self::parse(&source, path)
     }
 
@@ -598,6 +391,13 @@ impl Experiment {
             ));
         }
         let cov = SMatrix::<f64, NU, NU>::from_diagonal(&std.component_mul(&std));
+        if let Some(l) = c.lambda.filter(|l| !(l.is_finite() && *l > 0.0)) {
+            return Err(self.error(
+                "controller",
+                "lambda",
+                format!("{}: must be positive and finite", num(l)),
+            ));
+        }
         let lambda = match (&c.lambda, &c.control_weight) {
             (Some(l), None) => *l,
             (lambda, Some(r)) => {
@@ -610,7 +410,12 @@ impl Experiment {
                             format!("R * Sigma_u must be lambda * I (R = lambda Sigma_u^-1): {e}"),
                         )
                     })?;
-                if let Some(l) = lambda.filter(|l| ((l - from_r) / from_r).abs() > 1e-6) {
+                // A NaN deviation disagrees too.
+                let disagrees = |l: &f64| {
+                    let deviation = ((l - from_r) / from_r).abs();
+                    deviation.is_nan() || deviation > 1e-6
+                };
+                if let Some(l) = lambda.filter(disagrees) {
                     return Err(self.error(
                         "controller",
                         "lambda",
@@ -670,18 +475,18 @@ impl Experiment {
             };
             self.error("controller", key, text)
         })?;
+        let max_std = std.iter().copied().fold(0.0, f64::max);
+        check_sample_scale(c.nu, c.dt, max_std)
+            .map_err(|m| self.error("controller", "nu", format!("{}: {m}", num(c.nu))))?;
+        check_rollouts(c.rollouts, horizon, NU, available_memory())
+            .map_err(|m| self.error("controller", "rollouts", m))?;
         Ok(p)
     }
 
-    /// The [`SimSettings`] of `[sim]` for a scenario with `NX` states.
+    /// The [`SimSettings`] of `[sim]` for a scenario with `NX` states, checked against the
+    /// control period ([`SimSettings::periods`]).
     pub fn sim_settings<const NX: usize>(&self) -> Result<SimSettings, ConfigError> {
         let s = &self.sim;
-        if !(s.duration.is_finite() && s.duration > 0.0) {
-            return Err(self.error("sim", "duration", "must be positive and finite"));
-        }
-        if s.substeps == 0 {
-            return Err(self.error("sim", "substeps", "must be at least 1"));
-        }
         if !s.process_noise.is_empty() && s.process_noise.len() != NX {
             return Err(self.error(
                 "sim",
@@ -692,14 +497,29 @@ impl Experiment {
                 ),
             ));
         }
-        Ok(SimSettings {
+        if let Some(v) = s
+            .process_noise
+            .iter()
+            .find(|v| !(v.is_finite() && **v >= 0.0))
+        {
+            return Err(self.error(
+                "sim",
+                "process_noise",
+                format!("{v}: every entry must be finite and at least 0"),
+            ));
+        }
+        let settings = SimSettings {
             duration: s.duration,
             substeps: s.substeps,
             process_noise: s.process_noise.clone(),
             noise_seed: s.noise_seed,
             warmup_iterations: s.warmup_iterations,
             stop_at_goal: false,
-        })
+        };
+        settings
+            .periods(self.controller.dt)
+            .map_err(|e| self.error("sim", e.field, e.message))?;
+        Ok(settings)
     }
 
     /// The initial state: `[sim] initial_state` or the scenario's default.
@@ -707,9 +527,17 @@ impl Experiment {
         &self,
         default: SVector<f64, NX>,
     ) -> Result<SVector<f64, NX>, ConfigError> {
-        match &self.sim.initial_state {
-            Some(v) => self.vector::<NX>("sim", "initial_state", v),
-            None => Ok(default),
+        let x = match &self.sim.initial_state {
+            Some(v) => self.vector::<NX>("sim", "initial_state", v)?,
+            None => default,
+        };
+        match x.iter().find(|v| !v.is_finite()) {
+            Some(v) => Err(self.error(
+                "sim",
+                "initial_state",
+                format!("{v}: every entry must be finite"),
+            )),
+            None => Ok(x),
         }
     }
 }
@@ -764,6 +592,55 @@ duration = 2.0
         let text = GOOD.replace("rollouts = 100", "rollouts = \"many\"");
         let err = Experiment::parse(&text, Path::new("bad.toml")).unwrap_err();
         assert_eq!(err.line, Some(5), "{err}");
+    }
+
+    #[test]
+    fn type_errors_name_the_field_of_their_span() {
+        let text = GOOD.replace("rollouts = 100", "rollouts = -5");
+        let err = Experiment::parse(&text, Path::new("bad.toml")).unwrap_err();
+        assert_eq!(
+            (err.field.as_deref(), err.line),
+            (Some("controller.rollouts"), Some(5)),
+            "{err}"
+        );
+        assert!(
+            err.to_string().contains("field `controller.rollouts`"),
+            "{err}"
+        );
+        let src = "a = 1\n[sim] # x = 2\nduration = [\n  1,\n  \"x\",\n]\n";
+        let at = |needle: &str| field_at(src, src.find(needle).unwrap());
+        assert_eq!(at("1\n").as_deref(), Some("a"));
+        assert_eq!(at("[sim]").as_deref(), Some("sim"));
+        assert_eq!(at("\"x\"").as_deref(), Some("sim.duration"));
+        assert_eq!(field_at("", 0), None);
+    }
+
+    #[test]
+    fn a_nan_or_disagreeing_lambda_next_to_control_weight_is_refused() {
+        let params = |text: &str| {
+            Experiment::parse(text, Path::new("f.toml"))
+                .unwrap()
+                .mppi_params::<1>(
+                    50,
+                    SVector::repeat(-10.0),
+                    SVector::repeat(10.0),
+                    SVector::zeros(),
+                )
+        };
+        for lambda in ["nan", "inf", "-1e-4", "0.0"] {
+            let text = GOOD.replace(
+                "control_weight",
+                &format!("lambda = {lambda}\ncontrol_weight"),
+            );
+            let err = params(&text).unwrap_err();
+            assert_eq!(
+                err.field.as_deref(),
+                Some("controller.lambda"),
+                "{lambda}: {err}"
+            );
+        }
+        let agreeing = GOOD.replace("control_weight", "lambda = 1e-4\ncontrol_weight");
+        assert!(params(&agreeing).is_ok());
     }
 
     #[test]

@@ -1,12 +1,20 @@
-//! Experiments (`std`): TOML files ([`config`]), the four scenarios ([`scenarios`]) and
-//! parameter sweeps ([`sweep`]).
+//! Experiments (`std`): TOML files ([`config`], [`sections`]), the four scenarios
+//! ([`scenarios`]) and parameter sweeps ([`sweep`], resumed from their CSV by [`resume`] with
+//! rows keyed on [`hash`], in a directory held by [`lock`]); file access ([`files`]) and size
+//! limits ([`limits`]).
 
 pub mod config;
+pub mod files;
+pub mod hash;
+pub mod limits;
+pub mod lock;
+pub mod resume;
 pub mod scenarios;
+pub mod sections;
 pub mod sweep;
 
 pub use config::{ConfigError, Experiment, Scenario};
-pub use scenarios::{Overrides, RunReport, run};
+pub use scenarios::{Overrides, RunReport, check, run};
 pub use sweep::{Sweep, SweepReport, run_sweep};
 
 /// The built-in experiment file of a named scenario (the files under `mppi-sim/experiments/`,

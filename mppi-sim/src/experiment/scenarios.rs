@@ -13,7 +13,8 @@ use std::path::{Path, PathBuf};
 use mppi_core::{Cost, Mppi};
 use nalgebra::{SVector, Vector3};
 
-use super::config::{Experiment, Scenario};
+use super::config::{ConfigError, Experiment, Scenario};
+use super::files::create_dir;
 use crate::costs::cartpole::CartPoleCost;
 use crate::costs::quadrotor::{ForestCost, ForestScene};
 use crate::costs::racecar::RaceTrackCost;
@@ -178,7 +179,7 @@ fn write_episode<const NX: usize, const NU: usize>(
         }
     }
     let path = dir.join("episode.csv");
-    crate::experiment::sweep::write_atomically(&path, text.as_bytes())?;
+    crate::experiment::files::write_atomically(&path, text.as_bytes())?;
     Ok(path)
 }
 
@@ -235,6 +236,80 @@ fn per_vehicle_launch<const NU: usize>(params: &MppiParams<f64, NU>) -> Launch {
     }
 }
 
+/// Checks `exp` as its scenario would build it, without building anything: the platform sections
+/// ([`Experiment::check_sections`]), the controller parameters with the scenario's horizon and
+/// default bounds, the closed-loop settings and the initial state.
+pub fn check(exp: &Experiment) -> Result<(), ConfigError> {
+    exp.check_sections()?;
+    match exp.scenario {
+        Scenario::Cartpole => {
+            cartpole_params(exp)?;
+            exp.sim_settings::<4>()?;
+            exp.initial_state(CartPoleVelocity::hanging())?;
+        }
+        Scenario::Racecar => {
+            racecar_params(exp)?;
+            exp.sim_settings::<8>()?;
+            exp.initial_state(SVector::<f64, 8>::zeros())?;
+        }
+        Scenario::Quadrotor => {
+            let model = Quadrotor::<f64>::default().hover_relative();
+            let (lo, hi) = rotor_bounds::<4>(&model);
+            exp.mppi_params::<4>(QUADROTOR_N, lo, hi, model.hover_control())?;
+            exp.sim_settings::<QUAD_NX>()?;
+            exp.initial_state(SVector::<f64, QUAD_NX>::zeros())?;
+        }
+        Scenario::Team => match exp.team.vehicles {
+            3 => team_check::<3, 48, 12>(exp)?,
+            9 => team_check::<9, 144, 36>(exp)?,
+            n => {
+                return Err(exp.error(
+                    "team",
+                    "vehicles",
+                    format!("3 or 9 vehicles are built in, not {n}"),
+                ));
+            }
+        },
+    }
+    Ok(())
+}
+
+fn team_check<const M: usize, const NX: usize, const NU: usize>(
+    exp: &Experiment,
+) -> Result<(), ConfigError> {
+    let quad = Quadrotor::<f64>::default().hover_relative();
+    let model = Team::<f64, M, NX, NU>::new(quad)
+        .map_err(|e| exp.error("team", "vehicles", e.to_string()))?;
+    let (lo, hi) = rotor_bounds::<NU>(&quad);
+    exp.mppi_params::<NU>(TEAM_N, lo, hi, model.hover_control())?;
+    exp.sim_settings::<NX>()?;
+    exp.initial_state(SVector::<f64, NX>::zeros())?;
+    Ok(())
+}
+
+fn cartpole_params(exp: &Experiment) -> Result<MppiParams<f64, 1>, ConfigError> {
+    let inf = f64::INFINITY;
+    exp.mppi_params::<1>(
+        CARTPOLE_N,
+        SVector::repeat(-inf),
+        SVector::repeat(inf),
+        SVector::zeros(),
+    )
+}
+
+/// Steering within the limit, drive force within +-mu F_zR (what the rear tire transmits).
+fn racecar_params(exp: &Experiment) -> Result<MppiParams<f64, 2>, ConfigError> {
+    let model = exp.racecar.model();
+    let f_max = model.friction * model.rear_load();
+    let steer = exp.racecar.steer_limit;
+    exp.mppi_params::<2>(
+        RACECAR_N,
+        SVector::<f64, 2>::new(-steer, -f_max),
+        SVector::<f64, 2>::new(steer, f_max),
+        SVector::zeros(),
+    )
+}
+
 /// Runs `exp` with `overrides` on `engine`; with `out`, writes the CSV, plots and summary there.
 pub fn run(
     exp: &Experiment,
@@ -243,8 +318,9 @@ pub fn run(
     out: Option<&Path>,
 ) -> Result<RunReport, Box<dyn Error>> {
     let exp = overrides.apply(exp);
+    check(&exp)?;
     if let Some(dir) = out {
-        std::fs::create_dir_all(dir)?;
+        create_dir(dir)?;
     }
     let mut report = match exp.scenario {
         Scenario::Cartpole => cartpole(&exp, engine, out)?,
@@ -265,7 +341,7 @@ pub fn run(
     if let Some(dir) = out {
         let path = dir.join("summary.txt");
         report.files.push(path.clone());
-        crate::experiment::sweep::write_atomically(&path, report.summary().as_bytes())?;
+        crate::experiment::files::write_atomically(&path, report.summary().as_bytes())?;
     }
     Ok(report)
 }
@@ -295,13 +371,7 @@ fn cartpole(
 ) -> Result<RunReport, Box<dyn Error>> {
     let model = exp.cartpole.model();
     let cost = CartPoleCost::<f64>::default();
-    let inf = f64::INFINITY;
-    let params = exp.mppi_params::<1>(
-        CARTPOLE_N,
-        SVector::repeat(-inf),
-        SVector::repeat(inf),
-        SVector::zeros(),
-    )?;
+    let params = cartpole_params(exp)?;
     let settings = exp.sim_settings::<4>()?;
     let x0 = exp.initial_state(CartPoleVelocity::hanging())?;
     let mut mppi = Mppi::<f64, 4, 1, CARTPOLE_N>::new(params)?;
@@ -390,15 +460,7 @@ fn racecar(
 ) -> Result<RunReport, Box<dyn Error>> {
     let model = exp.racecar.model();
     let cost = RaceTrackCost::<f64>::default();
-    // Steering within the limit, drive force within +-mu F_zR (what the rear tire transmits).
-    let f_max = model.friction * model.rear_load();
-    let steer = exp.racecar.steer_limit;
-    let params = exp.mppi_params::<2>(
-        RACECAR_N,
-        SVector::<f64, 2>::new(-steer, -f_max),
-        SVector::<f64, 2>::new(steer, f_max),
-        SVector::zeros(),
-    )?;
+    let params = racecar_params(exp)?;
     let settings = exp.sim_settings::<8>()?;
     // On the track at its bottom, heading +x (counter-clockwise), at 3 m/s.
     let x0 = exp.initial_state(SVector::<f64, 8>::from([

@@ -2,36 +2,38 @@
 //! `nu` and seed for one experiment file, with a progress bar, a CSV that grows one row per
 //! finished run, and a plot of mean cost against `nu` per rollout count (Fig. 2's layout).
 //!
-//! The CSV is rewritten whole through a temporary file and a rename after each run, so an
-//! interrupted sweep never leaves a half-written file; a re-run reads it back and skips the
-//! combinations already there.
+//! The grid is checked whole before any run: no repeated value, at most [`MAX_GRID_POINTS`]
+//! points, and every point valid for the experiment (rollouts that fit in memory, a sampling
+//! scale every engine represents, ...), a bad one named by its `grid.*` field and line.
+//!
+//! The output directory is locked for the sweep ([`DirLock`]). The CSV is rewritten whole
+//! through a temporary file, a rename and a directory sync after each run, so an interrupted
+//! sweep never leaves a half-written file; a rerun resumes from it ([`super::resume`]): rows are
+//! keyed on the hash of the resolved experiment (its last column), and lines that no longer
+//! belong are moved to `results.stale.csv`.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashSet};
 use std::error::Error;
 use std::fmt::Write as _;
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Deserialize;
 
-use super::config::{ConfigError, Experiment};
-use super::scenarios::{Overrides, RunReport, run};
+use super::config::{ConfigError, Experiment, toml_error};
+use super::files::{
+    CSV_LIMIT, FileError, TOML_LIMIT, append, create_dir, read_text, read_text_if_present,
+};
+use super::hash::experiment_hash;
+use super::limits::MAX_GRID_POINTS;
+use super::lock::DirLock;
+pub use super::resume::{HEADER, Row};
+use super::resume::{Point, describe, plan};
+use super::scenarios::{Overrides, RunReport, check, run};
 use crate::engine::EngineKind;
 use crate::plot::{SweepFigure, render};
 
-/// Writes `bytes` to `path` through `path.tmp` and a rename (atomic on one file system).
-pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-    }
-    std::fs::rename(&tmp, path)
-}
+pub use super::files::write_atomically;
 
 /// `[grid]` of a sweep file.
 #[derive(Clone, Debug, PartialEq, Deserialize)]
@@ -80,138 +82,150 @@ pub struct Sweep {
 }
 
 impl Sweep {
-    /// Loads a sweep file and its experiment.
+    /// Loads a sweep file and its experiment, and checks every grid point.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let source = std::fs::read_to_string(path).map_err(|e| ConfigError {
-            path: path.to_path_buf(),
-            line: None,
-            field: None,
-            message: e.to_string(),
-        })?;
-        let spec: SweepToml = toml::from_str(&source).map_err(|e| ConfigError {
-            path: path.to_path_buf(),
-            line: e.span().map(|s| {
-                source
-                    .get(..s.start)
-                    .map_or(1, |p| p.matches('\n').count() + 1)
-            }),
-            field: None,
-            message: e.message().trim().to_string(),
-        })?;
-        let locate = |key: &str, message: &str| ConfigError {
+        let source = read_text(path, TOML_LIMIT)?;
+        let spec: SweepToml = toml::from_str(&source).map_err(|e| toml_error(&source, path, &e))?;
+        let locate = |key: &str, message: String| ConfigError {
             path: path.to_path_buf(),
             line: super::config::locate(&source, "grid", key),
             field: Some(format!("grid.{key}")),
-            message: message.to_string(),
+            message,
         };
-        if spec.grid.nu.is_empty() || spec.grid.nu.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+        let g = &spec.grid;
+        if g.nu.is_empty() || g.nu.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
             return Err(locate(
                 "nu",
-                "need at least one value, each positive and finite",
+                "need at least one value, each positive and finite".into(),
             ));
         }
-        if spec.grid.rollouts.is_empty() || spec.grid.rollouts.contains(&0) {
+        if g.rollouts.is_empty() || g.rollouts.contains(&0) {
             return Err(locate(
                 "rollouts",
-                "need at least one value, each at least 1",
+                "need at least one value, each at least 1".into(),
             ));
         }
-        if spec.grid.seeds.is_empty() {
-            return Err(locate("seeds", "need at least one seed"));
+        if g.seeds.is_empty() {
+            return Err(locate("seeds", "need at least one seed".into()));
+        }
+        let nu_bits: Vec<u64> = g.nu.iter().map(|v| v.to_bits()).collect();
+        let rollouts: Vec<u64> = g.rollouts.iter().map(|&k| k as u64).collect();
+        let repeats = [
+            (
+                "nu",
+                first_repeat(&nu_bits).map(|b| f64::from_bits(b).to_string()),
+            ),
+            ("rollouts", first_repeat(&rollouts).map(|k| k.to_string())),
+            ("seeds", first_repeat(&g.seeds).map(|s| s.to_string())),
+        ];
+        for (key, value) in repeats {
+            if let Some(v) = value {
+                return Err(locate(
+                    key,
+                    format!("{v} appears more than once (each point runs once)"),
+                ));
+            }
+        }
+        let points =
+            g.nu.len()
+                .checked_mul(g.rollouts.len())
+                .and_then(|n| n.checked_mul(g.seeds.len()));
+        if points.is_none_or(|n| n > MAX_GRID_POINTS) {
+            return Err(locate(
+                "nu",
+                format!(
+                    "the grid has {} x {} x {} (nu x rollouts x seeds) points; allowed at most \
+                     {MAX_GRID_POINTS}",
+                    g.nu.len(),
+                    g.rollouts.len(),
+                    g.seeds.len()
+                ),
+            ));
         }
         let base = path.parent().unwrap_or(Path::new("."));
         let experiment = Experiment::load(&base.join(&spec.experiment))?;
+        // Validity depends on the rollout count and on nu separately (memory; sampling scale):
+        // each value is checked against the other's first value.
+        let point = |k: usize, nu: f64| Overrides {
+            rollouts: Some(k),
+            nu: Some(nu),
+            seed: None,
+        };
+        // The experiment's message already starts with the value.
+        let regrid = |key: &str, e: ConfigError| {
+            if e.field.as_deref() == Some(format!("controller.{key}").as_str()) {
+                locate(key, e.message)
+            } else {
+                e
+            }
+        };
+        for &k in &g.rollouts {
+            check(&point(k, g.nu[0]).apply(&experiment)).map_err(|e| regrid("rollouts", e))?;
+        }
+        for &nu in &g.nu {
+            check(&point(g.rollouts[0], nu).apply(&experiment)).map_err(|e| regrid("nu", e))?;
+        }
         Ok(Self { spec, experiment })
     }
-}
 
-/// One row of the results CSV.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Row {
-    /// Rollouts `K`.
-    pub rollouts: usize,
-    /// Exploration factor.
-    pub nu: f64,
-    /// Seed.
-    pub seed: u64,
-    /// Mean running cost.
-    pub mean_cost: f64,
-    /// Total cost `sum q dt`.
-    pub total_cost: f64,
-    /// Time to goal \[s\] (NaN: never).
-    pub time_to_goal: f64,
-    /// Success.
-    pub success: bool,
-    /// Crash.
-    pub crashed: bool,
-    /// Mean controller iteration time \[ms\].
-    pub mean_compute_ms: f64,
-}
-
-const HEADER: &str =
-    "rollouts,nu,seed,mean_cost,total_cost,time_to_goal,success,crashed,mean_compute_ms";
-
-impl Row {
-    fn from_report(r: &RunReport, seed: u64) -> Self {
-        Self {
-            rollouts: r.rollouts,
-            nu: r.nu,
-            seed,
-            mean_cost: r.metrics.mean_cost,
-            total_cost: r.metrics.total_cost,
-            time_to_goal: r.metrics.time_to_goal.unwrap_or(f64::NAN),
-            success: r.metrics.success,
-            crashed: r.metrics.crashed,
-            mean_compute_ms: r.metrics.mean_compute_ms,
+    /// Every point of the grid (rollouts, then nu, then seed), with its experiment hash.
+    pub fn points(&self, engine: EngineKind) -> Vec<(Overrides, Point)> {
+        let g = &self.spec.grid;
+        let mut out = Vec::new();
+        for &k in &g.rollouts {
+            for &nu in &g.nu {
+                for &seed in &g.seeds {
+                    let o = Overrides {
+                        rollouts: Some(k),
+                        nu: Some(nu),
+                        seed: Some(seed),
+                    };
+                    let hash = experiment_hash(&o.apply(&self.experiment), engine);
+                    out.push((
+                        o,
+                        Point {
+                            rollouts: k,
+                            nu,
+                            seed,
+                            hash,
+                        },
+                    ));
+                }
+            }
         }
-    }
-
-    fn key(&self) -> (usize, u64, u64) {
-        (self.rollouts, self.nu.to_bits(), self.seed)
-    }
-
-    fn to_csv(&self) -> String {
-        format!(
-            "{},{},{},{:.4},{:.4},{:.3},{},{},{:.3}",
-            self.rollouts,
-            self.nu,
-            self.seed,
-            self.mean_cost,
-            self.total_cost,
-            self.time_to_goal,
-            self.success,
-            self.crashed,
-            self.mean_compute_ms
-        )
-    }
-
-    fn parse(line: &str) -> Option<Self> {
-        let f: Vec<&str> = line.split(',').collect();
-        if f.len() != 9 {
-            return None;
-        }
-        Some(Self {
-            rollouts: f.first()?.parse().ok()?,
-            nu: f.get(1)?.parse().ok()?,
-            seed: f.get(2)?.parse().ok()?,
-            mean_cost: f.get(3)?.parse().ok()?,
-            total_cost: f.get(4)?.parse().ok()?,
-            time_to_goal: f.get(5)?.parse().ok()?,
-            success: f.get(6)?.parse().ok()?,
-            crashed: f.get(7)?.parse().ok()?,
-            mean_compute_ms: f.get(8)?.parse().ok()?,
-        })
+        out
     }
 }
 
-/// Reads finished rows back (a missing file is an empty sweep; unparsable lines are dropped).
-pub fn read_rows(path: &Path) -> Vec<Row> {
-    std::fs::read_to_string(path)
+/// The first value seen twice.
+fn first_repeat(values: &[u64]) -> Option<u64> {
+    let mut seen = HashSet::new();
+    values.iter().copied().find(|v| !seen.insert(*v))
+}
+
+fn row_from(r: &RunReport, seed: u64, hash: &str) -> Row {
+    Row {
+        rollouts: r.rollouts,
+        nu: r.nu,
+        seed,
+        mean_cost: r.metrics.mean_cost,
+        total_cost: r.metrics.total_cost,
+        time_to_goal: r.metrics.time_to_goal.unwrap_or(f64::NAN),
+        success: r.metrics.success,
+        crashed: r.metrics.crashed,
+        mean_compute_ms: r.metrics.mean_compute_ms,
+        hash: hash.to_string(),
+    }
+}
+
+/// Reads the well-formed rows of a results CSV (a missing file has none).
+pub fn read_rows(path: &Path) -> Result<Vec<Row>, FileError> {
+    Ok(read_text_if_present(path, CSV_LIMIT)?
         .map(|text| text.lines().skip(1).filter_map(Row::parse).collect())
-        .unwrap_or_default()
+        .unwrap_or_default())
 }
 
-fn write_rows(path: &Path, rows: &[Row]) -> std::io::Result<()> {
+fn write_rows<'a>(path: &Path, rows: impl Iterator<Item = &'a Row>) -> Result<(), FileError> {
     let mut text = String::from(HEADER);
     text.push('\n');
     for r in rows {
@@ -245,6 +259,8 @@ pub struct SweepReport {
     pub ran: usize,
     /// Runs skipped because the CSV had them.
     pub skipped: usize,
+    /// What the sweep did besides running (lines set aside, a stale lock taken over).
+    pub notes: Vec<String>,
     /// Files written.
     pub files: Vec<PathBuf>,
 }
@@ -326,43 +342,45 @@ impl SweepReport {
     }
 }
 
-/// Runs (or resumes) a sweep into `out`.
+/// Runs (or resumes) a sweep into `out`, holding its lock throughout.
 pub fn run_sweep(
     sweep: &Sweep,
     engine: EngineKind,
     out: &Path,
     progress: bool,
 ) -> Result<SweepReport, Box<dyn Error>> {
-    std::fs::create_dir_all(out)?;
-    let csv = out.join("results.csv");
-    let mut rows = read_rows(&csv);
-    let g = &sweep.spec.grid;
-    let mut todo = Vec::new();
-    for &k in &g.rollouts {
-        for &nu in &g.nu {
-            for &seed in &g.seeds {
-                todo.push(Overrides {
-                    rollouts: Some(k),
-                    nu: Some(nu),
-                    seed: Some(seed),
-                });
-            }
-        }
+    create_dir(out)?;
+    let lock = DirLock::acquire(out)?;
+    let mut notes = Vec::new();
+    if let Some(holder) = &lock.took_over {
+        notes.push(format!(
+            "took over a stale lock ({holder}: no longer running)"
+        ));
     }
-    let done: std::collections::HashSet<_> = rows.iter().map(Row::key).collect();
-    let before = todo.len();
-    todo.retain(|o| {
-        let key = (
-            o.rollouts.unwrap_or(0),
-            o.nu.unwrap_or(0.0).to_bits(),
-            o.seed.unwrap_or(0),
-        );
-        !done.contains(&key)
-    });
-    let skipped = before - todo.len();
+    let csv = out.join("results.csv");
+    let (overrides, points): (Vec<Overrides>, Vec<Point>) =
+        sweep.points(engine).into_iter().unzip();
+    let old = read_text_if_present(&csv, CSV_LIMIT)?;
+    let resume = plan(old.as_deref(), &points);
+    if !resume.aside.is_empty() {
+        // Saved before the CSV is rewritten without them: nothing is lost at any moment.
+        let stale = out.join("results.stale.csv");
+        let text: String = resume.aside.iter().map(|(_, l)| format!("{l}\n")).collect();
+        append(&stale, &text)?;
+        notes.push(format!(
+            "{} lines of {} moved to {} ({})",
+            resume.aside.len(),
+            csv.display(),
+            stale.display(),
+            describe(&resume.aside)
+        ));
+    }
+    let mut done = resume.done;
+    let skipped = done.iter().flatten().count();
+    write_rows(&csv, done.iter().flatten())?;
 
     let bar = if progress {
-        ProgressBar::new(todo.len() as u64)
+        ProgressBar::new(resume.todo.len() as u64)
     } else {
         ProgressBar::hidden()
     };
@@ -372,32 +390,27 @@ pub fn run_sweep(
         )
         .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let ran = todo.len();
-    for o in todo {
+    let ran = resume.todo.len();
+    for i in resume.todo {
+        let (o, p) = (&overrides[i], &points[i]);
         bar.set_message(format!(
             "K = {} nu = {} seed = {}",
-            o.rollouts.unwrap_or(0),
-            o.nu.unwrap_or(0.0),
-            o.seed.unwrap_or(0)
+            p.rollouts, p.nu, p.seed
         ));
-        let report = run(&sweep.experiment, engine, &o, None)?;
-        rows.push(Row::from_report(&report, o.seed.unwrap_or(0)));
-        write_rows(&csv, &rows)?;
+        let report = run(&sweep.experiment, engine, o, None)?;
+        done[i] = Some(row_from(&report, p.seed, &p.hash));
+        // Grid order in the file, rewritten whole after each run.
+        write_rows(&csv, done.iter().flatten())?;
         bar.inc(1);
     }
     bar.finish_and_clear();
+    let rows: Vec<Row> = done.into_iter().flatten().collect();
 
-    // Keep grid order in the file (resumed rows may have come in any order).
-    rows.sort_by(|a, b| {
-        (a.rollouts, a.nu, a.seed)
-            .partial_cmp(&(b.rollouts, b.nu, b.seed))
-            .unwrap_or(std::cmp::Ordering::Equal)
-    });
-    write_rows(&csv, &rows)?;
     let mut report = SweepReport {
         rows,
         ran,
         skipped,
+        notes,
         files: vec![csv],
     };
     let lines: Vec<(usize, Vec<(f64, f64)>)> = report
@@ -422,6 +435,7 @@ pub fn run_sweep(
     let table = out.join("table.md");
     write_atomically(&table, report.markdown().as_bytes())?;
     report.files.push(table);
+    drop(lock);
     Ok(report)
 }
 
@@ -430,63 +444,35 @@ mod tests {
     use super::*;
 
     #[test]
-    fn rows_round_trip_through_csv() {
-        let r = Row {
-            rollouts: 100,
-            nu: 1500.0,
-            seed: 3,
-            mean_cost: 123.4567,
-            total_cost: 1234.5,
-            time_to_goal: f64::NAN,
-            success: false,
-            crashed: false,
-            mean_compute_ms: 1.25,
-        };
-        let back = Row::parse(&r.to_csv()).unwrap();
-        assert_eq!(back.key(), r.key());
-        assert!(back.time_to_goal.is_nan());
-        assert!((back.mean_cost - 123.4567).abs() < 1e-9);
-        assert!(Row::parse("1,2,3").is_none());
-    }
-
-    #[test]
-    fn sweep_writes_rows_and_a_rerun_skips_them() {
+    fn sweep_writes_rows_and_a_rerun_does_only_the_missing_ones() {
         let dir = std::env::temp_dir().join(format!("mppi-sim-sweep-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
-        let base = r#"
-scenario = "cartpole"
-[controller]
-rollouts = 5
-nu = 10.0
-lambda = 1e-4
-noise_std = [0.01]
-[sim]
-duration = 0.1
-substeps = 1
-[output]
-plots = false
-"#;
+        let base = "scenario = \"cartpole\"\n[controller]\nrollouts = 5\nnu = 10.0\n\
+                    lambda = 1e-4\nnoise_std = [0.01]\n[sim]\nduration = 0.1\nsubsteps = 1\n\
+                    [output]\nplots = false\n";
         std::fs::write(dir.join("base.toml"), base).unwrap();
         std::fs::write(
             dir.join("sweep.toml"),
-            "experiment = \"base.toml\"\n[grid]\nnu = [1.0, 100.0]\nrollouts = [4]\nseeds = [0, 1]\n",
+            "experiment = \"base.toml\"\n[grid]\nnu = [1.0, 100.0]\nrollouts = [4]\n\
+             seeds = [0, 1]\n",
         )
         .unwrap();
         let sweep = Sweep::load(&dir.join("sweep.toml")).unwrap();
         let out = dir.join("out");
         let first = run_sweep(&sweep, EngineKind::Cpu, &out, false).unwrap();
         assert_eq!((first.ran, first.skipped, first.rows.len()), (4, 0, 4));
-        // Drop one row, as if the sweep had been interrupted: the re-run does only that one.
+        assert!(first.notes.is_empty(), "{:?}", first.notes);
+        // Drop one row, as if the sweep had been interrupted: the rerun does only that one.
         let csv = out.join("results.csv");
-        let mut rows = read_rows(&csv);
+        let mut rows = read_rows(&csv).unwrap();
         let dropped = rows.pop().unwrap();
-        write_rows(&csv, &rows).unwrap();
+        write_rows(&csv, rows.iter()).unwrap();
         let second = run_sweep(&sweep, EngineKind::Cpu, &out, false).unwrap();
         assert_eq!((second.ran, second.skipped), (1, 3));
-        let again = read_rows(&csv);
+        let again = read_rows(&csv).unwrap();
         assert_eq!(again.len(), 4);
-        let redone = again.iter().find(|r| r.key() == dropped.key()).unwrap();
+        let redone = again.iter().find(|r| r.hash == dropped.hash).unwrap();
         assert_eq!(
             redone.mean_cost.to_bits(),
             dropped.mean_cost.to_bits(),
@@ -505,14 +491,23 @@ plots = false
     }
 
     #[test]
-    fn atomic_write_leaves_no_temporary() {
-        let dir = std::env::temp_dir().join(format!("mppi-sim-atomic-{}", std::process::id()));
+    fn a_grid_is_capped_in_points() {
+        let dir = std::env::temp_dir().join(format!("mppi-sim-grid-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let p = dir.join("x.csv");
-        write_atomically(&p, b"a\n").unwrap();
-        write_atomically(&p, b"b\n").unwrap();
-        assert_eq!(std::fs::read_to_string(&p).unwrap(), "b\n");
-        assert!(!dir.join("x.csv.tmp").exists());
+        let nus: Vec<String> = (1..=1000).map(|i| format!("{i}.0")).collect();
+        let ks: Vec<String> = (1..=101).map(|i| i.to_string()).collect();
+        std::fs::write(
+            dir.join("big.toml"),
+            format!(
+                "experiment = \"none.toml\"\n[grid]\nnu = [{}]\nrollouts = [{}]\n",
+                nus.join(", "),
+                ks.join(", ")
+            ),
+        )
+        .unwrap();
+        let err = Sweep::load(&dir.join("big.toml")).unwrap_err();
+        assert!(err.message.contains("1000 x 101 x 1"), "{err}");
+        assert_eq!(err.field.as_deref(), Some("grid.nu"));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
