@@ -193,6 +193,13 @@ pub fn write_atomically_observed(
     Ok(())
 }
 
+/// Draws the plots `<stem>.png` and `<stem>.svg` ([`crate::plot::render`]), with the stem in the
+/// error (the plotting backend's errors do not name the file).
+pub fn draw(fig: &impl crate::plot::Figure, stem: &Path) -> Result<Vec<PathBuf>, FileError> {
+    crate::plot::render(fig, stem)
+        .map_err(|e| FileError::new(&stem.with_extension("png"), "draw the plot", e))
+}
+
 /// Appends `text` to `path` (created if missing) and syncs it.
 pub fn append(path: &Path, text: &str) -> Result<(), FileError> {
     let mut f = OpenOptions::new()

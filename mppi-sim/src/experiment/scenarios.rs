@@ -14,7 +14,7 @@ use mppi_core::{Cost, Mppi};
 use nalgebra::{SVector, Vector3};
 
 use super::config::{ConfigError, Experiment, Scenario};
-use super::files::create_dir;
+use super::files::{create_dir, draw};
 use crate::costs::cartpole::CartPoleCost;
 use crate::costs::quadrotor::{ForestCost, ForestScene};
 use crate::costs::racecar::RaceTrackCost;
@@ -27,7 +27,7 @@ use crate::env::forest::{Forest, OwnedGrid};
 use crate::models::cartpole::CartPoleVelocity;
 use crate::models::quadrotor::{QUAD_NU, QUAD_NX, Quadrotor};
 use crate::models::team::{BODY_NX, Team};
-use crate::plot::{CartPoleFigure, ForestFigure, PathFigure, render};
+use crate::plot::{CartPoleFigure, ForestFigure, PathFigure};
 use crate::sim::{Episode, Metrics, Monitor, run_episode};
 use mppi_core::{Dynamics, MppiParams};
 use mppi_host_gpu::gpu::GpuModel;
@@ -428,7 +428,7 @@ fn cartpole(
                     params.rollouts, params.nu
                 ),
             };
-            files.extend(render(&fig, &dir.join("cartpole"))?);
+            files.extend(draw(&fig, &dir.join("cartpole"))?);
         }
     }
     Ok(RunReport {
@@ -544,7 +544,7 @@ fn racecar(
                 reference: &track,
                 title: format!("race car, K = {}, nu = {}", params.rollouts, params.nu),
             };
-            files.extend(render(&fig, &dir.join("racecar"))?);
+            files.extend(draw(&fig, &dir.join("racecar"))?);
         }
     }
     Ok(RunReport {
@@ -741,7 +741,7 @@ fn quadrotor(
                     params.nu
                 ),
             };
-            files.extend(render(&fig, &dir.join("quadrotor"))?);
+            files.extend(draw(&fig, &dir.join("quadrotor"))?);
         }
     }
     Ok(RunReport {
@@ -876,7 +876,7 @@ fn team<const M: usize, const NX: usize, const NU: usize>(
                     params.nu
                 ),
             };
-            files.extend(render(&fig, &dir.join("team"))?);
+            files.extend(draw(&fig, &dir.join("team"))?);
         }
     }
     Ok(RunReport {

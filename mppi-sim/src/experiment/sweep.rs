@@ -22,7 +22,7 @@ use serde::Deserialize;
 
 use super::config::{ConfigError, Experiment, toml_error};
 use super::files::{
-    CSV_LIMIT, FileError, TOML_LIMIT, append, create_dir, read_text, read_text_if_present,
+    CSV_LIMIT, FileError, TOML_LIMIT, append, create_dir, draw, read_text, read_text_if_present,
 };
 use super::hash::experiment_hash;
 use super::limits::MAX_GRID_POINTS;
@@ -31,7 +31,7 @@ pub use super::resume::{HEADER, Row};
 use super::resume::{Point, describe, plan};
 use super::scenarios::{Overrides, RunReport, check, run};
 use crate::engine::EngineKind;
-use crate::plot::{SweepFigure, render};
+use crate::plot::SweepFigure;
 
 pub use super::files::write_atomically;
 
@@ -424,7 +424,7 @@ pub fn run_sweep(
             .title
             .clone()
             .unwrap_or_else(|| format!("{} sweep", sweep.experiment.scenario.name()));
-        report.files.extend(render(
+        report.files.extend(draw(
             &SweepFigure {
                 lines: &lines,
                 title,
