@@ -124,13 +124,11 @@ pub fn plan(old: Option<&str>, points: &[Point]) -> Resume {
     }
     let mut done: Vec<Option<Row>> = vec![None; points.len()];
     let mut aside = Vec::new();
-    let mut lines = old.unwrap_or("").lines();
+    // Blank lines carry nothing, anywhere (before the header too).
+    let mut lines = old.unwrap_or("").lines().filter(|l| !l.trim().is_empty());
     match lines.next() {
         Some(h) if h.trim_end() == HEADER => {
             for line in lines {
-                if line.trim().is_empty() {
-                    continue;
-                }
                 let reason = match Row::parse(line.trim_end()) {
                     None => Some(Aside::Unreadable),
                     Some(row) => match index.get(row.hash.as_str()) {
@@ -157,11 +155,7 @@ pub fn plan(old: Option<&str>, points: &[Point]) -> Resume {
         }
         Some(first) => {
             aside.push((Aside::OtherFormat, first.to_string()));
-            aside.extend(
-                lines
-                    .filter(|l| !l.trim().is_empty())
-                    .map(|l| (Aside::OtherFormat, l.to_string())),
-            );
+            aside.extend(lines.map(|l| (Aside::OtherFormat, l.to_string())));
         }
         None => {}
     }
@@ -276,5 +270,18 @@ mod tests {
         // A repeated hash runs once.
         assert_eq!(r.todo, [0]);
         assert_eq!(plan(None, &points[..1]).todo, [0]);
+    }
+
+    #[test]
+    fn blank_lines_are_ignored_before_the_header_too() {
+        // Found by fuzz/sweep_resume: a blank first line set the whole file aside, and the
+        // blank line with it.
+        let points = [point(4, 1.0, 0, H1)];
+        let kept = row(4, 1.0, 0, H1).to_csv();
+        let r = plan(Some(&format!("\n  \n{HEADER}\n\n{kept}\n")), &points);
+        assert!(r.done[0].is_some());
+        assert!(r.aside.is_empty(), "{:?}", r.aside);
+        let r = plan(Some("\nrollouts,nu\n"), &points);
+        assert_eq!(r.aside, [(Aside::OtherFormat, "rollouts,nu".to_string())]);
     }
 }
