@@ -30,7 +30,10 @@ fn point(i: usize) -> Point {
         rollouts: 10 + i % 3,
         nu: [1.0, 1000.0, 0.5][i % 3] * (1 + i / 3) as f64,
         seed: (i / 2) as u64,
-        hash: format!("{:016x}", 0x1234_5678_9abc_def0_u64.wrapping_mul(i as u64 + 1)),
+        hash: format!(
+            "{:016x}",
+            0x1234_5678_9abc_def0_u64.wrapping_mul(i as u64 + 1)
+        ),
     }
 }
 
@@ -97,7 +100,10 @@ fuzz_target!(|input: Input| {
         if let Some(row) = kept {
             let p = &points[i];
             assert_eq!(row.hash, p.hash);
-            assert_eq!((row.rollouts, row.nu.to_bits(), row.seed), (p.rollouts, p.nu.to_bits(), p.seed));
+            assert_eq!(
+                (row.rollouts, row.nu.to_bits(), row.seed),
+                (p.rollouts, p.nu.to_bits(), p.seed)
+            );
             let back = Row::parse(&row.to_csv()).expect("a kept row re-parses");
             assert_eq!(back.hash, row.hash);
             assert!(!r.todo.contains(&i), "point {i} both kept and run");
@@ -105,16 +111,27 @@ fuzz_target!(|input: Input| {
             assert!(r.todo.contains(&i), "point {i} neither kept nor run");
         }
     }
-    assert!(r.todo.windows(2).all(|w| w[0] < w[1]), "todo not once each, in order");
-    let mut lines = text.lines();
+    assert!(
+        r.todo.windows(2).all(|w| w[0] < w[1]),
+        "todo not once each, in order"
+    );
+    // Blank lines carry nothing; every other line is the header, kept or set aside.
+    let mut lines = text.lines().filter(|l| !l.trim().is_empty());
     let header_ok = lines.next().is_some_and(|h| h.trim_end() == HEADER);
-    let body = lines.filter(|l| !l.trim().is_empty()).count();
+    let body = lines.count();
     let kept = r.done.iter().flatten().count();
+    assert!(
+        r.aside.iter().all(|(_, l)| !l.trim().is_empty()),
+        "a blank line set aside"
+    );
     if header_ok {
         assert_eq!(kept + r.aside.len(), body, "a line was lost");
     } else {
         assert_eq!(kept, 0);
-        let all = text.lines().filter(|l| !l.trim().is_empty()).count();
-        assert_eq!(r.aside.len(), all, "a line was lost");
+        assert_eq!(
+            r.aside.len(),
+            body + usize::from(!text.trim().is_empty()),
+            "a line was lost"
+        );
     }
 });
