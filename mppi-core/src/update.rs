@@ -209,7 +209,6 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
     /// Empties the accumulator for the next iteration.
     pub fn reset(&mut self) {
         *self = Self {
-            weighting: self.weighting,
             inv_lambda: self.inv_lambda,
             ..Self::new(self.weighting, T::one())
         };

@@ -80,7 +80,34 @@ fn no_finite_cost_gives_zero_weights_and_a_degenerate_status() {
     let acc = Accumulator::<f64, 1, 2>::new(Weighting::Total, 1.0);
     assert_eq!(acc.mean_perturbation(0), None);
     assert_eq!(acc.mean_perturbation(5), None);
-    assert!(acc.status().degenerate);
+    let st = acc.status();
+    assert!(st.degenerate);
+    assert_eq!((st.min_cost, st.effective_samples), (f64::INFINITY, 0.0));
+}
+
+/// Under cost-to-go weighting a total cost weighs every step alike: `add_total(c)` is
+/// `add_cost_to_go([c; N])`.
+#[test]
+fn a_total_cost_under_cost_to_go_weighting_weighs_every_step() {
+    let mut by_total = Accumulator::<f64, 1, 3>::new(Weighting::CostToGo, 0.5);
+    let mut by_profile = by_total.clone();
+    assert_eq!(by_total.weighting(), Weighting::CostToGo);
+    for (c, d) in [(1.0, 0.5), (0.2, -1.0), (0.9, 2.0)] {
+        by_total.add_total(c, [V::new(d), V::new(2.0 * d), V::new(-d)]);
+        by_profile.add_cost_to_go(&[c; 3], [V::new(d), V::new(2.0 * d), V::new(-d)]);
+    }
+    for i in 0..3 {
+        assert!(by_total.mean_perturbation(i).is_some());
+        assert_eq!(
+            by_total.mean_perturbation(i),
+            by_profile.mean_perturbation(i)
+        );
+    }
+    assert_eq!(by_total.status(), by_profile.status());
+    assert_eq!(
+        Accumulator::<f64, 1, 3>::new(Weighting::Total, 0.5).weighting(),
+        Weighting::Total
+    );
 }
 
 #[test]
