@@ -9,6 +9,12 @@
 //!    regenerate each rollout's perturbations from the seed, so the noise never crosses the link;
 //! 3. [`Mppi::finish`] applies the update; [`Mppi::advance`] executes `u_0` and shifts.
 //!
+//! `feed_total` and `feed_cost_to_go` trust the caller to feed each index at most once per
+//! iteration (tracking up to `2^32 - 1` indices would need memory the core does not have). A
+//! caller whose indices come from outside, e.g. a link, uses [`Mppi::feed_total_once`] /
+//! [`Mppi::feed_cost_to_go_once`] with a [`FeedSet`] it sizes for its `K`: a repeated index is
+//! refused with [`FeedError::Duplicate`] and counted, never accumulated twice.
+//!
 //! If a host's answer never comes, calling [`Mppi::advance`] without `finish` keeps flying the
 //! shifted plan. Both paths give the same plan for the same seed and rollout order.
 
@@ -48,6 +54,9 @@ pub struct Mppi<T: Real, const NX: usize, const NU: usize, const N: usize> {
     plan: Plan<T, NU, N>,
     iteration: u64,
     acc: Accumulator<T, NU, N>,
+    /// Counts `begin` calls, so that a [`FeedSet`] knows when its indices are from an older
+    /// accumulation.
+    feed_epoch: u64,
 }
 
 impl<T: Real, const NX: usize, const NU: usize, const N: usize> Mppi<T, NX, NU, N> {
@@ -59,6 +68,7 @@ impl<T: Real, const NX: usize, const NU: usize, const N: usize> Mppi<T, NX, NU, 
             iteration: 0,
             acc: Accumulator::for_config(&config),
             config,
+            feed_epoch: 0,
         })
     }
 
@@ -129,6 +139,7 @@ impl<T: Real, const NX: usize, const NU: usize, const N: usize> Mppi<T, NX, NU, 
     /// Starts an offloaded iteration: empties the accumulator and returns the ticket.
     pub fn begin(&mut self) -> Ticket {
         self.acc.reset();
+        self.feed_epoch = self.feed_epoch.wrapping_add(1);
         Ticket {
             seed: self.config.params().seed,
             iteration: self.iteration,
@@ -182,6 +193,40 @@ impl<T: Real, const NX: usize, const NU: usize, const N: usize> Mppi<T, NX, NU, 
         Ok(())
     }
 
+    /// [`feed_total`](Self::feed_total), refusing an index already fed since the last
+    /// [`begin`](Self::begin) ([`FeedError::Duplicate`], counted in `seen`).
+    pub fn feed_total_once<const W: usize>(
+        &mut self,
+        seen: &mut FeedSet<W>,
+        iteration: u64,
+        k: u32,
+        cost: T,
+    ) -> Result<(), FeedError> {
+        self.check(iteration, k)?;
+        if self.config.params().weighting != Weighting::Total {
+            return Err(FeedError::WrongWeighting);
+        }
+        seen.claim(self.feed_epoch, k, self.config.rollouts())?;
+        self.feed_total(iteration, k, cost)
+    }
+
+    /// [`feed_cost_to_go`](Self::feed_cost_to_go), refusing an index already fed since the last
+    /// [`begin`](Self::begin) ([`FeedError::Duplicate`], counted in `seen`).
+    pub fn feed_cost_to_go_once<const W: usize>(
+        &mut self,
+        seen: &mut FeedSet<W>,
+        iteration: u64,
+        k: u32,
+        cost_to_go: &[T; N],
+    ) -> Result<(), FeedError> {
+        self.check(iteration, k)?;
+        if self.config.params().weighting != Weighting::CostToGo {
+            return Err(FeedError::WrongWeighting);
+        }
+        seen.claim(self.feed_epoch, k, self.config.rollouts())?;
+        self.feed_cost_to_go(iteration, k, cost_to_go)
+    }
+
     /// The status of the rollouts fed so far, without applying anything.
     pub fn pending_status(&self) -> UpdateStatus<T> {
         self.acc.status()
@@ -200,5 +245,62 @@ impl<T: Real, const NX: usize, const NU: usize, const N: usize> Mppi<T, NX, NU, 
     pub fn advance(&mut self) -> SVector<T, NU> {
         self.iteration = self.iteration.wrapping_add(1);
         self.plan.shift(self.config.params().u_init)
+    }
+}
+
+/// The rollout indices fed since a controller's last `begin`, in `32 * W` bits the caller sizes
+/// for its `K` (no allocation): with it, [`Mppi::feed_total_once`] refuses a duplicate.
+#[derive(Clone, Debug)]
+pub struct FeedSet<const W: usize> {
+    bits: [u32; W],
+    epoch: u64,
+    duplicates: u32,
+}
+
+impl<const W: usize> Default for FeedSet<W> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<const W: usize> FeedSet<W> {
+    /// The most indices (so the largest `K`) the set can track.
+    pub const CAPACITY: usize = 32 * W;
+
+    /// An empty set.
+    pub const fn new() -> Self {
+        Self {
+            bits: [0; W],
+            epoch: 0,
+            duplicates: 0,
+        }
+    }
+
+    /// Duplicates refused so far.
+    pub fn duplicates(&self) -> u32 {
+        self.duplicates
+    }
+
+    /// Marks `k` fed in accumulation `epoch`; refuses it if it already was.
+    fn claim(&mut self, epoch: u64, k: u32, rollouts: u32) -> Result<(), FeedError> {
+        let too_small = FeedError::FeedSetTooSmall {
+            rollouts,
+            capacity: Self::CAPACITY,
+        };
+        if rollouts as usize > Self::CAPACITY {
+            return Err(too_small);
+        }
+        if epoch != self.epoch {
+            self.bits = [0; W];
+            self.epoch = epoch;
+        }
+        let word = self.bits.get_mut((k / 32) as usize).ok_or(too_small)?;
+        let bit = 1u32 << (k % 32);
+        if *word & bit != 0 {
+            self.duplicates = self.duplicates.saturating_add(1);
+            return Err(FeedError::Duplicate { index: k });
+        }
+        *word |= bit;
+        Ok(())
     }
 }

@@ -230,6 +230,19 @@ pub enum FeedError {
     /// A per-step cost-to-go profile was given while the weighting is by total cost, or the
     /// reverse.
     WrongWeighting,
+    /// Rollout `index` was already fed in this iteration (refused by
+    /// [`Mppi::feed_total_once`](crate::Mppi::feed_total_once)): nothing is accumulated twice.
+    Duplicate {
+        /// The index fed again.
+        index: u32,
+    },
+    /// The [`FeedSet`](crate::controller::FeedSet) holds fewer indices than `K`.
+    FeedSetTooSmall {
+        /// The number of rollouts.
+        rollouts: u32,
+        /// The indices the set can hold.
+        capacity: usize,
+    },
 }
 
 impl fmt::Display for FeedError {
@@ -244,6 +257,13 @@ impl fmt::Display for FeedError {
             ),
             Self::WrongWeighting => f.write_str(
                 "cost-to-go profiles go with Weighting::CostToGo, total costs with Weighting::Total",
+            ),
+            Self::Duplicate { index } => {
+                write!(f, "rollout {index} was already fed in this iteration")
+            }
+            Self::FeedSetTooSmall { rollouts, capacity } => write!(
+                f,
+                "the feed set holds {capacity} indices, fewer than the {rollouts} rollouts"
             ),
         }
     }

@@ -32,7 +32,7 @@ pub mod team;
 pub mod theorem1;
 pub mod update;
 
-pub use controller::{Mppi, StepOutput, Ticket};
+pub use controller::{FeedSet, Mppi, StepOutput, Ticket};
 pub use engine::{ReferenceEngine, RolloutEngine};
 pub use error::{FeedError, LikelihoodError, ParamError};
 pub use model::{Cost, Dynamics};
