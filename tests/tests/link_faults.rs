@@ -1,122 +1,16 @@
 //! The offload link's faults, in-process: the firmware's client (`mppi_firmware::client`) against
-//! the host's server (`mppi_host_gpu::offload`) over a simulated byte link. Each fault of the
-//! issue is a test: a bad CRC is dropped and counted; a late or stale answer is ignored; no
-//! answer in time leaves the plan to be shifted; a host that dies and comes back is survived.
-//! The same faults run end to end under QEMU in `scripts/firmware-ci.sh`.
+//! the host's server (`mppi_host_gpu::offload`) over a simulated byte link. Each fault is a
+//! test: a bad CRC, a corrupted header or length, reordered chunks, a repeated-index, empty or
+//! NaN top-n, a wrong response kind, a late or stale answer, no answer, a host that dies, and a
+//! host that sends garbage forever. The same faults run end to end under QEMU in
+//! `scripts/firmware-ci.sh`. Sessions, configuration and the MAC: `link_sessions.rs`.
 
-use std::collections::VecDeque;
+mod link_sim;
 
+use link_sim::{Fault, K, SimLink, Ticks, client_config, run, server, updated};
 use mppi_core::link::{self, Message, ResponseMode};
-use mppi_firmware::client::{ClientConfig, Clock, Link, OffloadClient, Outcome};
+use mppi_firmware::client::{Link, OffloadClient, Outcome};
 use mppi_firmware::scenario::{self, CartPoleMppi, HORIZON};
-use mppi_host_gpu::offload::OffloadServer;
-
-type Server = OffloadServer<scenario::Model, scenario::SwingUp, 4, 1, HORIZON>;
-
-/// What the simulated host does with each request (by request number from 1).
-#[derive(Clone, Copy, PartialEq)]
-enum Fault {
-    None,
-    CorruptCrc,
-    StaleFirst,
-    Drop,
-}
-
-/// A link whose far end is an in-process server; answers appear immediately (or never).
-struct SimLink {
-    server: Server,
-    inbox: VecDeque<u8>,
-    previous: Vec<u8>,
-    requests: u32,
-    fault: fn(u32) -> Fault,
-    alive: fn(u32) -> bool,
-}
-
-impl Link for SimLink {
-    fn send(&mut self, bytes: &[u8]) {
-        self.requests += 1;
-        let n = self.requests;
-        if !(self.alive)(n) {
-            return; // the host is down: the request is lost
-        }
-        let (frame, _) = link::decode(bytes).expect("the client sends valid frames");
-        let Message::Request(req) = frame.message else {
-            panic!("the client sends requests")
-        };
-        let mut answer = self.server.answer(frame.seq, &req).expect("answerable");
-        let clean = answer.clone();
-        match (self.fault)(n) {
-            Fault::None => {}
-            Fault::CorruptCrc => answer[link::HEADER_LEN + 5] ^= 0x01,
-            Fault::StaleFirst => {
-                let prev = std::mem::take(&mut self.previous);
-                self.inbox.extend(prev);
-            }
-            Fault::Drop => answer.clear(),
-        }
-        self.inbox.extend(answer);
-        self.previous = clean;
-    }
-    fn recv(&mut self) -> Option<u8> {
-        self.inbox.pop_front()
-    }
-}
-
-/// A clock that advances one tick per reading.
-struct Ticks(u64);
-impl Clock for Ticks {
-    fn now(&mut self) -> u64 {
-        self.0 += 1;
-        self.0
-    }
-}
-
-struct Run {
-    outcomes: Vec<Outcome>,
-    client: OffloadClient<1024>,
-    mppi: CartPoleMppi,
-}
-
-fn run(mode: ResponseMode, steps: u32, fault: fn(u32) -> Fault, alive: fn(u32) -> bool) -> Run {
-    let k = 256;
-    let mut mppi = CartPoleMppi::new(scenario::params(k, 9)).unwrap();
-    let server = Server::new(scenario::model(), scenario::cost(), scenario::params(k, 9)).unwrap();
-    let mut link = SimLink {
-        server,
-        inbox: VecDeque::new(),
-        previous: Vec::new(),
-        requests: 0,
-        fault,
-        alive,
-    };
-    let config = ClientConfig {
-        mode,
-        timeout: 100_000,
-        mass_budget: 1e-3,
-    };
-    let mut client = OffloadClient::<1024>::new(config, &mppi).unwrap();
-    let mut clock = Ticks(0);
-    let mut x = scenario::start();
-    let mut outcomes = Vec::new();
-    for step in 0..steps {
-        let t = step as f32 * scenario::DT;
-        let out = client
-            .iterate(&mut mppi, &x, t, &mut link, &mut clock)
-            .unwrap();
-        outcomes.push(out);
-        let u = mppi.advance();
-        x = scenario::plant_step(&x, u[0], t);
-    }
-    Run {
-        outcomes,
-        client,
-        mppi,
-    }
-}
-
-fn updated(o: &Outcome) -> bool {
-    matches!(o, Outcome::Updated { .. })
-}
 
 #[test]
 fn clean_link_updates_every_period_in_both_modes() {
@@ -138,18 +32,11 @@ fn offloaded_update_equals_the_reference_engine() {
     let params = scenario::params(k, 4);
     let mut mppi = CartPoleMppi::new(params).unwrap();
     let mut reference = CartPoleMppi::new(params).unwrap();
-    let mut link = SimLink {
-        server: Server::new(scenario::model(), scenario::cost(), params).unwrap(),
-        inbox: VecDeque::new(),
-        previous: Vec::new(),
-        requests: 0,
-        fault: |_| Fault::None,
-        alive: |_| true,
-    };
-    let config = ClientConfig {
-        mode: ResponseMode::AllCosts,
-        timeout: 1000,
+    let mut link = SimLink::new(server(k, 4), |_| Fault::None, |_| true);
+    let config = link_sim::client_config(ResponseMode::AllCosts, 1000, None);
+    let config = mppi_firmware::client::ClientConfig {
         mass_budget: 0.0,
+        ..config
     };
     let mut client = OffloadClient::<1024>::new(config, &mppi).unwrap();
     let mut engine = mppi_core::ReferenceEngine::<_, _, f32, 1, HORIZON>::new(
@@ -175,12 +62,45 @@ fn offloaded_update_equals_the_reference_engine() {
 
 #[test]
 fn a_bad_crc_is_dropped_and_counted() {
+    let every_third = |n| {
+        if n % 3 == 0 {
+            Fault::CorruptCrc
+        } else {
+            Fault::None
+        }
+    };
+    let r = run(ResponseMode::TopN(16), 6, every_third, |_| true);
+    let s = r.client.stats();
+    assert_eq!(s.bad_crc, 2);
+    // The only answer frame of those periods was lost: they time out, the rest update.
+    assert_eq!(s.timeouts, 2);
+    assert_eq!(s.updates, 4);
+    // All costs: a corrupted chunk loses the period too, and the rest still decodes.
+    let second = |n| {
+        if n == 2 {
+            Fault::CorruptCrc
+        } else {
+            Fault::None
+        }
+    };
+    let r = run(ResponseMode::AllCosts, 4, second, |_| true);
+    assert_eq!(
+        (r.client.stats().bad_crc, r.client.stats().timeouts),
+        (1, 1)
+    );
+    assert!(updated(&r.outcomes[2]) && updated(&r.outcomes[3]));
+}
+
+#[test]
+fn a_corrupted_length_does_not_swallow_the_answer_behind_it() {
+    // Before every second answer, the previous one arrives with a length bit flipped: its
+    // claimed span covers the real answer, which must still be read.
     let r = run(
         ResponseMode::TopN(16),
         6,
         |n| {
-            if n % 3 == 0 {
-                Fault::CorruptCrc
+            if n % 2 == 0 {
+                Fault::StaleWithBadLength
             } else {
                 Fault::None
             }
@@ -188,28 +108,55 @@ fn a_bad_crc_is_dropped_and_counted() {
         |_| true,
     );
     let s = r.client.stats();
-    assert_eq!(s.bad_crc, 2);
-    // The only answer frame of those periods was lost: they time out, the rest update.
-    assert_eq!(s.timeouts, 2);
-    assert_eq!(s.updates, 4);
-    // All costs: a corrupted chunk loses the period too, and the rest still decodes.
-    let r = run(
+    assert_eq!((s.updates, s.timeouts), (6, 0), "{s:?}");
+    // Each corrupted copy is counted once: as a bad CRC when the span filled up, or as a
+    // truncated frame when the answer's deadline came first.
+    assert_eq!(s.bad_crc + s.bad_frames, 3, "{s:?}");
+}
+
+#[test]
+fn reordered_chunks_give_the_same_update() {
+    let inorder = run(ResponseMode::AllCosts, 3, |_| Fault::None, |_| true);
+    let reversed = run(
         ResponseMode::AllCosts,
-        4,
-        |n| {
-            if n == 2 {
-                Fault::CorruptCrc
-            } else {
-                Fault::None
-            }
-        },
+        3,
+        |_| Fault::ReverseChunks,
         |_| true,
     );
-    assert_eq!(
-        (r.client.stats().bad_crc, r.client.stats().timeouts),
-        (1, 1)
-    );
-    assert!(updated(&r.outcomes[2]) && updated(&r.outcomes[3]));
+    assert!(reversed.outcomes.iter().all(updated));
+    assert_eq!(inorder.mppi.plan(), reversed.mppi.plan());
+    assert_eq!(reversed.client.stats().bad_frames, 0);
+}
+
+#[test]
+fn a_top_n_with_repeated_indices_no_pairs_or_nan_mass_is_refused_and_counted() {
+    for fault in [Fault::RepeatedTopIndex, Fault::EmptyTop, Fault::NanMass] {
+        let r = run(ResponseMode::TopN(16), 1, move_fault(fault), |_| true);
+        let s = r.client.stats();
+        assert_eq!(
+            (s.updates, s.bad_frames, s.timeouts),
+            (0, 1, 1),
+            "{fault:?}: refused, counted, never an update"
+        );
+        assert_eq!(r.outcomes[0], Outcome::TimedOut);
+    }
+}
+
+/// A fault for request 1 only (closures passed as `fn` cannot capture).
+fn move_fault(f: Fault) -> fn(u32) -> Fault {
+    match f {
+        Fault::RepeatedTopIndex => |_| Fault::RepeatedTopIndex,
+        Fault::EmptyTop => |_| Fault::EmptyTop,
+        Fault::NanMass => |_| Fault::NanMass,
+        _ => |_| Fault::None,
+    }
+}
+
+#[test]
+fn a_wrong_response_kind_is_counted_and_not_used() {
+    let r = run(ResponseMode::TopN(16), 2, |_| Fault::WrongKind, |_| true);
+    let s = r.client.stats();
+    assert_eq!((s.updates, s.bad_frames, s.timeouts), (0, 2, 2));
 }
 
 #[test]
@@ -256,19 +203,8 @@ fn no_answer_in_time_leaves_the_plan_for_the_shift() {
     let k = 64;
     let mut mppi = CartPoleMppi::new(scenario::params(k, 2)).unwrap();
     let before = *mppi.plan();
-    let mut link = SimLink {
-        server: Server::new(scenario::model(), scenario::cost(), scenario::params(k, 2)).unwrap(),
-        inbox: VecDeque::new(),
-        previous: Vec::new(),
-        requests: 0,
-        fault: |_| Fault::Drop,
-        alive: |_| true,
-    };
-    let config = ClientConfig {
-        mode: ResponseMode::AllCosts,
-        timeout: 50,
-        mass_budget: 1e-3,
-    };
+    let mut link = SimLink::new(server(k, 2), |_| Fault::Drop, |_| true);
+    let config = client_config(ResponseMode::AllCosts, 50, None);
     let mut client = OffloadClient::<1024>::new(config, &mppi).unwrap();
     let out = client
         .iterate(&mut mppi, &scenario::start(), 0.0, &mut link, &mut Ticks(0))
@@ -300,8 +236,74 @@ fn a_host_that_dies_and_restarts_is_survived() {
     assert!(r.mppi.plan().iter().all(|u| u[0].is_finite()));
 }
 
+/// A host that never stops sending: noise full of magic bytes, headers with big lengths, and
+/// valid frames for other requests.
+struct Garbage {
+    state: u64,
+    frame: Vec<u8>,
+    pos: usize,
+}
+
+impl Link for Garbage {
+    fn send(&mut self, _bytes: &[u8]) {}
+    fn recv(&mut self) -> Option<u8> {
+        if self.pos < self.frame.len() {
+            self.pos += 1;
+            return Some(self.frame[self.pos - 1]);
+        }
+        self.state = self
+            .state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let r = (self.state >> 33) as u32;
+        if r % 97 == 0 {
+            self.pos = 0; // a valid answer to a request never sent
+        }
+        Some(match r % 5 {
+            0 => 0xA5,
+            1 => 0x5A,
+            2 => link::VERSION,
+            _ => (r >> 8) as u8,
+        })
+    }
+}
+
 #[test]
-fn garbage_before_an_answer_is_skipped() {
+fn a_host_sending_garbage_forever_costs_only_timeouts() {
+    let mut mppi = CartPoleMppi::new(scenario::params(K, 3)).unwrap();
+    let before = *mppi.plan();
+    let pairs = [(1u32, 1.0f32)];
+    let t = link::TopN::new(0, K as u32, 0, 0.0, 1.0, &pairs).unwrap();
+    let mut buf = [0u8; link::MAX_FRAME];
+    let n = link::encode(link_sim::SESSION, 999, &Message::Top(t), &mut buf).unwrap();
+    let mut garbage = Garbage {
+        state: 1,
+        frame: buf[..n].to_vec(),
+        pos: n,
+    };
+    let config = client_config(ResponseMode::TopN(16), 5_000, None);
+    let mut client = OffloadClient::<1024>::new(config, &mppi).unwrap();
+    let mut clock = Ticks(0);
+    for period in 0..20u64 {
+        let start = clock.0;
+        let out = client
+            .iterate(&mut mppi, &scenario::start(), 0.0, &mut garbage, &mut clock)
+            .unwrap();
+        assert_eq!(out, Outcome::TimedOut, "period {period}");
+        assert!(clock.0 - start <= 5_000 + 10, "the deadline holds");
+    }
+    assert_eq!(mppi.plan(), &before, "garbage never changes the plan");
+    let s = client.stats();
+    assert_eq!((s.timeouts, s.updates), (20, 0));
+    assert!(
+        s.stale > 0,
+        "valid frames for other requests are counted as stale"
+    );
+    assert!(client.skipped_bytes() > 10_000);
+}
+
+#[test]
+fn garbage_before_an_answer_is_skipped_and_bad_headers_counted() {
     let mut rx = link::Receiver::new();
     let mut seen = 0;
     for b in [0x00u8, 0xA5, 0x5A, 0x09, 0xFF, 0xA5].into_iter() {
@@ -314,4 +316,5 @@ fn garbage_before_an_answer_is_skipped() {
     // A header with a bad version is not a frame: no event, only skipped bytes.
     assert_eq!(seen, 0);
     assert!(rx.skipped() >= 1);
+    assert_eq!(rx.bad_headers(), 1);
 }

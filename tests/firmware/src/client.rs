@@ -1,21 +1,27 @@
 //! The firmware side of the offload link: it keeps the plan, sends a request per control period
 //! and applies the update from whatever valid answer arrives before the deadline.
 //!
-//! - A frame with a bad CRC (or an inconsistent payload) is dropped and counted.
-//! - A response for another sequence number or plan version (late, stale, duplicated) is
-//!   ignored and counted.
+//! - A frame with a bad CRC, a bad MAC (keyed link) or an inconsistent payload (e.g. a top-n
+//!   with a repeated index, no pairs or a NaN mass) is dropped and counted.
+//! - A response for another session, sequence number or plan version (late, stale, duplicated,
+//!   or from before this controller's restart) is ignored and counted.
+//! - A refusal for the current request ends the period at once ([`Outcome::Refused`]).
 //! - No complete answer before the deadline: [`Outcome::TimedOut`], the plan is untouched and
 //!   the caller executes the shifted plan ([`Mppi::advance`](mppi_core::Mppi::advance)).
 //! - A peer that dies and comes back needs nothing: every period starts a fresh request, and a
-//!   partial frame left by the dead peer is discarded at the deadline.
+//!   partial frame left by the dead peer is abandoned at the deadline, and any complete frame
+//!   it had swallowed is still read.
+//! - The session ([`ClientConfig::session`]) is a boot nonce: answers buffered for an earlier
+//!   boot carry another session and can never match, even though sequence numbers and
+//!   iterations restart.
 //!
 //! With every cost on the link, the weights are known before any noise is regenerated, so only
 //! the rollouts whose weight `exp(-(S_k - S_min)/lambda)` reaches `mass_budget / K` are fed (their
 //! noise regenerated); the skipped weight mass is at most `mass_budget` and is reported.
 
 use mppi_core::link::{
-    self, CHUNK_COSTS, DecodeError, EncodeError, Frame, MAX_FRAME, MAX_PLAN, MAX_STATE, Message,
-    Receiver, Request, ResponseMode,
+    self, CHUNK_COSTS, DecodeError, EncodeError, Frame, Key, MAX_FRAME, MAX_PLAN, MAX_STATE,
+    Message, Receiver, RefusalCode, Request, ResponseMode,
 };
 use mppi_core::nalgebra::SVector;
 use mppi_core::{Mppi, UpdateStatus, Weighting};
@@ -43,6 +49,43 @@ pub struct ClientConfig {
     pub timeout: u64,
     /// With all costs: the weight mass the client may skip to save regenerating noise.
     pub mass_budget: f32,
+    /// This boot's nonce (from a hardware RNG, or a boot counter in non-volatile memory): it
+    /// must differ from every earlier boot's.
+    pub session: u32,
+    /// The model's identity hash, part of the configuration hash each request carries
+    /// ([`link::config_hash`]).
+    pub model: u64,
+    /// The MAC key of a keyed link (`None`: frames carry no tag).
+    pub key: Option<Key>,
+}
+
+impl ClientConfig {
+    /// Settings without a session nonce, model identity or key (set them before use).
+    pub const fn new(mode: ResponseMode, timeout: u64, mass_budget: f32) -> Self {
+        Self {
+            mode,
+            timeout,
+            mass_budget,
+            session: 0,
+            model: 0,
+            key: None,
+        }
+    }
+}
+
+/// A MAC key from 64 hex digits (e.g. a provisioning record); `None` if malformed.
+pub fn parse_key(hex: &str) -> Option<Key> {
+    let digits = hex.as_bytes();
+    if digits.len() != 2 * link::KEY_LEN {
+        return None;
+    }
+    let mut key = [0u8; link::KEY_LEN];
+    for (k, pair) in key.iter_mut().zip(digits.chunks_exact(2)) {
+        let hi = char::from(*pair.first()?).to_digit(16)?;
+        let lo = char::from(*pair.get(1)?).to_digit(16)?;
+        *k = (hi * 16 + lo) as u8;
+    }
+    Some(Key::new(key))
 }
 
 /// Counters of the link, for the log.
@@ -60,6 +103,8 @@ pub struct LinkStats {
     pub stale: u32,
     /// Periods without a complete answer (the shifted plan was executed).
     pub timeouts: u32,
+    /// Requests the sampler refused (the shifted plan was executed).
+    pub refused: u32,
 }
 
 /// How one period's update went.
@@ -77,6 +122,14 @@ pub enum Outcome {
     },
     /// No complete answer before the deadline: the plan is unchanged.
     TimedOut,
+    /// The sampler refused the request (e.g. the configuration hashes differ): the plan is
+    /// unchanged.
+    Refused {
+        /// Why.
+        code: RefusalCode,
+        /// The number that goes with the code.
+        detail: u64,
+    },
 }
 
 /// Why the client cannot run with a configuration.
@@ -139,6 +192,7 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
                 bad_frames: 0,
                 stale: 0,
                 timeouts: 0,
+                refused: 0,
             },
         }
     }
@@ -167,6 +221,10 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
             }
         }
         self.config = config;
+        self.rx = match config.key {
+            Some(k) => Receiver::keyed(k),
+            None => Receiver::new(),
+        };
         Ok(())
     }
 
@@ -211,8 +269,18 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
                 }
             }
             if clock.now() >= deadline {
+                // A frame whose length claims more than came may hide complete ones.
+                while let Some(e) = self.rx.abandon_partial() {
+                    if let Some(out) = self.handle(Err(e), mppi) {
+                        return Ok(out);
+                    }
+                    while let Some(ev) = self.rx.poll() {
+                        if let Some(out) = self.handle(ev, mppi) {
+                            return Ok(out);
+                        }
+                    }
+                }
                 self.stats.timeouts = self.stats.timeouts.saturating_add(1);
-                self.rx.clear();
                 return Ok(Outcome::TimedOut);
             }
         }
@@ -231,7 +299,7 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
         self.received = 0;
         let mut flat = [0.0f32; MAX_PLAN];
         let n = mppi.plan().write_flat(&mut flat);
-        let req = Request::new(
+        let mut req = Request::new(
             ticket.iteration,
             ticket.seed,
             ticket.rollouts,
@@ -241,8 +309,13 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
             flat.get(..n).unwrap_or(&[]),
         )
         .map_err(ClientError::Encode)?;
-        let len = link::encode(self.seq, &Message::Request(req), &mut self.tx)
-            .map_err(ClientError::Encode)?;
+        req.config_hash = link::config_hash(mppi.config(), self.config.model);
+        let (session, m) = (self.config.session, Message::Request(req));
+        let len = match &self.config.key {
+            Some(k) => link::encode_keyed(session, self.seq, &m, k, &mut self.tx),
+            None => link::encode(session, self.seq, &m, &mut self.tx),
+        }
+        .map_err(ClientError::Encode)?;
         link.send(self.tx.get(..len).unwrap_or(&[]));
         self.stats.requests = self.stats.requests.saturating_add(1);
         Ok(())
@@ -288,25 +361,41 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
         let (version, k) = match &frame.message {
             Message::Costs(c) => (c.plan_version, c.rollouts),
             Message::Top(t) => (t.plan_version, t.rollouts),
+            Message::Refused(r) => (r.plan_version, rollouts),
             Message::Request(_) => {
                 self.stats.bad_frames = self.stats.bad_frames.saturating_add(1);
                 return None;
             }
         };
-        if frame.seq != self.seq || version != iteration || k != rollouts {
+        if frame.session != self.config.session
+            || frame.seq != self.seq
+            || version != iteration
+            || k != rollouts
+        {
             self.stats.stale = self.stats.stale.saturating_add(1);
             return None;
         }
         match &frame.message {
             Message::Costs(c) => self.store_chunk(c, mppi),
             Message::Top(t) => {
+                // The decoder has refused repeated indices, empty answers and a non-finite
+                // mass: each pair is a distinct rollout below K.
                 let mut fed = 0;
                 for &(k, cost) in t.pairs() {
-                    if mppi.feed_total(iteration, k, cost).is_ok() {
-                        fed += 1;
+                    match mppi.feed_total(iteration, k, cost) {
+                        Ok(()) => fed += 1,
+                        Err(_) => self.stats.bad_frames = self.stats.bad_frames.saturating_add(1),
                     }
                 }
                 Some(self.finish(mppi, fed, t.dropped_mass))
+            }
+            Message::Refused(r) => {
+                self.stats.refused = self.stats.refused.saturating_add(1);
+                self.rx.clear();
+                Some(Outcome::Refused {
+                    code: r.code,
+                    detail: r.detail,
+                })
             }
             Message::Request(_) => None,
         }

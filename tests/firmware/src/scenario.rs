@@ -25,6 +25,23 @@ pub fn model() -> Model {
     Model::default()
 }
 
+/// The model's identity for the configuration hash ([`mppi_core::link::config_hash`]): its
+/// implementation and constants, so that a host simulating another model is refused.
+pub fn model_id() -> u64 {
+    let implementation: &[u8] = if cfg!(feature = "sim-model") {
+        b"mppi-sim cartpole-velocity, libm"
+    } else {
+        b"firmware cartpole-velocity, fastmath"
+    };
+    mppi_core::link::Fnv64::new()
+        .bytes(implementation)
+        .bytes(b"swing-up cost, Sec. VI.A")
+        .f32(crate::cartpole::G)
+        .f32(crate::cartpole::POLE_LENGTH)
+        .f32(crate::cartpole::VELOCITY_GAIN)
+        .finish()
+}
+
 /// The scenario's cost.
 pub fn cost() -> SwingUp {
     SwingUp::default()

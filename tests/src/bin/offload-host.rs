@@ -3,8 +3,13 @@
 //!
 //! ```text
 //! offload-host --connect 127.0.0.1:4321 [--retry-secs 20] [--corrupt-every N] [--stale-every N]
-//!              [--delay-every N --delay-ms MS] [--exit-after N]
+//!              [--delay-every N --delay-ms MS] [--exit-after N] [--max-rollouts K]
+//!              [--key-file PATH]
 //! ```
+//!
+//! `--key-file` names a file holding the link's MAC key as 64 hex digits (the firmware's
+//! `key=`): every frame is then authenticated and replayed requests are refused. The key is read
+//! from a file, not the command line, so that it does not show in the process list.
 //!
 //! The model comes from the firmware's portable library, so both sides simulate the same code;
 //! `mppi-host-gpu` itself stays generic over the model.
@@ -13,12 +18,22 @@ use std::net::TcpStream;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
+use mppi_firmware::client::parse_key;
 use mppi_firmware::scenario::{self, HORIZON};
 use mppi_host_gpu::offload::{Faults, OffloadServer};
 
-fn parse(args: &[String]) -> Result<(String, u64, Faults), String> {
+struct Options {
+    addr: String,
+    retry: u64,
+    faults: Faults,
+    max_rollouts: Option<u32>,
+    key_file: Option<String>,
+}
+
+fn parse(args: &[String]) -> Result<Options, String> {
     let mut addr = String::from("127.0.0.1:4321");
     let mut retry = 20;
+    let (mut max_rollouts, mut key_file) = (None, None);
     let mut f = Faults::default();
     let mut it = args.iter();
     while let Some(flag) = it.next() {
@@ -36,15 +51,29 @@ fn parse(args: &[String]) -> Result<(String, u64, Faults), String> {
             "--delay-every" => f.delay_every = num(value()?)? as u32,
             "--delay-ms" => f.delay = Duration::from_millis(num(value()?)?),
             "--exit-after" => f.exit_after = num(value()?)?,
+            "--max-rollouts" => max_rollouts = Some(num(value()?)? as u32),
+            "--key-file" => key_file = Some(value()?),
             other => return Err(format!("unknown argument {other}")),
         }
     }
-    Ok((addr, retry, f))
+    Ok(Options {
+        addr,
+        retry,
+        faults: f,
+        max_rollouts,
+        key_file,
+    })
 }
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let (addr, retry, faults) = match parse(&args) {
+    let Options {
+        addr,
+        retry,
+        faults,
+        max_rollouts,
+        key_file,
+    } = match parse(&args) {
         Ok(v) => v,
         Err(e) => {
             eprintln!("offload-host: {e}");
@@ -55,12 +84,27 @@ fn main() -> ExitCode {
     let server =
         OffloadServer::<_, _, 4, 1, HORIZON>::new(scenario::model(), scenario::cost(), params);
     let mut server = match server {
-        Ok(s) => s.with_faults(faults),
+        Ok(s) => s.with_faults(faults).with_model_id(scenario::model_id()),
         Err(e) => {
             eprintln!("offload-host: {e}");
             return ExitCode::from(2);
         }
     };
+    if let Some(max) = max_rollouts {
+        server = server.with_max_rollouts(max);
+    }
+    if let Some(path) = key_file {
+        let key = std::fs::read_to_string(&path)
+            .map_err(|e| e.to_string())
+            .and_then(|t| parse_key(t.trim()).ok_or_else(|| "not 64 hex digits".to_string()));
+        match key {
+            Ok(k) => server = server.with_key(k),
+            Err(e) => {
+                eprintln!("offload-host: key file {path}: {e}");
+                return ExitCode::from(2);
+            }
+        }
+    }
     let start = Instant::now();
     let stream = loop {
         match TcpStream::connect(&addr) {

@@ -83,9 +83,8 @@ mod mcu {
             board::exit(false)
         };
         let config = ClientConfig {
-            mode,
-            timeout: 0,
-            mass_budget: 1e-3,
+            model: scenario::model_id(),
+            ..ClientConfig::new(mode, 0, 1e-3)
         };
         if client.configure(config, &mppi).is_err() {
             board::exit(false)
@@ -122,7 +121,7 @@ mod mcu {
             let mut len = 0;
             let mut put = |m: &Message| {
                 if let Ok(n) =
-                    link::encode(client.seq(), m, frames.get_mut(len..).unwrap_or(&mut []))
+                    link::encode(0, client.seq(), m, frames.get_mut(len..).unwrap_or(&mut []))
                 {
                     len += n;
                 }
@@ -248,11 +247,8 @@ mod mcu {
     #[cortex_m_rt::entry]
     fn main() -> ! {
         // In .bss, like the offload firmware's.
-        static mut CLIENT: OffloadClient<KMAX> = OffloadClient::empty(ClientConfig {
-            mode: ResponseMode::AllCosts,
-            timeout: 0,
-            mass_budget: 0.0,
-        });
+        static mut CLIENT: OffloadClient<KMAX> =
+            OffloadClient::empty(ClientConfig::new(ResponseMode::AllCosts, 0, 0.0));
         static mut FRAMES: [u8; 8 * MAX_FRAME] = [0; 8 * MAX_FRAME];
         board::init();
         let args = board::Args::read();

@@ -1,6 +1,8 @@
 //! Scenario 2: the firmware keeps the plan, a host does the rollouts over UART0.
 //! Command line (QEMU `-append`): `k=<rollouts> mode=all|top n=<top count> steps=<max>
-//! min_steps=<run at least> timeout_ms=<answer deadline> seed=<u64>`.
+//! min_steps=<run at least> timeout_ms=<answer deadline> seed=<u64> session=<boot nonce>
+//! [key=<64 hex digits>]`. With `key`, every frame carries a MAC tag (see docs/embedded.md on
+//! key handling: a real board reads its key from protected storage, never from a command line).
 #![cfg_attr(target_os = "none", no_std, no_main)]
 
 // The image only exists for the MCU target; on a host (where `cargo build --workspace` sees this
@@ -10,7 +12,7 @@ mod mcu {
     use mppi_core::link::ResponseMode;
     use mppi_firmware::board::{self, SysTickClock, Uart};
     use mppi_firmware::cartpole::angle_from_upright;
-    use mppi_firmware::client::{ClientConfig, OffloadClient, Outcome};
+    use mppi_firmware::client::{self, ClientConfig, OffloadClient, Outcome};
     use mppi_firmware::scenario::{self, CartPoleMppi, DT, SwingUpMonitor};
 
     /// The cost store: up to 1024 rollouts (4 KiB).
@@ -19,11 +21,8 @@ mod mcu {
     #[cortex_m_rt::entry]
     fn main() -> ! {
         // In .bss (cortex-m-rt hands `static mut`s of the entry function out as `&'static mut`).
-        static mut CLIENT: OffloadClient<KMAX> = OffloadClient::empty(ClientConfig {
-            mode: ResponseMode::AllCosts,
-            timeout: 0,
-            mass_budget: 0.0,
-        });
+        static mut CLIENT: OffloadClient<KMAX> =
+            OffloadClient::empty(ClientConfig::new(ResponseMode::AllCosts, 0, 0.0));
         board::init();
         let args = board::Args::read();
         let k = args.num("k", 1024) as usize;
@@ -38,10 +37,22 @@ mod mcu {
             defmt::error!("invalid parameters");
             board::exit(false);
         };
+        let key = match args.get("key") {
+            None => None,
+            Some(hex) => match client::parse_key(hex) {
+                Some(k) => Some(k),
+                None => {
+                    defmt::error!("key= needs 64 hex digits");
+                    board::exit(false);
+                }
+            },
+        };
         let config = ClientConfig {
-            mode,
-            timeout,
-            mass_budget: 1e-3,
+            // QEMU has no entropy source: CI passes a fresh nonce per boot.
+            session: args.num("session", 1) as u32,
+            model: scenario::model_id(),
+            key,
+            ..ClientConfig::new(mode, timeout, 1e-3)
         };
         let client: &'static mut OffloadClient<KMAX> = CLIENT;
         if client.configure(config, &mppi).is_err() {
@@ -81,6 +92,14 @@ mod mcu {
                     fed_max = fed_max.max(fed);
                     missing_max = missing_max.max(missing_mass);
                 }
+                Ok(Outcome::Refused { code, detail }) => {
+                    defmt::warn!(
+                        "step {=u32}: the host refused the request (code {=u8}, {=u64}), executing the shifted plan",
+                        step,
+                        code.as_u8(),
+                        detail
+                    );
+                }
                 Ok(Outcome::TimedOut) => {
                     defmt::warn!(
                         "step {=u32}: no answer in time, executing the shifted plan",
@@ -111,14 +130,16 @@ mod mcu {
         }
         let s = *client.stats();
         defmt::info!(
-            "LINK requests={=u32} updates={=u32} bad_crc={=u32} bad_frames={=u32} stale={=u32} timeouts={=u32} skipped_bytes={=u32}",
+            "LINK requests={=u32} updates={=u32} bad_crc={=u32} bad_frames={=u32} stale={=u32} timeouts={=u32} refused={=u32} skipped_bytes={=u32} keyed={=bool}",
             s.requests,
             s.updates,
             s.bad_crc,
             s.bad_frames,
             s.stale,
             s.timeouts,
-            client.skipped_bytes()
+            s.refused,
+            client.skipped_bytes(),
+            key.is_some()
         );
         defmt::info!(
             "offload done: steps={=u32} round trip ticks mean={=u64} max={=u64} fed_max={=u32} missing_mass_max={=f32} stack_peak={=usize} B",
