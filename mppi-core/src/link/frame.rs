@@ -223,16 +223,18 @@ pub(super) fn decode_with(bytes: &[u8], key: Option<&Key>) -> Result<(Frame, usi
         }
     }
     // Reject an impossible header as soon as its bytes arrive, not after all 14: a stream
-    // resynchronises faster.
-    if let Some(&v) = bytes.get(2)
-        && v != VERSION
-    {
-        return Err(DecodeError::BadVersion { got: v });
-    }
-    if let Some(&k) = bytes.get(3)
-        && !Message::is_kind(k & !KIND_TAGGED)
-    {
-        return Err(DecodeError::BadKind { got: k });
+    // resynchronises faster. (With the whole header present the checks below do it.)
+    if bytes.len() < HEADER_LEN {
+        if let Some(&v) = bytes.get(2)
+            && v != VERSION
+        {
+            return Err(DecodeError::BadVersion { got: v });
+        }
+        if let Some(&k) = bytes.get(3)
+            && !Message::is_kind(k & !KIND_TAGGED)
+        {
+            return Err(DecodeError::BadKind { got: k });
+        }
     }
     let header: &[u8; HEADER_LEN] = bytes
         .get(..HEADER_LEN)

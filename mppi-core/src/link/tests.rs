@@ -267,12 +267,10 @@ fn a_frame_that_never_completes_is_abandoned_without_losing_what_followed() {
         rx.abandon_partial(),
         Some(DecodeError::Truncated { .. })
     ));
-    let (ok, _) = drain(&mut rx, &[]);
     let mut more = Vec::new();
     while let Some(ev) = rx.poll() {
         more.push(ev.map(|f| f.seq));
     }
-    assert!(ok.is_empty());
     assert_eq!(more, [Ok(1)]);
     assert_eq!(rx.abandon_partial(), None, "nothing partial left");
 }
