@@ -9,7 +9,7 @@ use link_sim::{Fault, K, SESSION, SimLink, Ticks, client_config, run_on, server,
 use mppi_core::link::{
     self, DecodeError, Key, MAX_FRAME, Message, Receiver, RefusalCode, Request, ResponseMode,
 };
-use mppi_firmware::client::{ClientConfig, Link, OffloadClient, Outcome};
+use mppi_firmware::client::{ClientConfig, OffloadClient, Outcome};
 use mppi_firmware::scenario::{self, CartPoleMppi};
 use mppi_host_gpu::offload::Faults;
 
@@ -269,5 +269,4 @@ fn host_faults_still_apply_to_answers_only() {
         frames(&stream.output, None)[0].1,
         Message::Refused(r) if r.code == RefusalCode::ConfigMismatch
     ));
-    let _ = <SimLink as Link>::recv;
 }
