@@ -13,6 +13,10 @@ use core::ptr::read_volatile;
 
 use cortex_m_rt::entry;
 use mppi_core::likelihood::{control_terms, exploration_coeff};
+use mppi_core::link::{
+    self, CostChunk, Fnv64, Key, MAX_FRAME, Message, Receiver, Refusal, RefusalCode, Request,
+    ResponseMode, TopN,
+};
 use mppi_core::noise::{NormalStream, PerturbationStream, rollout_rng};
 use mppi_core::params::lambda_from_control_weight;
 use mppi_core::rollout::{KahanSum, RolloutBuffers, simulate};
@@ -22,7 +26,7 @@ use mppi_core::theorem1::{
 };
 use mppi_core::update::{Accumulator, softmin_weights};
 use mppi_core::{
-    Cost, Dynamics, Mppi, MppiParams, Plan, ReferenceEngine, RolloutEngine, Weighting,
+    Cost, Dynamics, FeedSet, Mppi, MppiParams, Plan, ReferenceEngine, RolloutEngine, Weighting,
 };
 use nalgebra::{SMatrix, SVector};
 
@@ -62,11 +66,17 @@ mod logger {
 }
 
 static mut INPUTS: [f32; 16] = [0.1; 16];
+static mut BYTES: [u8; 64] = [0xA5; 64];
 static mut SINK: f32 = 0.0;
 
 fn input(i: usize) -> f32 {
     // SAFETY: single-threaded firmware; volatile so the optimiser cannot fold the inputs.
     unsafe { read_volatile(core::ptr::addr_of!(INPUTS).cast::<f32>().add(i % 16)) }
+}
+
+fn byte(i: usize) -> u8 {
+    // SAFETY: as above.
+    unsafe { read_volatile(core::ptr::addr_of!(BYTES).cast::<u8>().add(i % 64)) }
 }
 
 fn sink(v: f32) {
@@ -119,6 +129,92 @@ impl Write for Discard {
 
 const N: usize = 8;
 
+/// Every public entry point of the link: encoders, decoders (keyed and not), the receiver on
+/// opaque bytes, `select_top` and the configuration hash.
+fn link_api(ctrl: &Mppi<f32, 4, 1, N>) {
+    let key = Key::new([byte(0); link::KEY_LEN]);
+    let mut frame = [0u8; MAX_FRAME];
+    let plan = [input(1); N];
+    let x = [input(0); 4];
+    let mode = if input(2) > 0.5 {
+        ResponseMode::AllCosts
+    } else {
+        ResponseMode::TopN(u16::from(byte(3)))
+    };
+    let mut msgs = [Message::Refused(Refusal {
+        plan_version: 1,
+        code: RefusalCode::Replay,
+        detail: 2,
+    }); 4];
+    match Request::new(1, 2, byte(4).into(), mode, input(5), &x, &plan) {
+        Ok(mut r) => {
+            r.config_hash = link::config_hash(ctrl.config(), Fnv64::new().f32(input(6)).finish());
+            msgs[0] = Message::Request(r);
+        }
+        Err(e) => {
+            let _ = write!(Discard, "{e}");
+        }
+    }
+    let costs = [input(7); 16];
+    if let Ok(c) = CostChunk::new(1, byte(5).into(), byte(6).into(), 0, &costs) {
+        msgs[1] = Message::Costs(c);
+    }
+    let mut pairs = [(0u32, 0.0f32); 4];
+    let sel = link::select_top(&costs, input(8), &mut pairs);
+    let top = TopN::new(
+        1,
+        byte(7).into(),
+        sel.non_finite,
+        sel.dropped_mass,
+        sel.min_cost,
+        pairs.get(..sel.count).unwrap_or(&[]),
+    );
+    if let Ok(t) = top {
+        msgs[2] = Message::Top(t);
+    }
+    let mut rx = Receiver::new();
+    let mut keyed = Receiver::keyed(key);
+    for (i, m) in msgs.iter().enumerate() {
+        let n = if i % 2 == 0 {
+            link::encode(3, i as u32, m, &mut frame)
+        } else {
+            link::encode_keyed(3, i as u32, m, &key, &mut frame)
+        };
+        if let Ok(n) = n {
+            sink(m.encoded_len() as f32 + m.encoded_len_tagged() as f32);
+            let bytes = frame.get(..n).unwrap_or(&[]);
+            if let Ok((f, used)) = link::decode(bytes) {
+                sink(f.seq as f32 + used as f32);
+            }
+            if let Err(e) = link::decode_keyed(bytes, &key) {
+                let _ = write!(Discard, "{e}");
+            }
+        }
+    }
+    for i in 0..2 * MAX_FRAME {
+        let b = if i < 4 * 64 { frame.get(i).copied().unwrap_or(0) } else { byte(i) };
+        rx.push(b);
+        keyed.push(b);
+        for r in [&mut rx, &mut keyed] {
+            while let Some(ev) = r.poll() {
+                match ev {
+                    Ok(f) => sink(f.session as f32),
+                    Err(e) => {
+                        let _ = write!(Discard, "{e}");
+                        sink(e.frame_len().unwrap_or(0) as f32);
+                    }
+                }
+            }
+        }
+    }
+    if let Some(e) = rx.abandon_partial() {
+        let _ = write!(Discard, "{e}");
+    }
+    sink((rx.skipped() + rx.bad_headers() + keyed.pending() as u32) as f32);
+    keyed.clear();
+    sink(link::crc32(&frame) as f32);
+}
+
 #[entry]
 fn main() -> ! {
     let mut params = MppiParams::<f32, 1>::isotropic(input(0), input(1), input(2), 16, input(3));
@@ -165,6 +261,16 @@ fn main() -> ! {
                 }
                 let _ = ctrl.feed_cost_to_go(t.iteration, k, &buf.cost_to_go);
             }
+            let mut seen = FeedSet::<1>::new();
+            for k in 0..t.rollouts {
+                if let Err(e) = ctrl.feed_total_once(&mut seen, t.iteration, k % 3, input(k as usize))
+                {
+                    let _ = write!(Discard, "{e}");
+                }
+                let _ = ctrl.feed_cost_to_go_once(&mut seen, t.iteration, k, &[input(1); N]);
+            }
+            sink(seen.duplicates() as f32);
+            link_api(&ctrl);
             let st = ctrl.finish();
             sink(st.min_cost + ctrl.pending_status().min_cost);
             sink(ctrl.advance()[0]);
