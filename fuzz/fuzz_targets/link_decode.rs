@@ -11,8 +11,12 @@ fuzz_target!(|data: &[u8]| {
     if let Ok((frame, used)) = decode(data) {
         assert!(used <= data.len());
         let mut out = [0u8; 16384];
-        let n = encode(frame.seq, &frame.message, &mut out).expect("a decoded frame re-encodes");
-        assert_eq!(&out[..n], &data[..used], "decode/encode round trip changed the bytes");
+        let n = encode(frame.session, frame.seq, &frame.message, &mut out)
+            .expect("a decoded frame re-encodes");
+        // A tagged frame re-encodes without its (unverified) tag.
+        if !frame.tagged {
+            assert_eq!(&out[..n], &data[..used], "decode/encode round trip changed the bytes");
+        }
     }
     let mut rx = Receiver::default();
     for &b in data {
