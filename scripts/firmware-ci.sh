@@ -80,6 +80,8 @@ offload() {
     ) &
     local hostpid=$!
     local rc=0
+    # A fresh boot nonce per run (QEMU has no entropy source for the firmware to draw one).
+    append="$append session=$((RANDOM * 32768 + RANDOM))"
     run_fw "$name" offload "$append" -serial "tcp:127.0.0.1:$port,server=on,wait=on" || rc=$?
     wait "$hostpid" || true
     return $rc
@@ -102,7 +104,8 @@ step "parity (MCU vs host build), in-process link faults, host swing-up"
 run_fw parity parity "" -nographic || fail "parity firmware failed"
 MPPI_FIRMWARE_PARITY_LOG="$OUT/parity.log" \
     cargo test --release -p mppi-tests --test firmware_parity --test link_faults \
-        --test firmware_swingup --test firmware_model -q -- --include-ignored \
+        --test link_sessions --test feed_once --test firmware_swingup --test firmware_model \
+        -q -- --include-ignored \
     || fail "parity, link fault or host swing-up tests"
 
 step "scenario 2: offload, K=1024 host-side rollouts, top-32 answers"
@@ -132,6 +135,18 @@ need off_restart "SWINGUP OK"
 need off_restart "no answer in time, executing the shifted plan"
 stat_at_least off_restart timeouts 1
 grep -E "LINK|done|SWINGUP" "$OUT/off_restart.log" || true
+
+step "keyed link: an HMAC-SHA256 tag on every frame, top-32"
+KEY_HEX=$(od -An -tx1 -N32 /dev/urandom | tr -d ' \n')
+KEY_FILE="$OUT/link.key"
+(umask 077; echo "$KEY_HEX" > "$KEY_FILE")
+offload off_keyed "k=1024 mode=top n=32 steps=400 timeout_ms=1000 key=$KEY_HEX" \
+    "--key-file $KEY_FILE" || fail "offload on a keyed link failed"
+rm -f "$KEY_FILE"
+need off_keyed "SWINGUP OK"
+need off_keyed "keyed=true"
+stat_at_least off_keyed updates 100
+grep -E "LINK|done|SWINGUP" "$OUT/off_keyed.log" || true
 
 step "instruction counts (qemu -icount shift=0: 1 instruction = 1 ns, SysTick 25 MHz = 40 instructions)"
 run_fw bench bench "iters=3" -nographic -icount shift=0 || fail "bench failed"

@@ -244,6 +244,91 @@ mod mcu {
         );
     }
 
+    /// The frame MAC's cost: keyed minus unkeyed encode of a request (tagging, N = 50), keyed
+    /// minus unkeyed decode of a top-32 answer and of one all-costs chunk (verifying), each
+    /// averaged over `REPS` runs.
+    fn mac() {
+        const REPS: u32 = 20;
+        let key = link::Key::new([0x42; link::KEY_LEN]);
+        let Ok(mut mppi) = CartPoleMppi::new(scenario::params(1024, 3)) else {
+            board::exit(false)
+        };
+        let mut flat = [0.0f32; link::MAX_PLAN];
+        let n = mppi.plan().write_flat(&mut flat);
+        let t = mppi.begin();
+        let Ok(req) = link::Request::new(
+            t.iteration,
+            t.seed,
+            t.rollouts,
+            ResponseMode::TopN(TOP as u16),
+            0.0,
+            state(1).as_slice(),
+            flat.get(..n).unwrap_or(&[]),
+        ) else {
+            board::exit(false)
+        };
+        let mut pairs = [(0u32, 0.0f32); TOP];
+        for (i, p) in pairs.iter_mut().enumerate() {
+            *p = (i as u32, 1.0 + i as f32);
+        }
+        let Ok(top) = TopN::new(0, 1024, 0, 0.0, 1.0, &pairs) else {
+            board::exit(false)
+        };
+        let Ok(chunk) = CostChunk::new(0, 1024, 0, 0, &[1.0; CHUNK_COSTS]) else {
+            board::exit(false)
+        };
+        let mut buf = [0u8; MAX_FRAME];
+        let mut ticks = |keyed: bool, m: &Message| -> (u64, u64, usize) {
+            let t0 = board::ticks();
+            let mut len = 0;
+            for _ in 0..REPS {
+                let r = if keyed {
+                    link::encode_keyed(1, 2, m, &key, &mut buf)
+                } else {
+                    link::encode(1, 2, m, &mut buf)
+                };
+                len = r.unwrap_or(0);
+            }
+            let enc = board::ticks() - t0;
+            let frame = core::hint::black_box(buf);
+            let t0 = board::ticks();
+            for _ in 0..REPS {
+                let bytes = frame.get(..len).unwrap_or(&[]);
+                let r = if keyed {
+                    link::decode_keyed(bytes, &key)
+                } else {
+                    link::decode(bytes)
+                };
+                if r.is_err() {
+                    board::exit(false)
+                }
+            }
+            (enc, board::ticks() - t0, len)
+        };
+        // Instructions per operation: ticks * 40 / REPS.
+        let per = |t: u64| t * 40 / u64::from(REPS);
+        for (name, m) in [
+            ("request", Message::Request(req)),
+            ("top32", Message::Top(top)),
+            ("chunk", Message::Costs(chunk)),
+        ] {
+            let (e0, d0, l0) = ticks(false, &m);
+            let (e1, d1, l1) = ticks(true, &m);
+            defmt::info!(
+                "BENCH mac frame={=str} bytes={=usize}->{=usize} encode instructions={=u64}->{=u64} (+{=u64}) decode instructions={=u64}->{=u64} (+{=u64})",
+                name,
+                l0,
+                l1,
+                per(e0),
+                per(e1),
+                per(e1).saturating_sub(per(e0)),
+                per(d0),
+                per(d1),
+                per(d1).saturating_sub(per(d0))
+            );
+        }
+    }
+
     #[cortex_m_rt::entry]
     fn main() -> ! {
         // In .bss, like the offload firmware's.
@@ -260,6 +345,7 @@ mod mcu {
             calibrate(n)
         );
         parts();
+        mac();
         local(64, iters);
         local(256, iters);
         offload(ResponseMode::AllCosts, iters, CLIENT, FRAMES);
