@@ -15,7 +15,11 @@ fuzz_target!(|data: &[u8]| {
             .expect("a decoded frame re-encodes");
         // A tagged frame re-encodes without its (unverified) tag.
         if !frame.tagged {
-            assert_eq!(&out[..n], &data[..used], "decode/encode round trip changed the bytes");
+            assert_eq!(
+                &out[..n],
+                &data[..used],
+                "decode/encode round trip changed the bytes"
+            );
         }
     }
     let mut rx = Receiver::default();

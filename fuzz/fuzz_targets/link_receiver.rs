@@ -20,9 +20,13 @@ fn feed(rx: &mut Receiver, bytes: &[u8], keyed: bool, seqs: &mut Vec<u32>) {
         rx.push(b);
         while let Some(ev) = rx.poll() {
             if let Ok(f) = ev {
-                assert!(!keyed || f.tagged, "a keyed receiver took an untagged frame");
+                assert!(
+                    !keyed || f.tagged,
+                    "a keyed receiver took an untagged frame"
+                );
                 let mut out = [0u8; MAX_FRAME];
-                link::encode(f.session, f.seq, &f.message, &mut out).expect("a decoded frame re-encodes");
+                link::encode(f.session, f.seq, &f.message, &mut out)
+                    .expect("a decoded frame re-encodes");
                 seqs.push(f.seq);
             }
         }
@@ -60,5 +64,8 @@ fuzz_target!(|i: Input| {
     while rx.abandon_partial().is_some() {
         feed(&mut rx, &[], key.is_some(), &mut seqs);
     }
-    assert!(seqs.contains(&0xFEED), "the valid frame after the garbage was lost");
+    assert!(
+        seqs.contains(&0xFEED),
+        "the valid frame after the garbage was lost"
+    );
 });

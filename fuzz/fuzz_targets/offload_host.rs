@@ -7,11 +7,11 @@
 
 use arbitrary::Arbitrary;
 use libfuzzer_sys::fuzz_target;
+use mppi_core::MppiParams;
 use mppi_core::link::{self, Key, MAX_FRAME, Message, Receiver, Request, ResponseMode};
 use mppi_host_gpu::offload::{OffloadServer, ServeSummary};
 use mppi_sim::costs::cartpole::CartPoleCost;
 use mppi_sim::models::cartpole::CartPoleVelocity;
-use mppi_core::MppiParams;
 
 const N: usize = 4;
 const MAX_K: u32 = 64;
@@ -47,13 +47,30 @@ fuzz_target!(|i: Input| {
     )
     .expect("valid parameters")
     .with_max_rollouts(MAX_K);
-    let mut server = if i.keyed { server.with_key(key) } else { server };
-    let mut rx = if i.keyed { Receiver::keyed(key) } else { Receiver::new() };
+    let mut server = if i.keyed {
+        server.with_key(key)
+    } else {
+        server
+    };
+    let mut rx = if i.keyed {
+        Receiver::keyed(key)
+    } else {
+        Receiver::new()
+    };
     let mut summary = ServeSummary::default();
     for op in i.ops.iter().take(16) {
         let bytes = match op {
             Op::Bytes(b) => b.clone(),
-            Op::Request { session, seq, rollouts, top, right_hash, state, plan, tagged } => {
+            Op::Request {
+                session,
+                seq,
+                rollouts,
+                top,
+                right_hash,
+                state,
+                plan,
+                tagged,
+            } => {
                 let mode = top.map_or(ResponseMode::AllCosts, ResponseMode::TopN);
                 let Ok(mut r) = Request::new(0, 1, *rollouts, mode, 0.0, state, plan) else {
                     continue;

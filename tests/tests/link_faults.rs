@@ -256,7 +256,7 @@ impl Link for Garbage {
             .wrapping_mul(6364136223846793005)
             .wrapping_add(1442695040888963407);
         let r = (self.state >> 33) as u32;
-        if r % 97 == 0 {
+        if r.is_multiple_of(97) {
             self.pos = 0; // a valid answer to a request never sent
         }
         Some(match r % 5 {

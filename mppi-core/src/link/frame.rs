@@ -196,8 +196,8 @@ pub(super) fn encode_with(
 }
 
 /// Decodes the frame at the front of `bytes`; returns it and the number of bytes it occupied.
-/// A MAC tag, if present, is skipped unverified ([`Frame::tagged`]); use [`decode_keyed`] on a
-/// keyed link.
+/// A MAC tag, if present, is skipped unverified ([`Frame::tagged`]); on a keyed link use
+/// `decode_keyed` (feature `mac`).
 ///
 /// Never panics. Trailing bytes after the frame are left alone. [`DecodeError::Incomplete`]
 /// means the bytes so far are a valid prefix; the other errors mean they are not a frame.

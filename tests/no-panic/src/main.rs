@@ -192,7 +192,11 @@ fn link_api(ctrl: &Mppi<f32, 4, 1, N>) {
         }
     }
     for i in 0..2 * MAX_FRAME {
-        let b = if i < 4 * 64 { frame.get(i).copied().unwrap_or(0) } else { byte(i) };
+        let b = if i < 4 * 64 {
+            frame.get(i).copied().unwrap_or(0)
+        } else {
+            byte(i)
+        };
         rx.push(b);
         keyed.push(b);
         for r in [&mut rx, &mut keyed] {
@@ -263,7 +267,8 @@ fn main() -> ! {
             }
             let mut seen = FeedSet::<1>::new();
             for k in 0..t.rollouts {
-                if let Err(e) = ctrl.feed_total_once(&mut seen, t.iteration, k % 3, input(k as usize))
+                if let Err(e) =
+                    ctrl.feed_total_once(&mut seen, t.iteration, k % 3, input(k as usize))
                 {
                     let _ = write!(Discard, "{e}");
                 }
