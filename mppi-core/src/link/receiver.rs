@@ -1,7 +1,18 @@
 //! The stream decoder: it finds frames in a byte stream without losing a valid one.
 
-use super::frame::decode_with;
-use super::{DecodeError, Frame, Key, MAGIC, MAX_FRAME};
+use super::frame::{KIND_TAGGED, decode_with};
+use super::{CRC_LEN, DecodeError, Frame, HEADER_LEN, Key, MAGIC, MAX_FRAME, TAG_LEN};
+
+/// The frame length a header claims (the header's own length while it is incomplete).
+fn claimed_len(bytes: &[u8]) -> usize {
+    match (bytes.get(3), bytes.get(12), bytes.get(13)) {
+        (Some(&kind), Some(&l0), Some(&l1)) => {
+            let tag = if kind & KIND_TAGGED != 0 { TAG_LEN } else { 0 };
+            HEADER_LEN + usize::from(u16::from_le_bytes([l0, l1])) + tag + CRC_LEN
+        }
+        _ => HEADER_LEN,
+    }
+}
 
 /// A stream decoder: feed it bytes as they arrive, poll it for frames.
 ///
@@ -75,20 +86,21 @@ impl Receiver {
     /// Gives up on the partial frame at the front, if any: reports it as
     /// [`DecodeError::Truncated`] and rescans its bytes after its first, so that complete
     /// frames inside it come out of the following [`poll`](Self::poll)s. Call it when the
-    /// stream has gone quiet (e.g. at an answer's deadline).
+    /// stream has gone quiet (e.g. at an answer's deadline), after `poll` returned `None`; a
+    /// whole frame in the buffer is left to `poll`.
     pub fn abandon_partial(&mut self) -> Option<DecodeError> {
-        let bytes = self.buf.get(..self.len).unwrap_or(&[]);
-        match decode_with(bytes, self.key.as_ref()) {
-            Err(DecodeError::Incomplete { needed }) if self.len > 0 => {
-                let have = self.len;
-                self.drop_front(1);
-                Some(DecodeError::Truncated {
-                    have,
-                    claimed: needed,
-                })
-            }
-            _ => None,
+        if self.len == 0 {
+            return None;
         }
+        // `poll` leaves bytes only when they are an incomplete frame: no need to decode them
+        // again (and hold a whole `Frame` on the stack) to know what the header claimed.
+        let have = self.len;
+        let claimed = claimed_len(self.buf.get(..self.len).unwrap_or(&[]));
+        if have >= claimed {
+            return None; // a whole frame: `poll` decides it
+        }
+        self.drop_front(1);
+        Some(DecodeError::Truncated { have, claimed })
     }
 
     /// Appends one byte. Call [`poll`](Self::poll) after each byte (or batch of bytes).

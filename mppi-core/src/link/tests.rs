@@ -273,6 +273,12 @@ fn a_frame_that_never_completes_is_abandoned_without_losing_what_followed() {
     }
     assert_eq!(more, [Ok(1)]);
     assert_eq!(rx.abandon_partial(), None, "nothing partial left");
+    // A whole frame not yet polled is left to `poll`, never abandoned.
+    for b in top(2) {
+        rx.push(b);
+    }
+    assert_eq!(rx.abandon_partial(), None);
+    assert_eq!(rx.poll().map(|r| r.map(|f| f.seq)), Some(Ok(2)));
 }
 
 #[test]

@@ -259,10 +259,8 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
         loop {
             while let Some(b) = link.recv() {
                 self.rx.push(b);
-                while let Some(ev) = self.rx.poll() {
-                    if let Some(out) = self.handle(ev, mppi) {
-                        return Ok(out);
-                    }
+                if let Some(out) = self.drain(mppi) {
+                    return Ok(out);
                 }
                 if clock.now() >= deadline {
                     break;
@@ -270,20 +268,30 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
             }
             if clock.now() >= deadline {
                 // A frame whose length claims more than came may hide complete ones.
-                while let Some(e) = self.rx.abandon_partial() {
-                    if let Some(out) = self.handle(Err(e), mppi) {
+                while self.rx.abandon_partial().is_some() {
+                    self.stats.bad_frames = self.stats.bad_frames.saturating_add(1);
+                    if let Some(out) = self.drain(mppi) {
                         return Ok(out);
-                    }
-                    while let Some(ev) = self.rx.poll() {
-                        if let Some(out) = self.handle(ev, mppi) {
-                            return Ok(out);
-                        }
                     }
                 }
                 self.stats.timeouts = self.stats.timeouts.saturating_add(1);
                 return Ok(Outcome::TimedOut);
             }
         }
+    }
+
+    /// Handles every frame the receiver holds; the outcome once the answer is complete. The
+    /// one place that calls `handle`, so that its stack frame exists once.
+    fn drain<const NX: usize, const NU: usize, const N: usize>(
+        &mut self,
+        mppi: &mut Mppi<f32, NX, NU, N>,
+    ) -> Option<Outcome> {
+        while let Some(ev) = self.rx.poll() {
+            if let Some(out) = self.handle(ev, mppi) {
+                return Some(out);
+            }
+        }
+        None
     }
 
     /// Starts the iteration (`mppi.begin()`) and sends its request.
@@ -330,10 +338,8 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
     ) -> Option<Outcome> {
         for &b in bytes {
             self.rx.push(b);
-            while let Some(ev) = self.rx.poll() {
-                if let Some(out) = self.handle(ev, mppi) {
-                    return Some(out);
-                }
+            if let Some(out) = self.drain(mppi) {
+                return Some(out);
             }
         }
         None
