@@ -17,7 +17,11 @@ struct Input {
 
 fn feed(rx: &mut Receiver, bytes: &[u8], keyed: bool, seqs: &mut Vec<u32>) {
     // With no bytes, still poll: after `abandon_partial` the rescanned bytes wait for it.
-    for b in bytes.iter().map(Some).chain(bytes.is_empty().then_some(None)) {
+    for b in bytes
+        .iter()
+        .map(Some)
+        .chain(bytes.is_empty().then_some(None))
+    {
         if let Some(&b) = b {
             rx.push(b);
         }
