@@ -232,6 +232,19 @@ pub enum FeedError {
     WrongWeighting,
     /// The noise source has no normals for this rollout.
     Noise(NoiseError),
+    /// Rollout `index` was already fed in this iteration (refused by
+    /// [`Mppi::feed_total_once`](crate::Mppi::feed_total_once)): nothing is accumulated twice.
+    Duplicate {
+        /// The index fed again.
+        index: u32,
+    },
+    /// The [`FeedSet`](crate::controller::FeedSet) holds fewer indices than `K`.
+    FeedSetTooSmall {
+        /// The number of rollouts.
+        rollouts: u32,
+        /// The indices the set can hold.
+        capacity: usize,
+    },
 }
 
 impl fmt::Display for FeedError {
@@ -248,6 +261,13 @@ impl fmt::Display for FeedError {
                 "cost-to-go profiles go with Weighting::CostToGo, total costs with Weighting::Total",
             ),
             Self::Noise(e) => write!(f, "{e}"),
+            Self::Duplicate { index } => {
+                write!(f, "rollout {index} was already fed in this iteration")
+            }
+            Self::FeedSetTooSmall { rollouts, capacity } => write!(
+                f,
+                "the feed set holds {capacity} indices, fewer than the {rollouts} rollouts"
+            ),
         }
     }
 }

@@ -179,9 +179,9 @@ struct Short;
 
 impl NoiseSource<f64, 1> for Short {
     type Error = core::convert::Infallible;
-    type Normals<'a> = std::iter::Take<std::iter::Repeat<V>>;
+    type Normals<'a> = std::iter::RepeatN<V>;
     fn normals(&self, _seed: u64, _it: u64, _k: u32) -> Result<Self::Normals<'_>, Self::Error> {
-        Ok(std::iter::repeat(V::new(0.5)).take(2))
+        Ok(std::iter::repeat_n(V::new(0.5), 2))
     }
 }
 
