@@ -15,7 +15,7 @@ command -v cargo-mutants >/dev/null || cargo install --locked cargo-mutants \
 shards="${MUTANTS_SHARDS:-10}"
 count=$(git rev-list --count HEAD 2>/dev/null || echo 0)
 shard="${MUTANTS_SHARD:-$((count % shards))}"
-out="${CARGO_TARGET_DIR:-target}/mutants"
+out="${CARGO_TARGET_DIR:-target}/mutants-report"
 mkdir -p "$out"
 
 args=(--jobs 1 --output "$out" --minimum-test-timeout 240)
