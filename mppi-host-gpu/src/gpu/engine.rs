@@ -656,17 +656,18 @@ where
         let bytes = map_read(&self.ctx, &self.staging, out_bytes)?;
         let out: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes);
         let (steps, status) = out.split_at(N * NU);
-        for (u, chunk) in plan.iter_mut().zip(steps.chunks_exact(NU)) {
-            for (dst, src) in u.iter_mut().zip(chunk) {
-                *dst = *src;
-            }
-        }
         let word = |i: usize| status.get(i).copied().unwrap_or(0.0);
         let degenerate = word(4).to_bits() != 0;
         let rollouts = word(2).to_bits();
         let non_finite = word(3).to_bits();
         if degenerate {
+            // The plan stays as it was: nothing of the device's answer is copied.
             return Ok(UpdateStatus::degenerate(rollouts, non_finite));
+        }
+        for (u, chunk) in plan.iter_mut().zip(steps.chunks_exact(NU)) {
+            for (dst, src) in u.iter_mut().zip(chunk) {
+                *dst = *src;
+            }
         }
         Ok(UpdateStatus {
             min_cost: word(0),
