@@ -260,3 +260,67 @@ fn innovation_refuses_a_partition_that_does_not_match() {
     );
     assert!(innovation::<f64, _, 2, 1, 1>(&Actuated, &x, &x, &u, 0.0, 0.1).is_ok());
 }
+
+/// Three states, the last two directly actuated by two controls through a full `G_c`.
+struct TwoActuated;
+
+impl mppi_core::Dynamics<f64, 3, 2> for TwoActuated {
+    const ACTUATED_START: usize = 1;
+    fn drift(&self, x: &SVector<f64, 3>, _t: f64) -> SVector<f64, 3> {
+        SVector::<f64, 3>::new(x[1] + x[2], -0.3 * x[0], 0.7 * x[1] - x[2])
+    }
+    fn control_matrix(&self, x: &SVector<f64, 3>, _t: f64) -> SMatrix<f64, 3, 2> {
+        SMatrix::<f64, 3, 2>::new(0.0, 0.0, 1.0, 0.5 * x[0], -0.2, 2.0)
+    }
+}
+
+proptest! {
+    #![proptest_config(config())]
+
+    /// Prop. 1 on a two-state actuated block that starts after the first state: each entry of
+    /// `z` and `mu` comes from its own row.
+    #[test]
+    fn innovation_reads_each_row_of_the_actuated_block(
+        x in prop::array::uniform3(-2.0f64..2.0), u in prop::array::uniform2(-1.0f64..1.0),
+        next in prop::array::uniform3(-2.0f64..2.0), dt in 0.005f64..0.2,
+    ) {
+        use mppi_core::Dynamics;
+        let (xv, nv) = (SVector::<f64, 3>::from(x), SVector::<f64, 3>::from(next));
+        let (z, mu) = mppi_core::theorem1::innovation::<f64, _, 3, 2, 2>(
+            &TwoActuated, &xv, &nv, &SVector::<f64, 2>::from(u), 0.0, dt).unwrap();
+        let f = TwoActuated.drift(&xv, 0.0);
+        let g = TwoActuated.control_matrix(&xv, 0.0);
+        for r in 0..2 {
+            let row = 1 + r;
+            prop_assert!((z[r] - ((next[row] - x[row]) / dt - f[row])).abs() <= 1e-9, "z[{r}]");
+            prop_assert!((mu[r] - (g[(row, 0)] * u[0] + g[(row, 1)] * u[1])).abs() <= 1e-12, "mu[{r}]");
+        }
+    }
+}
+
+#[test]
+fn innovation_takes_the_whole_state_when_every_state_is_actuated() {
+    use mppi_core::theorem1::innovation;
+    struct Full;
+    impl mppi_core::Dynamics<f64, 2, 2> for Full {
+        fn drift(&self, x: &SVector<f64, 2>, _t: f64) -> SVector<f64, 2> {
+            -x
+        }
+        fn control_matrix(&self, _x: &SVector<f64, 2>, _t: f64) -> SMatrix<f64, 2, 2> {
+            SMatrix::<f64, 2, 2>::new(1.0, 0.5, 0.0, 2.0)
+        }
+    }
+    let x = SVector::<f64, 2>::new(1.0, -1.0);
+    let next = SVector::<f64, 2>::new(1.5, 0.0);
+    let (z, mu) = innovation::<f64, _, 2, 2, 2>(
+        &Full,
+        &x,
+        &next,
+        &SVector::<f64, 2>::new(1.0, 1.0),
+        0.0,
+        0.5,
+    )
+    .unwrap();
+    assert_eq!((z[0], z[1]), (2.0, 1.0));
+    assert_eq!((mu[0], mu[1]), (1.5, 2.0));
+}
