@@ -114,3 +114,20 @@ fn a_short_perturbation_iterator_still_rescales_every_step() {
         assert!((m - w_old).abs() < 1e-30, "step {i}: {m}");
     }
 }
+
+/// Cost-to-go weighting: a profile with a finite total but a NaN at one later step takes part
+/// at every other step and none at that one.
+#[test]
+fn a_nan_inside_a_cost_to_go_profile_only_drops_that_step() {
+    use mppi_core::Weighting;
+    use mppi_core::update::Accumulator;
+    use nalgebra::SVector;
+    let v = |x: f64| SVector::<f64, 1>::new(x);
+    let mut acc = Accumulator::<f64, 1, 3>::new(Weighting::CostToGo, 1.0);
+    acc.add_cost_to_go(&[1.0, 1.0, 1.0], [v(1.0), v(1.0), v(1.0)]);
+    acc.add_cost_to_go(&[1.0, f64::NAN, 1.0], [v(-1.0), v(-1.0), v(-1.0)]);
+    assert_eq!(acc.mean_perturbation(0), Some(v(0.0)));
+    assert_eq!(acc.mean_perturbation(1), Some(v(1.0)));
+    assert_eq!(acc.mean_perturbation(2), Some(v(0.0)));
+    assert_eq!(acc.status().non_finite, 0);
+}

@@ -138,8 +138,9 @@ fn lambda_from_a_full_control_weight_and_covariance() {
 fn a_bad_control_weight_or_covariance_for_lambda_is_refused() {
     let id = SMatrix::<f64, 2, 2>::identity();
     let nan = SMatrix::<f64, 2, 2>::new(f64::NAN, 0.0, 0.0, 1.0);
+    let infinite = SMatrix::<f64, 2, 2>::new(f64::INFINITY, 0.0, 0.0, 1.0);
     let indefinite = SMatrix::<f64, 2, 2>::new(1.0, 2.0, 2.0, 1.0);
-    for r in [nan, indefinite] {
+    for r in [nan, infinite, indefinite] {
         assert_eq!(
             lambda_from_control_weight(&r, &id),
             Err(ParamError::NotSpd {
