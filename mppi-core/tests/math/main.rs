@@ -19,3 +19,4 @@ mod theorem1;
 mod update_props;
 mod validation;
 mod vectors;
+mod feed_once;
