@@ -79,3 +79,25 @@ fn a_set_smaller_than_k_is_refused() {
     );
     assert_eq!(c.pending_status().rollouts, 0);
 }
+
+#[test]
+fn every_index_fed_once_is_taken_in_any_order() {
+    for weighting in [Weighting::Total, Weighting::CostToGo] {
+        let mut c = controller(weighting);
+        let mut seen = FeedSet::<2>::new();
+        let t = c.begin();
+        // 64 distinct indices, across both words, in an order that is not sorted.
+        for i in 0..64u32 {
+            let k = (i * 37) % 64;
+            let fed = match weighting {
+                Weighting::Total => c.feed_total_once(&mut seen, t.iteration, k, k as f32),
+                Weighting::CostToGo => {
+                    c.feed_cost_to_go_once(&mut seen, t.iteration, k, &[k as f32; 4])
+                }
+            };
+            assert_eq!(fed, Ok(()), "index {k}");
+        }
+        assert_eq!(seen.duplicates(), 0);
+        assert_eq!(c.pending_status().rollouts, 64);
+    }
+}
