@@ -176,11 +176,15 @@ impl<T: Real, const NU: usize, const N: usize> ChunkAccumulator<T, NU, N> {
         I: IntoIterator<Item = SVector<T, NU>>,
     {
         self.rollouts = self.rollouts.saturating_add(1);
+        // As in the core: a rollout whose total is not finite takes no part at any step.
         match cost_to_go.first() {
             Some(c) if c.is_finite() => {
                 self.total.push(*c, self.inv_lambda);
             }
-            _ => self.non_finite = self.non_finite.saturating_add(1),
+            _ => {
+                self.non_finite = self.non_finite.saturating_add(1);
+                return;
+            }
         }
         let one = T::one();
         let inv_lambda = self.inv_lambda;
