@@ -123,23 +123,7 @@ pub fn log_normal(z: &[f64], m: &[f64], c: &[f64], n: usize) -> f64 {
     -0.5 * quad - 0.5 * log_det - 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln()
 }
 
-/// `softmin` weights in f64 by the two-pass definition, written out independently.
+/// `softmin` weights in f64 by the two-pass definition: the reference's.
 pub fn softmin_ref(costs: &[f64], lambda: f64) -> Vec<f64> {
-    let min = costs
-        .iter()
-        .copied()
-        .filter(|c| c.is_finite())
-        .fold(f64::INFINITY, f64::min);
-    let e: Vec<f64> = costs
-        .iter()
-        .map(|c| {
-            if c.is_finite() {
-                (-(c - min) / lambda).exp()
-            } else {
-                0.0
-            }
-        })
-        .collect();
-    let s: f64 = e.iter().sum();
-    e.iter().map(|v| v / s).collect()
+    crate::reference::weights(costs, lambda)
 }
