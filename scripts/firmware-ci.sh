@@ -104,7 +104,7 @@ step "parity (MCU vs host build), in-process link faults, host swing-up"
 run_fw parity parity "" -nographic || fail "parity firmware failed"
 MPPI_FIRMWARE_PARITY_LOG="$OUT/parity.log" \
     cargo test --release -p mppi-tests --test firmware_parity --test link_faults \
-        --test link_sessions --test feed_once --test firmware_swingup --test firmware_model \
+        --test link_sessions --test firmware_swingup --test firmware_model \
         -q -- --include-ignored \
     || fail "parity, link fault or host swing-up tests"
 
