@@ -20,6 +20,7 @@ extern crate std;
 pub mod controller;
 pub mod engine;
 pub mod error;
+pub mod fastmath;
 pub mod likelihood;
 pub mod link;
 pub mod model;

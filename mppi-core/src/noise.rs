@@ -15,9 +15,22 @@
 //!                   increment 2k + 1, multiplier 6364136223846793005)
 //! ```
 //!
-//! Standard normals come from Box-Muller on consecutive pairs of 32-bit outputs `(a, b)`:
-//! `u1 = ((a >> 8) + 1) * 2^-24` in `(0, 1]`, `u2 = (b >> 8) * 2^-24` in `[0, 1)`,
-//! `r = sqrt(-2 ln u1)`, `z0 = r cos(2 pi u2)`, `z1 = r sin(2 pi u2)`; `z0` is used first.
+//! Standard normals come from Box-Muller on consecutive pairs of 32-bit outputs `(a, b)`,
+//! computed in `f32` only with [`fastmath`] (no fused multiply-add, so every
+//! IEEE target gets the same bits; `docs/noise.md` has the exact operation order):
+//!
+//! ```text
+//! u1 = ((a >> 8) + 1) * 2^-24               in (0, 1], exact
+//! j  = b >> 8;  q = j >> 22                 (the quadrant)
+//! r  = ((j & (2^22 - 1)) - 2^21 + 1/2) * (pi * 2^-23)     |r| < pi/4
+//! R  = sqrt(-2 ln u1)                       fastmath::ln_positive_normal, IEEE sqrt
+//! (s, c) = quadrant(q, sincos_reduced(r))   = (sin t, cos t), t = q pi/2 + r
+//! z0 = R c (used first),  z1 = R s
+//! ```
+//!
+//! The angle `t = 2 pi ((j + 1/2) 2^-24 - 1/8)` is uniform on a grid of `2^24` points; the
+//! eighth-turn offset (harmless: the pair's distribution is rotation invariant) makes the
+//! quadrant an integer and the remainder a polynomial's argument, with no range reduction.
 //! The normals of rollout `k` are consumed in step-major order (step 0 channels `0..NU`, then
 //! step 1, ...), one stream across the whole horizon; a spare `z1` carries over to the next step.
 //! A perturbation is `du_i = sqrt(nu / dt) L eps_i` with `Sigma_u = L L^T` (lower Cholesky).
@@ -27,6 +40,7 @@
 //! this crate can be compared with the core sample for sample (`examples/injected_noise.rs`).
 
 use core::convert::Infallible;
+use core::marker::PhantomData;
 use core::slice::ChunksExact;
 
 use nalgebra::SVector;
@@ -34,7 +48,7 @@ use rand_core::Rng;
 use rand_pcg::Pcg32;
 
 use crate::scalar::fixed;
-use crate::{Config, NoiseError, Real};
+use crate::{Config, NoiseError, Real, fastmath};
 
 /// The splitmix64 finaliser (Steele, Lea, Flood 2014), used to derive stream states.
 #[inline]
@@ -72,30 +86,38 @@ pub fn rollout_rng(seed: u64, iteration: u64, k: u32) -> Pcg32 {
 }
 
 /// `2^-24`, the spacing of the uniform variates.
-const TWO_POW_M24: f64 = 1.0 / 16_777_216.0;
+const TWO_POW_M24: f32 = 1.0 / 16_777_216.0;
+/// The angle step `pi * 2^-23` (`f32` pi scaled exactly).
+const ANGLE_STEP: f32 = core::f32::consts::PI / 8_388_608.0;
 
-/// Box-Muller on two 32-bit words: the pair `(z0, z1)` of standard normals.
+/// Box-Muller on two 32-bit words: the pair `(z0, z1)` of standard normals, in `f32` only
+/// (the contract of the module docs, bit for bit on every IEEE target).
 ///
 /// ```
-/// // u1 = 1 gives r = 0: both variates are zero.
-/// let (z0, z1) = mppi_core::noise::box_muller::<f64>(u32::MAX, 0);
+/// // u1 = 1 gives R = 0: both variates are zero.
+/// let (z0, z1) = mppi_core::noise::box_muller(u32::MAX, 0);
 /// assert_eq!((z0, z1), (0.0, 0.0));
+/// // The smallest u1, 2^-24, gives the largest radius sqrt(48 ln 2) = 5.768.
+/// let (z0, z1) = mppi_core::noise::box_muller(0, 0);
+/// assert!(((z0 * z0 + z1 * z1).sqrt() - 5.768).abs() < 1e-3);
 /// ```
 #[inline]
-pub fn box_muller<T: Real>(a: u32, b: u32) -> (T, T) {
-    // Both conversions are exact in f32: the integers are below 2^24 + 1.
-    let u1 = T::c(f64::from((a >> 8) + 1) * TWO_POW_M24);
-    let u2 = T::c(f64::from(b >> 8) * TWO_POW_M24);
-    let r = (-(T::c(2.0)) * u1.ln()).sqrt();
-    let theta = T::two_pi() * u2;
-    (r * theta.cos(), r * theta.sin())
+pub fn box_muller(a: u32, b: u32) -> (f32, f32) {
+    // Exact: the integers are below 2^24 + 1, the scalings are powers of two.
+    let u1 = ((a >> 8) + 1) as f32 * TWO_POW_M24;
+    let j = b >> 8;
+    let g = ((j & 0x3f_ffff) as i32 - 0x20_0000) as f32 + 0.5;
+    let radius = fastmath::sqrt(-2.0 * fastmath::ln_positive_normal(u1));
+    let (s, c) = fastmath::quadrant(j >> 22, fastmath::sincos_reduced(g * ANGLE_STEP));
+    (radius * c, radius * s)
 }
 
 /// A stream of standard normal variates for one rollout.
 #[derive(Clone, Debug)]
 pub struct NormalStream<T: Real> {
     rng: Pcg32,
-    spare: Option<T>,
+    spare: Option<f32>,
+    scalar: PhantomData<T>,
 }
 
 impl<T: Real> NormalStream<T> {
@@ -104,18 +126,25 @@ impl<T: Real> NormalStream<T> {
         Self {
             rng: rollout_rng(seed, iteration, k),
             spare: None,
+            scalar: PhantomData,
         }
     }
 
-    /// The next standard normal variate.
+    /// The next standard normal variate (computed in `f32`, then widened exactly to `T`).
     #[inline]
     pub fn next_normal(&mut self) -> T {
+        T::of_f32(self.next_normal_f32())
+    }
+
+    /// The next standard normal variate as the contract's `f32`.
+    #[inline]
+    pub fn next_normal_f32(&mut self) -> f32 {
         if let Some(z) = self.spare.take() {
             return z;
         }
         let a = self.rng.next_u32();
         let b = self.rng.next_u32();
-        let (z0, z1) = box_muller::<T>(a, b);
+        let (z0, z1) = box_muller(a, b);
         self.spare = Some(z1);
         z0
     }
@@ -310,7 +339,7 @@ where
 
     /// The next step's perturbation around the plan's control `u`, clamped so that `u + du` is
     /// inside the bounds. Returns `du` (not `u + du`).
-    #[inline]
+    #[inline(always)]
     pub fn next_clamped(&mut self, u: &SVector<T, NU>) -> SVector<T, NU> {
         let raw = self.next_raw();
         self.config.clamp(&(u + raw)) - u
@@ -360,26 +389,31 @@ mod tests {
     }
 
     #[test]
-    fn box_muller_f32_tracks_f64_and_has_unit_moments() {
-        let mut s32 = NormalStream::<f32>::new(1, 2, 3);
+    fn box_muller_tracks_the_f64_formula_and_widens_exactly() {
+        // The same angle and radius in f64 with libm: within the f32 rounding of R and the
+        // functions' accuracy (ln 1 ulp, the kernel 1.5e-7).
+        let mut rng = rollout_rng(1, 2, 3);
         let mut s64 = NormalStream::<f64>::new(1, 2, 3);
-        let n = 20_000;
-        let (mut m1, mut m2) = (0.0f64, 0.0f64);
-        for _ in 0..n {
-            let a = s32.next_normal();
-            let b = s64.next_normal();
-            assert!((f64::from(a) - b).abs() < 1e-5 * (1.0 + b.abs()));
-            m1 += b;
-            m2 += b * b;
+        let mut s32 = NormalStream::<f32>::new(1, 2, 3);
+        for _ in 0..20_000 {
+            let (a, b) = (rng.next_u32(), rng.next_u32());
+            let (z0, z1) = box_muller(a, b);
+            let u1 = f64::from((a >> 8) + 1) / 16_777_216.0;
+            let t = core::f64::consts::TAU * ((f64::from(b >> 8) + 0.5) / 16_777_216.0 - 0.125);
+            let r = libm::sqrt(-2.0 * libm::log(u1));
+            assert!(
+                (f64::from(z0) - r * libm::cos(t)).abs() < 1e-6 * (1.0 + r),
+                "{a} {b}"
+            );
+            assert!(
+                (f64::from(z1) - r * libm::sin(t)).abs() < 1e-6 * (1.0 + r),
+                "{a} {b}"
+            );
+            for z in [z0, z1] {
+                assert_eq!(s64.next_normal(), f64::from(z));
+                assert_eq!(s32.next_normal().to_bits(), z.to_bits());
+            }
         }
-        let mean = m1 / n as f64;
-        let var = m2 / n as f64 - mean * mean;
-        // 5-sigma bands for the sample mean and variance.
-        assert!(mean.abs() < 5.0 / (n as f64).sqrt(), "mean {mean}");
-        assert!(
-            (var - 1.0).abs() < 5.0 * (2.0 / n as f64).sqrt(),
-            "var {var}"
-        );
     }
 
     #[test]

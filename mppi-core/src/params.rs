@@ -301,7 +301,12 @@ impl<T: Real, const NU: usize> Config<T, NU> {
             if v.is_nan_value() {
                 v
             } else {
-                v.max(lo).min(hi)
+                // `v.max(lo).min(hi)` written as the comparisons it means: on Arm `max`/`min`
+                // are calls to `fmaxf`/`fminf` (about 28 instructions a clamp, once per rollout
+                // step). Same selection as `fmax`/`fmin` for non-NaN arguments, ties included
+                // (`fmax(x, y)` is `y` only when `x < y`, `fmin(x, y)` is `x` only when `x < y`).
+                let m = if v < lo { lo } else { v };
+                if m < hi { m } else { hi }
             }
         })
     }

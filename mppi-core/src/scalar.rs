@@ -38,6 +38,32 @@ pub trait Real: RealField + Copy {
     }
     /// Lossless widening to `f64` (used by diagnostics and tests).
     fn to_f64(self) -> f64;
+    /// Exact conversion from `f32` (the noise contract's normals are `f32`); an identity in
+    /// `f32`, so the MCU does no `f64` round trip.
+    #[inline]
+    fn of_f32(v: f32) -> Self {
+        Self::c(f64::from(v))
+    }
+    /// `(sin x, cos x)` for models: [`fastmath::sincos`](crate::fastmath::sincos) in `f32`
+    /// (absolute error below `5e-7` for `|x| <= 1e3`, and `f32`-only, so the MCU computes it in
+    /// hardware); nalgebra's `sin_cos` for every other scalar (`f64`, dual numbers).
+    #[inline]
+    fn fast_sin_cos(self) -> (Self, Self) {
+        self.sin_cos()
+    }
+    /// `e^x` for the importance weights: [`fastmath::exp`](crate::fastmath::exp) in `f32` (within
+    /// 1 ulp, `f32`-only, the same bits on every IEEE target); nalgebra's `exp` for every other
+    /// scalar.
+    #[inline]
+    fn fast_exp(self) -> Self {
+        self.exp()
+    }
+    /// `ln x`: [`fastmath::ln`](crate::fastmath::ln) in `f32` (within 1 ulp, `f32`-only);
+    /// nalgebra's `ln` for every other scalar.
+    #[inline]
+    fn fast_ln(self) -> Self {
+        self.ln()
+    }
 }
 
 impl Real for f32 {
@@ -45,12 +71,32 @@ impl Real for f32 {
     fn to_f64(self) -> f64 {
         f64::from(self)
     }
+    #[inline]
+    fn of_f32(v: f32) -> Self {
+        v
+    }
+    #[inline]
+    fn fast_sin_cos(self) -> (Self, Self) {
+        crate::fastmath::sincos(self)
+    }
+    #[inline]
+    fn fast_exp(self) -> Self {
+        crate::fastmath::exp(self)
+    }
+    #[inline]
+    fn fast_ln(self) -> Self {
+        crate::fastmath::ln(self)
+    }
 }
 
 impl Real for f64 {
     #[inline]
     fn to_f64(self) -> f64 {
         self
+    }
+    #[inline]
+    fn of_f32(v: f32) -> Self {
+        f64::from(v)
     }
 }
 

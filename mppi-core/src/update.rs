@@ -102,7 +102,8 @@ fn relative_weight<T: Real>(cost: T, min: T, inv_lambda: T, cutoff: T) -> T {
     exp_neg((cost - min) * inv_lambda, cutoff)
 }
 
-/// `exp(-d)` for `d >= 0`, or exactly `0` without evaluating `exp` beyond `cutoff`.
+/// `exp(-d)` for `d >= 0` ([`Real::fast_exp`]: `f32`-only in `f32`), or exactly `0` without
+/// evaluating `exp` beyond `cutoff`.
 ///
 /// The cutoff is `24 - ln(eps)` of the scalar (about 40 for `f32`, 60 for `f64`): a weight below
 /// `eps * e^-24` of the running minimum's is dropped. Weights only shrink as the minimum falls, so
@@ -112,12 +113,16 @@ fn relative_weight<T: Real>(cost: T, min: T, inv_lambda: T, cutoff: T) -> T {
 /// `lambda = 1e-4` most rollouts land there.
 #[inline]
 fn exp_neg<T: Real>(d: T, cutoff: T) -> T {
-    if d > cutoff { T::zero() } else { (-d).exp() }
+    if d > cutoff {
+        T::zero()
+    } else {
+        (-d).fast_exp()
+    }
 }
 
 /// The weight cutoff `24 - ln(eps)` (see [`exp_neg`]).
 fn weight_cutoff<T: Real>() -> T {
-    T::c(24.0) - T::default_epsilon().ln()
+    T::c(24.0) - T::default_epsilon().fast_ln()
 }
 
 impl<T: Real> Slot<T> {

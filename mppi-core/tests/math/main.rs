@@ -4,6 +4,8 @@
 //! - `reference`: a plain-f64 implementation of every formula the controller executes, written
 //!   apart from the core and calling none of its functions;
 //! - `vectors`: reference vectors written by `tests/reference/make_vectors.py` (numpy);
+//! - `noise_quality`: the statistics of the seeded normals (moments, Kolmogorov-Smirnov, tails,
+//!   correlations) on 10^7 to 10^8 samples;
 //! - the property tests of Theorem 1, the update, the controller, numerics and regressions.
 #![allow(clippy::needless_range_loop)] // index loops mirror the sums of the paper
 #![allow(dead_code)]
@@ -13,6 +15,7 @@ mod common;
 mod controller;
 mod edges;
 mod feed_once;
+mod noise_quality;
 mod numerics;
 mod reference;
 mod regressions;

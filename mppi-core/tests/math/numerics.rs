@@ -125,3 +125,81 @@ proptest::proptest! {
         proptest::prop_assert!(err <= bound, "error {err} above {bound}");
     }
 }
+
+/// The plan tolerance of `Real::fast_exp` (`fastmath::exp` in the `f32` weights).
+///
+/// The split API updates an `f32` and an `f64` controller from the same costs, chosen so that
+/// every exponent `(c - min) / lambda` is exact in `f32` (integers 0..=36 with `lambda = 2^-10`),
+/// and the same seeded normals (the contract's `f32` values, widened exactly for `f64`). What
+/// differs is `exp` (within 1 ulp), the `f32` perturbations (1 ulp) and the `f32` weighted
+/// sums. Stated tolerance: `|u_f32 - u_f64| <= 2^-20 (1 + max |du|)` per plan entry (about
+/// 16 ulp of the perturbation scale). A wrong `exp` (a few ulp off everywhere, or a misplaced
+/// exponent) exceeds it; the bound is checked against the measured worst case below.
+#[test]
+fn fast_exp_weights_move_the_plan_by_less_than_the_stated_tolerance() {
+    use mppi_core::noise::PerturbationStream;
+    use mppi_core::{Mppi, MppiParams};
+    const NP: usize = 50;
+    const KP: usize = 256;
+    let lambda = 1.0 / 1024.0;
+    let run = |cost_of: &dyn Fn(usize) -> f64| {
+        let mut p32 = MppiParams::<f32, 1>::isotropic(lambda as f32, 10.0, 0.02, KP, 1.0);
+        let mut p64 = MppiParams::<f64, 1>::isotropic(lambda, 10.0, 0.02, KP, 1.0);
+        p32.seed = 77;
+        p64.seed = 77;
+        p32.weighting = mppi_core::Weighting::Total;
+        p64.weighting = mppi_core::Weighting::Total;
+        let mut m32 = Mppi::<f32, 2, 1, NP>::new(p32).unwrap();
+        let mut m64 = Mppi::<f64, 2, 1, NP>::new(p64).unwrap();
+        let (t32, t64) = (m32.begin(), m64.begin());
+        for k in 0..KP {
+            let c = cost_of(k);
+            m32.feed_total(t32.iteration, k as u32, c as f32).unwrap();
+            m64.feed_total(t64.iteration, k as u32, c).unwrap();
+        }
+        m32.finish();
+        m64.finish();
+        // The largest perturbation any rollout drew (the scale of the update).
+        let cfg = m64.config();
+        let mut du_max = 0.0f64;
+        for k in 0..KP as u32 {
+            let mut s = PerturbationStream::new(cfg, t64.iteration, k);
+            for _ in 0..NP {
+                du_max = du_max.max(s.next_raw()[0].abs());
+            }
+        }
+        let worst = m32
+            .plan()
+            .iter()
+            .zip(m64.plan().iter())
+            .map(|(a, b)| (f64::from(a[0]) - b[0]).abs())
+            .fold(0.0, f64::max);
+        (worst, du_max)
+    };
+    let tol = |du_max: f64| (1.0 + du_max) / 1_048_576.0;
+    let mut report = Vec::new();
+    for (name, cost) in [
+        (
+            "37 levels",
+            &(|k: usize| 1000.0 + (k % 37) as f64 * lambda) as &dyn Fn(usize) -> f64,
+        ),
+        ("a few near the best", &|k: usize| {
+            1000.0 + ((k * 7919) % 256) as f64 * lambda / 8.0
+        }),
+        ("beyond the cutoff", &|k: usize| {
+            1000.0 + (k % 64) as f64 * lambda
+        }),
+    ] {
+        let (worst, du_max) = run(cost);
+        report.push(format!(
+            "{name}: worst {worst:.2e}, tolerance {:.2e} (max |du| {du_max:.1})",
+            tol(du_max)
+        ));
+        assert!(
+            worst <= tol(du_max),
+            "{name}: {worst:e} > {:e}",
+            tol(du_max)
+        );
+    }
+    println!("{}", report.join("\n"));
+}

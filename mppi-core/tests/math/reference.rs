@@ -293,6 +293,53 @@ pub mod seeded {
         z ^ (z >> 31)
     }
 
+    /// `ln m` of docs/noise.md, step by step in `f32` (`m` positive normal).
+    fn ln(x: f32) -> f32 {
+        const P: [f32; 9] = [
+            7.037_683_6e-2,
+            -1.151_461e-1,
+            1.167_699_9e-1,
+            -1.242_014_1e-1,
+            1.424_932_3e-1,
+            -1.666_805_8e-1,
+            2.000_071_4e-1,
+            -2.499_999_4e-1,
+            3.333_333e-1,
+        ];
+        let bits = x.to_bits();
+        let mut e = ((bits >> 23) & 255) as i32 - 126;
+        let mut m = f32::from_bits((bits & 0x7f_ffff) | 0x3f00_0000);
+        if m < 0.707_106_77 {
+            e -= 1;
+            m = m + m;
+        }
+        let f = m - 1.0;
+        let z = f * f;
+        let mut y = P[0];
+        for c in &P[1..] {
+            y = y * f + c;
+        }
+        let e = e as f32;
+        let y = y * f * z + e * -2.121_944_4e-4 + z * -0.5;
+        (f + y) + e * 0.693_359_4
+    }
+
+    /// Box-Muller of docs/noise.md on one pair of words, in `f32`.
+    pub fn pair(a: u32, b: u32) -> (f32, f32) {
+        let u1 = ((a >> 8) + 1) as f32 / 16_777_216.0;
+        let j = b >> 8;
+        let q = j >> 22;
+        let g = (j & 0x3f_ffff) as f32 - 2_097_152.0 + 0.5;
+        let r = g * (std::f32::consts::PI / 8_388_608.0);
+        let radius = (-2.0 * ln(u1)).sqrt();
+        let z = r * r;
+        let s = r + r * z * (-1.666_665_5e-1 + z * (8.332_161e-3 + z * -1.951_529_6e-4));
+        let c =
+            1.0 - 0.5 * z + z * z * (4.166_664_6e-2 + z * (-1.388_731_6e-3 + z * 2.443_315_7e-5));
+        let (sin, cos) = [(s, c), (c, -s), (-s, -c), (-c, s)][q as usize];
+        (radius * cos, radius * sin)
+    }
+
     /// The `n` first standard normals of rollout `k` in `iteration`.
     pub fn normals(seed: u64, iteration: u64, k: u32, n: usize) -> Vec<f64> {
         let state0 = mix(mix(seed ^ mix(iteration)) ^ u64::from(k));
@@ -310,13 +357,9 @@ pub mod seeded {
         };
         let mut out = Vec::with_capacity(n + 1);
         while out.len() < n {
-            let (a, b) = (next(), next());
-            let u1 = f64::from((a >> 8) + 1) / 16_777_216.0;
-            let u2 = f64::from(b >> 8) / 16_777_216.0;
-            let r = (-2.0 * u1.ln()).sqrt();
-            let th = 2.0 * std::f64::consts::PI * u2;
-            out.push(r * th.cos());
-            out.push(r * th.sin());
+            let (z0, z1) = pair(next(), next());
+            out.push(f64::from(z0));
+            out.push(f64::from(z1));
         }
         out.truncate(n);
         out

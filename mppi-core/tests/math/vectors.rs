@@ -150,3 +150,52 @@ fn one_iteration_matches_numpy() {
         );
     }
 }
+
+/// The noise contract: numpy's step-by-step `np.float32` Box-Muller and its PCG words, against
+/// the core's streams and `box_muller`, bit for bit (and the Rust reference written from the
+/// same page).
+#[test]
+fn seeded_normals_match_numpy_bit_for_bit() {
+    use mppi_core::noise::{NormalStream, box_muller, rollout_rng};
+    use rand_core::Rng;
+    let v = vectors();
+    let cases = [
+        (7u64, 3u64, 5u32),
+        (0, 0, 0),
+        (u64::MAX, 1 << 40, u32::MAX),
+        (42, 1, 1000),
+    ];
+    for (seed, it, k) in cases {
+        let tag = format!("noise.s{seed}.i{it}.k{k}");
+        let mut rng = rollout_rng(seed, it, k);
+        let words: Vec<f64> = (0..8).map(|_| f64::from(rng.next_u32())).collect();
+        assert_eq!(words, v[format!("{tag}.words").as_str()], "{tag}");
+        let want = &v[format!("{tag}.normals").as_str()];
+        let mut s = NormalStream::<f32>::new(seed, it, k);
+        for (i, w) in want.iter().enumerate() {
+            let z = s.next_normal();
+            assert_eq!(
+                f64::from(z).to_bits(),
+                w.to_bits(),
+                "{tag}[{i}]: {z} vs {w}"
+            );
+        }
+        let reference = crate::reference::seeded::normals(seed, it, k, want.len());
+        assert_eq!(&reference, want, "{tag}: the Rust reference");
+    }
+    let words = &v["noise.edge.words"];
+    let want = &v["noise.edge.normals"];
+    for (i, ab) in words.chunks(2).enumerate() {
+        let (a, b) = (ab[0] as u32, ab[1] as u32);
+        let (z0, z1) = box_muller(a, b);
+        let (r0, r1) = crate::reference::seeded::pair(a, b);
+        for (got, r, w) in [(z0, r0, want[2 * i]), (z1, r1, want[2 * i + 1])] {
+            assert_eq!(
+                f64::from(got).to_bits(),
+                w.to_bits(),
+                "edge {a:#x} {b:#x}: {got} vs {w}"
+            );
+            assert_eq!(r.to_bits(), got.to_bits(), "edge {a:#x} {b:#x}: reference");
+        }
+    }
+}

@@ -12,6 +12,9 @@ CI needs no Python. Regenerate with `python3 mppi-core/tests/reference/make_vect
    normals, for both weightings: perturbations du = clamp(u + sqrt(nu/dt) L eps) - u, rollouts
    of the unicycle below, costs with the likelihood-ratio terms and dt, cost-to-go, weights,
    and the updated plans.
+3. The seeded noise contract of docs/noise.md: splitmix64, PCG-XSH-RR 64/32 and the f32
+   Box-Muller, every float operation a separate np.float32 operation (IEEE single, rounded to
+   nearest, never fused), so the core must match these bit for bit.
 """
 import os
 
@@ -137,6 +140,89 @@ put("iteration.weights_total", w_total)
 put("iteration.ess_total", [1 / (w_total**2).sum()])
 put("iteration.plan_total", plan_total)
 put("iteration.plan_cost_to_go", plan_ctg)
+
+
+# 3. The noise contract (docs/noise.md). Integers are Python ints reduced mod 2^64; every float
+# operation is one np.float32 operation, in the order the page writes it.
+M64 = (1 << 64) - 1
+F = np.float32
+
+
+def splitmix64(z):
+    z = (z + 0x9E3779B97F4A7C15) & M64
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & M64
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & M64
+    return z ^ (z >> 31)
+
+
+def pcg_words(seed, it, k, n):
+    state0 = splitmix64(splitmix64(seed ^ splitmix64(it)) ^ k)
+    mul, inc = 6364136223846793005, ((k << 1) | 1) & M64
+    s = (((state0 + inc) & M64) * mul + inc) & M64
+    out = []
+    for _ in range(n):
+        old = s
+        s = (old * mul + inc) & M64
+        xsh = (((old >> 18) ^ old) >> 27) & 0xFFFFFFFF
+        rot = old >> 59
+        out.append(((xsh >> rot) | (xsh << ((32 - rot) & 31))) & 0xFFFFFFFF)
+    return out
+
+
+LN_P = [7.0376836e-2, -1.1514610e-1, 1.1676999e-1, -1.2420141e-1, 1.4249323e-1,
+        -1.6668058e-1, 2.0000714e-1, -2.4999994e-1, 3.3333330e-1]
+
+
+def ln32(x):
+    bits = int(np.array(x, dtype=np.float32).view(np.uint32))
+    e = ((bits >> 23) & 0xFF) - 126
+    m = np.array((bits & 0x7FFFFF) | 0x3F000000, dtype=np.uint32).view(np.float32)[()]
+    if m < F(0.70710677):
+        e -= 1
+        m = m + m
+    f = m - F(1)
+    z = f * f
+    y = F(LN_P[0])
+    for c in LN_P[1:]:
+        y = y * f + F(c)
+    y = y * f * z
+    y = y + F(-2.1219444e-4) * F(e)
+    y = y + F(-0.5) * z
+    return (f + y) + F(0.69335938) * F(e)
+
+
+def box_muller32(a, b):
+    u1 = F((a >> 8) + 1) * F(2.0**-24)
+    j = b >> 8
+    q = j >> 22
+    g = (F(j & 0x3FFFFF) - F(2**21)) + F(0.5)
+    r = g * (F(np.pi) * F(2.0**-23))
+    radius = np.sqrt(F(-2) * ln32(u1))
+    z = r * r
+    s = r + r * z * (F(-1.6666655e-1) + z * (F(8.332161e-3) + z * F(-1.9515296e-4)))
+    c = F(1) - F(0.5) * z + z * z * (F(4.1666646e-2) + z * (F(-1.3887316e-3) + z * F(2.4433157e-5)))
+    sin, cos = [(s, c), (c, -s), (-s, -c), (-c, s)][q]
+    assert radius.dtype == np.float32 and sin.dtype == np.float32
+    return radius * cos, radius * sin
+
+
+def normals32(seed, it, k, n):
+    words = pcg_words(seed, it, k, n + (n & 1))
+    out = []
+    for a, b in zip(words[0::2], words[1::2]):
+        out.extend(box_muller32(a, b))
+    return out[:n]
+
+
+for seed, it, k in [(7, 3, 5), (0, 0, 0), (2**64 - 1, 2**40, 2**32 - 1), (42, 1, 1000)]:
+    tag = f"noise.s{seed}.i{it}.k{k}"
+    put(tag + ".words", pcg_words(seed, it, k, 8))
+    put(tag + ".normals", normals32(seed, it, k, 64))
+# Edge words: the smallest and largest u1, and the quadrant and octant boundaries of j.
+EDGE = [(0, 0), (0xFFFFFFFF, 0xFFFFFFFF), (0x80000000, 0x00400000), (0x12345678, 0x003FFFFF << 8),
+        (0xFFFFFF00, 0x00C00000 << 8), (0x00000100, 0x00200000 << 8), (0x7FFFFFFF, 0x80000000)]
+put("noise.edge.words", [w for pair in EDGE for w in pair])
+put("noise.edge.normals", [z for a, b in EDGE for z in box_muller32(a, b)])
 
 with open(OUT, "w") as fh:
     fh.write("# Written by make_vectors.py (numpy " + np.__version__ + "); do not edit.\n")
