@@ -10,13 +10,20 @@ use std::path::{Path, PathBuf};
 use mppi_sim::engine::EngineKind;
 use mppi_sim::experiment::{Experiment, Overrides, Scenario, builtin, run};
 
-/// Controls compared (the first control periods).
+/// Controls run (the first control periods).
 const STEPS: usize = 3;
+/// Controls held to [`TOL`]: the first two. From the third on the closed loop has amplified the
+/// f32 rounding 50 to 300 times a period (lavapipe: 5e-5, 1e-5, 3.4e-3 with the libm noise;
+/// 6.2e-5, 3.6e-4, 1.9e-2 with the `f32` noise contract, whose normals are another sample), so
+/// later periods are held to [`TOL_LATE`], still far below the O(1) of a real fault.
+const COMPARED: usize = 2;
+/// `|u_gpu - u_cpu| <= TOL_LATE` after [`COMPARED`] periods: 1.4% of the sampling standard
+/// deviation, five times the largest difference seen.
+const TOL_LATE: f64 = 0.1;
 /// `|u_gpu - u_cpu| <= TOL`: 0.1% of the sampling standard deviation `sigma sqrt(nu / dt)`
-/// = 7.07. The GPU engine is f32 (noise, rollouts and update rounded to f32) against the f64
-/// CPU engine, and the difference compounds through the warm-started plan and the plant: on
-/// lavapipe the first three differ by 5e-5, 1e-5 and 3.4e-3. A wrong noise stream, model or
-/// weighting differs by O(1).
+/// = 7.07. The GPU engine is f32 (rollouts and update rounded to f32; the noise is the
+/// contract's f32 on both) against the f64 CPU engine, and the difference compounds through the
+/// warm-started plan and the plant. A wrong noise stream, model or weighting differs by O(1).
 const TOL: f64 = 1e-3 * 7.07;
 
 /// A tiny cart-pole run: K = 256, 3 control periods, temperature high enough that the weights
@@ -71,7 +78,11 @@ fn cartpole_episode_on_the_gpu_engine_agrees_with_the_cpu_engine() {
     assert_eq!((ug.len(), uc.len()), (STEPS, STEPS));
     for (i, (a, b)) in ug.iter().zip(uc.iter()).enumerate() {
         eprintln!("step {i}: gpu {a:.6}, cpu {b:.6}, diff {:e}", (a - b).abs());
-        assert!((a - b).abs() <= TOL, "step {i}: gpu {a} vs cpu {b}");
+        let tol = if i < COMPARED { TOL } else { TOL_LATE };
+        assert!(
+            (a - b).abs() <= tol,
+            "step {i}: gpu {a} vs cpu {b} (tolerance {tol})"
+        );
     }
     let _ = std::fs::remove_dir_all(&gdir);
     let _ = std::fs::remove_dir_all(&cdir);

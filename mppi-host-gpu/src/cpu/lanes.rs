@@ -1,4 +1,6 @@
-//! Branch-free `f32` elementary functions for structure-of-arrays lanes.
+//! Branch-free `f32` elementary functions for structure-of-arrays lanes (for models, costs and
+//! the weights; the noise does not use them: [`LaneNormals`](super::LaneNormals) computes the
+//! noise contract's exact bits with the core's `fastmath` kernels).
 //!
 //! `libm`'s `expf`/`logf`/`sinf` are calls with branches, which stop the compiler from
 //! vectorising a loop over lanes. These are the Cephes single-precision kernels (Moshier) with

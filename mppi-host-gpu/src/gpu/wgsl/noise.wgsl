@@ -103,21 +103,56 @@ fn rollout_pcg(base: vec2<u32>, k: u32) -> Pcg {
 }
 
 const TWO_POW_M24: f32 = 5.9604644775390625e-8;
-const TWO_PI_F32: f32 = 6.2831855;
+// f32(pi) * 2^-23, the contract's angle step.
+const ANGLE_STEP: f32 = 3.7450702e-7;
 
-// Box-Muller on two words, as the core: u1 in (0, 1], u2 in [0, 1).
+// The contract's ln for positive normal x (docs/noise.md): exponent split off, mantissa in
+// [sqrt(1/2), sqrt(2)), Cephes' polynomial. The same operations as mppi_core::fastmath; a
+// shader compiler may fuse a multiply and an add, so the bits can differ (the bound is tested).
+fn contract_ln(x: f32) -> f32 {
+    let bits = bitcast<u32>(x);
+    var e = i32((bits >> 23u) & 0xffu) - 126;
+    var m = bitcast<f32>((bits & 0x7fffffu) | 0x3f000000u);
+    if (m < 0.70710677) {
+        e = e - 1;
+        m = m + m;
+    }
+    let f = m - 1.0;
+    let z = f * f;
+    var y = 7.0376836e-2;
+    y = y * f - 1.1514610e-1;
+    y = y * f + 1.1676999e-1;
+    y = y * f - 1.2420141e-1;
+    y = y * f + 1.4249323e-1;
+    y = y * f - 1.6668058e-1;
+    y = y * f + 2.0000714e-1;
+    y = y * f - 2.4999994e-1;
+    y = y * f + 3.3333330e-1;
+    let fe = f32(e);
+    y = y * f * z;
+    y = y + -2.1219444e-4 * fe;
+    y = y + -0.5 * z;
+    return (f + y) + 0.69335938 * fe;
+}
+
+// Box-Muller on two words, the contract's f32 formula: the quadrant from the word's top bits,
+// the Cephes sin/cos kernels on |r| < pi/4 (no range reduction, no built-in sin/cos/log).
 fn box_muller(a: u32, b: u32) -> vec2<f32> {
     let u1 = f32((a >> 8u) + 1u) * TWO_POW_M24;
-    let u2 = f32(b >> 8u) * TWO_POW_M24;
-    let r = sqrt(-2.0 * log(u1));
-    // The core takes cos/sin of fl(2 pi u2) in [0, 2 pi). GPU sin/cos are accurate only near
-    // [-pi, pi], so the angle is reduced by one turn first; the rounding of the reduced angle
-    // is the same order as the core's (see docs/gpu.md, "Noise on the device").
-    var theta = TWO_PI_F32 * u2;
-    if (u2 >= 0.5) {
-        theta = TWO_PI_F32 * (u2 - 1.0);
-    }
-    return vec2<f32>(r * cos(theta), r * sin(theta));
+    let j = b >> 8u;
+    let g = f32(i32(j & 0x3fffffu) - 0x200000) + 0.5;
+    let r = g * ANGLE_STEP;
+    let radius = sqrt(-2.0 * contract_ln(u1));
+    let z = r * r;
+    let s = r + r * z * (-1.6666655e-1 + z * (8.332161e-3 + z * -1.9515296e-4));
+    let c = 1.0 - 0.5 * z + z * z * (4.1666646e-2 + z * (-1.3887316e-3 + z * 2.4433157e-5));
+    // Quadrant q = j >> 22: (sin, cos) = (s, c), (c, -s), (-s, -c), (-c, s).
+    let odd = (j & 0x400000u) != 0u;
+    var sn = select(s, c, odd);
+    var cs = select(c, s, odd);
+    sn = select(sn, -sn, (j & 0x800000u) != 0u);
+    cs = select(cs, -cs, (((j >> 22u) ^ (j >> 23u)) & 1u) != 0u);
+    return vec2<f32>(radius * cs, radius * sn);
 }
 
 struct Normals {
