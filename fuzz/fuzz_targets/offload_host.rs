@@ -97,7 +97,7 @@ fuzz_target!(|i: Input| {
             while let Some(ev) = rx.poll() {
                 let origin = ev.as_ref().ok().map(|f| (f.session, f.seq));
                 let refused = summary.refused;
-                let Some(out) = server.respond(ev, &mut summary) else {
+                let Some(out) = server.respond(ev.copied(), &mut summary) else {
                     continue;
                 };
                 let mut rest = &out[..];

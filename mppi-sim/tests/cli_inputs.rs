@@ -391,3 +391,46 @@ fn hostname() -> String {
         .or_else(|_| std::env::var("HOSTNAME"))
         .unwrap_or_else(|_| "unknown".into())
 }
+
+/// `mppi-sim compare` reads its file like `run` does: a FIFO, a directory, `/dev/zero`,
+/// `/dev/urandom` and a file over the 1 MiB limit are refused at once, with the path (and the
+/// limit), never read without end.
+#[cfg(feature = "ddp")]
+#[test]
+fn compare_refuses_what_is_not_a_bounded_regular_file() {
+    let d = dir("compare-files");
+    let fifo = d.join("fifo.toml");
+    let made = Command::new("mkfifo").arg(&fifo).status();
+    let big = d.join("big.toml");
+    let mut text = "kind = \"fig3\"\n".to_string();
+    while text.len() <= 2 << 20 {
+        text.push_str(&format!("# {}\n", "x".repeat(1000)));
+    }
+    std::fs::write(&big, text).unwrap();
+    let mut cases = vec![
+        (d.clone(), "not a regular file"),
+        (PathBuf::from("/dev/zero"), "not a regular file"),
+        (PathBuf::from("/dev/urandom"), "not a regular file"),
+        (big, "1.0 MiB limit"),
+    ];
+    if made.is_ok_and(|s| s.success()) {
+        cases.push((fifo, "not a regular file"));
+    }
+    for (path, why) in cases {
+        let out = mppi_sim(
+            &[
+                "--out".as_ref(),
+                d.join("out").as_os_str(),
+                "compare".as_ref(),
+                path.as_os_str(),
+            ],
+            Duration::from_secs(30),
+        );
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{}: accepted", path.display());
+        assert!(!err.contains("panicked"), "{err}");
+        assert!(err.contains(&*path.to_string_lossy()), "{err}");
+        assert!(err.contains(why), "{}: {err}", path.display());
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -270,3 +270,55 @@ fn host_faults_still_apply_to_answers_only() {
         Message::Refused(r) if r.code == RefusalCode::ConfigMismatch
     ));
 }
+
+/// `offload-host --key-file` reads a bounded regular file only: a directory, a FIFO, a device
+/// or an oversized file is refused with its path before any connection is tried, never read
+/// without end.
+#[test]
+fn a_key_file_that_is_not_a_small_regular_file_is_refused_with_its_path() {
+    let d = std::env::temp_dir().join(format!("offload-key-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    let big = d.join("big.key");
+    std::fs::write(&big, vec![b'0'; 1 << 20]).unwrap();
+    let fifo = d.join("fifo.key");
+    let made = std::process::Command::new("mkfifo").arg(&fifo).status();
+    let mut cases = vec![
+        (d.clone(), "not a regular file"),
+        ("/dev/zero".into(), "not a regular file"),
+        ("/dev/urandom".into(), "not a regular file"),
+        (big, "limit"),
+    ];
+    if made.is_ok_and(|s| s.success()) {
+        cases.push((fifo, "not a regular file"));
+    }
+    for (path, why) in cases {
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_offload-host"))
+            .args([
+                "--connect",
+                "127.0.0.1:9",
+                "--retry-secs",
+                "0",
+                "--key-file",
+            ])
+            .arg(&path)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let start = std::time::Instant::now();
+        while child.try_wait().unwrap().is_none() {
+            if start.elapsed() > std::time::Duration::from_secs(20) {
+                let _ = child.kill();
+                panic!("offload-host still reading {}", path.display());
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        let out = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{}: accepted", path.display());
+        assert!(err.contains(&*path.to_string_lossy()), "{err}");
+        assert!(err.contains(why), "{}: {err}", path.display());
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -122,7 +122,9 @@ impl Reader<'_> {
             seq: self.seq,
         }
     }
-    /// Reads `count` floats into the front of `dst` (`count <= dst.len()` checked).
+    /// Reads `count` floats into the front of `dst` (`count <= dst.len()` checked) and zeroes
+    /// the rest, as a message built by its constructor has it (a decoder's slot may hold an
+    /// earlier, longer message).
     pub(super) fn f32s(
         &mut self,
         dst: &mut [f32],
@@ -130,9 +132,11 @@ impl Reader<'_> {
         f: &'static str,
     ) -> Result<(), DecodeError> {
         let bad = self.bad(f);
-        for d in dst.get_mut(..count).ok_or(bad)? {
+        let (used, rest) = dst.split_at_mut_checked(count).ok_or(bad)?;
+        for d in used {
             *d = self.f32(f)?;
         }
+        rest.iter_mut().for_each(|d| *d = 0.0);
         Ok(())
     }
 }
@@ -202,18 +206,29 @@ pub(super) fn encode_with(
 /// Never panics. Trailing bytes after the frame are left alone. [`DecodeError::Incomplete`]
 /// means the bytes so far are a valid prefix; the other errors mean they are not a frame.
 pub fn decode(bytes: &[u8]) -> Result<(Frame, usize), DecodeError> {
-    decode_with(bytes, None)
+    let mut frame = Frame::EMPTY;
+    let used = decode_into(bytes, None, &mut frame)?;
+    Ok((frame, used))
 }
 
 /// As [`decode`], but the frame must carry a MAC tag that matches `key`
 /// ([`DecodeError::Unauthenticated`], [`DecodeError::BadMac`]).
 #[cfg(feature = "mac")]
 pub fn decode_keyed(bytes: &[u8], key: &Key) -> Result<(Frame, usize), DecodeError> {
-    decode_with(bytes, Some(key))
+    let mut frame = Frame::EMPTY;
+    let used = decode_into(bytes, Some(key), &mut frame)?;
+    Ok((frame, used))
 }
 
+/// Decodes the frame at the front of `bytes` into `out` (in place: the receiver's slot, so a
+/// frame of up to 900 bytes is never moved); returns the bytes it occupied. On an error `out`
+/// may hold part of a message and must not be used.
 #[cfg_attr(not(feature = "mac"), allow(unused_variables))]
-pub(super) fn decode_with(bytes: &[u8], key: Option<&Key>) -> Result<(Frame, usize), DecodeError> {
+pub(super) fn decode_into(
+    bytes: &[u8],
+    key: Option<&Key>,
+    out: &mut Frame,
+) -> Result<usize, DecodeError> {
     let need = |n: usize| DecodeError::Incomplete { needed: n };
     for (i, m) in MAGIC.iter().enumerate() {
         match bytes.get(i) {
@@ -297,17 +312,12 @@ pub(super) fn decode_with(bytes: &[u8], key: Option<&Key>) -> Result<(Frame, usi
         session,
         seq,
     };
-    let message = Message::read_payload(kind, &mut r)?;
+    Message::read_payload_into(kind, &mut r, &mut out.message)?;
     if r.pos != r.buf.len() {
         return Err(r.bad("length"));
     }
-    Ok((
-        Frame {
-            session,
-            seq,
-            tagged,
-            message,
-        },
-        frame_len,
-    ))
+    out.session = session;
+    out.seq = seq;
+    out.tagged = tagged;
+    Ok(frame_len)
 }

@@ -68,6 +68,19 @@ pub struct Request {
 }
 
 impl Request {
+    const EMPTY: Self = Self {
+        plan_version: 0,
+        seed: 0,
+        config_hash: 0,
+        rollouts: 0,
+        mode: ResponseMode::AllCosts,
+        t0: 0.0,
+        state_len: 0,
+        state: [0.0; MAX_STATE],
+        plan_len: 0,
+        plan: [0.0; MAX_PLAN],
+    };
+
     /// A request (with `config_hash` 0: set it before sending); fails when the state or the
     /// plan exceed [`MAX_STATE`] / [`MAX_PLAN`], or a top-n count is outside `1..=MAX_TOP`.
     pub fn new(
@@ -128,6 +141,15 @@ pub struct CostChunk {
 }
 
 impl CostChunk {
+    const EMPTY: Self = Self {
+        plan_version: 0,
+        rollouts: 0,
+        offset: 0,
+        non_finite: 0,
+        count: 0,
+        costs: [0.0; CHUNK_COSTS],
+    };
+
     /// A chunk; fails when `costs` is longer than [`CHUNK_COSTS`] or the rules above fail.
     pub fn new(
         plan_version: u64,
@@ -192,6 +214,16 @@ pub struct TopN {
 }
 
 impl TopN {
+    const EMPTY: Self = Self {
+        plan_version: 0,
+        rollouts: 0,
+        non_finite: 0,
+        dropped_mass: 0.0,
+        min_cost: 0.0,
+        count: 0,
+        pairs: [(0, 0.0); MAX_TOP],
+    };
+
     /// A top-n answer; fails when there are more than [`MAX_TOP`] pairs or a rule above fails.
     pub fn new(
         plan_version: u64,
@@ -428,82 +460,102 @@ impl Message {
         }
     }
 
-    /// Reads a payload of `kind` (one of `is_kind`) and checks its rules.
-    pub(super) fn read_payload(kind: u8, r: &mut Reader<'_>) -> Result<Self, DecodeError> {
-        let message = match kind {
-            KIND_REQUEST => Self::Request(read_request(r)?),
-            KIND_COSTS => Self::Costs(read_costs(r)?),
-            KIND_TOP => Self::Top(read_top(r)?),
-            _ => Self::Refused(read_refusal(r)?),
-        };
-        match message.check() {
-            Ok(()) => Ok(message),
+    /// Reads a payload of `kind` (one of `is_kind`) into `out` and checks its rules.
+    ///
+    /// In place: a message is up to 900 bytes, and the receiver decodes into the one it holds
+    /// instead of moving a fresh one through several stack frames. A slot of another kind is
+    /// reset first; on an error `out` holds a partial message (the caller discards it).
+    pub(super) fn read_payload_into(
+        kind: u8,
+        r: &mut Reader<'_>,
+        out: &mut Self,
+    ) -> Result<(), DecodeError> {
+        match kind {
+            KIND_REQUEST => {
+                if !matches!(out, Self::Request(_)) {
+                    *out = Self::Request(Request::EMPTY);
+                }
+                if let Self::Request(req) = out {
+                    read_request(r, req)?;
+                }
+            }
+            KIND_COSTS => {
+                if !matches!(out, Self::Costs(_)) {
+                    *out = Self::Costs(CostChunk::EMPTY);
+                }
+                if let Self::Costs(c) = out {
+                    read_costs(r, c)?;
+                }
+            }
+            KIND_TOP => {
+                if !matches!(out, Self::Top(_)) {
+                    *out = Self::Top(TopN::EMPTY);
+                }
+                if let Self::Top(t) = out {
+                    read_top(r, t)?;
+                }
+            }
+            _ => *out = Self::Refused(read_refusal(r)?),
+        }
+        match out.check() {
+            Ok(()) => Ok(()),
             Err(EncodeError::Invalid { field }) => Err(r.bad(field)),
             Err(_) => Err(r.bad("mode")),
         }
     }
+
+    /// A placeholder message for a decoder's slot: all zero bits, so that a receiver in a
+    /// `static` stays in `.bss` instead of taking its size again in flash (`.data`).
+    pub(super) const EMPTY: Self = Self::Request(Request::EMPTY);
 }
 
-fn read_request(r: &mut Reader<'_>) -> Result<Request, DecodeError> {
-    let plan_version = r.u64("plan_version")?;
-    let seed = r.u64("seed")?;
-    let config_hash = r.u64("config_hash")?;
-    let rollouts = r.u32("rollouts")?;
+fn read_request(r: &mut Reader<'_>, req: &mut Request) -> Result<(), DecodeError> {
+    req.plan_version = r.u64("plan_version")?;
+    req.seed = r.u64("seed")?;
+    req.config_hash = r.u64("config_hash")?;
+    req.rollouts = r.u32("rollouts")?;
     let mode_tag = r.u8("mode")?;
     let n = r.u16("top_n")?;
-    let mode = match mode_tag {
+    req.mode = match mode_tag {
         0 => ResponseMode::AllCosts,
         1 => ResponseMode::TopN(n),
         _ => return Err(r.bad("mode")),
     };
-    let t0 = r.f32("t0")?;
-    let state_len = r.u8("state_len")?;
-    let plan_len = r.u16("plan_len")?;
-    let mut req = Request {
-        plan_version,
-        seed,
-        config_hash,
-        rollouts,
-        mode,
-        t0,
-        state_len,
-        state: [0.0; MAX_STATE],
-        plan_len,
-        plan: [0.0; MAX_PLAN],
-    };
-    r.f32s(&mut req.state, usize::from(state_len), "state_len")?;
-    r.f32s(&mut req.plan, usize::from(plan_len), "plan_len")?;
-    Ok(req)
+    req.t0 = r.f32("t0")?;
+    req.state_len = r.u8("state_len")?;
+    req.plan_len = r.u16("plan_len")?;
+    r.f32s(&mut req.state, usize::from(req.state_len), "state_len")?;
+    r.f32s(&mut req.plan, usize::from(req.plan_len), "plan_len")
 }
 
-fn read_costs(r: &mut Reader<'_>) -> Result<CostChunk, DecodeError> {
-    let mut c = CostChunk {
-        plan_version: r.u64("plan_version")?,
-        rollouts: r.u32("rollouts")?,
-        offset: r.u32("offset")?,
-        non_finite: r.u32("non_finite")?,
-        count: r.u16("count")?,
-        costs: [0.0; CHUNK_COSTS],
-    };
-    r.f32s(&mut c.costs, usize::from(c.count), "count")?;
-    Ok(c)
+fn read_costs(r: &mut Reader<'_>, c: &mut CostChunk) -> Result<(), DecodeError> {
+    c.plan_version = r.u64("plan_version")?;
+    c.rollouts = r.u32("rollouts")?;
+    c.offset = r.u32("offset")?;
+    c.non_finite = r.u32("non_finite")?;
+    c.count = r.u16("count")?;
+    r.f32s(&mut c.costs, usize::from(c.count), "count")
 }
 
-fn read_top(r: &mut Reader<'_>) -> Result<TopN, DecodeError> {
-    let mut t = TopN {
-        plan_version: r.u64("plan_version")?,
-        rollouts: r.u32("rollouts")?,
-        non_finite: r.u32("non_finite")?,
-        dropped_mass: r.f32("dropped_mass")?,
-        min_cost: r.f32("min_cost")?,
-        count: r.u16("count")?,
-        pairs: [(0, 0.0); MAX_TOP],
-    };
+fn read_top(r: &mut Reader<'_>, t: &mut TopN) -> Result<(), DecodeError> {
+    t.plan_version = r.u64("plan_version")?;
+    t.rollouts = r.u32("rollouts")?;
+    t.non_finite = r.u32("non_finite")?;
+    t.dropped_mass = r.f32("dropped_mass")?;
+    t.min_cost = r.f32("min_cost")?;
+    t.count = r.u16("count")?;
     let bad = r.bad("count");
-    for p in t.pairs.get_mut(..usize::from(t.count)).ok_or(bad)? {
+    let (used, rest) = t
+        .pairs
+        .split_at_mut_checked(usize::from(t.count))
+        .ok_or(bad)?;
+    for p in used {
         *p = (r.u32("pairs")?, r.f32("pairs")?);
     }
-    Ok(t)
+    // Entries past `count` are zero, as in a message built by `TopN::new`, so that frames
+    // compare equal whatever the slot held before.
+    rest.iter_mut().for_each(|p| *p = (0, 0.0));
+    Ok(())
 }
 
 fn read_refusal(r: &mut Reader<'_>) -> Result<Refusal, DecodeError> {

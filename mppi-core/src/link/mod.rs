@@ -128,5 +128,15 @@ pub struct Frame {
     pub message: Message,
 }
 
+impl Frame {
+    /// A decoder's empty slot.
+    pub(crate) const EMPTY: Self = Self {
+        session: 0,
+        seq: 0,
+        tagged: false,
+        message: Message::EMPTY,
+    };
+}
+
 #[cfg(test)]
 mod tests;

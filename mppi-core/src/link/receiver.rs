@@ -1,6 +1,6 @@
 //! The stream decoder: it finds frames in a byte stream without losing a valid one.
 
-use super::frame::{KIND_TAGGED, decode_with};
+use super::frame::{KIND_TAGGED, decode_into};
 use super::{CRC_LEN, DecodeError, Frame, HEADER_LEN, Key, MAGIC, MAX_FRAME, TAG_LEN};
 
 /// The frame length a header claims (the header's own length while it is incomplete).
@@ -27,11 +27,18 @@ fn claimed_len(bytes: &[u8]) -> usize {
 /// - [`abandon_partial`](Self::abandon_partial) gives up on a frame that never completes (its
 ///   length claimed more than came) and rescans its bytes.
 ///
-/// Its buffer holds one frame ([`MAX_FRAME`] bytes).
+/// Its buffer holds one frame ([`MAX_FRAME`] bytes), and it decodes into a [`Frame`] it holds
+/// and lends out ([`poll`](Self::poll)): a frame is up to 900 bytes, and moving it by value
+/// through the decoder, the receiver and the caller's handler cost a microcontroller several
+/// KiB of stack.
 #[derive(Clone, Debug)]
 pub struct Receiver {
     buf: [u8; MAX_FRAME],
     len: usize,
+    /// The length the buffered frame's (valid, complete) header claims; 0 until one is seen.
+    /// Until that many bytes are in, `poll` has nothing to decide and does not decode.
+    claimed: usize,
+    frame: Frame,
     key: Option<Key>,
     skipped: u32,
     bad_headers: u32,
@@ -49,6 +56,8 @@ impl Receiver {
         Self {
             buf: [0; MAX_FRAME],
             len: 0,
+            claimed: 0,
+            frame: Frame::EMPTY,
             key: None,
             skipped: 0,
             bad_headers: 0,
@@ -81,6 +90,7 @@ impl Receiver {
     /// Drops any partial frame without looking inside it (e.g. the peer restarted).
     pub fn clear(&mut self) {
         self.len = 0;
+        self.claimed = 0;
     }
 
     /// Gives up on the partial frame at the front, if any: reports it as
@@ -119,18 +129,28 @@ impl Receiver {
     }
 
     /// The next complete frame or error in the buffer, if any; call until it returns `None`.
-    pub fn poll(&mut self) -> Option<Result<Frame, DecodeError>> {
+    /// The frame is the receiver's own, lent until the next call (copy it to keep it).
+    pub fn poll(&mut self) -> Option<Result<&Frame, DecodeError>> {
         loop {
-            if self.len == 0 {
+            // A valid header was seen and its frame is not complete yet: nothing to decode.
+            // (Checked per byte; decoding per byte would parse the header each time.)
+            if self.len == 0 || self.len < self.claimed {
                 return None;
             }
             let bytes = self.buf.get(..self.len).unwrap_or(&[]);
-            match decode_with(bytes, self.key.as_ref()) {
-                Ok((frame, used)) => {
+            match decode_into(bytes, self.key.as_ref(), &mut self.frame) {
+                Ok(used) => {
                     self.drop_front(used);
-                    return Some(Ok(frame));
+                    return Some(Ok(&self.frame));
                 }
-                Err(DecodeError::Incomplete { .. }) => return None,
+                Err(DecodeError::Incomplete { needed }) => {
+                    // While the header is incomplete each new byte may reveal it impossible
+                    // (rejected at once); past it, only the frame's full length matters.
+                    if needed > HEADER_LEN {
+                        self.claimed = needed;
+                    }
+                    return None;
+                }
                 Err(
                     e @ (DecodeError::BadCrc { .. }
                     | DecodeError::BadMac { .. }
@@ -180,6 +200,8 @@ impl Receiver {
         if n == 0 {
             return;
         }
+        // A new front: its header is not known yet.
+        self.claimed = 0;
         for i in n..self.len {
             let v = self.buf.get(i).copied().unwrap_or(0);
             if let Some(d) = self.buf.get_mut(i - n) {

@@ -376,3 +376,39 @@ mod keyed {
         assert!(errs.iter().any(|e| matches!(e, DecodeError::BadMac { .. })));
     }
 }
+
+#[test]
+fn a_receiver_reusing_its_slot_yields_each_frame_as_built() {
+    // The receiver decodes in place into the frame it holds: a shorter message after a longer
+    // one of the same kind, and kinds in turn, must come out exactly as they were built (the
+    // unused tail zeroed), equal to the plain `decode` of their bytes.
+    let short = Request::new(8, 1, 64, ResponseMode::AllCosts, 0.0, &[1.0], &[2.0]).unwrap();
+    let few: Vec<(u32, f32)> = (0..2).map(|i| (i, 1.0 + i as f32)).collect();
+    let costs: Vec<f32> = (0..128).map(|i| i as f32).collect();
+    let messages = [
+        Message::Request(request()),
+        Message::Request(short),
+        Message::Top(
+            TopN::new(7, 1024, 0, 1e-3, 10.0, &[(5, 10.0), (9, 11.0), (1, 12.5)]).unwrap(),
+        ),
+        Message::Top(TopN::new(7, 1024, 0, 0.5, 1.0, &few).unwrap()),
+        Message::Costs(CostChunk::new(7, 1024, 128, 0, &costs).unwrap()),
+        Message::Costs(CostChunk::new(7, 130, 128, 0, &costs[..2]).unwrap()),
+        Message::Request(short),
+    ];
+    let mut rx = Receiver::new();
+    for (seq, m) in messages.iter().enumerate() {
+        let bytes = frame(seq as u32, m);
+        let mut got = Vec::new();
+        for &b in &bytes {
+            rx.push(b);
+            while let Some(ev) = rx.poll() {
+                got.push(*ev.unwrap());
+            }
+        }
+        let (plain, used) = decode(&bytes).unwrap();
+        assert_eq!(used, bytes.len());
+        assert_eq!(got, [plain], "frame {seq}");
+        assert_eq!(plain.message, *m, "frame {seq}");
+    }
+}

@@ -59,7 +59,7 @@ where
                 rx.push(b);
                 while let Some(ev) = rx.poll() {
                     let before = self.answered;
-                    let Some(out) = self.respond(ev, &mut summary) else {
+                    let Some(out) = self.respond(ev.copied(), &mut summary) else {
                         continue;
                     };
                     if self.answered > before {

@@ -15,30 +15,48 @@ use std::path::Path;
 
 use serde::Deserialize;
 
-/// An experiment failed: a bad file, a bad setting, or an I/O error.
+use crate::experiment::files::{FileError, TOML_LIMIT, read_text};
+
+/// An experiment failed: its file could not be read, a bad setting, or an I/O error.
 #[derive(Clone, Debug, PartialEq, Eq)]
-pub struct CompareError(pub String);
+#[non_exhaustive]
+pub enum CompareError {
+    /// The experiment file is missing, not a regular file (a directory, a FIFO, a device) or
+    /// larger than [`TOML_LIMIT`]; the error names the path and the limit.
+    File(FileError),
+    /// A bad setting, a controller that failed, or an output that could not be written.
+    Run(String),
+}
 
 impl CompareError {
     fn from_debug(e: impl core::fmt::Debug) -> Self {
-        Self(format!("{e:?}"))
+        Self::Run(format!("{e:?}"))
     }
 }
 
 impl core::fmt::Display for CompareError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        f.write_str(&self.0)
+        match self {
+            Self::File(e) => e.fmt(f),
+            Self::Run(m) => f.write_str(m),
+        }
     }
 }
 
 impl std::error::Error for CompareError {}
 
+impl From<FileError> for CompareError {
+    fn from(e: FileError) -> Self {
+        Self::File(e)
+    }
+}
+
 fn write_file(path: &Path, text: &str) -> Result<(), CompareError> {
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir)
-            .map_err(|e| CompareError(format!("{}: {e}", dir.display())))?;
+            .map_err(|e| CompareError::Run(format!("{}: {e}", dir.display())))?;
     }
-    std::fs::write(path, text).map_err(|e| CompareError(format!("{}: {e}", path.display())))
+    std::fs::write(path, text).map_err(|e| CompareError::Run(format!("{}: {e}", path.display())))
 }
 
 #[derive(Deserialize)]
@@ -48,13 +66,17 @@ struct Kind {
 
 /// Parses a TOML document into its experiment's settings without running it.
 pub fn check_toml(text: &str) -> Result<(), CompareError> {
-    let parse_err = |e: toml::de::Error| CompareError(format!("experiment file: {e}"));
+    let parse_err = |e: toml::de::Error| CompareError::Run(format!("experiment file: {e}"));
     let kind: Kind = toml::from_str(text).map_err(parse_err)?;
     match kind.kind.as_str() {
         "fig3" | "fig4-5" => toml::from_str::<racecar::RaceConfig>(text).map(drop),
         "fig7-8" => toml::from_str::<forest::ForestExperiment>(text).map(drop),
         "fig9-10" => toml::from_str::<team::TeamExperiment>(text).map(drop),
-        other => return Err(CompareError(format!("experiment kind `{other}` unknown"))),
+        other => {
+            return Err(CompareError::Run(format!(
+                "experiment kind `{other}` unknown"
+            )));
+        }
     }
     .map_err(parse_err)
 }
@@ -62,14 +84,14 @@ pub fn check_toml(text: &str) -> Result<(), CompareError> {
 /// Runs the experiment a TOML document describes (its `kind` picks the runner), writing into
 /// `out`. Returns the summary CSV.
 pub fn run_toml(text: &str, out: &Path) -> Result<String, CompareError> {
-    let parse_err = |e: toml::de::Error| CompareError(format!("experiment file: {e}"));
+    let parse_err = |e: toml::de::Error| CompareError::Run(format!("experiment file: {e}"));
     let kind: Kind = toml::from_str(text).map_err(parse_err)?;
     match kind.kind.as_str() {
         "fig3" => racecar::fig3(&toml::from_str(text).map_err(parse_err)?, out),
         "fig4-5" => racecar::fig4_5(&toml::from_str(text).map_err(parse_err)?, out),
         "fig7-8" => forest::fig7_8(&toml::from_str(text).map_err(parse_err)?, out),
         "fig9-10" => team::fig9_10(&toml::from_str(text).map_err(parse_err)?, out),
-        other => Err(CompareError(format!(
+        other => Err(CompareError::Run(format!(
             "experiment kind `{other}` unknown (expected fig3, fig4-5, fig7-8, fig9-10)"
         ))),
     }
@@ -77,9 +99,12 @@ pub fn run_toml(text: &str, out: &Path) -> Result<String, CompareError> {
 
 /// Runs the experiment file `path`, writing into `out` (default
 /// `target/experiments/<file stem>`). Returns the summary CSV.
+///
+/// The file is read like every experiment file ([`read_text`]): only a regular file of at most
+/// [`TOML_LIMIT`] bytes, so a FIFO, a directory or `/dev/zero` is refused
+/// ([`CompareError::File`]) instead of blocking or filling memory.
 pub fn run_file(path: &Path, out: Option<&Path>) -> Result<String, CompareError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| CompareError(format!("{}: {e}", path.display())))?;
+    let text = read_text(path, TOML_LIMIT)?;
     let default_out = || {
         let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned());
         std::path::PathBuf::from("target/experiments").join(stem.unwrap_or_else(|| "out".into()))
@@ -143,18 +168,40 @@ mod tests {
     }
 
     #[test]
+    fn run_file_reads_only_bounded_regular_files_and_names_the_path() {
+        let dir = tmp("files");
+        std::fs::create_dir_all(&dir).unwrap();
+        let big = dir.join("big.toml");
+        std::fs::write(&big, vec![b'#'; TOML_LIMIT as usize + 1]).unwrap();
+        let devices = ["/dev/zero", "/dev/urandom"].map(std::path::PathBuf::from);
+        for (path, why) in [(dir.clone(), "a directory"), (big.clone(), "limit")]
+            .into_iter()
+            .chain(devices.into_iter().map(|p| (p, "a device")))
+        {
+            match run_file(&path, Some(&dir)) {
+                Err(CompareError::File(e)) => {
+                    assert_eq!(e.path, path);
+                    assert!(e.to_string().contains(why), "{e}");
+                }
+                other => panic!("{}: {other:?}", path.display()),
+            }
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
     fn unknown_kind_and_unknown_field_are_errors() {
         let out = tmp("bad");
         assert!(
             run_toml("kind = \"fig99\"\n", &out)
                 .unwrap_err()
-                .0
+                .to_string()
                 .contains("fig99")
         );
         assert!(
             run_toml("kind = \"fig3\"\nnuu = [1.0]\n", &out)
                 .unwrap_err()
-                .0
+                .to_string()
                 .contains("nuu")
         );
     }

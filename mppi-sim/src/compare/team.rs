@@ -228,7 +228,7 @@ fn fly_any(
         1 => fly_team::<1, 16, 4>(exp, k, speed, seed),
         3 => fly_team::<3, 48, 12>(exp, k, speed, seed),
         9 => fly_team::<9, 144, 36>(exp, k, speed, seed),
-        other => Err(CompareError(format!(
+        other => Err(CompareError::Run(format!(
             "team size {other} not built (3 or 9)"
         ))),
     }

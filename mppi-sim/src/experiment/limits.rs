@@ -18,7 +18,8 @@ pub const ASSUMED_MEMORY: u64 = 8 << 30;
 /// Memory available to a run \[bytes\]: `MemAvailable` of `/proc/meminfo`, else
 /// [`ASSUMED_MEMORY`].
 pub fn available_memory() -> u64 {
-    std::fs::read_to_string("/proc/meminfo")
+    // A few KiB on Linux; bounded like every other read.
+    super::files::read_text(std::path::Path::new("/proc/meminfo"), 1 << 20)
         .ok()
         .and_then(|text| {
             let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;

@@ -114,9 +114,10 @@ impl Holder {
     }
 }
 
-/// This machine's name (`/proc/sys/kernel/hostname`, else `$HOSTNAME`).
+/// This machine's name (`/proc/sys/kernel/hostname`, at most 64 bytes on Linux; else
+/// `$HOSTNAME`).
 fn hostname() -> String {
-    std::fs::read_to_string("/proc/sys/kernel/hostname")
+    read_text(Path::new("/proc/sys/kernel/hostname"), 4096)
         .map(|s| s.trim().to_string())
         .or_else(|_| std::env::var("HOSTNAME"))
         .unwrap_or_else(|_| "unknown".into())

@@ -11,16 +11,21 @@
 //! `key=`): every frame is then authenticated and replayed requests are refused. The key is read
 //! from a file, not the command line, so that it does not show in the process list.
 //!
-//! The model comes from the firmware's portable library, so both sides simulate the same code;
-//! `mppi-host-gpu` itself stays generic over the model.
+//! The model comes from the firmware's portable scenario (`mppi-sim`'s no_std cart-pole), so both
+//! sides simulate the same code; `mppi-host-gpu` itself stays generic over the model.
 
 use std::net::TcpStream;
+use std::path::Path;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use mppi_firmware::client::parse_key;
 use mppi_firmware::scenario::{self, HORIZON};
 use mppi_host_gpu::offload::{Faults, OffloadServer};
+use mppi_sim::experiment::files::read_text;
+
+/// The largest key file read \[bytes\]: 64 hex digits and some white space.
+const KEY_FILE_LIMIT: u64 = 4096;
 
 struct Options {
     addr: String,
@@ -94,7 +99,9 @@ fn main() -> ExitCode {
         server = server.with_max_rollouts(max);
     }
     if let Some(path) = key_file {
-        let key = std::fs::read_to_string(&path)
+        // A regular file of 64 hex digits (and a newline): anything larger, a FIFO or a device
+        // is refused, never read without end.
+        let key = read_text(Path::new(&path), KEY_FILE_LIMIT)
             .map_err(|e| e.to_string())
             .and_then(|t| parse_key(t.trim()).ok_or_else(|| "not 64 hex digits".to_string()));
         match key {
