@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Firmware CI: builds the Cortex-M4F firmware, proves it panic-free at link time, runs both
 # scenarios under QEMU (mps2-an386), the offload end-to-end and fault runs against the host
-# process, the MCU/host parity check and the instruction-count benchmark. Exits non-zero on any
-# failure. Logs and figures go to target/firmware-ci/.
+# process, the MCU/host parity check and the instruction-count benchmark; builds the
+# STM32F4-Discovery board image and proves it panic-free too (it needs the board to run). Exits
+# non-zero on any failure. Logs and figures go to target/firmware-ci/.
 #
 #   scripts/firmware-ci.sh            # everything (about 4 minutes on 2 cores)
 #   FW_SKIP_BUILD=1 scripts/firmware-ci.sh   # reuse the last build
@@ -14,6 +15,8 @@ TARGET_DIR="${CARGO_TARGET_DIR:-$ROOT/target}"
 OUT="$TARGET_DIR/firmware-ci"
 ELFS="$TARGET_DIR/thumbv7em-none-eabihf/release"
 HOST="$TARGET_DIR/release/offload-host"
+BOARD_DIR=tests/board-stm32f407-discovery
+BOARD_ELF="${CARGO_TARGET_DIR:-$ROOT/$BOARD_DIR/target}/thumbv7em-none-eabihf/release/local-stm32f407"
 mkdir -p "$OUT"
 QEMU=(qemu-system-arm -cpu cortex-m4 -machine mps2-an386 -display none -monitor none
       -semihosting-config enable=on,target=native)
@@ -36,12 +39,11 @@ if [[ -z "${FW_SKIP_BUILD:-}" ]]; then
     step "no-panic link proof (the panic handler references an undefined symbol)"
     (cd tests/firmware && cargo build --release --bins --features no-panic) \
         || fail "a panic path is reachable in the firmware (see the undefined symbol above)"
-    (cd tests/firmware && cargo build --release --bins --features no-panic,sim-model) \
-        || fail "a panic path is reachable with mppi-sim's model"
-    step "build firmware (also the local image with mppi-sim's model) and host"
-    (cd tests/firmware && cargo build --release --bin local --features sim-model)
-    cp "$ELFS/local" "$OUT/local-sim-model.elf"
+    (cd "$BOARD_DIR" && cargo build --release --features no-panic) \
+        || fail "a panic path is reachable in the STM32F4-Discovery image"
+    step "build firmware, the STM32F4-Discovery image and host"
     (cd tests/firmware && cargo build --release --bins)
+    (cd "$BOARD_DIR" && cargo build --release) || fail "the STM32F4-Discovery image does not build"
     cargo build --release -p mppi-tests --bin offload-host
 fi
 
@@ -64,6 +66,14 @@ stat_at_least() { # stat_at_least NAME KEY MIN: LINK line field KEY >= MIN
     v=$(grep -o "$2=[0-9]*" "$OUT/$1.log" | tail -n1 | cut -d= -f2)
     [[ -n "$v" && "$v" -ge "$3" ]] || fail "$1: $2=${v:-missing}, expected >= $3"
 }
+stack_at_most() { # stack_at_most NAME MAX: the image's stack peak (last log line) <= MAX bytes
+    local v
+    v=$(grep -o "stack_peak=[0-9]*" "$OUT/$1.log" | tail -n1 | cut -d= -f2)
+    [[ -n "$v" && "$v" -le "$2" ]] || fail "$1: stack_peak=${v:-missing} B, expected <= $2 B"
+}
+# The offload image's stack: the decoded frame (up to 900 B) is lent by the receiver, never
+# copied by value (protocol v2 before that: 11,248 B).
+OFFLOAD_STACK_MAX=6144
 free_port() { python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'; }
 
 # offload NAME APPEND HOST_ARGS [RESTART_AFTER_SECS]: QEMU serves UART0 on a loopback socket,
@@ -92,14 +102,6 @@ run_fw local64 local "k=64 steps=500" -nographic || fail "local K=64 exited with
 need local64 "SWINGUP OK"
 grep -E "local:|done|SWINGUP" "$OUT/local64.log" || true
 
-step "scenario 1 with mppi-sim's cart-pole (libm sin/cos), K=64"
-rc=0
-timeout 300 "${QEMU[@]}" -nographic -append "k=64 steps=500" -kernel "$OUT/local-sim-model.elf" \
-    | defmt-print -e "$OUT/local-sim-model.elf" > "$OUT/local64-sim.log" || rc=$?
-[[ $rc -eq 0 ]] || fail "local K=64 with mppi-sim's model exited with failure"
-need local64-sim "SWINGUP OK"
-grep -E "done|SWINGUP" "$OUT/local64-sim.log" || true
-
 step "parity (MCU vs host build), in-process link faults, host swing-up"
 run_fw parity parity "" -nographic || fail "parity firmware failed"
 MPPI_FIRMWARE_PARITY_LOG="$OUT/parity.log" \
@@ -111,11 +113,13 @@ MPPI_FIRMWARE_PARITY_LOG="$OUT/parity.log" \
 step "scenario 2: offload, K=1024 host-side rollouts, top-32 answers"
 offload off_top "k=1024 mode=top n=32 steps=400 timeout_ms=1000" "" || fail "offload top-32 failed"
 need off_top "SWINGUP OK"
+stack_at_most off_top "$OFFLOAD_STACK_MAX"
 grep -E "LINK|done|SWINGUP" "$OUT/off_top.log" || true
 
 step "scenario 2: offload, K=1024, all costs"
 offload off_all "k=1024 mode=all steps=400 timeout_ms=3000" "" || fail "offload all-costs failed"
 need off_all "SWINGUP OK"
+stack_at_most off_all "$OFFLOAD_STACK_MAX"
 grep -E "LINK|done|SWINGUP" "$OUT/off_all.log" || true
 
 step "faults: bad CRC, stale and late answers"
@@ -144,6 +148,7 @@ offload off_keyed "k=1024 mode=top n=32 steps=400 timeout_ms=1000 key=$KEY_HEX" 
     "--key-file $KEY_FILE" || fail "offload on a keyed link failed"
 rm -f "$KEY_FILE"
 need off_keyed "SWINGUP OK"
+stack_at_most off_keyed "$OFFLOAD_STACK_MAX"
 need off_keyed "keyed=true"
 stat_at_least off_keyed updates 100
 grep -E "LINK|done|SWINGUP" "$OUT/off_keyed.log" || true
@@ -164,6 +169,7 @@ check_budget top32
 
 step "flash and RAM (llvm-size)"
 for b in local offload parity bench; do "$LLVM_SIZE" "$ELFS/$b"; done | awk 'NR==1 || !/text/' | tee "$OUT/sizes.txt"
+"$LLVM_SIZE" "$BOARD_ELF" | tail -n1 | tee -a "$OUT/sizes.txt"
 
 if [[ $FAILED -ne 0 ]]; then
     echo; echo "firmware CI: FAILED (logs in $OUT)"; exit 1

@@ -1,13 +1,13 @@
 //! Parity: the fixed-input checks of `mppi_firmware::parity`, computed by the firmware under QEMU
 //! (decoded log in `MPPI_FIRMWARE_PARITY_LOG`, written by `scripts/firmware-ci.sh`) and by this
-//! host build, must agree.
+//! host build, must agree bit for bit.
 //!
-//! The noise and the model use the same `libm` functions on both sides: bit for bit. The update
-//! goes through nalgebra's `exp`, which on the host is `std`'s (glibc) when another crate enables
-//! `num-traits/std`, and `libm`'s on the MCU: the weights then differ by about 1 ulp, and the
-//! weighted means (which cancel) by a few ulp of the plan's scale, so the update and the full
-//! iteration are compared within `1e-6 * max(1, max |u|)` absolute (with nalgebra's `libm-force`
-//! feature on the host they agree bit for bit; checked by hand, see docs/embedded.md).
+//! Every transcendental function on these paths is `f32`-only and free of fused multiply-adds on
+//! both sides: the noise contract (docs/noise.md, `fastmath` `ln`, sin/cos kernels, IEEE
+//! `sqrt`), the model's `fastmath::sincos`, and the weights' `fastmath::exp` (through
+//! `Real::fast_exp`; before it the update used nalgebra's `exp`, glibc's `expf` on the host and
+//! libm's on the MCU, 1 ulp apart). So all four checks, the update and the whole iteration
+//! included, are compared exactly.
 
 use mppi_firmware::parity;
 
@@ -43,11 +43,9 @@ fn mcu_and_host_agree() {
             "{name}: {differing} of {} values differ, worst {worst:e}",
             bits.len()
         );
-        let scale = bits.iter().map(|b| f(b).abs()).fold(1.0, f64::max);
-        let allowed = match *name {
-            "normals" | "dynamics" => 0.0,
-            _ => 1e-6 * scale,
-        };
-        assert!(worst <= allowed, "{name}: {worst:e} > {allowed:e}");
+        assert_eq!(
+            differing, 0,
+            "{name}: {differing} values differ, worst {worst:e}"
+        );
     }
 }

@@ -47,21 +47,3 @@ fn swings_up_with_the_offload_rollout_count_too() {
     println!("K=1024: {mon:?}");
     assert!(mon.passed(), "{mon:?}");
 }
-
-#[test]
-fn fast_sincos_tracks_f64_within_5e_7() {
-    let mut worst = 0.0f64;
-    let mut x = -1000.0f32;
-    while x <= 1000.0 {
-        let (s, c) = mppi_firmware::fastmath::sincos(x);
-        let xd = f64::from(x);
-        worst = worst
-            .max((f64::from(s) - xd.sin()).abs())
-            .max((f64::from(c) - xd.cos()).abs());
-        x += 0.000_731 * (1.0 + x.abs());
-    }
-    println!("fast sincos worst abs error {worst:e}");
-    assert!(worst < 5e-7, "{worst:e}");
-    assert!(mppi_firmware::fastmath::sincos(f32::NAN).0.is_nan());
-    assert!(mppi_firmware::fastmath::sincos(f32::INFINITY).1.is_nan());
-}

@@ -172,7 +172,8 @@ pub struct Machine {
 impl Machine {
     /// Describes the running machine.
     pub fn detect() -> Self {
-        let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        // About 1 KiB per hardware thread: 16 MiB covers thousands of them.
+        let cpu = crate::experiment::files::read_text(Path::new("/proc/cpuinfo"), 16 << 20)
             .ok()
             .and_then(|s| {
                 s.lines()

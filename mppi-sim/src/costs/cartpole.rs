@@ -35,9 +35,10 @@ impl<T: Real> Default for CartPoleCost<T> {
 }
 
 impl<T: Real> CartPoleCost<T> {
-    /// `q` from the four physical quantities.
+    /// `q` from the four physical quantities (the cosine through [`Real::fast_sin_cos`]:
+    /// `f32`-only in `f32`).
     pub fn q(&self, p: T, theta: T, p_dot: T, theta_dot: T) -> T {
-        let c = T::one() + theta.cos();
+        let c = T::one() + theta.fast_sin_cos().1;
         self.position * p * p
             + self.angle * c * c
             + self.angular_velocity * theta_dot * theta_dot

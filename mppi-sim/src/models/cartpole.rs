@@ -16,6 +16,10 @@
 //! here, not `1`). [`CartPoleForce`] implements the dimensionally consistent equations of the
 //! standard derivation (R. Tedrake, *Underactuated Robotics*, ch. 3), which are the printed ones
 //! with `l` restored; the energy and momentum conservation tests below fail for the printed form.
+//!
+//! Sine and cosine go through [`Real::fast_sin_cos`]: `f32`-only in `f32` (a Cortex-M4F's FPU
+//! computes it; `libm`'s `f32` functions evaluate in `f64`, thousands of soft-float instructions
+//! a call), nalgebra's `sin_cos` in `f64` and for MPC-DDP's dual numbers.
 
 use mppi_core::{Dynamics, Real};
 use nalgebra::{SMatrix, SVector, Vector4, Vector5};
@@ -72,7 +76,7 @@ impl<T: Real> CartPoleVelocity<T> {
     /// constant velocity (`u = p_dot`, so `p_ddot = 0` and the cart frame is inertial).
     pub fn pole_energy(&self, x: &Vector4<T>) -> T {
         let l = self.pole_length;
-        T::c(0.5) * l * l * x.w * x.w - self.gravity * l * x.y.cos()
+        T::c(0.5) * l * l * x.w * x.w - self.gravity * l * x.y.fast_sin_cos().1
     }
 }
 
@@ -80,20 +84,54 @@ impl<T: Real> Dynamics<T, 4, 1> for CartPoleVelocity<T> {
     const ACTUATED_START: usize = 2;
 
     fn drift(&self, x: &SVector<T, 4>, _t: T) -> SVector<T, 4> {
-        let (theta, p_dot, theta_dot) = (x.y, x.z, x.w);
+        let (p_dot, theta_dot) = (x.z, x.w);
+        let (sin, cos) = x.y.fast_sin_cos();
         let k = self.velocity_gain;
         let l = self.pole_length;
         Vector4::new(
             p_dot,
             theta_dot,
             -k * p_dot,
-            (k * p_dot * theta.cos() - self.gravity * theta.sin()) / l,
+            (k * p_dot * cos - self.gravity * sin) / l,
         )
     }
 
     fn control_matrix(&self, x: &SVector<T, 4>, _t: T) -> SMatrix<T, 4, 1> {
         let k = self.velocity_gain;
-        SMatrix::<T, 4, 1>::new(T::zero(), T::zero(), k, -k * x.y.cos() / self.pole_length)
+        let cos = x.y.fast_sin_cos().1;
+        SMatrix::<T, 4, 1>::new(T::zero(), T::zero(), k, -k * cos / self.pole_length)
+    }
+
+    /// `f + G u` with one sine and cosine (the defaults evaluate them in both `f` and `G`).
+    #[inline]
+    fn vector_field(&self, x: &SVector<T, 4>, u: &SVector<T, 1>, _t: T) -> SVector<T, 4> {
+        let (p_dot, theta_dot) = (x.z, x.w);
+        let (p_ddot, theta_ddot) = self.accelerations(x, u[0]);
+        Vector4::new(p_dot, theta_dot, p_ddot, theta_ddot)
+    }
+
+    /// The Euler step written directly, with one sine and cosine: the rollout's inner loop.
+    #[inline]
+    fn step(&self, x: &SVector<T, 4>, u: &SVector<T, 1>, _t: T, dt: T) -> SVector<T, 4> {
+        let (p_ddot, theta_ddot) = self.accelerations(x, u[0]);
+        Vector4::new(
+            x.x + x.z * dt,
+            x.y + x.w * dt,
+            x.z + p_ddot * dt,
+            x.w + theta_ddot * dt,
+        )
+    }
+}
+
+impl<T: Real> CartPoleVelocity<T> {
+    /// `(p_ddot, theta_ddot)` under the desired velocity `u`: `p_ddot = k_v (u - p_dot)`,
+    /// `theta_ddot = -(p_ddot cos(theta) + g sin(theta)) / l` (the same field as `f + G u`).
+    #[inline]
+    fn accelerations(&self, x: &SVector<T, 4>, u: T) -> (T, T) {
+        let (sin, cos) = x.y.fast_sin_cos();
+        let p_ddot = self.velocity_gain * (u - x.z);
+        let theta_ddot = -(p_ddot * cos + self.gravity * sin) / self.pole_length;
+        (p_ddot, theta_ddot)
     }
 }
 
@@ -148,16 +186,16 @@ impl<T: Real> CartPoleForce<T> {
         let (mc, mp, l) = (self.cart_mass, self.pole_mass, self.pole_length);
         let half = T::c(0.5);
         half * (mc + mp) * x_dot * x_dot
-            + mp * l * x_dot * theta_dot * theta.cos()
+            + mp * l * x_dot * theta_dot * theta.fast_sin_cos().1
             + half * mp * l * l * theta_dot * theta_dot
-            - mp * self.gravity * l * theta.cos()
+            - mp * self.gravity * l * theta.fast_sin_cos().1
     }
 
     /// Horizontal momentum of cart and pole \[kg m/s\]:
     /// `(m_c + m_p) x_dot + m_p l theta_dot cos(theta)`. Conserved when the motor force is zero.
     pub fn momentum(&self, s: &Vector5<T>) -> T {
         (self.cart_mass + self.pole_mass) * s[1]
-            + self.pole_mass * self.pole_length * s[3] * s[2].cos()
+            + self.pole_mass * self.pole_length * s[3] * s[2].fast_sin_cos().1
     }
 }
 
@@ -172,7 +210,7 @@ impl<T: Real> Dynamics<T, 5, 1> for CartPoleForce<T> {
             self.pole_length,
             self.gravity,
         );
-        let (sin, cos) = (theta.sin(), theta.cos());
+        let (sin, cos) = theta.fast_sin_cos();
         let d = mc + mp * sin * sin;
         let x_ddot = (f + mp * sin * (l * theta_dot * theta_dot + g * cos)) / d;
         let theta_ddot =
@@ -333,6 +371,21 @@ mod tests {
         let rhs =
             v.step(&x, &u1, 0.0, 0.02) + v.step(&x, &u2, 0.0, 0.02) - v.step(&x, &z, 0.0, 0.02);
         assert!((lhs - rhs).norm() < 1e-12);
+    }
+
+    #[test]
+    fn direct_step_and_field_equal_the_generic_f_plus_g_u() {
+        let v = CartPoleVelocity::<f64>::default();
+        for (x, u) in [
+            (Vector4::new(0.1, 2.0, -0.3, 1.0), 0.7),
+            (Vector4::new(-1.0, -7.5, 4.0, -20.0), -9.0),
+        ] {
+            let u = SVector::<f64, 1>::new(u);
+            let generic = v.drift(&x, 0.0) + v.control_matrix(&x, 0.0) * u;
+            assert!((v.vector_field(&x, &u, 0.0) - generic).norm() < 1e-12 * generic.norm());
+            let euler = x + generic * 0.02;
+            assert!((v.step(&x, &u, 0.0, 0.02) - euler).norm() < 1e-12 * euler.norm());
+        }
     }
 
     #[test]

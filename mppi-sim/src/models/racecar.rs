@@ -175,8 +175,9 @@ impl<T: Real> Dynamics<T, 8, 2> for RaceCar<T> {
     fn drift(&self, x: &SVector<T, 8>, _t: T) -> SVector<T, 8> {
         let (psi, v_x, v_y, r, delta, f_x_state) = (x[2], x[3], x[4], x[5], x[6], x[7]);
         let (f_yf, f_yr, f_x) = self.tire_forces(x);
-        let (sin_psi, cos_psi) = (psi.sin(), psi.cos());
-        let (sin_d, cos_d) = (delta.sin(), delta.cos());
+        // `f32`-only in `f32` (absolute error below 5e-7; both only scale forces and velocities).
+        let (sin_psi, cos_psi) = psi.fast_sin_cos();
+        let (sin_d, cos_d) = delta.fast_sin_cos();
         let m = self.mass;
         SVector::<T, 8>::from([
             v_x * cos_psi - v_y * sin_psi,

@@ -152,14 +152,25 @@ pub enum ClientError {
 /// The offload client, holding at most `KMAX` costs.
 #[derive(Clone, Debug)]
 pub struct OffloadClient<const KMAX: usize> {
-    config: ClientConfig,
     rx: Receiver,
     tx: [u8; MAX_FRAME],
+    s: Session<KMAX>,
+}
+
+/// The client's state apart from the receiver, so that a frame the receiver lends out can be
+/// handled without copying it.
+#[derive(Clone, Debug)]
+struct Session<const KMAX: usize> {
+    config: ClientConfig,
     seq: u32,
     costs: [f32; KMAX],
     received: u64,
     stats: LinkStats,
 }
+
+/// Past this `x`, `expf(-x)` rounds to 0 in `f32` (`e^-104 = 6.8e-46` is below half the
+/// smallest subnormal, `1.4e-45`).
+const EXP_ZERO: f32 = 104.0;
 
 /// The most rollouts the 64-bit chunk mask can track.
 pub const MAX_ROLLOUTS: usize = 64 * CHUNK_COSTS;
@@ -179,20 +190,22 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
     /// stack): call [`configure`](Self::configure) before use.
     pub const fn empty(config: ClientConfig) -> Self {
         Self {
-            config,
             rx: Receiver::new(),
             tx: [0; MAX_FRAME],
-            seq: 0,
-            costs: [0.0; KMAX],
-            received: 0,
-            stats: LinkStats {
-                requests: 0,
-                updates: 0,
-                bad_crc: 0,
-                bad_frames: 0,
-                stale: 0,
-                timeouts: 0,
-                refused: 0,
+            s: Session {
+                config,
+                seq: 0,
+                costs: [0.0; KMAX],
+                received: 0,
+                stats: LinkStats {
+                    requests: 0,
+                    updates: 0,
+                    bad_crc: 0,
+                    bad_frames: 0,
+                    stale: 0,
+                    timeouts: 0,
+                    refused: 0,
+                },
             },
         }
     }
@@ -220,7 +233,7 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
                 }));
             }
         }
-        self.config = config;
+        self.s.config = config;
         self.rx = match config.key {
             Some(k) => Receiver::keyed(k),
             None => Receiver::new(),
@@ -230,12 +243,12 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
 
     /// The counters so far.
     pub fn stats(&self) -> &LinkStats {
-        &self.stats
+        &self.s.stats
     }
 
     /// The sequence number of the last request.
     pub fn seq(&self) -> u32 {
-        self.seq
+        self.s.seq
     }
 
     /// Bytes the receiver skipped while hunting for frame starts.
@@ -255,7 +268,7 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
         clock: &mut C,
     ) -> Result<Outcome, ClientError> {
         self.send_request(mppi, x0, t0, link)?;
-        let deadline = clock.now().saturating_add(self.config.timeout);
+        let deadline = clock.now().saturating_add(self.s.config.timeout);
         loop {
             while let Some(b) = link.recv() {
                 self.rx.push(b);
@@ -269,12 +282,12 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
             if clock.now() >= deadline {
                 // A frame whose length claims more than came may hide complete ones.
                 while self.rx.abandon_partial().is_some() {
-                    self.stats.bad_frames = self.stats.bad_frames.saturating_add(1);
+                    self.s.stats.bad_frames = self.s.stats.bad_frames.saturating_add(1);
                     if let Some(out) = self.drain(mppi) {
                         return Ok(out);
                     }
                 }
-                self.stats.timeouts = self.stats.timeouts.saturating_add(1);
+                self.s.stats.timeouts = self.s.stats.timeouts.saturating_add(1);
                 return Ok(Outcome::TimedOut);
             }
         }
@@ -287,11 +300,19 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
         mppi: &mut Mppi<f32, NX, NU, N>,
     ) -> Option<Outcome> {
         while let Some(ev) = self.rx.poll() {
-            if let Some(out) = self.handle(ev, mppi) {
-                return Some(out);
+            if let Some(out) = self.s.handle(ev, mppi) {
+                return Some(self.after(out));
             }
         }
         None
+    }
+
+    /// A refusal ends the period: what follows it in the buffer answers nothing.
+    fn after(&mut self, out: Outcome) -> Outcome {
+        if matches!(out, Outcome::Refused { .. }) {
+            self.rx.clear();
+        }
+        out
     }
 
     /// Starts the iteration (`mppi.begin()`) and sends its request.
@@ -303,29 +324,29 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
         link: &mut L,
     ) -> Result<(), ClientError> {
         let ticket = mppi.begin();
-        self.seq = self.seq.wrapping_add(1);
-        self.received = 0;
+        self.s.seq = self.s.seq.wrapping_add(1);
+        self.s.received = 0;
         let mut flat = [0.0f32; MAX_PLAN];
         let n = mppi.plan().write_flat(&mut flat);
         let mut req = Request::new(
             ticket.iteration,
             ticket.seed,
             ticket.rollouts,
-            self.config.mode,
+            self.s.config.mode,
             t0,
             x0.as_slice(),
             flat.get(..n).unwrap_or(&[]),
         )
         .map_err(ClientError::Encode)?;
-        req.config_hash = link::config_hash(mppi.config(), self.config.model);
-        let (session, m) = (self.config.session, Message::Request(req));
-        let len = match &self.config.key {
-            Some(k) => link::encode_keyed(session, self.seq, &m, k, &mut self.tx),
-            None => link::encode(session, self.seq, &m, &mut self.tx),
+        req.config_hash = link::config_hash(mppi.config(), self.s.config.model);
+        let (session, seq, m) = (self.s.config.session, self.s.seq, Message::Request(req));
+        let len = match &self.s.config.key {
+            Some(k) => link::encode_keyed(session, seq, &m, k, &mut self.tx),
+            None => link::encode(session, seq, &m, &mut self.tx),
         }
         .map_err(ClientError::Encode)?;
         link.send(self.tx.get(..len).unwrap_or(&[]));
-        self.stats.requests = self.stats.requests.saturating_add(1);
+        self.s.stats.requests = self.s.stats.requests.saturating_add(1);
         Ok(())
     }
 
@@ -345,10 +366,23 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
         None
     }
 
-    /// Handles one decoded frame or error; returns the outcome when the answer is complete.
+    /// Handles one decoded frame or error (e.g. from a [`Receiver`] of the caller's); returns
+    /// the outcome when the answer is complete.
     pub fn handle<const NX: usize, const NU: usize, const N: usize>(
         &mut self,
-        ev: Result<Frame, DecodeError>,
+        ev: Result<&Frame, DecodeError>,
+        mppi: &mut Mppi<f32, NX, NU, N>,
+    ) -> Option<Outcome> {
+        let out = self.s.handle(ev, mppi)?;
+        Some(self.after(out))
+    }
+}
+
+impl<const KMAX: usize> Session<KMAX> {
+    /// Handles one decoded frame or error; returns the outcome when the answer is complete.
+    fn handle<const NX: usize, const NU: usize, const N: usize>(
+        &mut self,
+        ev: Result<&Frame, DecodeError>,
         mppi: &mut Mppi<f32, NX, NU, N>,
     ) -> Option<Outcome> {
         let frame = match ev {
@@ -397,7 +431,6 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
             }
             Message::Refused(r) => {
                 self.stats.refused = self.stats.refused.saturating_add(1);
-                self.rx.clear();
                 Some(Outcome::Refused {
                     code: r.code,
                     detail: r.detail,
@@ -458,7 +491,13 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
             if !c.is_finite() {
                 continue;
             }
-            let w = libm::expf(-(c - min) * inv_lambda);
+            let x = (c - min) * inv_lambda;
+            // `expf(-x)` is exactly 0 past the smallest subnormal (`x > 103.98`): skip the
+            // call, thousands of soft-float instructions on the M4F, for the same weight.
+            if x > EXP_ZERO {
+                continue;
+            }
+            let w = libm::expf(-x);
             total += w;
             if w >= threshold {
                 if mppi.feed_total(iteration, i as u32, c).is_ok() {

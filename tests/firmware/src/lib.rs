@@ -1,6 +1,6 @@
-//! MPPI on a Cortex-M4F: the portable part of the firmware (model, scenario, offload client),
+//! MPPI on a Cortex-M4F: the portable part of the firmware (scenario, offload client, parity),
 //! which also builds for the host so the same code is tested there, and the board support
-//! (`board`, only for `target_os = "none"`).
+//! (`board`, only for `target_os = "none"` with the default feature `mps2-an386`).
 #![no_std]
 #![deny(
     clippy::unwrap_used,
@@ -10,11 +10,9 @@
 )]
 #![warn(missing_docs)]
 
-pub mod cartpole;
 pub mod client;
-pub mod fastmath;
 pub mod parity;
 pub mod scenario;
 
-#[cfg(target_os = "none")]
+#[cfg(all(target_os = "none", feature = "mps2-an386"))]
 pub mod board;

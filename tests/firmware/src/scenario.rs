@@ -1,23 +1,13 @@
-//! The swing-up scenario shared by the firmware binaries and the host: parameters, plant and the
-//! pass criterion.
+//! The swing-up scenario shared by the firmware binaries, the board examples and the host: model,
+//! parameters, plant and the pass criterion.
 
 use mppi_core::nalgebra::SVector;
 use mppi_core::{Dynamics, MppiParams, Weighting};
 
-use crate::cartpole::angle_from_upright;
-
-/// The model the scenario simulates (controller, plant and host): this crate's `f32`-only
-/// cart-pole, or with the `sim-model` feature `mppi-sim`'s (the same equations).
-#[cfg(not(feature = "sim-model"))]
-pub type Model = crate::cartpole::CartPole;
-/// The model the scenario simulates (controller, plant and host).
-#[cfg(feature = "sim-model")]
+/// The model the scenario simulates (controller, plant and host): `mppi-sim`'s no_std Sec. VI.A
+/// cart-pole, whose sin/cos are `f32`-only in `f32` (`mppi_core::Real::fast_sin_cos`).
 pub type Model = mppi_sim::models::cartpole::CartPoleVelocity<f32>;
-/// The swing-up cost of the scenario.
-#[cfg(not(feature = "sim-model"))]
-pub type SwingUp = crate::cartpole::SwingUpCost;
-/// The swing-up cost of the scenario.
-#[cfg(feature = "sim-model")]
+/// The swing-up cost of the scenario (Sec. VI.A).
 pub type SwingUp = mppi_sim::costs::cartpole::CartPoleCost<f32>;
 
 /// The scenario's model.
@@ -26,19 +16,20 @@ pub fn model() -> Model {
 }
 
 /// The model's identity for the configuration hash ([`mppi_core::link::config_hash`]): its
-/// implementation and constants, so that a host simulating another model is refused.
+/// implementation and the constants of model and cost, so that a host simulating another model
+/// (or other constants) is refused.
 pub fn model_id() -> u64 {
-    let implementation: &[u8] = if cfg!(feature = "sim-model") {
-        b"mppi-sim cartpole-velocity, libm"
-    } else {
-        b"firmware cartpole-velocity, fastmath"
-    };
+    let (m, c) = (model(), cost());
     mppi_core::link::Fnv64::new()
-        .bytes(implementation)
+        .bytes(b"mppi-sim cartpole-velocity, fast_sin_cos")
+        .f32(m.gravity)
+        .f32(m.pole_length)
+        .f32(m.velocity_gain)
         .bytes(b"swing-up cost, Sec. VI.A")
-        .f32(crate::cartpole::G)
-        .f32(crate::cartpole::POLE_LENGTH)
-        .f32(crate::cartpole::VELOCITY_GAIN)
+        .f32(c.position)
+        .f32(c.angle)
+        .f32(c.velocity)
+        .f32(c.angular_velocity)
         .finish()
 }
 
@@ -91,6 +82,18 @@ pub fn plant_step(x: &SVector<f32, 4>, u: f32, t: f32) -> SVector<f32, 4> {
         x = model().step(&x, &u, t, h);
     }
     x
+}
+
+/// How far the pole is from upright, in `[0, pi]` (`theta = 0` hangs down).
+pub fn angle_from_upright(theta: f32) -> f32 {
+    let two_pi = 2.0 * core::f32::consts::PI;
+    let d = libm::fmodf(theta - core::f32::consts::PI, two_pi);
+    let d = if d < 0.0 { d + two_pi } else { d };
+    if d > core::f32::consts::PI {
+        two_pi - d
+    } else {
+        d
+    }
 }
 
 /// Tracks the swing-up: since when the pole has stayed within [`UP_TOL`] of upright.

@@ -232,16 +232,70 @@ mod mcu {
         let t0 = board::ticks();
         let crc = link::crc32(core::hint::black_box(&bytes));
         let crc_ticks = board::ticks() - t0;
+        // Importance weights: costs within 37 lambda of the best, so every exp is evaluated (none
+        // falls beyond the cutoff, which would cost nothing).
+        let mut wcosts = [0.0f32; 1000];
+        for (i, c) in wcosts.iter_mut().enumerate() {
+            *c = 1000.0 + scenario::LAMBDA * (i % 37) as f32;
+        }
+        let mut w = [0.0f32; 1000];
+        let t0 = board::ticks();
+        let finite = mppi_core::update::softmin_weights(
+            core::hint::black_box(&wcosts),
+            scenario::LAMBDA,
+            &mut w,
+        );
+        let weights = board::ticks() - t0;
+        acc += w[7] + finite as f32;
+        // Frame bytes: one all-costs chunk (128 costs) decoded as the client's Receiver does it
+        // (after every byte) and once whole.
+        let (fb, fticks, dticks) = frame_bytes(&wcosts);
         defmt::info!(
-            "BENCH parts ticks per 1000: normals={=u64} model_steps={=u64} costs={=u64}; per rollout of N=50: {=u64}; crc32 of 4000 B: {=u64} (checksums {=f32} {=u32})",
+            "BENCH parts ticks per 1000: normals={=u64} model_steps={=u64} costs={=u64} weights={=u64}; per rollout of N=50: {=u64}; crc32 of 4000 B: {=u64}; cost frame of {=usize} B: decode after each byte {=u64}, one decode {=u64} (checksums {=f32} {=u32})",
             normals,
             model,
             cost,
+            weights,
             rollout / 10,
             crc_ticks,
+            fb,
+            fticks,
+            dticks,
             acc,
             crc
         );
+    }
+
+    /// Ticks to decode one 128-cost chunk frame as a byte-at-a-time reader does (a decode of the
+    /// growing prefix after every byte) and in one `link::decode` of the whole frame; its length.
+    fn frame_bytes(costs: &[f32; 1000]) -> (usize, u64, u64) {
+        let mut frame = [0u8; MAX_FRAME];
+        let chunk = costs.get(..CHUNK_COSTS).unwrap_or(&[]);
+        let Ok(c) = CostChunk::new(0, 1024, 0, 0, chunk) else {
+            board::exit(false)
+        };
+        let Ok(len) = link::encode(0, 1, &Message::Costs(c), &mut frame) else {
+            board::exit(false)
+        };
+        let bytes = frame.get(..len).unwrap_or(&[]);
+        // What `Receiver::poll` does after each pushed byte: decode the bytes held so far (all
+        // but the last call stop at `Incomplete`). Called here through `decode` rather than a
+        // second `Receiver`, which would change how the client's copy is inlined.
+        let mut frames = 0u32;
+        let t0 = board::ticks();
+        for n in 1..=len {
+            frames += u32::from(
+                link::decode(core::hint::black_box(bytes.get(..n).unwrap_or(&[]))).is_ok(),
+            );
+        }
+        let fticks = board::ticks() - t0;
+        let t0 = board::ticks();
+        let ok = link::decode(core::hint::black_box(bytes)).is_ok();
+        let dticks = board::ticks() - t0;
+        if frames != 1 || !ok {
+            board::exit(false)
+        }
+        (len, fticks, dticks)
     }
 
     /// The frame MAC's cost: keyed minus unkeyed encode of a request (tagging, N = 50), keyed

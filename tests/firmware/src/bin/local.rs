@@ -8,8 +8,9 @@
 mod mcu {
     use mppi_core::ReferenceEngine;
     use mppi_firmware::board;
-    use mppi_firmware::cartpole::angle_from_upright;
-    use mppi_firmware::scenario::{self, CartPoleMppi, DT, HORIZON, SwingUpMonitor};
+    use mppi_firmware::scenario::{
+        self, CartPoleMppi, DT, HORIZON, SwingUpMonitor, angle_from_upright,
+    };
 
     #[cortex_m_rt::entry]
     fn main() -> ! {

@@ -11,9 +11,8 @@
 mod mcu {
     use mppi_core::link::ResponseMode;
     use mppi_firmware::board::{self, SysTickClock, Uart};
-    use mppi_firmware::cartpole::angle_from_upright;
     use mppi_firmware::client::{self, ClientConfig, OffloadClient, Outcome};
-    use mppi_firmware::scenario::{self, CartPoleMppi, DT, SwingUpMonitor};
+    use mppi_firmware::scenario::{self, CartPoleMppi, DT, SwingUpMonitor, angle_from_upright};
 
     /// The cost store: up to 1024 rollouts (4 KiB).
     const KMAX: usize = 1024;
