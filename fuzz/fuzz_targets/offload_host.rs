@@ -7,7 +7,7 @@
 
 use arbitrary::Arbitrary;
 use libfuzzer_sys::fuzz_target;
-use mppi_core::MppiParams;
+use mppi_core::{MppiParams, ReferenceEngine};
 use mppi_core::link::{self, Key, MAX_FRAME, Message, Receiver, Request, ResponseMode};
 use mppi_host_gpu::offload::{OffloadServer, ServeSummary};
 use mppi_sim::costs::cartpole::CartPoleCost;
@@ -40,11 +40,11 @@ struct Input {
 fuzz_target!(|i: Input| {
     let key = Key::new([9; link::KEY_LEN]);
     let params = MppiParams::<f32, 1>::isotropic(1.0, 1.0, 0.05, 16, 0.5);
-    let server = OffloadServer::<_, _, 4, 1, N>::new(
+    let engine = ReferenceEngine::<_, _, f32, 1, N>::new(
         CartPoleVelocity::<f32>::default(),
         CartPoleCost::<f32>::default(),
-        params,
-    )
+    );
+    let server = OffloadServer::<_, 4, 1, N>::new(engine, params)
     .expect("valid parameters")
     .with_max_rollouts(MAX_K);
     let mut server = if i.keyed {

@@ -31,6 +31,53 @@ pub trait RolloutEngine<T: Real, const NX: usize, const NU: usize, const N: usiz
     ) -> Result<UpdateStatus<T>, Self::Error>;
 }
 
+/// The sampling half of an engine: the total costs `S~_k` of a range of one iteration's
+/// rollouts, with the seeded noise contract's perturbations.
+///
+/// This is all an update by total cost needs from the rollouts: the perturbations regenerate
+/// from `(seed, iteration, k)` wherever the update runs (the offload host answers an MCU's
+/// request with these costs; the MCU regenerates the noise of the rollouts that carry weight).
+/// For a seeded engine, [`RolloutEngine::improve`] under [`Weighting::Total`] is these costs
+/// followed by the update that [`Accumulator::add_total`] computes (tested per engine).
+pub trait Sampler<T: Real, const NX: usize, const NU: usize, const N: usize> {
+    /// Why the costs could not be computed.
+    type Error;
+
+    /// Writes the total cost of rollouts `first .. first + costs.len()` of `iteration`, sampled
+    /// from `x0` (at time `t0`) around `plan`, into `costs` (NaN or infinite where a rollout's
+    /// cost is not finite). Rollout indices wrap at `2^32`.
+    #[allow(clippy::too_many_arguments)]
+    fn sample_totals(
+        &mut self,
+        config: &Config<T, NU>,
+        x0: &SVector<T, NX>,
+        t0: T,
+        plan: &Plan<T, NU, N>,
+        iteration: u64,
+        first: u32,
+        costs: &mut [T],
+    ) -> Result<(), Self::Error>;
+}
+
+impl<T: Real, const NX: usize, const NU: usize, const N: usize, E> Sampler<T, NX, NU, N> for &mut E
+where
+    E: Sampler<T, NX, NU, N> + ?Sized,
+{
+    type Error = E::Error;
+    fn sample_totals(
+        &mut self,
+        config: &Config<T, NU>,
+        x0: &SVector<T, NX>,
+        t0: T,
+        plan: &Plan<T, NU, N>,
+        iteration: u64,
+        first: u32,
+        costs: &mut [T],
+    ) -> Result<(), Self::Error> {
+        (**self).sample_totals(config, x0, t0, plan, iteration, first, costs)
+    }
+}
+
 impl<T: Real, const NX: usize, const NU: usize, const N: usize, E> RolloutEngine<T, NX, NU, N>
     for &mut E
 where
@@ -132,5 +179,44 @@ where
             }
         }
         Ok(acc.apply(plan, config))
+    }
+}
+
+impl<D, C, T, S, const NX: usize, const NU: usize, const N: usize> Sampler<T, NX, NU, N>
+    for ReferenceEngine<D, C, T, NU, N, S>
+where
+    T: Real,
+    D: Dynamics<T, NX, NU>,
+    C: Cost<T, NX>,
+    S: NoiseSource<T, NU>,
+{
+    type Error = S::Error;
+
+    fn sample_totals(
+        &mut self,
+        config: &Config<T, NU>,
+        x0: &SVector<T, NX>,
+        t0: T,
+        plan: &Plan<T, NU, N>,
+        iteration: u64,
+        first: u32,
+        costs: &mut [T],
+    ) -> Result<(), S::Error> {
+        for (i, out) in costs.iter_mut().enumerate() {
+            let k = first.wrapping_add(i as u32);
+            *out = simulate_with(
+                &self.dynamics,
+                &self.cost,
+                config,
+                &self.noise,
+                x0,
+                t0,
+                plan,
+                iteration,
+                k,
+                &mut self.buf,
+            )?;
+        }
+        Ok(())
     }
 }

@@ -34,7 +34,7 @@ pub mod theorem1;
 pub mod update;
 
 pub use controller::{FeedSet, Mppi, StepOutput, Ticket};
-pub use engine::{ReferenceEngine, RolloutEngine};
+pub use engine::{ReferenceEngine, RolloutEngine, Sampler};
 pub use error::{FeedError, LikelihoodError, NoiseError, ParamError};
 pub use model::{Cost, Dynamics};
 pub use noise::{NoiseSource, NoiseTensor, SeededNoise};

@@ -58,6 +58,14 @@ pub trait Real: RealField + Copy {
     fn fast_exp(self) -> Self {
         self.exp()
     }
+    /// `e^x` for `-87 <= x <= 0`, the importance weights' range, without a branch (so a loop
+    /// over SIMD lanes vectorises): [`fastmath::exp_nonpositive`](crate::fastmath::exp_nonpositive)
+    /// in `f32`, the same bits as [`fast_exp`](Real::fast_exp) there; nalgebra's `exp` for
+    /// every other scalar.
+    #[inline]
+    fn fast_exp_nonpositive(self) -> Self {
+        self.exp()
+    }
     /// `ln x`: [`fastmath::ln`](crate::fastmath::ln) in `f32` (within 1 ulp, `f32`-only);
     /// nalgebra's `ln` for every other scalar.
     #[inline]
@@ -82,6 +90,10 @@ impl Real for f32 {
     #[inline]
     fn fast_exp(self) -> Self {
         crate::fastmath::exp(self)
+    }
+    #[inline(always)]
+    fn fast_exp_nonpositive(self) -> Self {
+        crate::fastmath::exp_nonpositive(self)
     }
     #[inline]
     fn fast_ln(self) -> Self {

@@ -1,13 +1,17 @@
 //! The cart-pole on the GPU engine: rollouts equal the core's reference rollout on the Rust
-//! twin (mppi-sim's `CartPoleVelocity` and `CartPoleCost`), the device update equals the core's streaming update, and a closed-loop swing-up.
+//! twin (mppi-sim's `CartPoleVelocity` and `CartPoleCost`), the device update equals the core's
+//! streaming update, the device's sampler gives the reference totals (and serves the offload
+//! host), and a closed-loop swing-up.
 
 mod gpu_common;
 
 use gpu_common::agree::{Tolerances, check_rollouts, check_update};
+use mppi_core::link::{Request, ResponseMode};
 use mppi_core::nalgebra::SVector;
-use mppi_core::{Dynamics, Mppi, MppiParams, Plan, Weighting};
+use mppi_core::{Dynamics, Mppi, MppiParams, Plan, ReferenceEngine, Sampler, Weighting};
 use mppi_host_gpu::gpu::models::{CartPole, CartPoleForce};
 use mppi_host_gpu::gpu::{GpuEngine, GpuEngineOptions};
+use mppi_host_gpu::offload::OffloadServer;
 use mppi_sim::costs::cartpole::CartPoleCost;
 use mppi_sim::models::cartpole::{CartPoleForce as SimCartPoleForce, CartPoleVelocity};
 
@@ -147,4 +151,60 @@ fn force_controlled_cartpole_matches_mppi_sim() {
         let err = check_update(&mut engine, &cfg, x0, plan(), 1e-4);
         eprintln!("force cartpole {weighting:?}: worst update error {err:e}");
     }
+}
+
+#[test]
+fn the_gpu_sampler_gives_the_reference_totals_and_serves_the_offload_host() {
+    let Some(ctx) = gpu_common::context("the_gpu_sampler_gives_the_reference_totals") else {
+        return;
+    };
+    let (dynamics, cost) = (
+        CartPoleVelocity::<f32>::default(),
+        CartPoleCost::<f32>::default(),
+    );
+    let x0 = SVector::<f32, 4>::new(0.1, -0.2, 0.3, 0.5);
+    let p = params(300, Weighting::Total);
+    let cfg = p.validate(N).unwrap();
+    let mut reference = ReferenceEngine::<_, _, f32, 1, N>::new(dynamics, cost);
+    let mut want = vec![0.0f32; 300];
+    assert!(
+        reference
+            .sample_totals(&cfg, &x0, 0.0, &plan(), 4, 0, &mut want)
+            .is_ok()
+    );
+    let mut engine =
+        GpuEngine::<CartPole, 4, 1, N>::new(&ctx, CartPole::default(), &cfg, Default::default())
+            .unwrap();
+    // A range that does not start at 0, then the whole iteration.
+    let mut part = vec![0.0f32; 100];
+    engine
+        .sample_totals(&cfg, &x0, 0.0, &plan(), 4, 150, &mut part)
+        .unwrap();
+    let mut all = vec![0.0f32; 300];
+    engine
+        .sample_totals(&cfg, &x0, 0.0, &plan(), 4, 0, &mut all)
+        .unwrap();
+    assert_eq!(part, all[150..250].to_vec());
+    for (k, (g, w)) in all.iter().zip(&want).enumerate() {
+        assert!(
+            (g - w).abs() <= TOL.cost_rel * (1.0 + w.abs()),
+            "rollout {k}: {g} against {w}"
+        );
+    }
+    // The offload host answers through the GPU engine.
+    let mut server = OffloadServer::<_, 4, 1, N>::new(engine, p).unwrap();
+    let mut flat = [0.0f32; N];
+    let n = plan().write_flat(&mut flat);
+    let mut req = Request::new(
+        4,
+        p.seed,
+        300,
+        ResponseMode::AllCosts,
+        0.0,
+        x0.as_slice(),
+        &flat[..n],
+    )
+    .unwrap();
+    req.config_hash = server.config_hash(300).unwrap();
+    assert_eq!(server.costs(&req).unwrap(), &all[..]);
 }

@@ -45,6 +45,34 @@ pub fn exp(x: f32) -> f32 {
     if x < UNDERFLOW {
         return 0.0;
     }
+    let (y, ni) = reduced(x);
+    if (-126..=127).contains(&ni) {
+        y * pow2(ni)
+    } else {
+        // 2^n in two normal halves: the first product is exact, the second rounds once.
+        let h = ni / 2;
+        (y * pow2(h)) * pow2(ni - h)
+    }
+}
+
+/// `e^x` for `-87 <= x <= 0` (the importance weights' range), without a branch, so a loop over
+/// SIMD lanes vectorises. The same operations as [`exp`], so the same bits there (tested);
+/// outside that range the result is meaningless.
+///
+/// ```
+/// use mppi_core::fastmath::{exp, exp_nonpositive};
+/// assert_eq!(exp_nonpositive(-3.25), exp(-3.25));
+/// assert_eq!(exp_nonpositive(0.0), 1.0);
+/// ```
+#[inline(always)]
+pub fn exp_nonpositive(x: f32) -> f32 {
+    let (y, ni) = reduced(x);
+    y * pow2(ni)
+}
+
+/// `e^r` of the reduced argument and the power of two `n` with `e^x = e^r 2^n`.
+#[inline(always)]
+fn reduced(x: f32) -> (f32, i32) {
     let t = x * LOG2_E + ROUND_MAGIC;
     let n = t - ROUND_MAGIC;
     // The integer n sits in t's low mantissa bits (|n| <= 150).
@@ -55,14 +83,7 @@ pub fn exp(x: f32) -> f32 {
     for c in &P[1..] {
         p = p * r + *c;
     }
-    let y = (p * (r * r) + r) + 1.0;
-    if (-126..=127).contains(&ni) {
-        y * pow2(ni)
-    } else {
-        // 2^n in two normal halves: the first product is exact, the second rounds once.
-        let h = ni / 2;
-        (y * pow2(h)) * pow2(ni - h)
-    }
+    ((p * (r * r) + r) + 1.0, ni)
 }
 
 /// `2^n` for `-126 <= n <= 127`.
@@ -99,6 +120,17 @@ mod tests {
         }
         println!("exp on [-104, 89]: worst {worst} ulp");
         assert!(worst <= 1.0, "worst {worst} ulp");
+    }
+
+    #[test]
+    fn the_branch_free_form_is_exp_bit_for_bit_on_the_weights_range() {
+        // Every 7th f32 of [-87, 0] (every one in release would be 1.1e9).
+        let stride = if cfg!(debug_assertions) { 4099 } else { 7 };
+        for bits in (0x8000_0000u32..=(-87.0f32).to_bits()).step_by(stride) {
+            let x = f32::from_bits(bits);
+            assert_eq!(exp_nonpositive(x).to_bits(), exp(x).to_bits(), "{x}");
+        }
+        assert_eq!(exp_nonpositive(-87.0).to_bits(), exp(-87.0).to_bits());
     }
 
     #[test]

@@ -21,7 +21,7 @@ mod exp;
 mod log;
 mod trig;
 
-pub use exp::exp;
+pub use exp::{exp, exp_nonpositive};
 pub use log::{ln, ln_positive_normal};
 pub use trig::{cos, quadrant, sincos, sincos_reduced};
 

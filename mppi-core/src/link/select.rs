@@ -1,5 +1,7 @@
 //! Choosing the largest-weight rollouts for a top-n answer.
 
+use crate::update::Weights;
+
 /// The result of [`select_top`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TopSelection {
@@ -15,17 +17,19 @@ pub struct TopSelection {
 
 /// Picks the `out.len()` largest-weight rollouts of `costs` (the smallest costs), largest weight
 /// first, as `(index, cost)` pairs, and the weight mass `sum_{k not picked} w_k` of the rest, with
-/// `w_k = exp(-(c_k - min)/lambda) / sum` computed in `f64`. `O(K * n)`, no allocation.
+/// `w_k = exp(-(c_k - min)/lambda) / sum` from [`Weights::relative`] in `f64` (an unusable
+/// `lambda` gives every weight 0 and `dropped_mass` 0). `O(K * n)`, no allocation.
 pub fn select_top(costs: &[f32], lambda: f32, out: &mut [(u32, f32)]) -> TopSelection {
     let min = costs
         .iter()
         .filter(|c| c.is_finite())
         .fold(f32::INFINITY, |m, c| m.min(*c));
     let non_finite = costs.iter().filter(|c| !c.is_finite()).count() as u32;
-    let inv_lambda = 1.0 / f64::from(lambda);
+    // The core's weight formula and cutoff, in f64 (the mass of many small weights).
+    let weights = Weights::new(f64::from(lambda));
     let weight = |c: f32| {
-        if c.is_finite() {
-            libm::exp(-(f64::from(c) - f64::from(min)) * inv_lambda)
+        if weights.accepts(f64::from(c)) {
+            weights.relative(f64::from(c), f64::from(min))
         } else {
             0.0
         }

@@ -146,6 +146,44 @@ fn merging_refuses_another_weighting_or_temperature() {
 }
 
 #[test]
+fn a_part_beyond_the_cutoff_is_not_blended_whichever_side_it_is_on() {
+    // lambda = 0.3: a part 30 above the other is e^-100 lighter, beyond the f64 cutoff 60.04:
+    // exactly ignored (factor 0, no subnormal arithmetic), and the counts still add.
+    for weighting in [Weighting::Total, Weighting::CostToGo] {
+        let mut low = Accumulator::<f64, 1, 2>::new(weighting, 0.3);
+        low.add_cost_to_go(&[1.0, 1.0], [V::new(1.0), V::new(2.0)]);
+        let mut high = Accumulator::<f64, 1, 2>::new(weighting, 0.3);
+        high.add_cost_to_go(&[31.0, 31.0], [V::new(-1.0), V::new(-2.0)]);
+        let mut a = low.clone();
+        assert!(a.merge(&high));
+        let mut b = high.clone();
+        assert!(b.merge(&low));
+        for m in [&a, &b] {
+            for i in 0..2 {
+                assert_eq!(
+                    m.mean_perturbation(i),
+                    low.mean_perturbation(i),
+                    "{weighting:?}"
+                );
+            }
+            let st = m.status();
+            assert_eq!(
+                (st.min_cost, st.rollouts, st.effective_samples),
+                (1.0, 2, 1.0)
+            );
+        }
+        // Just inside the cutoff the lighter part still counts.
+        let mut near = Accumulator::<f64, 1, 2>::new(weighting, 0.3);
+        near.add_cost_to_go(&[18.0, 18.0], [V::new(-1.0), V::new(-2.0)]);
+        let mut c = low.clone();
+        assert!(c.merge(&near));
+        let w = (-17.0f64 / 0.3).exp();
+        let want = (1.0 - w) / (1.0 + w);
+        assert!((c.mean_perturbation(0).unwrap()[0] - want).abs() < 1e-15);
+    }
+}
+
+#[test]
 fn a_tensor_of_the_wrong_shape_is_refused() {
     assert_eq!(
         NoiseTensor::<f64, 2, 3>::new(&[]),

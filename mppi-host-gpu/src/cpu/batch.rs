@@ -5,25 +5,31 @@
 //! the compiler turn each into SIMD instructions across `L` rollouts. Per block of `L`
 //! rollouts the engine regenerates the core's noise streams in the same layout
 //! ([`LaneNormals`]), applies the same clamping, integrates, charges the same cost terms as
-//! [`mppi_core::rollout::simulate`] (compensated cost-to-go, crash freeze), and feeds the
-//! chunk's log-sum-exp accumulator with lane-wise weights.
+//! [`mppi_core::rollout::simulate`] (compensated cost-to-go, crash freeze), and weighs each
+//! lane with the core's [`Weights::relative_with`] against the chunk's minimum; the lane sums go to
+//! the chunk's core [`Accumulator`] through its lane API ([`Accumulator::add_reduced`]), and the
+//! chunks are merged in order with [`Accumulator::merge`].
 //!
-//! Agreement with the reference engine is within rounding: the noise and the weights use the
-//! branch-free [`lanes`](super::lanes) functions (a few ulp from libm's), and the model's batch
-//! code may order its operations differently from its scalar code.
+//! The noise is the contract's bits and each weight the core's (bit for bit on the unfused
+//! baseline path, within an ulp where the lane exponential fuses); the plan agrees with
+//! the reference engine within rounding, because the lane sums add in another order and the
+//! model's batch code may order its operations differently from its scalar code.
 
 use core::convert::Infallible;
 use std::sync::Mutex;
 
 use mppi_core::nalgebra::SVector;
-use mppi_core::{Config, Plan, RolloutEngine, UpdateStatus, Weighting};
+use mppi_core::update::Reduced;
+#[cfg(doc)]
+use mppi_core::update::Weights;
+use mppi_core::{Accumulator, Config, Plan, RolloutEngine, Sampler, UpdateStatus, Weighting};
 use rayon::prelude::*;
 
-use super::accumulate::{ChunkAccumulator, Slot, merge_in_order};
 use super::isa::Isa;
 use super::lanes::{self, Arith, Fused};
 use super::noise::LaneNormals;
-use super::pool::{CHUNK, CpuEngineError, Workers};
+use super::pool::{CHUNK, CpuEngineError, Workers, merge_in_order};
+use super::reduce::{mask_block, reduce};
 
 /// A model (dynamics and state cost) evaluated on `L` rollouts at once.
 ///
@@ -183,15 +189,25 @@ struct Ctx<'a, M, const NX: usize, const NU: usize, const N: usize> {
     t0: f32,
     plan: [[f32; NU]; N],
     iteration: u64,
+    /// The first rollout's index (0 for an iteration; a sampled range may start elsewhere).
+    first: u32,
     rollouts: u32,
     /// Rollouts per chunk ([`chunk_len`]).
     chunk: u32,
 }
 
+/// What a chunk's rollouts are for.
+enum Job<'a, const NU: usize, const N: usize> {
+    /// The update: the chunk's sums into its accumulator.
+    Update(&'a mut Accumulator<f32, NU, N>),
+    /// The sampler: each rollout's total cost into the chunk's slice.
+    Totals(&'a mut [f32]),
+}
+
 /// The perturbations and cost-to-go of one block of `L` rollouts.
-struct Block<const NU: usize, const N: usize, const L: usize> {
-    du: [[[f32; L]; NU]; N],
-    ctg: [[f32; L]; N],
+pub(super) struct Block<const NU: usize, const N: usize, const L: usize> {
+    pub(super) du: [[[f32; L]; NU]; N],
+    pub(super) ctg: [[f32; L]; N],
 }
 
 /// One thread's working memory, reused across chunks and iterations (allocating it per chunk
@@ -202,6 +218,8 @@ struct Scratch<const NU: usize, const N: usize, const L: usize> {
     weights: Vec<(usize, [f32; L])>,
     /// Per time slot, the lane-wise minimum cost-to-go over the chunk's blocks.
     mins: Vec<[f32; L]>,
+    /// The chunk's sums, handed to its accumulator.
+    reduced: Reduced<f32, NU, N>,
 }
 
 impl<const NU: usize, const N: usize, const L: usize> Default for Scratch<NU, N, L> {
@@ -210,6 +228,7 @@ impl<const NU: usize, const N: usize, const L: usize> Default for Scratch<NU, N,
             blocks: Vec::new(),
             weights: Vec::new(),
             mins: Vec::new(),
+            reduced: Reduced::empty(),
         }
     }
 }
@@ -233,7 +252,7 @@ pub struct BatchEngine<M, const NU: usize, const N: usize, const L: usize = 32> 
     model: M,
     workers: Workers,
     isa: Isa,
-    chunks: Vec<ChunkAccumulator<f32, NU, N>>,
+    chunks: Vec<Accumulator<f32, NU, N>>,
     /// One per worker thread, plus one for a caller outside the pool.
     scratch: Vec<Mutex<Scratch<NU, N, L>>>,
 }
@@ -287,6 +306,59 @@ impl<M, const NU: usize, const N: usize, const L: usize> BatchEngine<M, NU, N, L
     }
 }
 
+impl<M, const NU: usize, const N: usize, const L: usize> BatchEngine<M, NU, N, L> {
+    /// What every block of rollouts `first .. first + rollouts` of `iteration` shares.
+    #[allow(clippy::too_many_arguments)]
+    fn ctx<const NX: usize>(
+        &self,
+        config: &Config<f32, NU>,
+        x0: &SVector<f32, NX>,
+        t0: f32,
+        plan: &Plan<f32, NU, N>,
+        iteration: u64,
+        first: u32,
+        rollouts: u32,
+    ) -> Ctx<'_, M, NX, NU, N> {
+        Ctx {
+            model: &self.model,
+            prep: Prepared::new(config),
+            weighting: config.params().weighting,
+            x0: core::array::from_fn(|j| x0[j]),
+            t0,
+            plan: core::array::from_fn(|i| core::array::from_fn(|j| plan.steps()[i][j])),
+            iteration,
+            first,
+            rollouts,
+            chunk: chunk_len(rollouts),
+        }
+    }
+
+    /// Makes sure there is one scratch slot per worker thread and one for a caller outside
+    /// the pool.
+    fn ensure_scratch(&mut self) {
+        let threads = self.workers.threads();
+        if self.scratch.len() <= threads {
+            self.scratch.resize_with(threads + 1, Default::default);
+        }
+    }
+}
+
+/// Runs `f` on the calling thread's scratch slot. A thread only takes its own slot, so the lock
+/// is never contended; should it be (or poisoned), `f` runs on fresh memory instead.
+fn with_scratch<const NU: usize, const N: usize, const L: usize>(
+    scratch: &[Mutex<Scratch<NU, N, L>>],
+    f: impl FnOnce(&mut Scratch<NU, N, L>),
+) {
+    let outside = scratch.len().saturating_sub(1);
+    let slot = rayon::current_thread_index().map_or(outside, |i| i.min(outside));
+    let mut fresh = Scratch::default();
+    let mut held = scratch.get(slot).and_then(|m| m.try_lock().ok());
+    f(match held.as_deref_mut() {
+        Some(s) => s,
+        None => &mut fresh,
+    });
+}
+
 impl<M, const NX: usize, const NU: usize, const N: usize, const L: usize>
     RolloutEngine<f32, NX, NU, N> for BatchEngine<M, NU, N, L>
 where
@@ -302,44 +374,64 @@ where
         plan: &mut Plan<f32, NU, N>,
         iteration: u64,
     ) -> Result<UpdateStatus<f32>, Infallible> {
-        let ctx = Ctx {
-            model: &self.model,
-            prep: Prepared::new(config),
-            weighting: config.params().weighting,
-            x0: core::array::from_fn(|j| x0[j]),
-            t0,
-            plan: core::array::from_fn(|i| core::array::from_fn(|j| plan.steps()[i][j])),
-            iteration,
-            rollouts: config.rollouts(),
-            chunk: chunk_len(config.rollouts()),
-        };
-        let empty = ChunkAccumulator::for_config(config);
-        self.chunks.clear();
-        self.chunks
-            .resize(ctx.rollouts.div_ceil(ctx.chunk) as usize, empty);
-        let threads = self.workers.threads();
-        if self.scratch.len() <= threads {
-            self.scratch.resize_with(threads + 1, Default::default);
-        }
-        let (chunks, scratch, isa) = (&mut self.chunks, &self.scratch, self.isa);
+        self.ensure_scratch();
+        let mut chunks = core::mem::take(&mut self.chunks);
+        let ctx = self.ctx(config, x0, t0, plan, iteration, 0, config.rollouts());
+        chunks.clear();
+        chunks.resize(
+            ctx.rollouts.div_ceil(ctx.chunk) as usize,
+            Accumulator::for_config(config),
+        );
+        let (scratch, isa) = (&self.scratch, self.isa);
         self.workers.install(|| {
             chunks.par_iter_mut().enumerate().for_each(|(c, acc)| {
-                // A thread only takes its own slot, so the lock is never contended; should
-                // it be (or poisoned), the chunk runs on fresh memory instead.
-                let slot = rayon::current_thread_index().map_or(threads, |i| i.min(threads));
-                let mut fresh = Scratch::default();
-                let mut held = scratch.get(slot).and_then(|m| m.try_lock().ok());
-                let s = match held.as_deref_mut() {
-                    Some(s) => s,
-                    None => &mut fresh,
-                };
-                run_chunk::<M, NX, NU, N, L>(isa, &ctx, acc, c, s);
+                with_scratch(scratch, |s| {
+                    run_chunk::<M, NX, NU, N, L>(isa, &ctx, Job::Update(acc), c, s)
+                });
             });
         });
-        Ok(match merge_in_order(&mut self.chunks) {
+        let status = match merge_in_order(&mut chunks) {
             Some(acc) => acc.apply(plan, config),
             None => UpdateStatus::degenerate(0, 0),
-        })
+        };
+        self.chunks = chunks;
+        Ok(status)
+    }
+}
+
+impl<M, const NX: usize, const NU: usize, const N: usize, const L: usize> Sampler<f32, NX, NU, N>
+    for BatchEngine<M, NU, N, L>
+where
+    M: BatchModel<NX, NU, L>,
+{
+    type Error = Infallible;
+
+    fn sample_totals(
+        &mut self,
+        config: &Config<f32, NU>,
+        x0: &SVector<f32, NX>,
+        t0: f32,
+        plan: &Plan<f32, NU, N>,
+        iteration: u64,
+        first: u32,
+        costs: &mut [f32],
+    ) -> Result<(), Infallible> {
+        self.ensure_scratch();
+        let len = u32::try_from(costs.len()).unwrap_or(u32::MAX);
+        let costs = costs.get_mut(..len as usize).unwrap_or_default();
+        let ctx = self.ctx(config, x0, t0, plan, iteration, first, len);
+        let (scratch, isa) = (&self.scratch, self.isa);
+        self.workers.install(|| {
+            costs
+                .par_chunks_mut(ctx.chunk as usize)
+                .enumerate()
+                .for_each(|(c, out)| {
+                    with_scratch(scratch, |s| {
+                        run_chunk::<M, NX, NU, N, L>(isa, &ctx, Job::Totals(out), c, s)
+                    });
+                });
+        });
+        Ok(())
     }
 }
 
@@ -357,7 +449,7 @@ pub fn chunk_len(rollouts: u32) -> u32 {
 fn run_chunk<M, const NX: usize, const NU: usize, const N: usize, const L: usize>(
     isa: Isa,
     ctx: &Ctx<'_, M, NX, NU, N>,
-    acc: &mut ChunkAccumulator<f32, NU, N>,
+    job: Job<'_, NU, N>,
     chunk: usize,
     scratch: &mut Scratch<NU, N, L>,
 ) where
@@ -370,7 +462,7 @@ fn run_chunk<M, const NX: usize, const NU: usize, const N: usize, const L: usize
             // AVX2 and FMA on this processor (`Isa::detect`, `BatchEngine::set_isa`).
             #[allow(unsafe_code)]
             unsafe {
-                run_chunk_avx2::<M, NX, NU, N, L>(ctx, acc, chunk, scratch)
+                run_chunk_avx2::<M, NX, NU, N, L>(ctx, job, chunk, scratch)
             }
         }
         #[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
@@ -379,10 +471,10 @@ fn run_chunk<M, const NX: usize, const NU: usize, const N: usize, const L: usize
             // FMA were detected.
             #[allow(unsafe_code)]
             unsafe {
-                run_chunk_avx512::<M, NX, NU, N, L>(ctx, acc, chunk, scratch)
+                run_chunk_avx512::<M, NX, NU, N, L>(ctx, job, chunk, scratch)
             }
         }
-        _ => run_chunk_impl::<M, BaselineArith, NX, NU, N, L>(ctx, acc, chunk, scratch),
+        _ => run_chunk_impl::<M, BaselineArith, NX, NU, N, L>(ctx, job, chunk, scratch),
     }
 }
 
@@ -390,26 +482,26 @@ fn run_chunk<M, const NX: usize, const NU: usize, const N: usize, const L: usize
 #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx512bw,avx2,fma")]
 fn run_chunk_avx512<M, const NX: usize, const NU: usize, const N: usize, const L: usize>(
     ctx: &Ctx<'_, M, NX, NU, N>,
-    acc: &mut ChunkAccumulator<f32, NU, N>,
+    job: Job<'_, NU, N>,
     chunk: usize,
     scratch: &mut Scratch<NU, N, L>,
 ) where
     M: BatchModel<NX, NU, L>,
 {
-    run_chunk_impl::<M, Fused, NX, NU, N, L>(ctx, acc, chunk, scratch)
+    run_chunk_impl::<M, Fused, NX, NU, N, L>(ctx, job, chunk, scratch)
 }
 
 #[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
 #[target_feature(enable = "avx2,fma")]
 fn run_chunk_avx2<M, const NX: usize, const NU: usize, const N: usize, const L: usize>(
     ctx: &Ctx<'_, M, NX, NU, N>,
-    acc: &mut ChunkAccumulator<f32, NU, N>,
+    job: Job<'_, NU, N>,
     chunk: usize,
     scratch: &mut Scratch<NU, N, L>,
 ) where
     M: BatchModel<NX, NU, L>,
 {
-    run_chunk_impl::<M, Fused, NX, NU, N, L>(ctx, acc, chunk, scratch)
+    run_chunk_impl::<M, Fused, NX, NU, N, L>(ctx, job, chunk, scratch)
 }
 
 /// The multiply-add of the baseline path: fused where the build target itself has FMA
@@ -429,7 +521,7 @@ pub(crate) type BaselineArith = lanes::Unfused;
 #[inline(always)]
 fn run_chunk_impl<M, A: Arith, const NX: usize, const NU: usize, const N: usize, const L: usize>(
     ctx: &Ctx<'_, M, NX, NU, N>,
-    acc: &mut ChunkAccumulator<f32, NU, N>,
+    job: Job<'_, NU, N>,
     chunk: usize,
     scratch: &mut Scratch<NU, N, L>,
 ) where
@@ -446,6 +538,25 @@ fn run_chunk_impl<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
             ctg: [[0.0; L]; N],
         });
     }
+    let acc = match job {
+        Job::Update(acc) => acc,
+        Job::Totals(out) => {
+            for (b, (block, out)) in scratch.blocks[..count]
+                .iter_mut()
+                .zip(out.chunks_mut(L))
+                .enumerate()
+            {
+                let k0 = ctx.first.wrapping_add((start + b * L) as u32);
+                simulate_block::<M, A, NX, NU, N, L>(ctx, k0, block);
+                if let Some(total) = block.ctg.first() {
+                    for (o, c) in out.iter_mut().zip(total) {
+                        *o = *c;
+                    }
+                }
+            }
+            return;
+        }
+    };
     // Every entry is overwritten by `simulate_block`.
     let (blocks, w, mins) = (
         &mut scratch.blocks[..count],
@@ -464,157 +575,18 @@ fn run_chunk_impl<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
         let k0 = start + b * L;
         let valid = (end - k0).min(L);
         simulate_block::<M, A, NX, NU, N, L>(ctx, k0 as u32, block);
-        if let Some(first) = block.ctg.first() {
-            let bad = first.iter().take(valid).filter(|c| !c.is_finite()).count();
-            non_finite = non_finite.saturating_add(bad as u32);
-        }
-        // Lanes past K, and non-finite costs, take no part: `+inf` gets weight 0. The same
-        // pass keeps the lane-wise minima the weights are taken against (`mins` covers the
-        // slots the weighting reads).
-        for (c, m) in block.ctg.iter_mut().zip(mins.iter_mut()) {
-            for (l, (v, m)) in c.iter_mut().zip(m.iter_mut()).enumerate() {
-                let keep = l < valid && v.is_finite();
-                *v = if keep { *v } else { f32::INFINITY };
-                *m = if *v < *m { *v } else { *m };
-            }
-        }
+        non_finite = non_finite.saturating_add(mask_block(block, valid, mins));
     }
-    let inv_lambda = acc.inv_lambda();
-    let parts = acc.parts_mut();
-    let (slots, total, sums) = (parts.slots, parts.total, parts.sums);
-    *parts.rollouts = parts
-        .rollouts
-        .saturating_add((end.saturating_sub(start)) as u32);
-    *parts.non_finite = parts.non_finite.saturating_add(non_finite);
+    let weights = *acc.weights();
+    let r = &mut scratch.reduced;
+    *r = Reduced::empty();
+    r.rollouts = (end.saturating_sub(start)) as u32;
+    r.non_finite = non_finite;
     // The total cost is step 0's cost-to-go; its slot carries the status for both weightings.
-    let Some(first_min) = mins.first() else {
-        return;
-    };
-    match ctx.weighting {
-        Weighting::Total => {
-            w.clear();
-            let any = weigh::<A, NU, N, L>(blocks, 0, first_min, inv_lambda, total, |bi, _, wb| {
-                w.push((bi, *wb))
-            });
-            if any {
-                for (i, a) in sums.iter_mut().enumerate() {
-                    let mut acc = [[0.0f32; L]; NU];
-                    for (bi, wb) in w.iter() {
-                        if let Some(b) = blocks.get(*bi) {
-                            add_weighted::<A, NU, N, L>(&mut acc, b, wb, i);
-                        }
-                    }
-                    store_sums(&acc, a);
-                }
-            }
-        }
-        Weighting::CostToGo => {
-            let per_slot = slots.iter_mut().zip(sums.iter_mut()).zip(mins.iter());
-            for (i, ((slot, a), m)) in per_slot.enumerate() {
-                // The weighted sums in the same pass as the weights: no weights stored.
-                let mut acc = [[0.0f32; L]; NU];
-                let any = weigh::<A, NU, N, L>(blocks, i, m, inv_lambda, slot, |_, b, wb| {
-                    add_weighted::<A, NU, N, L>(&mut acc, b, wb, i)
-                });
-                if any {
-                    store_sums(&acc, a);
-                }
-            }
-            if let Some(s0) = slots.first() {
-                *total = *s0;
-            }
-        }
+    if let Some(first_min) = mins.first() {
+        reduce::<A, NU, N, L>(ctx.weighting, blocks, mins, first_min, &weights, w, r);
     }
-}
-
-/// Log-weights below this are treated as zero weight (see [`weigh`]).
-const WEIGHT_FLOOR: f32 = -40.0;
-
-/// Sets `slot` to the chunk's log-sum-exp state for the costs `ctg[i]` of every block (whose
-/// lane-wise minimum is `lane_min`) and hands the lane weights `exp(-(c - min) / lambda)` (0 for
-/// non-finite costs) of each block that carries any to `each(index, block, weights)`. Returns
-/// `false` (slot left empty) when no cost was finite.
-#[inline(always)]
-fn weigh<A: Arith, const NU: usize, const N: usize, const L: usize>(
-    blocks: &[Block<NU, N, L>],
-    i: usize,
-    lane_min: &[f32; L],
-    inv_lambda: f32,
-    slot: &mut Slot<f32>,
-    mut each: impl FnMut(usize, &Block<NU, N, L>, &[f32; L]),
-) -> bool {
-    let min = lanes::min(lane_min);
-    if !min.is_finite() {
-        return false;
-    }
-    let mut sum = [0.0f32; L];
-    let mut sum_sq = [0.0f32; L];
-    for (bi, b) in blocks.iter().enumerate() {
-        let Some(c) = b.ctg.get(i) else {
-            continue;
-        };
-        let mut x = [0.0f32; L];
-        let mut live = false;
-        for (xl, v) in x.iter_mut().zip(c) {
-            *xl = -(*v - min) * inv_lambda;
-            live |= *xl >= WEIGHT_FLOOR;
-        }
-        // At small temperatures most blocks carry no weight at all: skip their `exp` and
-        // their sums (adding zeros changes no bit).
-        if !live {
-            continue;
-        }
-        let mut wb = [0.0f32; L];
-        // Costs were made `+inf` where not finite, and `exp(-inf) = 0`: no mask, so the
-        // loop has no branch and vectorises.
-        for (wl, xl) in wb.iter_mut().zip(&x) {
-            // Weights below e^-40 (4e-18, against a largest weight of 1) are dropped: they
-            // change no f32 sum, and their squares and products would be subnormal, which
-            // costs a microcode assist per operation (a 3x slowdown measured on the
-            // diff-drive protocol).
-            *wl = if *xl < WEIGHT_FLOOR {
-                0.0
-            } else {
-                lanes::exp::<A>(*xl)
-            };
-        }
-        for ((s, q), wl) in sum.iter_mut().zip(sum_sq.iter_mut()).zip(&wb) {
-            *s += *wl;
-            *q = A::madd(*wl, *wl, *q);
-        }
-        each(bi, b, &wb);
-    }
-    *slot = Slot {
-        min,
-        sum: lanes::sum(&sum),
-        sum_sq: lanes::sum(&sum_sq),
-    };
-    true
-}
-
-/// Adds `w du_i` of one block to the lane sums `acc`.
-#[inline(always)]
-fn add_weighted<A: Arith, const NU: usize, const N: usize, const L: usize>(
-    acc: &mut [[f32; L]; NU],
-    b: &Block<NU, N, L>,
-    w: &[f32; L],
-    i: usize,
-) {
-    if let Some(du) = b.du.get(i) {
-        for (acc, d) in acc.iter_mut().zip(du) {
-            for ((s, wl), dl) in acc.iter_mut().zip(w).zip(d) {
-                *s = A::madd(*wl, *dl, *s);
-            }
-        }
-    }
-}
-
-/// `a` = the horizontal sums of the lane sums `acc`.
-#[inline(always)]
-fn store_sums<const NU: usize, const L: usize>(acc: &[[f32; L]; NU], a: &mut SVector<f32, NU>) {
-    for (aj, acc) in a.iter_mut().zip(acc.iter()) {
-        *aj = lanes::sum(acc);
-    }
+    acc.add_reduced(r);
 }
 
 /// The perturbed, clamped controls of one step (Algorithm 1 line 11) for plan entry `u`,

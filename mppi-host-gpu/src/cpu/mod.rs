@@ -10,15 +10,14 @@
 //! with `K`, [`chunk_len`]) are accumulated independently and merged in chunk order, so the
 //! plan is the same bit for bit whatever the number of threads.
 
-mod accumulate;
 mod batch;
 mod isa;
 pub mod lanes;
 mod noise;
 mod pool;
+mod reduce;
 mod threaded;
 
-pub use accumulate::ChunkAccumulator;
 pub use batch::{BatchEngine, BatchModel, chunk_len};
 pub use isa::Isa;
 pub use noise::LaneNormals;

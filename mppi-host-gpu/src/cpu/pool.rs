@@ -86,3 +86,16 @@ impl Workers {
 pub(crate) fn chunk_count(rollouts: u32) -> usize {
     (rollouts as usize).div_ceil(CHUNK)
 }
+
+/// Merges the chunks' accumulators into the first, in chunk order (so the result does not
+/// depend on which thread ran which chunk).
+pub(crate) fn merge_in_order<T: mppi_core::Real, const NU: usize, const N: usize>(
+    chunks: &mut [mppi_core::Accumulator<T, NU, N>],
+) -> Option<&mppi_core::Accumulator<T, NU, N>> {
+    let (first, rest) = chunks.split_first_mut()?;
+    for c in rest.iter() {
+        // Same configuration for every chunk: the merge cannot be refused.
+        first.merge(c);
+    }
+    Some(first)
+}

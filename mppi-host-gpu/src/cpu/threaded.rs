@@ -11,10 +11,12 @@ use core::convert::Infallible;
 
 use mppi_core::nalgebra::SVector;
 use mppi_core::rollout::{RolloutBuffers, simulate};
-use mppi_core::{Config, Cost, Dynamics, Plan, Real, RolloutEngine, UpdateStatus, Weighting};
+use mppi_core::{
+    Config, Cost, Dynamics, Plan, Real, RolloutEngine, Sampler, UpdateStatus, Weighting,
+};
 use rayon::prelude::*;
 
-use super::pool::{CHUNK, Workers, chunk_count};
+use super::pool::{CHUNK, Workers, chunk_count, merge_in_order};
 use mppi_core::Accumulator;
 
 /// A multi-threaded engine over any [`Dynamics`] and [`Cost`].
@@ -110,15 +112,38 @@ where
     }
 }
 
-/// Merges the chunks into the first, in chunk order (so the result does not depend on which
-/// thread ran which chunk).
-fn merge_in_order<T: Real, const NU: usize, const N: usize>(
-    chunks: &mut [Accumulator<T, NU, N>],
-) -> Option<&Accumulator<T, NU, N>> {
-    let (first, rest) = chunks.split_first_mut()?;
-    for c in rest.iter() {
-        // Same configuration for every chunk: the merge cannot be refused.
-        first.merge(c);
+impl<D, C, T, const NX: usize, const NU: usize, const N: usize> Sampler<T, NX, NU, N>
+    for ThreadedEngine<D, C, T, NU, N>
+where
+    T: Real + Send + Sync,
+    D: Dynamics<T, NX, NU> + Sync,
+    C: Cost<T, NX> + Sync,
+{
+    type Error = Infallible;
+
+    fn sample_totals(
+        &mut self,
+        config: &Config<T, NU>,
+        x0: &SVector<T, NX>,
+        t0: T,
+        plan: &Plan<T, NU, N>,
+        iteration: u64,
+        first: u32,
+        costs: &mut [T],
+    ) -> Result<(), Infallible> {
+        let (dynamics, cost) = (&self.dynamics, &self.cost);
+        self.workers.install(|| {
+            costs
+                .par_chunks_mut(CHUNK)
+                .enumerate()
+                .for_each(|(c, out)| {
+                    let mut buf = RolloutBuffers::<T, NU, N>::default();
+                    for (i, o) in out.iter_mut().enumerate() {
+                        let k = first.wrapping_add((c * CHUNK + i) as u32);
+                        *o = simulate(dynamics, cost, config, x0, t0, plan, iteration, k, &mut buf);
+                    }
+                });
+        });
+        Ok(())
     }
-    Some(first)
 }

@@ -6,7 +6,7 @@
 //! changed, the configuration block; four dispatches run the rollouts and the update; the new
 //! plan and the status come back.
 
-use mppi_core::{Config, Plan, RolloutEngine, UpdateStatus, Weighting, nalgebra::SVector};
+use mppi_core::{Config, Plan, RolloutEngine, Sampler, UpdateStatus, Weighting, nalgebra::SVector};
 
 use super::context::map_read;
 use super::{GpuContext, GpuError, GpuModel, VehicleBlock, noise::NOISE_WGSL};
@@ -286,13 +286,14 @@ where
             .min(lim.max_compute_workgroup_size_x);
         let mut head = format!(
             "const NX: u32 = {NX}u;\nconst NU: u32 = {NU}u;\nconst N: u32 = {N}u;\n\
-             const RWG: u32 = {reduce_wg}u;\n\
+             const RWG: u32 = {reduce_wg}u;\nconst WEIGHT_CUTOFF: f32 = {cutoff:?};\n\
              const CFG_DT: u32 = 0u;\nconst CFG_INV_LAMBDA: u32 = 1u;\nconst CFG_SCALE: u32 = 2u;\n\
              const CFG_COEFF: u32 = 3u;\nconst CFG_K: u32 = 4u;\nconst CFG_WEIGHTING: u32 = 5u;\n\
              const CFG_CHOL: u32 = {chol}u;\nconst CFG_R: u32 = {r}u;\nconst CFG_UMIN: u32 = {umin}u;\n\
              const CFG_UMAX: u32 = {umax}u;\nconst OFF_STEP: u32 = {step}u;\nconst OFF_X0: u32 = {x0}u;\n\
              const OFF_PLAN: u32 = {plan}u;\nconst W_SLOTS: u32 = 0u;\nconst W_MEAN: u32 = {wm}u;\n\
              const W_OUT: u32 = {wo}u;\nconst W_STATUS: u32 = {ws}u;\n",
+            cutoff = mppi_core::update::weight_cutoff::<f32>(),
             chol = CFG_HEAD,
             r = CFG_HEAD + NU * NU,
             umin = CFG_HEAD + 2 * NU * NU,
@@ -676,5 +677,49 @@ where
             non_finite,
             degenerate,
         })
+    }
+}
+
+impl<M, const NX: usize, const NU: usize, const N: usize> Sampler<f32, NX, NU, N>
+    for GpuEngine<M, NX, NU, N>
+where
+    M: GpuModel<NX, NU>,
+{
+    type Error = GpuError;
+
+    /// Runs rollouts `0 .. first + costs.len()` on the device and reads back the totals of the
+    /// range asked for (the rollouts before `first` are computed and not read; the offload host
+    /// asks from 0).
+    fn sample_totals(
+        &mut self,
+        config: &Config<f32, NU>,
+        x0: &SVector<f32, NX>,
+        t0: f32,
+        plan: &Plan<f32, NU, N>,
+        iteration: u64,
+        first: u32,
+        costs: &mut [f32],
+    ) -> Result<(), GpuError> {
+        if costs.is_empty() {
+            return Ok(());
+        }
+        let end = first as usize + costs.len();
+        let mut params = *config.params();
+        params.rollouts = end;
+        let cfg = params
+            .validate(N)
+            .map_err(|e| GpuError::Config(format!("sampling rollouts 0..{end}: {e}")))?;
+        self.run(&cfg, x0, t0, plan, iteration)?;
+        // Row 0 of the cost-to-go, `costs[0 * K + k]`, is each rollout's total.
+        let bytes = self.ctx.read_buffer(
+            &self.bufs.costs,
+            u64::from(first) * 4,
+            (costs.len() * 4) as u64,
+        )?;
+        let totals: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes);
+        for (out, c) in costs.iter_mut().zip(totals) {
+            *out = c;
+        }
+        Ok(())
     }
 }

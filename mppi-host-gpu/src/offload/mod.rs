@@ -2,10 +2,11 @@
 //!
 //! The controller (e.g. firmware, see `tests/firmware`) owns the plan; each request carries the
 //! plan version, the seed, `K`, a configuration hash, the state and the plan
-//! ([`mppi_core::link`]). The server simulates the `K` rollouts with the core's reference
-//! rollout ([`mppi_core::rollout::simulate`], the same noise streams the controller
-//! regenerates) and answers with every total cost or with the largest-weight ones. It is generic
-//! over the model (`Dynamics + Cost`), so this crate does not depend on any particular platform.
+//! ([`mppi_core::link`]). The server has any engine's [`Sampler`] compute the `K` total costs
+//! (the core's `ReferenceEngine`, the threaded or SIMD CPU engines, the GPU engine: all with the
+//! noise streams the controller regenerates) and answers with every total cost or with the
+//! largest-weight ones. It is generic over the sampler, so this crate does not depend on any
+//! particular platform.
 //!
 //! Every request is checked before any work: `K` against a bound ([`DEFAULT_MAX_ROLLOUTS`]),
 //! the state and plan lengths against the model, the configuration hash against the server's
@@ -25,8 +26,7 @@ use mppi_core::link::{
     RefusalCode, Request, ResponseMode, TopN,
 };
 use mppi_core::nalgebra::SVector;
-use mppi_core::rollout::{RolloutBuffers, simulate};
-use mppi_core::{Config, Cost, Dynamics, MppiParams, ParamError, Plan};
+use mppi_core::{Config, MppiParams, ParamError, Plan, Sampler};
 
 pub use serve::{Faults, ServeSummary};
 
@@ -72,12 +72,15 @@ pub enum OffloadError {
     Param(ParamError),
     /// An answer could not be encoded.
     Encode(link::EncodeError),
+    /// The engine could not compute the costs (a lost GPU device, a noise source that ran out).
+    Engine(Box<dyn std::error::Error + Send + Sync>),
     /// The byte stream failed.
     Io(io::Error),
 }
 
 impl OffloadError {
-    /// The refusal frame's code and detail for this error (`None` for I/O and encoding).
+    /// The refusal frame's code and detail for this error (`None` for I/O, encoding and the
+    /// engine: no answer goes back).
     pub fn refusal(&self) -> Option<(RefusalCode, u64)> {
         Some(match *self {
             Self::Shape { expected, .. } => (RefusalCode::Shape, expected as u64),
@@ -85,7 +88,8 @@ impl OffloadError {
             Self::ConfigMismatch { expected, .. } => (RefusalCode::ConfigMismatch, expected),
             Self::Replay { last, .. } => (RefusalCode::Replay, u64::from(last)),
             Self::Param(_) => (RefusalCode::Params, 0),
-            Self::Encode(_) | Self::Io(_) => return None,
+            // No code fits a failed engine: the controller's timeout covers it.
+            Self::Encode(_) | Self::Io(_) | Self::Engine(_) => return None,
         })
     }
 }
@@ -116,6 +120,7 @@ impl std::fmt::Display for OffloadError {
             }
             Self::Param(e) => write!(f, "parameters: {e}"),
             Self::Encode(e) => write!(f, "encoding the answer: {e}"),
+            Self::Engine(e) => write!(f, "engine: {e}"),
             Self::Io(e) => write!(f, "link: {e}"),
         }
     }
@@ -129,11 +134,11 @@ impl From<io::Error> for OffloadError {
     }
 }
 
-/// Answers offload requests for a model with `NX` states, `NU` controls and horizon `N`.
+/// Answers offload requests for a model with `NX` states, `NU` controls and horizon `N`, with
+/// the costs of a [`Sampler`] (any engine).
 #[derive(Debug)]
-pub struct OffloadServer<D, C, const NX: usize, const NU: usize, const N: usize> {
-    dynamics: D,
-    cost: C,
+pub struct OffloadServer<S, const NX: usize, const NU: usize, const N: usize> {
+    sampler: S,
     params: MppiParams<f32, NU>,
     config: Config<f32, NU>,
     model: u64,
@@ -141,33 +146,32 @@ pub struct OffloadServer<D, C, const NX: usize, const NU: usize, const N: usize>
     key: Option<Key>,
     /// The last `(session, seq)` served on a keyed link.
     last: Option<(u32, u32)>,
-    buf: RolloutBuffers<f32, NU, N>,
     costs: Vec<f32>,
     faults: Faults,
     answered: u64,
     previous: Vec<u8>,
 }
 
-impl<D, C, const NX: usize, const NU: usize, const N: usize> OffloadServer<D, C, NX, NU, N>
+impl<S, const NX: usize, const NU: usize, const N: usize> OffloadServer<S, NX, NU, N>
 where
-    D: Dynamics<f32, NX, NU>,
-    C: Cost<f32, NX>,
+    S: Sampler<f32, NX, NU, N>,
+    S::Error: std::error::Error + Send + Sync + 'static,
 {
-    /// A server for a model and the controller's parameters (`seed` and `rollouts` are taken
-    /// from each request; the rest must match the controller's, which the configuration hash
-    /// checks). The model's identity is 0 until [`with_model_id`](Self::with_model_id).
-    pub fn new(dynamics: D, cost: C, params: MppiParams<f32, NU>) -> Result<Self, ParamError> {
+    /// A server whose costs come from `sampler` (an engine of the controller's model, e.g.
+    /// `ReferenceEngine::new(model, cost)` or a SIMD `BatchEngine`), for the controller's
+    /// parameters (`seed` and `rollouts` are taken from each request; the rest must match the
+    /// controller's, which the configuration hash checks). The model's identity is 0 until
+    /// [`with_model_id`](Self::with_model_id).
+    pub fn new(sampler: S, params: MppiParams<f32, NU>) -> Result<Self, ParamError> {
         let config = params.validate(N)?;
         Ok(Self {
-            dynamics,
-            cost,
+            sampler,
             params,
             config,
             model: 0,
             max_rollouts: DEFAULT_MAX_ROLLOUTS,
             key: None,
             last: None,
-            buf: RolloutBuffers::default(),
             costs: Vec::new(),
             faults: Faults::default(),
             answered: 0,
@@ -260,20 +264,18 @@ where
         }
         let plan = Plan::from_steps(steps);
         self.costs.clear();
-        for k in 0..req.rollouts {
-            let c = simulate(
-                &self.dynamics,
-                &self.cost,
+        self.costs.resize(req.rollouts as usize, 0.0);
+        self.sampler
+            .sample_totals(
                 &self.config,
                 &x0,
                 req.t0,
                 &plan,
                 req.plan_version,
-                k,
-                &mut self.buf,
-            );
-            self.costs.push(c);
-        }
+                0,
+                &mut self.costs,
+            )
+            .map_err(|e| OffloadError::Engine(Box::new(e)))?;
         Ok(&self.costs)
     }
 

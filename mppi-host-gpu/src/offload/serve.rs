@@ -3,8 +3,8 @@
 use std::io::{self, Read, Write};
 use std::time::Duration;
 
+use mppi_core::Sampler;
 use mppi_core::link::{self, Receiver};
-use mppi_core::{Cost, Dynamics};
 
 use super::{OffloadError, OffloadServer};
 
@@ -34,14 +34,14 @@ pub struct ServeSummary {
     pub refused: u64,
 }
 
-impl<D, C, const NX: usize, const NU: usize, const N: usize> OffloadServer<D, C, NX, NU, N>
+impl<S, const NX: usize, const NU: usize, const N: usize> OffloadServer<S, NX, NU, N>
 where
-    D: Dynamics<f32, NX, NU>,
-    C: Cost<f32, NX>,
+    S: Sampler<f32, NX, NU, N>,
+    S::Error: std::error::Error + Send + Sync + 'static,
 {
     /// Serves one connection until it closes (or `faults.exit_after` requests were answered):
     /// reads requests, writes answers and refusals, with the configured faults.
-    pub fn serve<S: Read + Write>(&mut self, mut stream: S) -> Result<ServeSummary, OffloadError> {
+    pub fn serve<L: Read + Write>(&mut self, mut stream: L) -> Result<ServeSummary, OffloadError> {
         let mut rx = match self.key {
             Some(k) => Receiver::keyed(k),
             None => Receiver::new(),
@@ -76,7 +76,7 @@ where
         }
     }
 
-    fn send_with_faults<S: Write>(&mut self, stream: &mut S, mut out: Vec<u8>) -> io::Result<()> {
+    fn send_with_faults<L: Write>(&mut self, stream: &mut L, mut out: Vec<u8>) -> io::Result<()> {
         let n = self.answered;
         let every = |e: u32| e != 0 && n.is_multiple_of(u64::from(e));
         if every(self.faults.stale_every) && !self.previous.is_empty() {

@@ -24,6 +24,7 @@ use mppi_core::link::{
     Message, Receiver, RefusalCode, Request, ResponseMode,
 };
 use mppi_core::nalgebra::SVector;
+use mppi_core::update::Weights;
 use mppi_core::{Mppi, UpdateStatus, Weighting};
 
 /// A byte link to the sampler (a UART, a socket in tests).
@@ -167,10 +168,6 @@ struct Session<const KMAX: usize> {
     received: u64,
     stats: LinkStats,
 }
-
-/// Past this `x`, `expf(-x)` rounds to 0 in `f32` (`e^-104 = 6.8e-46` is below half the
-/// smallest subnormal, `1.4e-45`).
-const EXP_ZERO: f32 = 104.0;
 
 /// The most rollouts the 64-bit chunk mask can track.
 pub const MAX_ROLLOUTS: usize = 64 * CHUNK_COSTS;
@@ -479,25 +476,21 @@ impl<const KMAX: usize> Session<KMAX> {
     ) -> Outcome {
         let iteration = mppi.iteration();
         let k = mppi.config().rollouts() as usize;
-        let inv_lambda = 1.0 / mppi.config().params().lambda;
+        // The core's weights (formula and cutoff): past the cutoff a weight is exactly 0 and
+        // costs no exponential.
+        let weights = Weights::new(mppi.config().params().lambda);
         let costs = self.costs.get(..k).unwrap_or(&[]);
         let min = costs
             .iter()
-            .filter(|c| c.is_finite())
+            .filter(|c| weights.accepts(**c))
             .fold(f32::INFINITY, |m, c| m.min(*c));
         let threshold = self.config.mass_budget / k as f32;
         let (mut total, mut skipped, mut fed) = (0.0f32, 0.0f32, 0u32);
         for (i, &c) in costs.iter().enumerate() {
-            if !c.is_finite() {
+            if !weights.accepts(c) || weights.exponent(c, min) > weights.cutoff() {
                 continue;
             }
-            let x = (c - min) * inv_lambda;
-            // `expf(-x)` is exactly 0 past the smallest subnormal (`x > 103.98`): skip the
-            // call, thousands of soft-float instructions on the M4F, for the same weight.
-            if x > EXP_ZERO {
-                continue;
-            }
-            let w = libm::expf(-x);
+            let w = weights.relative(c, min);
             total += w;
             if w >= threshold {
                 if mppi.feed_total(iteration, i as u32, c).is_ok() {

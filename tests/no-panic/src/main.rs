@@ -31,10 +31,12 @@ use mppi_core::team::{agent_block, block_diagonal};
 use mppi_core::theorem1::{
     ImportanceTerms, general_update, innovation, path_integral_sigma, substitution_matrix,
 };
-use mppi_core::update::{Accumulator, UpdateStatus, softmin_weights};
+use mppi_core::update::{
+    Accumulator, LogSumExp, Reduced, UpdateStatus, Weights, softmin_weights, weight_cutoff,
+};
 use mppi_core::{
     Cost, Dynamics, FeedSet, Mppi, MppiParams, NoiseSource, NoiseTensor, Plan, Real,
-    ReferenceEngine, RolloutEngine, SeededNoise, Weighting,
+    ReferenceEngine, RolloutEngine, Sampler, SeededNoise, Weighting,
 };
 use nalgebra::{SMatrix, SVector};
 
@@ -272,6 +274,34 @@ fn scalar<T: Real, const NU: usize, const N: usize>() {
     let mut w = [T::zero(); 4];
     sink(softmin_weights(&costs, real(4), &mut w) as f32);
     sink_t(w[3]);
+
+    // The one weighting: its formula, the lane API and the sampler.
+    let weights = Weights::new(real::<T>(5));
+    sink_t(weights.relative(real(6), real(7)) + weights.exponent(real(8), real(9)));
+    sink(u8::from(weights.accepts(real(10)) && weights.is_usable()).into());
+    sink_t(weight_cutoff::<T>() + weights.cutoff() + weights.inv_lambda());
+    let slot = LogSumExp::from_sums(real(11), real(12), real(13));
+    sink_t(slot.effective_samples() + slot.min() + slot.sum() + slot.sum_sq());
+    let mut reduced = Reduced::<T, NU, N>::empty();
+    reduced.total = slot;
+    reduced.rollouts = u32::from(byte(7));
+    acc.add_reduced(&reduced);
+    sink_t(acc.status().effective_samples + acc.weights().cutoff());
+    let mut totals = [T::zero(); 3];
+    if Sampler::<T, 4, NU, N>::sample_totals(
+        &mut engine,
+        &cfg,
+        &x0,
+        T::zero(),
+        &plan,
+        9,
+        u32::from(byte(8)),
+        &mut totals,
+    )
+    .is_ok()
+    {
+        sink_t(totals[2]);
+    }
 
     // Rollouts, with seeded noise and with a caller's normals.
     let mut buf = RolloutBuffers::<T, NU, N>::default();

@@ -4,8 +4,12 @@
 //! ```text
 //! offload-host --connect 127.0.0.1:4321 [--retry-secs 20] [--corrupt-every N] [--stale-every N]
 //!              [--delay-every N --delay-ms MS] [--exit-after N] [--max-rollouts K]
-//!              [--key-file PATH]
+//!              [--key-file PATH] [--engine reference|threaded]
 //! ```
+//!
+//! `--engine` picks the engine whose sampler computes the costs: the core's single-threaded
+//! `ReferenceEngine` (the default) or the threaded CPU engine over the same model (the same
+//! costs bit for bit, on every core).
 //!
 //! `--key-file` names a file holding the link's MAC key as 64 hex digits (the firmware's
 //! `key=`): every frame is then authenticated and replayed requests are refused. The key is read
@@ -19,8 +23,10 @@ use std::path::Path;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
+use mppi_core::{ReferenceEngine, Sampler};
 use mppi_firmware::client::parse_key;
 use mppi_firmware::scenario::{self, HORIZON};
+use mppi_host_gpu::cpu::ThreadedEngine;
 use mppi_host_gpu::offload::{Faults, OffloadServer};
 use mppi_sim::experiment::files::read_text;
 
@@ -33,12 +39,13 @@ struct Options {
     faults: Faults,
     max_rollouts: Option<u32>,
     key_file: Option<String>,
+    threaded: bool,
 }
 
 fn parse(args: &[String]) -> Result<Options, String> {
     let mut addr = String::from("127.0.0.1:4321");
     let mut retry = 20;
-    let (mut max_rollouts, mut key_file) = (None, None);
+    let (mut max_rollouts, mut key_file, mut threaded) = (None, None, false);
     let mut f = Faults::default();
     let mut it = args.iter();
     while let Some(flag) = it.next() {
@@ -58,6 +65,13 @@ fn parse(args: &[String]) -> Result<Options, String> {
             "--exit-after" => f.exit_after = num(value()?)?,
             "--max-rollouts" => max_rollouts = Some(num(value()?)? as u32),
             "--key-file" => key_file = Some(value()?),
+            "--engine" => {
+                threaded = match value()?.as_str() {
+                    "reference" => false,
+                    "threaded" => true,
+                    v => return Err(format!("--engine {v}: expected reference or threaded")),
+                }
+            }
             other => return Err(format!("unknown argument {other}")),
         }
     }
@@ -67,27 +81,49 @@ fn parse(args: &[String]) -> Result<Options, String> {
         faults: f,
         max_rollouts,
         key_file,
+        threaded,
     })
 }
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let Options {
-        addr,
-        retry,
-        faults,
-        max_rollouts,
-        key_file,
-    } = match parse(&args) {
+    let options = match parse(&args) {
         Ok(v) => v,
         Err(e) => {
             eprintln!("offload-host: {e}");
             return ExitCode::from(2);
         }
     };
+    let (model, cost) = (scenario::model(), scenario::cost());
+    if options.threaded {
+        run(
+            ThreadedEngine::<_, _, f32, 1, HORIZON>::new(model, cost),
+            options,
+        )
+    } else {
+        run(
+            ReferenceEngine::<_, _, f32, 1, HORIZON>::new(model, cost),
+            options,
+        )
+    }
+}
+
+/// Serves the firmware with `engine`'s costs.
+fn run<S>(engine: S, options: Options) -> ExitCode
+where
+    S: Sampler<f32, 4, 1, HORIZON>,
+    S::Error: std::error::Error + Send + Sync + 'static,
+{
+    let Options {
+        addr,
+        retry,
+        faults,
+        max_rollouts,
+        key_file,
+        ..
+    } = options;
     let params = scenario::params(1024, 0);
-    let server =
-        OffloadServer::<_, _, 4, 1, HORIZON>::new(scenario::model(), scenario::cost(), params);
+    let server = OffloadServer::<_, 4, 1, HORIZON>::new(engine, params);
     let mut server = match server {
         Ok(s) => s.with_faults(faults).with_model_id(scenario::model_id()),
         Err(e) => {

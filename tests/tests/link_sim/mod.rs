@@ -4,13 +4,20 @@
 
 use std::collections::VecDeque;
 
+use mppi_core::ReferenceEngine;
 use mppi_core::link::ResponseMode;
 use mppi_core::link::{self, CRC_LEN, HEADER_LEN, Key, MAX_FRAME, Message};
 use mppi_firmware::client::{ClientConfig, Clock, Link, OffloadClient, Outcome};
 use mppi_firmware::scenario::{self, CartPoleMppi, HORIZON};
 use mppi_host_gpu::offload::{OffloadServer, ServeSummary};
 
-pub type Server = OffloadServer<scenario::Model, scenario::SwingUp, 4, 1, HORIZON>;
+/// The host's server on the core's reference engine of the scenario's model.
+pub type Server = OffloadServer<
+    ReferenceEngine<scenario::Model, scenario::SwingUp, f32, 1, HORIZON>,
+    4,
+    1,
+    HORIZON,
+>;
 
 /// What the simulated host does with each request (by request number from 1).
 #[derive(Clone, Copy, PartialEq, Debug)]
@@ -169,8 +176,7 @@ pub const SESSION: u32 = 0x5E55_1011;
 
 pub fn server(k: usize, seed: u64) -> Server {
     Server::new(
-        scenario::model(),
-        scenario::cost(),
+        ReferenceEngine::new(scenario::model(), scenario::cost()),
         scenario::params(k, seed),
     )
     .unwrap()

@@ -1,6 +1,6 @@
 // The update of Eq. (34) as reductions in workgroup memory:
 // reduce_slots: per weight slot i, m_i = min_k S_{i,k}, s_i = sum_k e_{i,k}, s2_i = sum e^2,
-//               e_{i,k} = exp(-(S_{i,k} - m_i) / lambda) over finite costs, and the count of
+//               e_{i,k} = weight(S_{i,k}, m_i) over finite costs, and the count of
 //               non-finite ones;
 // reduce_mean:  per (step i, channel j), a_ij = sum_k e_{i,k} du_{i,j,k};
 // apply:        u_i <- clamp(u_i + a_i / s_i), the status from slot 0 (the total cost).
@@ -11,6 +11,13 @@ var<workgroup> red_g: array<f32, RWG>;
 var<workgroup> red_u: array<u32, RWG>;
 
 const BIG: f32 = 3.4028235e38;
+
+// The core's weight (mppi_core::update::Weights::relative): exp(-(c - mn)/lambda), exactly 0
+// beyond WEIGHT_CUTOFF, which the engine takes from mppi_core::update::weight_cutoff.
+fn weight(c: f32, mn: f32, inv_lambda: f32) -> f32 {
+    let d = (c - mn) * inv_lambda;
+    return select(exp(-clamp(d, 0.0, WEIGHT_CUTOFF)), 0.0, d > WEIGHT_CUTOFF);
+}
 
 fn total_weighting() -> bool {
     return inb[CFG_WEIGHTING] == 1u;
@@ -50,7 +57,7 @@ fn reduce_slots(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
     for (var k = l; k < kk; k += RWG) {
         let c = costs[i * kk + k];
         if (is_finite_f32(c)) {
-            let e = exp(-(c - mn) * inv_lambda);
+            let e = weight(c, mn, inv_lambda);
             s1 += e;
             s2 += e * e;
         }
@@ -86,7 +93,7 @@ fn reduce_mean(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_
     for (var k = l; k < kk; k += RWG) {
         let c = costs[row * kk + k];
         if (is_finite_f32(c)) {
-            a += exp(-(c - mn) * inv_lambda) * dus[(i * NU + j) * kk + k];
+            a += weight(c, mn, inv_lambda) * dus[(i * NU + j) * kk + k];
         }
     }
     red_f[l] = a;

@@ -20,6 +20,10 @@ use nalgebra::SVector;
 use crate::scalar::fixed;
 use crate::{Config, Plan, Real, Weighting};
 
+mod weight;
+
+pub use weight::{LogSumExp, Weights, softmin_weights, weight_cutoff};
+
 /// How an update ended.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
@@ -50,101 +54,37 @@ impl<T: Real> UpdateStatus<T> {
     }
 }
 
-/// One log-sum-exp slot: the running minimum and the shifted sums.
-#[derive(Clone, Copy, Debug, PartialEq)]
-struct Slot<T> {
-    min: T,
-    sum: T,
-    sum_sq: T,
-}
-
-impl<T: Real> Slot<T> {
-    const fn empty(zero: T) -> Self {
-        Self {
-            min: zero,
-            sum: zero,
-            sum_sq: zero,
-        }
-    }
-
-    /// Adds a finite cost; returns `(weight of the new sample, factor to rescale earlier sums)`
-    /// relative to the (possibly new) minimum.
-    #[inline]
-    fn push(&mut self, cost: T, inv_lambda: T, cutoff: T) -> (T, T) {
-        let one = T::one();
-        if self.sum == T::zero() {
-            *self = Self {
-                min: cost,
-                sum: one,
-                sum_sq: one,
-            };
-            (one, one)
-        } else if cost < self.min {
-            let f = relative_weight(self.min, cost, inv_lambda, cutoff);
-            self.min = cost;
-            self.sum = self.sum * f + one;
-            self.sum_sq = self.sum_sq * f * f + one;
-            (one, f)
-        } else {
-            let e = relative_weight(cost, self.min, inv_lambda, cutoff);
-            self.sum += e;
-            self.sum_sq += e * e;
-            (e, one)
-        }
-    }
-}
-
-/// The weight `exp(-(cost - min)/lambda)` of a cost relative to the slot's minimum: the one
-/// formula of the importance weights, used by the accumulator, its merge and
-/// [`softmin_weights`].
-#[inline]
-fn relative_weight<T: Real>(cost: T, min: T, inv_lambda: T, cutoff: T) -> T {
-    exp_neg((cost - min) * inv_lambda, cutoff)
-}
-
-/// `exp(-d)` for `d >= 0` ([`Real::fast_exp`]: `f32`-only in `f32`), or exactly `0` without
-/// evaluating `exp` beyond `cutoff`.
+/// A block of rollouts reduced against its own minima, for [`Accumulator::add_reduced`].
 ///
-/// The cutoff is `24 - ln(eps)` of the scalar (about 40 for `f32`, 60 for `f64`): a weight below
-/// `eps * e^-24` of the running minimum's is dropped. Weights only shrink as the minimum falls, so
-/// the mass dropped from a sum of up to `2^32` rollouts stays below `0.2 eps` of the total: under
-/// one rounding unit. Beyond its accuracy this avoids subnormal arithmetic (slow on x86 and
-/// Cortex-M), and a zero weight lets the caller skip generating that rollout's noise; with
-/// `lambda = 1e-4` most rollouts land there.
-#[inline]
-fn exp_neg<T: Real>(d: T, cutoff: T) -> T {
-    if d > cutoff {
-        T::zero()
-    } else {
-        (-d).fast_exp()
-    }
+/// Under [`Weighting::Total`], `total` holds the rollouts' total costs and
+/// `weighted[i] = sum_k w_k du_{i,k}` with `w_k = Weights::relative(S_k, total.min())`; `steps`
+/// is unused. Under [`Weighting::CostToGo`], `steps[i]` holds the cost-to-go of step `i`,
+/// `weighted[i]` is weighted against `steps[i].min()`, and `total` holds the totals `S_0` (for
+/// the status). Rollouts whose total is not finite count in `non_finite` and nowhere else.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Reduced<T: Real, const NU: usize, const N: usize> {
+    /// The total-cost slot.
+    pub total: LogSumExp<T>,
+    /// The per-step slots (cost-to-go weighting).
+    pub steps: [LogSumExp<T>; N],
+    /// The weighted perturbation sums of every step.
+    pub weighted: [SVector<T, NU>; N],
+    /// Rollouts in the block (finite or not).
+    pub rollouts: u32,
+    /// Rollouts whose total cost was not finite.
+    pub non_finite: u32,
 }
 
-/// The weight cutoff `24 - ln(eps)` (see [`exp_neg`]).
-fn weight_cutoff<T: Real>() -> T {
-    T::c(24.0) - T::default_epsilon().fast_ln()
-}
-
-impl<T: Real> Slot<T> {
-    /// Merges another slot: the log-sum-exp of the union. Returns the factors that rescale this
-    /// slot's and the other's weighted sums.
-    #[inline]
-    fn merge(&mut self, other: &Self, inv_lambda: T, cutoff: T) -> (T, T) {
-        let (zero, one) = (T::zero(), T::one());
-        if other.sum == zero {
-            return (one, zero);
+impl<T: Real, const NU: usize, const N: usize> Reduced<T, NU, N> {
+    /// A block of no rollouts.
+    pub fn empty() -> Self {
+        Self {
+            total: LogSumExp::empty(),
+            steps: [LogSumExp::empty(); N],
+            weighted: [fixed::zeros(); N],
+            rollouts: 0,
+            non_finite: 0,
         }
-        if self.sum == zero {
-            *self = *other;
-            return (zero, one);
-        }
-        let m = self.min.min(other.min);
-        let f1 = relative_weight(self.min, m, inv_lambda, cutoff);
-        let f2 = relative_weight(other.min, m, inv_lambda, cutoff);
-        self.min = m;
-        self.sum = self.sum * f1 + other.sum * f2;
-        self.sum_sq = self.sum_sq * f1 * f1 + other.sum_sq * f2 * f2;
-        (f1, f2)
     }
 }
 
@@ -165,12 +105,11 @@ impl<T: Real> Slot<T> {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Accumulator<T: Real, const NU: usize, const N: usize> {
     weighting: Weighting,
-    inv_lambda: T,
-    cutoff: T,
-    /// Total weighting uses only `slots[0]`; cost-to-go weighting one slot per step.
-    slots: [Slot<T>; N],
+    weights: Weights<T>,
+    /// Cost-to-go weighting: one slot per step (unused under total weighting).
+    slots: [LogSumExp<T>; N],
     /// Total-cost slot, kept in both modes for the status (min cost, ESS).
-    total: Slot<T>,
+    total: LogSumExp<T>,
     acc: [SVector<T, NU>; N],
     rollouts: u32,
     non_finite: u32,
@@ -183,18 +122,15 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
     /// [`MppiParams::validate`](crate::MppiParams::validate) ensures); otherwise every rollout
     /// is rejected as non-finite and the update reports itself degenerate.
     pub fn new(weighting: Weighting, lambda: T) -> Self {
-        let inv = T::one() / lambda;
+        Self::with_weights(weighting, Weights::new(lambda))
+    }
+
+    fn with_weights(weighting: Weighting, weights: Weights<T>) -> Self {
         Self {
             weighting,
-            // NaN marks an unusable temperature: `usable` then refuses every cost.
-            inv_lambda: if inv.is_finite() && inv > T::zero() {
-                inv
-            } else {
-                T::zero() / T::zero()
-            },
-            cutoff: weight_cutoff(),
-            slots: [Slot::empty(T::zero()); N],
-            total: Slot::empty(T::zero()),
+            weights,
+            slots: [LogSumExp::empty(); N],
+            total: LogSumExp::empty(),
             acc: [fixed::zeros(); N],
             rollouts: 0,
             non_finite: 0,
@@ -211,12 +147,14 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
         self.weighting
     }
 
+    /// The weights' temperature and cutoff.
+    pub fn weights(&self) -> &Weights<T> {
+        &self.weights
+    }
+
     /// Empties the accumulator for the next iteration.
     pub fn reset(&mut self) {
-        *self = Self {
-            inv_lambda: self.inv_lambda,
-            ..Self::new(self.weighting, T::one())
-        };
+        *self = Self::with_weights(self.weighting, self.weights);
     }
 
     /// Adds a rollout weighted by its total cost `S~`.
@@ -233,11 +171,11 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
             return;
         }
         self.rollouts = self.rollouts.saturating_add(1);
-        if !self.usable(cost) {
+        if !self.weights.accepts(cost) {
             self.non_finite = self.non_finite.saturating_add(1);
             return;
         }
-        let (w, rescale) = self.total.push(cost, self.inv_lambda, self.cutoff);
+        let (w, rescale) = self.total.push(cost, &self.weights);
         let one = T::one();
         if w == T::zero() {
             // Contributes nothing (and `rescale` is 1): the noise need not be generated.
@@ -265,8 +203,8 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
         // A rollout whose total `S~_0` is unusable takes no part at any step, even where its
         // later cost-to-go is finite: it is one rollout, counted once as non-finite.
         match cost_to_go.first() {
-            Some(c) if self.usable(*c) => {
-                self.total.push(*c, self.inv_lambda, self.cutoff);
+            Some(c) if self.weights.accepts(*c) => {
+                self.total.push(*c, &self.weights);
             }
             _ => {
                 self.non_finite = self.non_finite.saturating_add(1);
@@ -276,7 +214,7 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
         // First the weights of every step, then the perturbations only as far as the last step
         // whose weight is not zero (the rest contribute nothing and need not be generated).
         let one = T::one();
-        let (inv_lambda, cutoff) = (self.inv_lambda, self.cutoff);
+        let weights = self.weights;
         let mut pushed = [(T::zero(), one); N];
         let mut needed = 0;
         for (i, ((slot, c), out)) in self
@@ -286,8 +224,8 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
             .zip(pushed.iter_mut())
             .enumerate()
         {
-            if c.is_finite() && inv_lambda.is_finite() {
-                *out = slot.push(*c, inv_lambda, cutoff);
+            if weights.accepts(*c) {
+                *out = slot.push(*c, &weights);
                 if out.0 != T::zero() {
                     needed = i + 1;
                 }
@@ -318,18 +256,52 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
     /// `false` is returned.
     pub fn merge(&mut self, other: &Self) -> bool {
         if self.weighting != other.weighting
-            || self.inv_lambda.to_f64().to_bits() != other.inv_lambda.to_f64().to_bits()
+            || self.weights.inv_lambda().to_f64().to_bits()
+                != other.weights.inv_lambda().to_f64().to_bits()
         {
             return false;
         }
-        let (inv_lambda, cutoff) = (self.inv_lambda, self.cutoff);
-        self.rollouts = self.rollouts.saturating_add(other.rollouts);
-        self.non_finite = self.non_finite.saturating_add(other.non_finite);
-        let total = self.total.merge(&other.total, inv_lambda, cutoff);
+        self.merge_parts(
+            &other.total,
+            &other.slots,
+            &other.acc,
+            other.rollouts,
+            other.non_finite,
+        );
+        true
+    }
+
+    /// Adds rollouts reduced elsewhere against their own minima: the lane API of a batched
+    /// engine (mppi-host-gpu's SIMD engine sums lane weights from [`Weights::relative_with`],
+    /// then hands the sums here). The same as [`merge`](Self::merge) with an accumulator that
+    /// holds `reduced`.
+    pub fn add_reduced(&mut self, reduced: &Reduced<T, NU, N>) {
+        self.merge_parts(
+            &reduced.total,
+            &reduced.steps,
+            &reduced.weighted,
+            reduced.rollouts,
+            reduced.non_finite,
+        );
+    }
+
+    /// The log-sum-exp of the union with another set of rollouts, given as its parts.
+    fn merge_parts(
+        &mut self,
+        total: &LogSumExp<T>,
+        slots: &[LogSumExp<T>; N],
+        acc: &[SVector<T, NU>; N],
+        rollouts: u32,
+        non_finite: u32,
+    ) {
+        let weights = self.weights;
+        self.rollouts = self.rollouts.saturating_add(rollouts);
+        self.non_finite = self.non_finite.saturating_add(non_finite);
+        let f = self.total.merge(total, &weights);
         match self.weighting {
             Weighting::Total => {
-                for (a, b) in self.acc.iter_mut().zip(other.acc.iter()) {
-                    *a = *a * total.0 + b * total.1;
+                for (a, b) in self.acc.iter_mut().zip(acc.iter()) {
+                    *a = *a * f.0 + b * f.1;
                 }
             }
             Weighting::CostToGo => {
@@ -337,30 +309,23 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
                     .slots
                     .iter_mut()
                     .zip(self.acc.iter_mut())
-                    .zip(other.slots.iter().zip(other.acc.iter()))
+                    .zip(slots.iter().zip(acc.iter()))
                 {
-                    let (f1, f2) = slot.merge(other_slot, inv_lambda, cutoff);
+                    let (f1, f2) = slot.merge(other_slot, &weights);
                     *a = *a * f1 + b * f2;
                 }
             }
         }
-        true
-    }
-
-    /// A cost takes part only if it is finite and the temperature is usable.
-    #[inline]
-    fn usable(&self, cost: T) -> bool {
-        cost.is_finite() && self.inv_lambda.is_finite()
     }
 
     /// The status the accumulated rollouts give, without changing anything.
     pub fn status(&self) -> UpdateStatus<T> {
-        if self.total.sum == T::zero() {
+        if self.total.is_empty() {
             return UpdateStatus::degenerate(self.rollouts, self.non_finite);
         }
         UpdateStatus {
-            min_cost: self.total.min,
-            effective_samples: self.total.sum * self.total.sum / self.total.sum_sq,
+            min_cost: self.total.min(),
+            effective_samples: self.total.effective_samples(),
             rollouts: self.rollouts,
             non_finite: self.non_finite,
             degenerate: false,
@@ -375,7 +340,7 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
             Weighting::CostToGo => self.slots.get(i)?,
         };
         let a = self.acc.get(i)?;
-        (slot.sum > T::zero()).then(|| a / slot.sum)
+        (slot.sum() > T::zero()).then(|| a / slot.sum())
     }
 
     /// Applies the update to `plan` (clamped into `config`'s bounds) and returns the status.
@@ -397,47 +362,6 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
         }
         status
     }
-}
-
-/// The normalised softmin weights `w_k = exp(-(c_k - min)/lambda) / sum` of a slice of costs,
-/// written into `out` (two passes, with the accumulator's weight formula and cutoff; what a host
-/// uses to pick the largest-weight rollouts). Non-finite costs get weight 0, and so does every
-/// cost when `lambda` has no finite positive inverse.
-///
-/// Returns the number of finite costs; with none, `out` is all zeros. Only the first
-/// `min(costs.len(), out.len())` entries are used.
-///
-/// ```
-/// use mppi_core::update::softmin_weights;
-/// let mut w = [0.0f64; 3];
-/// assert_eq!(softmin_weights(&[1.0, 1.0 + 2f64.ln(), f64::NAN], 1.0, &mut w), 2);
-/// assert!((w[0] - 2.0 / 3.0).abs() < 1e-12 && (w[1] - 1.0 / 3.0).abs() < 1e-12 && w[2] == 0.0);
-/// ```
-pub fn softmin_weights<T: Real>(costs: &[T], lambda: T, out: &mut [T]) -> usize {
-    let inv_lambda = T::one() / lambda;
-    let usable = |c: &T| c.is_finite() && inv_lambda.is_finite() && inv_lambda > T::zero();
-    let min = costs
-        .iter()
-        .filter(|c| usable(c))
-        .fold(T::one() / T::zero(), |m, c| m.min(*c));
-    let cutoff = weight_cutoff::<T>();
-    let mut sum = T::zero();
-    let mut finite = 0;
-    for (w, c) in out.iter_mut().zip(costs) {
-        *w = if usable(c) {
-            finite += 1;
-            relative_weight(*c, min, inv_lambda, cutoff)
-        } else {
-            T::zero()
-        };
-        sum += *w;
-    }
-    if finite > 0 {
-        for w in out.iter_mut().take(costs.len()) {
-            *w /= sum;
-        }
-    }
-    finite
 }
 
 #[cfg(test)]
