@@ -42,7 +42,7 @@ struct Cli {
 }
 
 #[derive(clap::Args)]
-struct Knobs {
+struct ScenarioArgs {
     /// Override the number of rollouts.
     #[arg(long)]
     rollouts: Option<usize>,
@@ -57,19 +57,19 @@ struct Knobs {
 #[derive(Subcommand)]
 enum Command {
     /// Cart-pole swing-up (Sec. VI.A).
-    Cartpole(Knobs),
+    Cartpole(ScenarioArgs),
     /// Race car on the elliptical track (Sec. VI.B).
-    Racecar(Knobs),
+    Racecar(ScenarioArgs),
     /// Quadrotor through a forest (Sec. VI.C).
-    Quadrotor(Knobs),
+    Quadrotor(ScenarioArgs),
     /// Team of quadrotors through a forest (Sec. VI.D).
-    Team(Knobs),
+    Team(ScenarioArgs),
     /// Run an experiment file.
     Run {
         /// The experiment TOML.
         file: PathBuf,
         #[command(flatten)]
-        knobs: Knobs,
+        flags: ScenarioArgs,
     },
     /// MPPI against MPC-DDP, and the team success rates (Figs. 3-5, 7-10): a
     /// `fig*.toml` of kind fig3, fig4-5, fig7-8 or fig9-10 (see `mppi_sim::compare`).
@@ -170,14 +170,14 @@ fn with_policy(mut exp: Experiment, policy: Option<&str>) -> Experiment {
 fn single(
     exp: &Experiment,
     cli_engine: Option<EngineKind>,
-    knobs: &Knobs,
+    flags: &ScenarioArgs,
     out: &Path,
 ) -> Result<(), Box<dyn std::error::Error>> {
     let engine = exp.engine_kind(cli_engine)?;
     let o = Overrides {
-        rollouts: knobs.rollouts,
-        nu: knobs.nu,
-        seed: knobs.seed,
+        rollouts: flags.rollouts,
+        nu: flags.nu,
+        seed: flags.seed,
     };
     let report = run(exp, engine, &o, Some(out))?;
     print!("{}", report.summary());
@@ -226,10 +226,10 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
             let out = cli.out.clone().unwrap_or_else(|| PathBuf::from("out"));
             single(&exp, engine, k, &out)
         }
-        Command::Run { file, knobs } => {
+        Command::Run { file, flags } => {
             let exp = with_policy(Experiment::load(file)?, policy);
             let out = cli.out.clone().unwrap_or_else(|| exp.output.dir.clone());
-            single(&exp, engine, knobs, &out)
+            single(&exp, engine, flags, &out)
         }
         #[cfg(feature = "ddp")]
         Command::Compare { file } => {

@@ -217,7 +217,7 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
     Ok(flight)
 }
 
-fn fly_any(
+fn fly_team_of_size(
     exp: &TeamExperiment,
     m: usize,
     k: usize,
@@ -229,7 +229,7 @@ fn fly_any(
         3 => fly_team::<3, 48, 12>(exp, k, speed, seed),
         9 => fly_team::<9, 144, 36>(exp, k, speed, seed),
         other => Err(CompareError::Run(format!(
-            "team size {other} not built (3 or 9)"
+            "team size {other} not built (1, 3 or 9)"
         ))),
     }
 }
@@ -257,7 +257,7 @@ pub fn fig9_10(exp: &TeamExperiment, out: &Path) -> Result<String, CompareError>
             for &k in &exp.rollouts {
                 let mut ok = 0;
                 for seed in 0..exp.seeds {
-                    let f = fly_any(exp, m, k, speed, seed)?;
+                    let f = fly_team_of_size(exp, m, k, speed, seed)?;
                     let _ = writeln!(
                         runs,
                         "{m},{speed},{k},{seed},{},{},{}",
