@@ -114,15 +114,20 @@ impl<T: Real> Weights<T> {
     #[inline(always)]
     pub fn relative_with(&self, cost: T, min: T, exp: impl Fn(T) -> T) -> T {
         let d = self.exponent(cost, min);
-        // Clamped into [0, cutoff] so a branch-free exp is inside its range; the select then
-        // drops what lies beyond. Comparisons, not `min`/`max`: those are `fminf` calls on
-        // the Cortex-M4F.
-        let zero = T::zero();
-        let clamped = if d > self.cutoff { self.cutoff } else { d };
-        let clamped = if clamped < zero { zero } else { clamped };
-        let w = exp(-clamped);
-        if d > self.cutoff { zero } else { w }
+        // The exponential of the clamped exponent is always inside its range; the select then
+        // drops what lies beyond the cutoff.
+        let w = exp(-clamp_exponent(d, self.cutoff));
+        if d > self.cutoff { T::zero() } else { w }
     }
+}
+
+/// `d` clamped into `[0, cutoff]`, with comparisons, not `min`/`max` (those are `fminf` calls
+/// on the Cortex-M4F).
+#[inline(always)]
+fn clamp_exponent<T: Real>(d: T, cutoff: T) -> T {
+    let zero = T::zero();
+    let d = if d > cutoff { cutoff } else { d };
+    if d < zero { zero } else { d }
 }
 
 /// The log-sum-exp state of one weight slot: the smallest cost `m` seen, `sum = sum_k w_k` and

@@ -15,6 +15,7 @@ mod common;
 mod controller;
 mod edges;
 mod feed_once;
+mod lane_api;
 mod noise_quality;
 mod numerics;
 mod reference;
