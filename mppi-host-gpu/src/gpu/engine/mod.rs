@@ -6,10 +6,15 @@
 //! changed, the configuration block; four dispatches run the rollouts and the update; the new
 //! plan and the status come back.
 
-use mppi_core::{Config, Plan, RolloutEngine, Sampler, UpdateStatus, Weighting, nalgebra::SVector};
+use mppi_core::{Config, Plan, RolloutEngine, UpdateStatus, Weighting, nalgebra::SVector};
+
+mod readback;
+mod shader;
+
+pub use readback::RolloutData;
 
 use super::context::map_read;
-use super::{GpuContext, GpuError, GpuModel, VehicleBlock, noise::NOISE_WGSL};
+use super::{GpuContext, GpuError, GpuModel, VehicleBlock};
 
 /// How rollouts map onto invocations.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -38,18 +43,6 @@ impl Default for GpuEngineOptions {
             workgroup_size: 64,
         }
     }
-}
-
-/// The per-rollout data of the last iteration, read back for tests and diagnostics.
-#[derive(Clone, Debug, PartialEq)]
-pub struct RolloutData {
-    /// Rollouts `K`.
-    pub rollouts: usize,
-    /// `cost_to_go[k * N + i] = S~_{i,k}` (`[k * N]` is the total cost).
-    pub cost_to_go: Vec<f32>,
-    /// `perturbations[(k * N + i) * NU + j]`: the clamped `du` of rollout `k`, step `i`,
-    /// channel `j`.
-    pub perturbations: Vec<f32>,
 }
 
 /// Words of the configuration block before the matrices.
@@ -271,97 +264,6 @@ where
             step_words: Vec::new(),
             last_k: 0,
         })
-    }
-
-    /// The shader source, and how many rollouts one rollout workgroup covers.
-    fn source(
-        model: &M,
-        l: &Layout,
-        options: GpuEngineOptions,
-        reduce_wg: u32,
-        lim: &wgpu::Limits,
-    ) -> Result<(String, u32), GpuError> {
-        let max_inv = lim
-            .max_compute_invocations_per_workgroup
-            .min(lim.max_compute_workgroup_size_x);
-        let mut head = format!(
-            "const NX: u32 = {NX}u;\nconst NU: u32 = {NU}u;\nconst N: u32 = {N}u;\n\
-             const RWG: u32 = {reduce_wg}u;\nconst WEIGHT_CUTOFF: f32 = {cutoff:?};\n\
-             const CFG_DT: u32 = 0u;\nconst CFG_INV_LAMBDA: u32 = 1u;\nconst CFG_SCALE: u32 = 2u;\n\
-             const CFG_COEFF: u32 = 3u;\nconst CFG_K: u32 = 4u;\nconst CFG_WEIGHTING: u32 = 5u;\n\
-             const CFG_CHOL: u32 = {chol}u;\nconst CFG_R: u32 = {r}u;\nconst CFG_UMIN: u32 = {umin}u;\n\
-             const CFG_UMAX: u32 = {umax}u;\nconst OFF_STEP: u32 = {step}u;\nconst OFF_X0: u32 = {x0}u;\n\
-             const OFF_PLAN: u32 = {plan}u;\nconst W_SLOTS: u32 = 0u;\nconst W_MEAN: u32 = {wm}u;\n\
-             const W_OUT: u32 = {wo}u;\nconst W_STATUS: u32 = {ws}u;\n",
-            cutoff = mppi_core::update::weight_cutoff::<f32>(),
-            chol = CFG_HEAD,
-            r = CFG_HEAD + NU * NU,
-            umin = CFG_HEAD + 2 * NU * NU,
-            umax = CFG_HEAD + 2 * NU * NU + NU,
-            step = l.off_step,
-            x0 = l.off_step + STEP_HEAD,
-            plan = l.off_step + STEP_HEAD + NX,
-            wm = l.w_mean,
-            wo = l.w_out,
-            ws = l.w_out + N * NU,
-        );
-        let common = include_str!("wgsl/common.wgsl");
-        let update = include_str!("wgsl/update.wgsl");
-        match options.launch {
-            Launch::PerRollout => {
-                let wg = options.workgroup_size;
-                if wg == 0 || wg > max_inv {
-                    return Err(GpuError::TooLarge {
-                        what: "rollout workgroup size (0 is not allowed either)".into(),
-                        needed: u64::from(wg),
-                        limit: u64::from(max_inv),
-                    });
-                }
-                head.push_str(&format!("const WG: u32 = {wg}u;\n"));
-                let src = format!(
-                    "{head}\n{NOISE_WGSL}\n{}\n{common}\n{}\n{update}",
-                    model.wgsl(),
-                    include_str!("wgsl/rollout.wgsl")
-                );
-                Ok((src, wg))
-            }
-            Launch::PerVehicle => {
-                let Some(b) = model.vehicles() else {
-                    return Err(GpuError::Config(format!(
-                        "model {} has no per-vehicle layout (GpuModel::vehicles)",
-                        model.name()
-                    )));
-                };
-                Self::check_block(&b)?;
-                let m = b.vehicles as u32;
-                if m > max_inv {
-                    return Err(GpuError::TooLarge {
-                        what: "vehicles per rollout (one invocation each, one workgroup)".into(),
-                        needed: u64::from(m),
-                        limit: u64::from(max_inv),
-                    });
-                }
-                let rpw = (64 / m).max(1).min(max_inv / m);
-                let wgb = rpw * m;
-                let wg_bytes = u64::from(wgb) * (16 + 8);
-                GpuContext::fits(
-                    "per-vehicle workgroup memory (bytes)",
-                    wg_bytes + u64::from(reduce_wg) * 12,
-                    u64::from(lim.max_compute_workgroup_storage_size),
-                )?;
-                head.push_str(&format!(
-                    "const M: u32 = {m}u;\nconst NXV: u32 = {}u;\nconst NUV: u32 = {}u;\n\
-                     const RPW: u32 = {rpw}u;\nconst WGB: u32 = {wgb}u;\n",
-                    b.nxv, b.nuv
-                ));
-                let src = format!(
-                    "{head}\n{NOISE_WGSL}\n{}\n{common}\n{}\n{update}",
-                    b.wgsl,
-                    include_str!("wgsl/rollout_block.wgsl")
-                );
-                Ok((src, rpw))
-            }
-        }
     }
 
     fn check_block(b: &VehicleBlock) -> Result<(), GpuError> {
@@ -604,37 +506,6 @@ where
         self.last_k = k;
         Ok(())
     }
-
-    /// Reads back the last iteration's per-rollout cost-to-go and perturbations (slow: for
-    /// tests and diagnostics, not the control loop).
-    pub fn read_rollouts(&self) -> Result<RolloutData, GpuError> {
-        let k = self.last_k as usize;
-        let costs: Vec<f32> = bytemuck::pod_collect_to_vec(&self.ctx.read_buffer(
-            &self.bufs.costs,
-            0,
-            (k * N * 4).max(4) as u64,
-        )?);
-        let dus: Vec<f32> = bytemuck::pod_collect_to_vec(&self.ctx.read_buffer(
-            &self.bufs.dus,
-            0,
-            (k * N * NU * 4).max(4) as u64,
-        )?);
-        let mut cost_to_go = vec![0.0; k * N];
-        let mut perturbations = vec![0.0; k * N * NU];
-        for kk in 0..k {
-            for i in 0..N {
-                cost_to_go[kk * N + i] = costs[i * k + kk];
-                for j in 0..NU {
-                    perturbations[(kk * N + i) * NU + j] = dus[(i * NU + j) * k + kk];
-                }
-            }
-        }
-        Ok(RolloutData {
-            rollouts: k,
-            cost_to_go,
-            perturbations,
-        })
-    }
 }
 
 impl<M, const NX: usize, const NU: usize, const N: usize> RolloutEngine<f32, NX, NU, N>
@@ -677,49 +548,5 @@ where
             non_finite,
             degenerate,
         })
-    }
-}
-
-impl<M, const NX: usize, const NU: usize, const N: usize> Sampler<f32, NX, NU, N>
-    for GpuEngine<M, NX, NU, N>
-where
-    M: GpuModel<NX, NU>,
-{
-    type Error = GpuError;
-
-    /// Runs rollouts `0 .. first + costs.len()` on the device and reads back the totals of the
-    /// range asked for (the rollouts before `first` are computed and not read; the offload host
-    /// asks from 0).
-    fn sample_totals(
-        &mut self,
-        config: &Config<f32, NU>,
-        x0: &SVector<f32, NX>,
-        t0: f32,
-        plan: &Plan<f32, NU, N>,
-        iteration: u64,
-        first: u32,
-        costs: &mut [f32],
-    ) -> Result<(), GpuError> {
-        if costs.is_empty() {
-            return Ok(());
-        }
-        let end = first as usize + costs.len();
-        let mut params = *config.params();
-        params.rollouts = end;
-        let cfg = params
-            .validate(N)
-            .map_err(|e| GpuError::Config(format!("sampling rollouts 0..{end}: {e}")))?;
-        self.run(&cfg, x0, t0, plan, iteration)?;
-        // Row 0 of the cost-to-go, `costs[0 * K + k]`, is each rollout's total.
-        let bytes = self.ctx.read_buffer(
-            &self.bufs.costs,
-            u64::from(first) * 4,
-            (costs.len() * 4) as u64,
-        )?;
-        let totals: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes);
-        for (out, c) in costs.iter_mut().zip(totals) {
-            *out = c;
-        }
-        Ok(())
     }
 }

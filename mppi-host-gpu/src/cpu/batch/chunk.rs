@@ -1,0 +1,292 @@
+//! One chunk of the batched engine's rollouts: the hot loop, compiled once per instruction set
+//! (`#[target_feature]` wrappers around one `#[inline(always)]` body), then the chunk's update
+//! sums or its totals.
+
+use mppi_core::Weighting;
+use mppi_core::update::Reduced;
+
+use super::{BatchModel, Block, Ctx, Job, Prepared, Scratch};
+use crate::cpu::isa::Isa;
+use crate::cpu::lanes::{self, Arith, Fused};
+use crate::cpu::noise::LaneNormals;
+use crate::cpu::reduce::{mask_block, reduce};
+
+pub(super) fn run_chunk<M, const NX: usize, const NU: usize, const N: usize, const L: usize>(
+    isa: Isa,
+    ctx: &Ctx<'_, M, NX, NU, N>,
+    job: Job<'_, NU, N>,
+    chunk: usize,
+    scratch: &mut Scratch<NU, N, L>,
+) where
+    M: BatchModel<NX, NU, L>,
+{
+    match isa {
+        #[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
+        Isa::Avx2 => {
+            // SAFETY: an engine only holds `Isa::Avx2` after `Isa::is_available` confirmed
+            // AVX2 and FMA on this processor (`Isa::detect`, `BatchEngine::set_isa`).
+            #[allow(unsafe_code)]
+            unsafe {
+                run_chunk_avx2::<M, NX, NU, N, L>(ctx, job, chunk, scratch)
+            }
+        }
+        #[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
+        Isa::Avx512 => {
+            // SAFETY: as above, `Isa::Avx512` is only held once AVX-512 F/VL/DQ/BW, AVX2 and
+            // FMA were detected.
+            #[allow(unsafe_code)]
+            unsafe {
+                run_chunk_avx512::<M, NX, NU, N, L>(ctx, job, chunk, scratch)
+            }
+        }
+        _ => run_chunk_impl::<M, BaselineArith, NX, NU, N, L>(ctx, job, chunk, scratch),
+    }
+}
+
+#[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
+#[target_feature(enable = "avx512f,avx512vl,avx512dq,avx512bw,avx2,fma")]
+fn run_chunk_avx512<M, const NX: usize, const NU: usize, const N: usize, const L: usize>(
+    ctx: &Ctx<'_, M, NX, NU, N>,
+    job: Job<'_, NU, N>,
+    chunk: usize,
+    scratch: &mut Scratch<NU, N, L>,
+) where
+    M: BatchModel<NX, NU, L>,
+{
+    run_chunk_impl::<M, Fused, NX, NU, N, L>(ctx, job, chunk, scratch)
+}
+
+#[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
+#[target_feature(enable = "avx2,fma")]
+fn run_chunk_avx2<M, const NX: usize, const NU: usize, const N: usize, const L: usize>(
+    ctx: &Ctx<'_, M, NX, NU, N>,
+    job: Job<'_, NU, N>,
+    chunk: usize,
+    scratch: &mut Scratch<NU, N, L>,
+) where
+    M: BatchModel<NX, NU, L>,
+{
+    run_chunk_impl::<M, Fused, NX, NU, N, L>(ctx, job, chunk, scratch)
+}
+
+/// The multiply-add of the baseline path: fused where the build target itself has FMA
+/// (aarch64, or x86-64 built with `fma`), separate on plain x86-64 (SSE2), where `mul_add`
+/// would be a library call.
+#[cfg(any(target_arch = "aarch64", target_feature = "fma"))]
+pub(crate) type BaselineArith = Fused;
+/// The multiply-add of the baseline path (see the other definition).
+#[cfg(not(any(target_arch = "aarch64", target_feature = "fma")))]
+pub(crate) type BaselineArith = lanes::Unfused;
+
+/// All blocks of one chunk; inlined into each instruction-set wrapper.
+///
+/// Two phases: simulate every block of the chunk, then compute each slot's weights against
+/// the chunk's minimum, with lane-wise sums across blocks (so the reductions vectorise) and
+/// one fixed-order horizontal sum per slot.
+#[inline(always)]
+fn run_chunk_impl<M, A: Arith, const NX: usize, const NU: usize, const N: usize, const L: usize>(
+    ctx: &Ctx<'_, M, NX, NU, N>,
+    job: Job<'_, NU, N>,
+    chunk: usize,
+    scratch: &mut Scratch<NU, N, L>,
+) where
+    M: BatchModel<NX, NU, L>,
+{
+    let len = ctx.chunk as usize;
+    let start = chunk * len;
+    let end = (start + len).min(ctx.rollouts as usize);
+    let count = (end.saturating_sub(start)).div_ceil(L);
+    if scratch.blocks.len() < count {
+        // Built in place (a block is `N (NU + 1) L` floats: no copies on the stack).
+        scratch.blocks.resize_with(count, || Block {
+            du: [[[0.0; L]; NU]; N],
+            ctg: [[0.0; L]; N],
+        });
+    }
+    let acc = match job {
+        Job::Update(acc) => acc,
+        Job::Totals(out) => {
+            for (b, (block, out)) in scratch.blocks[..count]
+                .iter_mut()
+                .zip(out.chunks_mut(L))
+                .enumerate()
+            {
+                let k0 = ctx.first.wrapping_add((start + b * L) as u32);
+                simulate_block::<M, A, NX, NU, N, L>(ctx, k0, block);
+                if let Some(total) = block.ctg.first() {
+                    for (o, c) in out.iter_mut().zip(total) {
+                        *o = *c;
+                    }
+                }
+            }
+            return;
+        }
+    };
+    // Every entry is overwritten by `simulate_block`.
+    let (blocks, w, mins) = (
+        &mut scratch.blocks[..count],
+        &mut scratch.weights,
+        &mut scratch.mins,
+    );
+    // Total-cost weighting reads only step 0's cost-to-go (the rollout's total).
+    let slots_read = match ctx.weighting {
+        Weighting::Total => 1,
+        Weighting::CostToGo => N,
+    };
+    mins.clear();
+    mins.resize(slots_read, [f32::INFINITY; L]);
+    let mut non_finite = 0u32;
+    for (b, block) in blocks.iter_mut().enumerate() {
+        let k0 = start + b * L;
+        let valid = (end - k0).min(L);
+        simulate_block::<M, A, NX, NU, N, L>(ctx, k0 as u32, block);
+        non_finite = non_finite.saturating_add(mask_block(block, valid, mins));
+    }
+    let weights = *acc.weights();
+    let r = &mut scratch.reduced;
+    *r = Reduced::empty();
+    r.rollouts = (end.saturating_sub(start)) as u32;
+    r.non_finite = non_finite;
+    // The total cost is step 0's cost-to-go; its slot carries the status for both weightings.
+    if let Some(first_min) = mins.first() {
+        reduce::<A, NU, N, L>(ctx.weighting, blocks, mins, first_min, &weights, w, r);
+    }
+    acc.add_reduced(r);
+}
+
+/// The perturbed, clamped controls of one step (Algorithm 1 line 11) for plan entry `u`,
+/// with `du = v - u` stored in `du_out`.
+#[inline(always)]
+fn sample<A: Arith, const NU: usize, const L: usize>(
+    p: &Prepared<NU>,
+    u: &[f32; NU],
+    normals: &mut LaneNormals<L>,
+    du_out: &mut [[f32; L]; NU],
+) -> [[f32; L]; NU] {
+    // A plain loop, not `array::from_fn`: its closure is not inlined into the
+    // instruction-set wrapper and would run the noise at the baseline width.
+    let mut eps = [[0.0f32; L]; NU];
+    for e in eps.iter_mut() {
+        *e = normals.next_normal::<A>();
+    }
+    let mut v = [[0.0f32; L]; NU];
+    for (j, (vj, duj)) in v.iter_mut().zip(du_out.iter_mut()).enumerate() {
+        for (l, (vl, dul)) in vj.iter_mut().zip(duj.iter_mut()).enumerate() {
+            let mut raw = 0.0f32;
+            for (cm, em) in p.chol[j].iter().zip(eps.iter()) {
+                raw = A::madd(*cm, em[l], raw);
+            }
+            let s = A::madd(raw, p.scale, u[j]).max(p.lo[j]).min(p.hi[j]);
+            *vl = s;
+            *dul = s - u[j];
+        }
+    }
+    v
+}
+
+/// One step's cost `c_i = dt (q_i + coeff du^T R du + u^T R du + 1/2 u^T R u)` per lane (`u` is
+/// shared by the lanes).
+#[inline(always)]
+fn charge<A: Arith, const NU: usize, const L: usize>(
+    p: &Prepared<NU>,
+    u: &[f32; NU],
+    q: &[f32; L],
+    du: &[[f32; L]; NU],
+    c_out: &mut [f32; L],
+) {
+    let mut half_uru = 0.0f32;
+    let mut ru = [0.0f32; NU];
+    for (j, rj) in ru.iter_mut().enumerate() {
+        for (m, um) in u.iter().enumerate() {
+            *rj += p.r[j][m] * um;
+        }
+        half_uru += u[j] * *rj;
+    }
+    half_uru *= 0.5;
+    for (l, c) in c_out.iter_mut().enumerate() {
+        let mut ctrl = half_uru;
+        for ((rj, duj), uj) in p.r.iter().zip(du.iter()).zip(u.iter()) {
+            let mut r_du = 0.0f32;
+            for (rjm, dum) in rj.iter().zip(du.iter()) {
+                r_du = A::madd(*rjm, dum[l], r_du);
+            }
+            ctrl = A::madd(A::madd(p.coeff, duj[l], *uj), r_du, ctrl);
+        }
+        *c = p.dt * (q[l] + ctrl);
+    }
+}
+
+/// Simulates rollouts `k0 .. k0 + L` (Algorithm 1 lines 10-13, as the core's `simulate`).
+#[inline(always)]
+fn simulate_block<M, A: Arith, const NX: usize, const NU: usize, const N: usize, const L: usize>(
+    ctx: &Ctx<'_, M, NX, NU, N>,
+    k0: u32,
+    out: &mut Block<NU, N, L>,
+) where
+    M: BatchModel<NX, NU, L>,
+{
+    let p = &ctx.prep;
+    let model = ctx.model;
+    let mut x = [[0.0f32; L]; NX];
+    for (xj, x0) in x.iter_mut().zip(ctx.x0.iter()) {
+        *xj = [*x0; L];
+    }
+    // Crash freeze as bit masks (all ones = frozen): selects on `bool` lanes do not
+    // vectorise, bitwise selects do.
+    let mut frozen = [0u32; L];
+    if M::CAN_TERMINATE {
+        for (f, t) in frozen.iter_mut().zip(model.terminated::<A>(&x)) {
+            *f = u32::from(t).wrapping_neg();
+        }
+    }
+    let mut normals = LaneNormals::<L>::new(p.seed, ctx.iteration, k0);
+    let mut t = ctx.t0;
+    if M::CAN_TERMINATE {
+        for i in 0..N {
+            let v = sample::<A, NU, L>(p, &ctx.plan[i], &mut normals, &mut out.du[i]);
+            let prev = x;
+            model.step::<A>(&mut x, &v, t, p.dt);
+            for (xj, pj) in x.iter_mut().zip(prev.iter()) {
+                for ((xl, pl), f) in xj.iter_mut().zip(pj).zip(frozen.iter()) {
+                    *xl = f32::from_bits((pl.to_bits() & f) | (xl.to_bits() & !f));
+                }
+            }
+            let (q, now) = model.running_and_terminated::<A>(&x, i);
+            for (f, n) in frozen.iter_mut().zip(now) {
+                *f |= u32::from(n).wrapping_neg();
+            }
+            charge::<A, NU, L>(p, &ctx.plan[i], &q, &out.du[i], &mut out.ctg[i]);
+            t += p.dt;
+        }
+    } else if N > 0 {
+        // Step `i + 1`'s controls are drawn before step `i`'s cost, so the cost at `x_{i+1}`
+        // and the step from it are one call: the same values in the same order as
+        // `step` then `running` per step.
+        let v = sample::<A, NU, L>(p, &ctx.plan[0], &mut normals, &mut out.du[0]);
+        model.step::<A>(&mut x, &v, t, p.dt);
+        t += p.dt;
+        for i in 0..N - 1 {
+            let v = sample::<A, NU, L>(p, &ctx.plan[i + 1], &mut normals, &mut out.du[i + 1]);
+            let q = model.running_then_step::<A>(&mut x, &v, i, t, p.dt);
+            t += p.dt;
+            charge::<A, NU, L>(p, &ctx.plan[i], &q, &out.du[i], &mut out.ctg[i]);
+        }
+        let q = model.running::<A>(&x, N - 1);
+        charge::<A, NU, L>(p, &ctx.plan[N - 1], &q, &out.du[N - 1], &mut out.ctg[N - 1]);
+    }
+    // Cost-to-go, backwards, compensated (the core's KahanSum as selects).
+    let mut sum = model.terminal::<A>(&x);
+    let mut comp = [0.0f32; L];
+    for c in out.ctg.iter_mut().rev() {
+        for ((s, k), v) in sum.iter_mut().zip(comp.iter_mut()).zip(c.iter_mut()) {
+            let t = *s + *v;
+            *k += if s.abs() >= v.abs() {
+                (*s - t) + *v
+            } else {
+                (*v - t) + *s
+            };
+            *s = t;
+            *v = *s + *k;
+        }
+    }
+}
