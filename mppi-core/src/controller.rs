@@ -21,7 +21,7 @@
 use nalgebra::SVector;
 
 use crate::noise::{NoiseSource, PerturbationStream, SeededNoise};
-use crate::update::Accumulator;
+use crate::update::{Accumulator, TemperatureFit, effective_samples_at, fit_temperature};
 use crate::{
     Config, FeedError, MppiParams, ParamError, Plan, Real, RolloutEngine, UpdateStatus, Weighting,
 };
@@ -164,13 +164,45 @@ impl<T: Real, const NX: usize, const NU: usize, const N: usize> Mppi<T, NX, NU, 
 
     /// Starts an offloaded iteration: empties the accumulator and returns the ticket.
     pub fn begin(&mut self) -> Ticket {
-        self.acc.reset();
+        // At the configured temperature: an earlier `temper` applied to its iteration only.
+        self.acc = Accumulator::for_config(&self.config);
         self.feed_epoch = self.feed_epoch.wrapping_add(1);
         Ticket {
             seed: self.config.params().seed,
             iteration: self.iteration,
             rollouts: self.config.rollouts(),
         }
+    }
+
+    /// Sets this iteration's temperature from all of its total costs (an offload link's
+    /// all-costs mode), between [`begin`](Self::begin) and the first feed: under an adaptive
+    /// temperature the fit ([`fit_temperature`]), otherwise the configured temperature with
+    /// the effective sample size it gives. `None` (and the configured temperature) when no
+    /// cost is finite. Refused once a rollout has been fed.
+    pub fn temper(&mut self, costs: &[T]) -> Result<Option<TemperatureFit<T>>, FeedError> {
+        let fed = self.acc.status().rollouts;
+        if fed > 0 {
+            return Err(FeedError::TemperAfterFeed { fed });
+        }
+        let fit = match self.config.ess_target() {
+            Some(target) => fit_temperature(costs, target),
+            None => {
+                let tau = self.config.weight_temperature();
+                let min = costs
+                    .iter()
+                    .filter(|c| c.is_finite())
+                    .fold(None, |m: Option<T>, &c| Some(m.map_or(c, |m| m.min(c))));
+                min.map(|min| TemperatureFit {
+                    temperature: tau,
+                    effective_samples: effective_samples_at(costs.iter().copied(), min, tau),
+                    steps: 0,
+                    converged: true,
+                })
+            }
+        };
+        let tau = fit.map_or(self.config.weight_temperature(), |f| f.temperature);
+        self.acc = Accumulator::new(self.config.params().weighting, tau);
+        Ok(fit)
     }
 
     fn check(&self, iteration: u64, k: u32) -> Result<(), FeedError> {

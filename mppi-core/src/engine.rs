@@ -8,9 +8,11 @@
 
 use nalgebra::SVector;
 
-use crate::noise::{NoiseSource, SeededNoise};
+use crate::noise::{NoiseSource, PerturbationStream, SeededNoise};
 use crate::rollout::{RolloutBuffers, simulate_with};
-use crate::update::Accumulator;
+use crate::update::{
+    Accumulator, CostRange, effective_samples_at, fit_temperature, fit_temperature_with,
+};
 use crate::{Config, Cost, Dynamics, Plan, Real, UpdateStatus, Weighting};
 
 /// One MPPI iteration over `K` sampled rollouts.
@@ -57,6 +59,21 @@ pub trait Sampler<T: Real, const NX: usize, const NU: usize, const N: usize> {
         first: u32,
         costs: &mut [T],
     ) -> Result<(), Self::Error>;
+
+    /// Writes the cost-to-go profile `rows[j][i] = S~_{i,k}` (the cost of steps `i..N` plus
+    /// `phi`; `rows[j][0]` is the total) of rollouts `k = first + j`, as
+    /// [`sample_totals`](Self::sample_totals) does for the totals.
+    #[allow(clippy::too_many_arguments)]
+    fn sample_cost_to_go(
+        &mut self,
+        config: &Config<T, NU>,
+        x0: &SVector<T, NX>,
+        t0: T,
+        plan: &Plan<T, NU, N>,
+        iteration: u64,
+        first: u32,
+        rows: &mut [[T; N]],
+    ) -> Result<(), Self::Error>;
 }
 
 impl<T: Real, const NX: usize, const NU: usize, const N: usize, E> Sampler<T, NX, NU, N> for &mut E
@@ -76,6 +93,123 @@ where
     ) -> Result<(), Self::Error> {
         (**self).sample_totals(config, x0, t0, plan, iteration, first, costs)
     }
+    fn sample_cost_to_go(
+        &mut self,
+        config: &Config<T, NU>,
+        x0: &SVector<T, NX>,
+        t0: T,
+        plan: &Plan<T, NU, N>,
+        iteration: u64,
+        first: u32,
+        rows: &mut [[T; N]],
+    ) -> Result<(), Self::Error> {
+        (**self).sample_cost_to_go(config, x0, t0, plan, iteration, first, rows)
+    }
+}
+
+/// One iteration's costs, kept by an engine for an update whose temperature depends on them.
+#[derive(Clone, Copy, Debug)]
+pub enum StoredCosts<'a, T, const N: usize> {
+    /// The total cost of rollout `k` at index `k` ([`Weighting::Total`]).
+    Totals(&'a [T]),
+    /// The cost-to-go profile of rollout `k` at index `k` ([`Weighting::CostToGo`]).
+    CostToGo(&'a [[T; N]]),
+}
+
+/// The update of one iteration from its stored costs at `temperature`, the perturbations
+/// regenerated from `noise` (the source the rollouts were sampled with) as the split API does:
+/// the same plan as an engine's streaming update at that temperature, without the rollouts.
+///
+/// Rollout `k` is the costs' `k`-th entry; a rollout whose weight is zero costs no noise.
+pub fn update_from_costs<T, S, const NU: usize, const N: usize>(
+    config: &Config<T, NU>,
+    noise: &S,
+    plan: &mut Plan<T, NU, N>,
+    iteration: u64,
+    costs: StoredCosts<'_, T, N>,
+    temperature: T,
+) -> Result<UpdateStatus<T>, S::Error>
+where
+    T: Real,
+    S: NoiseSource<T, NU> + ?Sized,
+{
+    let mut acc = Accumulator::<T, NU, N>::new(config.params().weighting, temperature);
+    let seed = config.params().seed;
+    let mut k = 0u32;
+    let stream = |k: u32| {
+        noise
+            .normals(seed, iteration, k)
+            .map(|n| PerturbationStream::from_normals(config, n))
+    };
+    let current = *plan;
+    match costs {
+        StoredCosts::Totals(totals) => {
+            for &cost in totals {
+                let mut du = stream(k)?;
+                acc.add_total(cost, current.iter().map(|u| du.next_clamped(u)));
+                k = k.wrapping_add(1);
+            }
+        }
+        StoredCosts::CostToGo(rows) => {
+            for row in rows {
+                let mut du = stream(k)?;
+                acc.add_cost_to_go(row, current.iter().map(|u| du.next_clamped(u)));
+                k = k.wrapping_add(1);
+            }
+        }
+    }
+    Ok(acc.apply(plan, config))
+}
+
+/// One iteration of a [`Sampler`] whose update's temperature is fitted to the iteration's own
+/// costs ([`Config::ess_target`]): the rollouts once, their costs into `totals` (and `rows`
+/// under cost-to-go weighting), the fit, then [`update_from_costs`]. This is how the host
+/// engines run an adaptive temperature; `totals` and `rows` must hold `K` entries (a shorter
+/// buffer samples only as many rollouts). Under a fixed or coupled temperature it is the same
+/// update at that temperature.
+#[allow(clippy::too_many_arguments)]
+pub fn improve_from_stored<E, S, T, const NX: usize, const NU: usize, const N: usize>(
+    sampler: &mut E,
+    noise: &S,
+    config: &Config<T, NU>,
+    x0: &SVector<T, NX>,
+    t0: T,
+    plan: &mut Plan<T, NU, N>,
+    iteration: u64,
+    totals: &mut [T],
+    rows: &mut [[T; N]],
+) -> Result<UpdateStatus<T>, E::Error>
+where
+    T: Real,
+    E: Sampler<T, NX, NU, N> + ?Sized,
+    S: NoiseSource<T, NU> + ?Sized,
+    S::Error: Into<E::Error>,
+{
+    let k = config.rollouts() as usize;
+    let weighting = config.params().weighting;
+    let n = match weighting {
+        Weighting::Total => k.min(totals.len()),
+        Weighting::CostToGo => k.min(totals.len()).min(rows.len()),
+    };
+    let totals = totals.get_mut(..n).unwrap_or_default();
+    let rows = rows.get_mut(..n).unwrap_or_default();
+    if weighting == Weighting::Total {
+        sampler.sample_totals(config, x0, t0, plan, iteration, 0, totals)?;
+    } else {
+        sampler.sample_cost_to_go(config, x0, t0, plan, iteration, 0, rows)?;
+        for (t, r) in totals.iter_mut().zip(rows.iter()) {
+            *t = r.first().copied().unwrap_or(T::zero() / T::zero());
+        }
+    }
+    let temperature = config
+        .ess_target()
+        .and_then(|target| fit_temperature(totals, target))
+        .map_or(config.weight_temperature(), |fit| fit.temperature);
+    let costs = match weighting {
+        Weighting::Total => StoredCosts::Totals(&*totals),
+        Weighting::CostToGo => StoredCosts::CostToGo(&*rows),
+    };
+    update_from_costs(config, noise, plan, iteration, costs, temperature).map_err(Into::into)
 }
 
 impl<T: Real, const NX: usize, const NU: usize, const N: usize, E> RolloutEngine<T, NX, NU, N>
@@ -158,7 +292,11 @@ where
         plan: &mut Plan<T, NU, N>,
         iteration: u64,
     ) -> Result<UpdateStatus<T>, S::Error> {
-        let mut acc = Accumulator::<T, NU, N>::for_config(config);
+        let temperature = match config.ess_target() {
+            Some(target) => self.fit_by_recomputing(config, x0, t0, plan, iteration, target)?,
+            None => config.weight_temperature(),
+        };
+        let mut acc = Accumulator::<T, NU, N>::new(config.params().weighting, temperature);
         for k in 0..config.rollouts() {
             let total = simulate_with(
                 &self.dynamics,
@@ -179,6 +317,61 @@ where
             }
         }
         Ok(acc.apply(plan, config))
+    }
+}
+
+impl<D, C, T, const NU: usize, const N: usize, S> ReferenceEngine<D, C, T, NU, N, S>
+where
+    T: Real,
+    S: NoiseSource<T, NU>,
+{
+    /// The adaptive temperature without memory for `K` costs: every evaluation of the search
+    /// recomputes the iteration's total costs (heap-free, and exactly the fit the host engines
+    /// make from stored costs; `steps + 1` rollout passes instead of one).
+    fn fit_by_recomputing<const NX: usize>(
+        &mut self,
+        config: &Config<T, NU>,
+        x0: &SVector<T, NX>,
+        t0: T,
+        plan: &Plan<T, NU, N>,
+        iteration: u64,
+        target: T,
+    ) -> Result<T, S::Error>
+    where
+        D: Dynamics<T, NX, NU>,
+        C: Cost<T, NX>,
+    {
+        let mut failed = None;
+        let mut totals = |engine: &mut Self, k: u32| {
+            let total = simulate_with(
+                &engine.dynamics,
+                &engine.cost,
+                config,
+                &engine.noise,
+                x0,
+                t0,
+                plan,
+                iteration,
+                k,
+                &mut engine.buf,
+            );
+            total.unwrap_or_else(|e| {
+                failed.get_or_insert(e);
+                T::zero() / T::zero()
+            })
+        };
+        let k_all = config.rollouts();
+        let range = CostRange::of_iter((0..k_all).map(|k| totals(self, k)));
+        let fit = range.map(|range| {
+            fit_temperature_with(range, target, |tau| {
+                let costs = (0..k_all).map(|k| totals(self, k));
+                effective_samples_at(costs, range.min, tau)
+            })
+        });
+        match failed {
+            Some(e) => Err(e),
+            None => Ok(fit.map_or(config.weight_temperature(), |f| f.temperature)),
+        }
     }
 }
 
@@ -216,6 +409,35 @@ where
                 k,
                 &mut self.buf,
             )?;
+        }
+        Ok(())
+    }
+
+    fn sample_cost_to_go(
+        &mut self,
+        config: &Config<T, NU>,
+        x0: &SVector<T, NX>,
+        t0: T,
+        plan: &Plan<T, NU, N>,
+        iteration: u64,
+        first: u32,
+        rows: &mut [[T; N]],
+    ) -> Result<(), S::Error> {
+        for (i, out) in rows.iter_mut().enumerate() {
+            let k = first.wrapping_add(i as u32);
+            simulate_with(
+                &self.dynamics,
+                &self.cost,
+                config,
+                &self.noise,
+                x0,
+                t0,
+                plan,
+                iteration,
+                k,
+                &mut self.buf,
+            )?;
+            *out = self.buf.cost_to_go;
         }
         Ok(())
     }

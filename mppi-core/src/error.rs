@@ -245,6 +245,12 @@ pub enum FeedError {
         /// The indices the set can hold.
         capacity: usize,
     },
+    /// [`Mppi::temper`](crate::Mppi::temper) was called after rollouts were fed: the
+    /// temperature of an iteration is set before its first rollout.
+    TemperAfterFeed {
+        /// The rollouts already fed.
+        fed: u32,
+    },
 }
 
 impl fmt::Display for FeedError {
@@ -267,6 +273,10 @@ impl fmt::Display for FeedError {
             Self::FeedSetTooSmall { rollouts, capacity } => write!(
                 f,
                 "the feed set holds {capacity} indices, fewer than the {rollouts} rollouts"
+            ),
+            Self::TemperAfterFeed { fed } => write!(
+                f,
+                "the temperature is set before feeding; {fed} rollouts were already fed"
             ),
         }
     }

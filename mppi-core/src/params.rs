@@ -12,6 +12,7 @@ use nalgebra::{Cholesky, SMatrix, SVector};
 
 use crate::likelihood::exploration_coeff;
 use crate::scalar::fixed;
+use crate::update::{EssTarget, Temperature};
 use crate::{ParamError, Real};
 
 /// How the rollouts are weighted at time step `i` (Eq. 34).
@@ -50,6 +51,9 @@ pub struct MppiParams<T: Real, const NU: usize> {
     pub u_init: SVector<T, NU>,
     /// Time-step weighting of the update.
     pub weighting: Weighting,
+    /// The importance weights' temperature ([`Temperature`]; the default is the paper's,
+    /// `lambda`). The control weight stays `R = lambda Sigma_u^-1` whatever this is.
+    pub temperature: Temperature<T>,
     /// Seed of the noise streams (see [`noise`](crate::noise)).
     pub seed: u64,
 }
@@ -68,6 +72,7 @@ impl<T: Real, const NU: usize> MppiParams<T, NU> {
             u_max: fixed::repeat(T::one() / T::zero()),
             u_init: fixed::zeros(),
             weighting: Weighting::CostToGo,
+            temperature: Temperature::Coupled,
             seed: 0,
         }
     }
@@ -135,6 +140,7 @@ impl<T: Real, const NU: usize> MppiParams<T, NU> {
                 allowed: "(0, inf) with lambda * Sigma_u^-1 finite",
             });
         }
+        self.check_temperature()?;
         let (sample_scale, exploration_coeff) = derived(self.nu, self.dt)?;
         Ok(Config {
             params: *self,
@@ -145,6 +151,49 @@ impl<T: Real, const NU: usize> MppiParams<T, NU> {
             sample_scale,
             exploration_coeff,
         })
+    }
+}
+
+impl<T: Real, const NU: usize> MppiParams<T, NU> {
+    fn check_temperature(&self) -> Result<(), ParamError> {
+        match self.temperature {
+            Temperature::Coupled => Ok(()),
+            Temperature::Fixed(t) => {
+                positive_finite("temperature", t)?;
+                if (T::one() / t).is_finite() {
+                    Ok(())
+                } else {
+                    Err(ParamError::OutOfRange {
+                        field: "temperature",
+                        value: t.to_f64(),
+                        allowed: "(0, inf) with 1/temperature finite",
+                    })
+                }
+            }
+            Temperature::Adaptive(EssTarget::Fraction(f)) => {
+                if f.is_finite() && f > T::zero() && f <= T::one() {
+                    Ok(())
+                } else {
+                    Err(ParamError::OutOfRange {
+                        field: "temperature.ess_fraction",
+                        value: f.to_f64(),
+                        allowed: "(0, 1]",
+                    })
+                }
+            }
+            Temperature::Adaptive(EssTarget::Count(n)) => {
+                let k = T::of_usize(self.rollouts);
+                if n.is_finite() && n >= T::one() && n <= k {
+                    Ok(())
+                } else {
+                    Err(ParamError::OutOfRange {
+                        field: "temperature.ess_count",
+                        value: n.to_f64(),
+                        allowed: "[1, rollouts]",
+                    })
+                }
+            }
+        }
     }
 }
 
@@ -309,6 +358,25 @@ impl<T: Real, const NU: usize> Config<T, NU> {
                 if m < hi { m } else { hi }
             }
         })
+    }
+    /// The temperature of the weights when it is known before the rollouts: `lambda` when
+    /// coupled, the fixed one, and `lambda` under an adaptive temperature (whose value comes
+    /// from each iteration's costs: [`ess_target`](Self::ess_target)).
+    #[inline]
+    pub fn weight_temperature(&self) -> T {
+        match self.params.temperature {
+            Temperature::Fixed(t) => t,
+            Temperature::Coupled | Temperature::Adaptive(_) => self.params.lambda,
+        }
+    }
+    /// Under an adaptive temperature, the effective sample size to fit, as a count in
+    /// `[1, K]`; `None` otherwise.
+    #[inline]
+    pub fn ess_target(&self) -> Option<T> {
+        match self.params.temperature {
+            Temperature::Adaptive(target) => Some(target.count(self.rollouts())),
+            Temperature::Coupled | Temperature::Fixed(_) => None,
+        }
     }
     /// Changes the exploration factor `nu` in place (the rest stays validated).
     pub fn set_nu(&mut self, nu: T) -> Result<(), ParamError> {

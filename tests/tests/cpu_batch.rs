@@ -43,6 +43,7 @@ where
         u_max: params.u_max.cast(),
         u_init: params.u_init.cast(),
         weighting: params.weighting,
+        temperature: params.temperature.map(f64::from),
         seed: params.seed,
     };
     let cfg = p.validate(N).unwrap();

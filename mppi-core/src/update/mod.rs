@@ -20,8 +20,13 @@ use nalgebra::SVector;
 use crate::scalar::fixed;
 use crate::{Config, Plan, Real, Weighting};
 
+mod temperature;
 mod weight;
 
+pub use temperature::{
+    CostRange, ESS_TOLERANCE, EssTarget, MAX_SEARCH_STEPS, Temperature, TemperatureFit,
+    effective_samples_at, fit_temperature, fit_temperature_with,
+};
 pub use weight::{LogSumExp, Weights, softmin_weights, weight_cutoff};
 
 /// How an update ended.
@@ -39,6 +44,8 @@ pub struct UpdateStatus<T> {
     pub non_finite: u32,
     /// No rollout had a finite cost: the plan was left unchanged.
     pub degenerate: bool,
+    /// The temperature the weights used (`0` when degenerate).
+    pub temperature: T,
 }
 
 impl<T: Real> UpdateStatus<T> {
@@ -50,6 +57,7 @@ impl<T: Real> UpdateStatus<T> {
             rollouts,
             non_finite,
             degenerate: true,
+            temperature: T::zero(),
         }
     }
 }
@@ -137,9 +145,11 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
         }
     }
 
-    /// An empty accumulator with `config`'s weighting and temperature.
+    /// An empty accumulator with `config`'s weighting and temperature
+    /// ([`Config::weight_temperature`]: under an adaptive temperature, `lambda` until the
+    /// iteration's fit is known).
     pub fn for_config(config: &Config<T, NU>) -> Self {
-        Self::new(config.params().weighting, config.params().lambda)
+        Self::new(config.params().weighting, config.weight_temperature())
     }
 
     /// The weighting this accumulator applies.
@@ -329,6 +339,7 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
             rollouts: self.rollouts,
             non_finite: self.non_finite,
             degenerate: false,
+            temperature: self.weights.temperature(),
         }
     }
 

@@ -34,6 +34,7 @@ pub fn weight_cutoff<T: Real>() -> T {
 /// ```
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Weights<T> {
+    lambda: T,
     inv_lambda: T,
     cutoff: T,
 }
@@ -45,6 +46,7 @@ impl<T: Real> Weights<T> {
     pub fn new(lambda: T) -> Self {
         let inv = T::one() / lambda;
         Self {
+            lambda,
             // NaN marks an unusable temperature.
             inv_lambda: if inv.is_finite() && inv > T::zero() {
                 inv
@@ -53,6 +55,12 @@ impl<T: Real> Weights<T> {
             },
             cutoff: weight_cutoff(),
         }
+    }
+
+    /// The temperature `lambda`.
+    #[inline(always)]
+    pub fn temperature(&self) -> T {
+        self.lambda
     }
 
     /// `1 / lambda` (NaN when the temperature is unusable).

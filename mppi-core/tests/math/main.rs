@@ -20,6 +20,7 @@ mod noise_quality;
 mod numerics;
 mod reference;
 mod regressions;
+mod temperature;
 mod theorem1;
 mod update_props;
 mod validation;

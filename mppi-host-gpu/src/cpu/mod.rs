@@ -16,6 +16,7 @@ pub mod lanes;
 mod noise;
 mod pool;
 mod reduce;
+mod stored;
 mod threaded;
 
 pub use batch::{BatchEngine, BatchModel, chunk_len};

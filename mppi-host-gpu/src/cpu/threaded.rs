@@ -17,6 +17,7 @@ use mppi_core::{
 use rayon::prelude::*;
 
 use super::pool::{CHUNK, Workers, chunk_count, merge_in_order};
+use super::stored::CostStore;
 use mppi_core::Accumulator;
 
 /// A multi-threaded engine over any [`Dynamics`] and [`Cost`].
@@ -26,6 +27,8 @@ pub struct ThreadedEngine<D, C, T: Real, const NU: usize, const N: usize> {
     cost: C,
     workers: Workers,
     chunks: Vec<Accumulator<T, NU, N>>,
+    /// The costs kept under an adaptive temperature.
+    store: CostStore<T, NU, N>,
 }
 
 impl<D, C, T: Real, const NU: usize, const N: usize> ThreadedEngine<D, C, T, NU, N> {
@@ -41,6 +44,7 @@ impl<D, C, T: Real, const NU: usize, const N: usize> ThreadedEngine<D, C, T, NU,
             cost,
             workers,
             chunks: Vec::new(),
+            store: CostStore::default(),
         }
     }
 
@@ -82,6 +86,12 @@ where
         plan: &mut Plan<T, NU, N>,
         iteration: u64,
     ) -> Result<UpdateStatus<T>, Infallible> {
+        if config.ess_target().is_some() {
+            let (mut store, workers) = (core::mem::take(&mut self.store), self.workers.clone());
+            let status = store.improve(self, &workers, config, x0, t0, plan, iteration);
+            self.store = store;
+            return status;
+        }
         let k_total = config.rollouts();
         let empty = Accumulator::for_config(config);
         self.chunks.clear();
@@ -143,6 +153,30 @@ where
                         *o = simulate(dynamics, cost, config, x0, t0, plan, iteration, k, &mut buf);
                     }
                 });
+        });
+        Ok(())
+    }
+
+    fn sample_cost_to_go(
+        &mut self,
+        config: &Config<T, NU>,
+        x0: &SVector<T, NX>,
+        t0: T,
+        plan: &Plan<T, NU, N>,
+        iteration: u64,
+        first: u32,
+        rows: &mut [[T; N]],
+    ) -> Result<(), Infallible> {
+        let (dynamics, cost) = (&self.dynamics, &self.cost);
+        self.workers.install(|| {
+            rows.par_chunks_mut(CHUNK).enumerate().for_each(|(c, out)| {
+                let mut buf = RolloutBuffers::<T, NU, N>::default();
+                for (i, o) in out.iter_mut().enumerate() {
+                    let k = first.wrapping_add((c * CHUNK + i) as u32);
+                    simulate(dynamics, cost, config, x0, t0, plan, iteration, k, &mut buf);
+                    *o = buf.cost_to_go;
+                }
+            });
         });
         Ok(())
     }

@@ -196,6 +196,7 @@ pub fn fly_mppi(
         u_max: hi,
         u_init: SVector::zeros(),
         weighting: Weighting::CostToGo,
+        temperature: Default::default(),
         seed,
     };
     let mut mppi =

@@ -154,6 +154,7 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
         u_max: SVector::repeat(exp.rpm_max) - hover,
         u_init: SVector::zeros(),
         weighting: Weighting::CostToGo,
+        temperature: Default::default(),
         seed,
     };
     let mut mppi = Mppi::<f64, NX, NU, TEAM_N>::new(params).map_err(CompareError::from_debug)?;

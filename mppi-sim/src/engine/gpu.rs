@@ -44,6 +44,7 @@ pub fn params_f32<const NU: usize>(p: &MppiParams<f64, NU>) -> MppiParams<f32, N
         u_max: p.u_max.cast::<f32>(),
         u_init: p.u_init.cast::<f32>(),
         weighting: p.weighting,
+        temperature: p.temperature.map(|v| v as f32),
         seed: p.seed,
     }
 }
@@ -109,6 +110,7 @@ fn widen(s: UpdateStatus<f32>) -> UpdateStatus<f64> {
         rollouts: s.rollouts,
         non_finite: s.non_finite,
         degenerate: s.degenerate,
+        temperature: f64::from(s.temperature),
     }
 }
 

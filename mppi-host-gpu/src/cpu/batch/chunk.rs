@@ -121,6 +121,22 @@ fn run_chunk_impl<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
             }
             return;
         }
+        Job::CostToGo(out) => {
+            for (b, (block, out)) in scratch.blocks[..count]
+                .iter_mut()
+                .zip(out.chunks_mut(L))
+                .enumerate()
+            {
+                let k0 = ctx.first.wrapping_add((start + b * L) as u32);
+                simulate_block::<M, A, NX, NU, N, L>(ctx, k0, block);
+                for (l, row) in out.iter_mut().enumerate() {
+                    for (dst, step) in row.iter_mut().zip(&block.ctg) {
+                        *dst = step[l];
+                    }
+                }
+            }
+            return;
+        }
     };
     // Every entry is overwritten by `simulate_block`.
     let (blocks, w, mins) = (

@@ -32,6 +32,7 @@ pub(crate) use chunk::BaselineArith;
 use super::isa::Isa;
 use super::lanes::Arith;
 use super::pool::{CHUNK, CpuEngineError, Workers, merge_in_order};
+use super::stored::CostStore;
 use chunk::run_chunk;
 
 /// A model (dynamics and state cost) evaluated on `L` rollouts at once.
@@ -205,6 +206,8 @@ enum Job<'a, const NU: usize, const N: usize> {
     Update(&'a mut Accumulator<f32, NU, N>),
     /// The sampler: each rollout's total cost into the chunk's slice.
     Totals(&'a mut [f32]),
+    /// The sampler: each rollout's cost-to-go profile into the chunk's slice.
+    CostToGo(&'a mut [[f32; N]]),
 }
 
 /// The perturbations and cost-to-go of one block of `L` rollouts.
@@ -258,6 +261,8 @@ pub struct BatchEngine<M, const NU: usize, const N: usize, const L: usize = 32> 
     chunks: Vec<Accumulator<f32, NU, N>>,
     /// One per worker thread, plus one for a caller outside the pool.
     scratch: Vec<Mutex<Scratch<NU, N, L>>>,
+    /// The costs kept under an adaptive temperature.
+    store: CostStore<f32, NU, N>,
 }
 
 impl<M, const NU: usize, const N: usize, const L: usize> BatchEngine<M, NU, N, L> {
@@ -276,6 +281,7 @@ impl<M, const NU: usize, const N: usize, const L: usize> BatchEngine<M, NU, N, L
             isa: Isa::from_env_or_detect(),
             chunks: Vec::new(),
             scratch: Vec::new(),
+            store: CostStore::default(),
         }
     }
 
@@ -377,6 +383,12 @@ where
         plan: &mut Plan<f32, NU, N>,
         iteration: u64,
     ) -> Result<UpdateStatus<f32>, Infallible> {
+        if config.ess_target().is_some() {
+            let (mut store, workers) = (core::mem::take(&mut self.store), self.workers.clone());
+            let status = store.improve(self, &workers, config, x0, t0, plan, iteration);
+            self.store = store;
+            return status;
+        }
         self.ensure_scratch();
         let mut chunks = core::mem::take(&mut self.chunks);
         let ctx = self.ctx(config, x0, t0, plan, iteration, 0, config.rollouts());
@@ -431,6 +443,33 @@ where
                 .for_each(|(c, out)| {
                     with_scratch(scratch, |s| {
                         run_chunk::<M, NX, NU, N, L>(isa, &ctx, Job::Totals(out), c, s)
+                    });
+                });
+        });
+        Ok(())
+    }
+
+    fn sample_cost_to_go(
+        &mut self,
+        config: &Config<f32, NU>,
+        x0: &SVector<f32, NX>,
+        t0: f32,
+        plan: &Plan<f32, NU, N>,
+        iteration: u64,
+        first: u32,
+        rows: &mut [[f32; N]],
+    ) -> Result<(), Infallible> {
+        self.ensure_scratch();
+        let len = u32::try_from(rows.len()).unwrap_or(u32::MAX);
+        let rows = rows.get_mut(..len as usize).unwrap_or_default();
+        let ctx = self.ctx(config, x0, t0, plan, iteration, first, len);
+        let (scratch, isa) = (&self.scratch, self.isa);
+        self.workers.install(|| {
+            rows.par_chunks_mut(ctx.chunk as usize)
+                .enumerate()
+                .for_each(|(c, out)| {
+                    with_scratch(scratch, |s| {
+                        run_chunk::<M, NX, NU, N, L>(isa, &ctx, Job::CostToGo(out), c, s)
                     });
                 });
         });

@@ -6,6 +6,7 @@
 //! changed, the configuration block; four dispatches run the rollouts and the update; the new
 //! plan and the status come back.
 
+use mppi_core::update::fit_temperature;
 use mppi_core::{Config, Plan, RolloutEngine, UpdateStatus, Weighting, nalgebra::SVector};
 
 mod readback;
@@ -369,7 +370,7 @@ where
         let mut w = Vec::with_capacity(self.layout.cfg_len);
         w.extend([
             p.dt.to_bits(),
-            (1.0 / p.lambda).to_bits(),
+            (1.0 / config.weight_temperature()).to_bits(),
             config.sample_scale().to_bits(),
             config.exploration_coeff().to_bits(),
             config.rollouts(),
@@ -430,6 +431,70 @@ where
         plan: &Plan<f32, NU, N>,
         iteration: u64,
     ) -> Result<(), GpuError> {
+        self.run_passes(config, x0, t0, plan, iteration, Passes::All)
+    }
+
+    /// The update's passes alone, on the rollouts of the last [`Passes::Rollouts`], at the
+    /// temperature `tau` (written into the configuration block; the next iteration's packing
+    /// sees the change and writes its own).
+    fn run_update_at(&mut self, config: &Config<f32, NU>, tau: f32) -> Result<(), GpuError> {
+        self.ctx.check_alive()?;
+        if let Some(w) = self.cfg_words.get_mut(1) {
+            *w = (1.0 / tau).to_bits();
+            self.ctx
+                .queue()
+                .write_buffer(&self.inb, 4, bytemuck::cast_slice(&[*w]));
+        }
+        let mut enc = self
+            .ctx
+            .device()
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("mppi update"),
+            });
+        self.encode_update(&mut enc, config);
+        self.ctx.queue().submit([enc.finish()]);
+        Ok(())
+    }
+
+    /// The reduction, mean and apply passes, and the copy of their output to the staging buffer.
+    fn encode_update(&self, enc: &mut wgpu::CommandEncoder, config: &Config<f32, NU>) {
+        let slots = if config.params().weighting == Weighting::Total {
+            1
+        } else {
+            N as u32
+        };
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("mppi update"),
+                timestamp_writes: None,
+            });
+            pass.set_bind_group(0, &self.bufs.bind_group, &[]);
+            pass.set_pipeline(&self.slots);
+            pass.dispatch_workgroups(slots, 1, 1);
+            pass.set_pipeline(&self.mean);
+            pass.dispatch_workgroups(N as u32, NU as u32, 1);
+            pass.set_pipeline(&self.apply);
+            pass.dispatch_workgroups(1, 1, 1);
+        }
+        let out_bytes = ((N * NU + STATUS_WORDS) * 4) as u64;
+        enc.copy_buffer_to_buffer(
+            &self.work,
+            (self.layout.w_out * 4) as u64,
+            &self.staging,
+            0,
+            out_bytes,
+        );
+    }
+
+    fn run_passes(
+        &mut self,
+        config: &Config<f32, NU>,
+        x0: &SVector<f32, NX>,
+        t0: f32,
+        plan: &Plan<f32, NU, N>,
+        iteration: u64,
+        passes: Passes,
+    ) -> Result<(), GpuError> {
         self.ctx.check_alive()?;
         self.check_config(config)?;
         let k = config.rollouts();
@@ -468,11 +533,6 @@ where
             (self.layout.off_step * 4) as u64,
             bytemuck::cast_slice(w),
         );
-        let slots = if config.params().weighting == Weighting::Total {
-            1
-        } else {
-            N as u32
-        };
         let mut enc = self
             .ctx
             .device()
@@ -481,27 +541,16 @@ where
             });
         {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("mppi iteration"),
+                label: Some("mppi rollouts"),
                 timestamp_writes: None,
             });
             pass.set_bind_group(0, &self.bufs.bind_group, &[]);
             pass.set_pipeline(&self.rollout);
             pass.dispatch_workgroups(groups, 1, 1);
-            pass.set_pipeline(&self.slots);
-            pass.dispatch_workgroups(slots, 1, 1);
-            pass.set_pipeline(&self.mean);
-            pass.dispatch_workgroups(N as u32, NU as u32, 1);
-            pass.set_pipeline(&self.apply);
-            pass.dispatch_workgroups(1, 1, 1);
         }
-        let out_bytes = ((N * NU + STATUS_WORDS) * 4) as u64;
-        enc.copy_buffer_to_buffer(
-            &self.work,
-            (self.layout.w_out * 4) as u64,
-            &self.staging,
-            0,
-            out_bytes,
-        );
+        if passes == Passes::All {
+            self.encode_update(&mut enc, config);
+        }
         queue.submit([enc.finish()]);
         self.last_k = k;
         Ok(())
@@ -523,7 +572,26 @@ where
         plan: &mut Plan<f32, NU, N>,
         iteration: u64,
     ) -> Result<UpdateStatus<f32>, GpuError> {
-        self.run(config, x0, t0, plan, iteration)?;
+        // An adaptive temperature: the rollouts, their totals read back (`4 K` bytes) and the
+        // temperature fitted on the host, then the update's passes on the device.
+        let tau = match config.ess_target() {
+            Some(target) => {
+                self.run_passes(config, x0, t0, plan, iteration, Passes::Rollouts)?;
+                let k = config.rollouts();
+                let bytes = self
+                    .ctx
+                    .read_buffer(&self.bufs.costs, 0, u64::from(k) * 4)?;
+                let totals: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes);
+                let tau = fit_temperature(&totals, target)
+                    .map_or(config.weight_temperature(), |fit| fit.temperature);
+                self.run_update_at(config, tau)?;
+                tau
+            }
+            None => {
+                self.run(config, x0, t0, plan, iteration)?;
+                config.weight_temperature()
+            }
+        };
         let out_bytes = ((N * NU + STATUS_WORDS) * 4) as u64;
         let bytes = map_read(&self.ctx, &self.staging, out_bytes)?;
         let out: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes);
@@ -547,6 +615,17 @@ where
             rollouts,
             non_finite,
             degenerate,
+            temperature: tau,
         })
     }
+}
+
+/// Which passes an iteration's command buffer holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Passes {
+    /// Rollouts, reduction, mean and apply.
+    All,
+    /// The rollouts only (their costs stay on the device for the update at a fitted
+    /// temperature).
+    Rollouts,
 }

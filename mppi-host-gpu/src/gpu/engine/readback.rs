@@ -97,4 +97,39 @@ where
         }
         Ok(())
     }
+
+    /// Runs rollouts `0 .. first + rows.len()` and reads back the cost-to-go of the range.
+    fn sample_cost_to_go(
+        &mut self,
+        config: &Config<f32, NU>,
+        x0: &SVector<f32, NX>,
+        t0: f32,
+        plan: &Plan<f32, NU, N>,
+        iteration: u64,
+        first: u32,
+        rows: &mut [[f32; N]],
+    ) -> Result<(), GpuError> {
+        if rows.is_empty() {
+            return Ok(());
+        }
+        let end = first as usize + rows.len();
+        let mut params = *config.params();
+        params.rollouts = end;
+        let cfg = params
+            .validate(N)
+            .map_err(|e| GpuError::Config(format!("sampling rollouts 0..{end}: {e}")))?;
+        self.run(&cfg, x0, t0, plan, iteration)?;
+        // Step-major on the device: `costs[i * K + k]`.
+        let bytes = self
+            .ctx
+            .read_buffer(&self.bufs.costs, 0, (end * N * 4) as u64)?;
+        let costs: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes);
+        for (j, row) in rows.iter_mut().enumerate() {
+            let k = first as usize + j;
+            for (i, dst) in row.iter_mut().enumerate() {
+                *dst = costs.get(i * end + k).copied().unwrap_or(f32::NAN);
+            }
+        }
+        Ok(())
+    }
 }
