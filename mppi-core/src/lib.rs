@@ -29,6 +29,7 @@ pub mod params;
 pub mod plan;
 pub mod rollout;
 pub mod scalar;
+pub mod smooth;
 pub mod team;
 pub mod theorem1;
 pub mod update;
@@ -41,6 +42,7 @@ pub use noise::{NoiseSource, NoiseTensor, SeededNoise};
 pub use params::{Config, MppiParams, Weighting};
 pub use plan::Plan;
 pub use scalar::Real;
+pub use smooth::SavitzkyGolay;
 pub use update::{Accumulator, UpdateStatus};
 
 /// Re-export of the nalgebra version the public API uses.

@@ -6,6 +6,7 @@
 //! - `vectors`: reference vectors written by `tests/reference/make_vectors.py` (numpy);
 //! - `noise_quality`: the statistics of the seeded normals (moments, Kolmogorov-Smirnov, tails,
 //!   correlations) on 10^7 to 10^8 samples;
+//! - `smoothing`: the Savitzky-Golay smoother against published coefficients and a direct fit;
 //! - the property tests of Theorem 1, the update, the controller, numerics and regressions.
 #![allow(clippy::needless_range_loop)] // index loops mirror the sums of the paper
 #![allow(dead_code)]
@@ -20,6 +21,7 @@ mod noise_quality;
 mod numerics;
 mod reference;
 mod regressions;
+mod smoothing;
 mod temperature;
 mod theorem1;
 mod update_props;
