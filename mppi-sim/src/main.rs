@@ -5,6 +5,8 @@
 //! mppi-sim racecar | quadrotor | team    # the other Sec. VI platforms
 //! mppi-sim run experiments/x.toml        # any experiment file
 //! mppi-sim sweep experiments/fig2.toml   # a sweep: CSV, table, plot; resumable
+//! mppi-sim sweep x.toml --shard 2/8      # one machine's share of it (1-based i/n)
+//! mppi-sim merge x.toml out/shard-*      # the shards' CSVs as one sweep's
 //! mppi-sim bench --quick                 # the CPU engines' benchmark suite (= mppi-bench)
 //! ```
 //!
@@ -17,7 +19,9 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use mppi_sim::engine::EngineKind;
-use mppi_sim::experiment::{Experiment, Overrides, Scenario, Sweep, builtin, run, run_sweep};
+use mppi_sim::experiment::{
+    Experiment, Overrides, Scenario, Shard, Sweep, builtin, merge, run, run_sweep_part,
+};
 
 #[derive(Parser)]
 #[command(
@@ -85,6 +89,23 @@ enum Command {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Run only shard I of N (1 <= I <= N; point j of the grid is shard j % N + 1), into
+        /// `<output>/shard-I-of-N` unless `--out` is given; no plot (`merge` draws it).
+        #[arg(long, value_name = "I/N", allow_hyphen_values = true)]
+        shard: Option<String>,
+    },
+    /// Merge the CSVs of a sweep's shards (or any of its output directories) into one
+    /// (default: the sweep's `output`); a missing point leaves a partial merge, which
+    /// `sweep --out <that directory>` completes.
+    Merge {
+        /// The sweep TOML the shards ran.
+        file: PathBuf,
+        /// The shards' output directories (or their results CSVs).
+        #[arg(required = true, value_name = "SHARD_DIR")]
+        dirs: Vec<PathBuf>,
+        /// Exit 1 (after writing) unless every point is present.
+        #[arg(long)]
+        complete: bool,
     },
     /// The CPU engines' whole-control-step benchmark (the options of `mppi-bench`; the
     /// engines by `--engine batch|batch-baseline|threaded-scalar|reference-1-thread`; output in
@@ -236,14 +257,26 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
             print!("{}", mppi_sim::compare::run_file(file, cli.out.as_deref())?);
             Ok(())
         }
-        Command::Sweep { file, quiet } => {
+        Command::Sweep { file, quiet, shard } => {
+            // Checked before the sweep loads: a bad flag is refused at once.
+            let shard: Option<Shard> = shard.as_deref().map(str::parse).transpose()?;
             let mut sweep = Sweep::load(file)?;
             sweep.experiment = with_policy(sweep.experiment, policy);
             let engine = sweep.experiment.engine_kind(engine)?;
-            let out = cli.out.clone().unwrap_or_else(|| sweep.spec.output.clone());
-            let report = run_sweep(&sweep, engine, &out, !quiet)?;
+            let out = cli.out.clone().unwrap_or_else(|| match shard {
+                Some(s) => sweep.spec.output.join(s.dir_name()),
+                None => sweep.spec.output.clone(),
+            });
+            let report = run_sweep_part(&sweep, engine, &out, shard, !quiet)?;
             for note in &report.notes {
                 println!("note: {note}");
+            }
+            if let Some(s) = shard {
+                let points = sweep.points(engine).len();
+                println!(
+                    "shard {s}: {} of the grid's {points} points",
+                    s.share(points)
+                );
             }
             println!(
                 "{} runs done, {} already in the CSV",
@@ -252,6 +285,64 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
             print!("{}", report.markdown());
             for f in &report.files {
                 println!("wrote {}", f.display());
+            }
+            Ok(())
+        }
+        Command::Merge {
+            file,
+            dirs,
+            complete,
+        } => {
+            let sweep = Sweep::load(file)?;
+            let engine = sweep.experiment.engine_kind(engine)?;
+            let out = cli.out.clone().unwrap_or_else(|| sweep.spec.output.clone());
+            let report = merge(&sweep, engine, dirs, &out)?;
+            for note in &report.notes {
+                println!("note: {note}");
+            }
+            println!(
+                "merged {} of {} points from {} inputs into {}{}",
+                report.rows.len(),
+                report.points,
+                dirs.len(),
+                out.display(),
+                if report.is_complete() {
+                    ""
+                } else {
+                    " (a partial merge: the missing points are listed below)"
+                }
+            );
+            print!("{}", report.markdown());
+            for f in &report.files {
+                println!("wrote {}", f.display());
+            }
+            if report.is_complete() {
+                return Ok(());
+            }
+            const SHOWN: usize = 100;
+            println!(
+                "partial merge: {} of {} points missing:",
+                report.missing.len(),
+                report.points
+            );
+            for p in report.missing.iter().take(SHOWN) {
+                println!("  missing {}", mppi_sim::experiment::shard::name_point(p));
+            }
+            if report.missing.len() > SHOWN {
+                println!("  ... and {} more", report.missing.len() - SHOWN);
+            }
+            println!(
+                "`mppi-sim sweep {} --out {}` runs just these",
+                file.display(),
+                out.display()
+            );
+            if *complete {
+                return Err(format!(
+                    "--complete: {} of {} points are missing",
+                    report.missing.len(),
+                    report.points
+                )
+                .into());
             }
             Ok(())
         }

@@ -1,7 +1,7 @@
 //! Experiments (`std`): TOML files ([`config`], [`sections`]), the four scenarios
 //! ([`scenarios`]) and parameter sweeps ([`sweep`], resumed from their CSV by [`resume`] with
-//! rows keyed on [`hash`], in a directory held by [`lock`]); file access ([`files`]) and size
-//! limits ([`limits`]).
+//! rows keyed on [`hash`], in a directory held by [`lock`], split over machines and merged back
+//! by [`shard`]); file access ([`files`]) and size limits ([`limits`]).
 
 pub mod config;
 pub mod files;
@@ -11,11 +11,13 @@ pub mod lock;
 pub mod resume;
 pub mod scenarios;
 pub mod sections;
+pub mod shard;
 pub mod sweep;
 
 pub use config::{ConfigError, Experiment, Scenario};
 pub use scenarios::{Overrides, RunReport, check, run};
-pub use sweep::{Sweep, SweepReport, run_sweep};
+pub use shard::{MergeError, MergeReport, Shard, ShardError, merge};
+pub use sweep::{Sweep, SweepReport, run_sweep, run_sweep_part};
 
 /// The built-in experiment file of a named scenario (the files under `mppi-sim/experiments/`,
 /// compiled in so the CLI works from any directory).

@@ -11,6 +11,9 @@
 //! sweep never leaves a half-written file; a rerun resumes from it ([`super::resume`]): rows are
 //! keyed on the hash of the resolved experiment (its last column), and lines that no longer
 //! belong are moved to `results.stale.csv`.
+//!
+//! A sweep too large for one machine runs as shards (`--shard i/n`, [`run_sweep_part`]), each
+//! into its own directory, and [`merge`](super::shard::merge) joins their CSVs.
 
 use std::collections::{BTreeMap, HashSet};
 use std::error::Error;
@@ -30,6 +33,7 @@ use super::lock::DirLock;
 pub use super::resume::{HEADER, Row};
 use super::resume::{Point, describe, plan};
 use super::scenarios::{Overrides, RunReport, check, run};
+use super::shard::Shard;
 use crate::engine::EngineKind;
 use crate::plot::SweepFigure;
 
@@ -225,7 +229,10 @@ pub fn read_rows(path: &Path) -> Result<Vec<Row>, FileError> {
         .unwrap_or_default())
 }
 
-fn write_rows<'a>(path: &Path, rows: impl Iterator<Item = &'a Row>) -> Result<(), FileError> {
+pub(crate) fn write_rows<'a>(
+    path: &Path,
+    rows: impl Iterator<Item = &'a Row>,
+) -> Result<(), FileError> {
     let mut text = String::from(HEADER);
     text.push('\n');
     for r in rows {
@@ -268,78 +275,121 @@ pub struct SweepReport {
 impl SweepReport {
     /// Means over seeds for each `(rollouts, nu)`, by rollout count.
     pub fn table(&self) -> BTreeMap<usize, Vec<Cell>> {
-        let mut acc: BTreeMap<(usize, u64), (Cell, f64)> = BTreeMap::new();
-        for r in &self.rows {
-            let empty = Cell {
-                nu: r.nu,
-                mean_cost: 0.0,
-                time_to_goal: f64::NAN,
-                reached: 0,
-                runs: 0,
-            };
-            let e = acc
-                .entry((r.rollouts, r.nu.to_bits()))
-                .or_insert((empty, 0.0));
-            e.0.mean_cost += r.mean_cost;
-            if r.time_to_goal.is_finite() {
-                e.0.reached += 1;
-                e.1 += r.time_to_goal;
-            }
-            e.0.runs += 1;
-        }
-        let mut out: BTreeMap<usize, Vec<Cell>> = BTreeMap::new();
-        for ((k, _), (mut cell, goal_sum)) in acc {
-            cell.mean_cost /= cell.runs.max(1) as f64;
-            if cell.reached > 0 {
-                cell.time_to_goal = goal_sum / cell.reached as f64;
-            }
-            out.entry(k).or_default().push(cell);
-        }
-        for v in out.values_mut() {
-            v.sort_by(|a, b| a.nu.total_cmp(&b.nu));
-        }
-        out
+        table(&self.rows)
     }
 
     /// The table as Markdown: one row per `nu`, one column per rollout count; each cell is the
     /// mean cost over seeds, then (in parentheses) how many runs reached the goal and their mean
     /// time to it.
     pub fn markdown(&self) -> String {
-        let table = self.table();
-        let ks: Vec<usize> = table.keys().copied().collect();
-        let mut nus: Vec<f64> = table.values().flatten().map(|e| e.nu).collect();
-        nus.sort_by(f64::total_cmp);
-        nus.dedup();
-        let mut s = String::from("| nu |");
-        for k in &ks {
-            let _ = write!(s, " K = {k} |");
+        markdown(&self.rows)
+    }
+}
+
+/// [`SweepReport::table`] of any rows (a merge's too).
+pub(crate) fn table(rows: &[Row]) -> BTreeMap<usize, Vec<Cell>> {
+    let mut acc: BTreeMap<(usize, u64), (Cell, f64)> = BTreeMap::new();
+    for r in rows {
+        let empty = Cell {
+            nu: r.nu,
+            mean_cost: 0.0,
+            time_to_goal: f64::NAN,
+            reached: 0,
+            runs: 0,
+        };
+        let e = acc
+            .entry((r.rollouts, r.nu.to_bits()))
+            .or_insert((empty, 0.0));
+        e.0.mean_cost += r.mean_cost;
+        if r.time_to_goal.is_finite() {
+            e.0.reached += 1;
+            e.1 += r.time_to_goal;
         }
-        s.push_str("\n| ---: |");
-        for _ in &ks {
-            s.push_str(" ---: |");
+        e.0.runs += 1;
+    }
+    let mut out: BTreeMap<usize, Vec<Cell>> = BTreeMap::new();
+    for ((k, _), (mut cell, goal_sum)) in acc {
+        cell.mean_cost /= cell.runs.max(1) as f64;
+        if cell.reached > 0 {
+            cell.time_to_goal = goal_sum / cell.reached as f64;
+        }
+        out.entry(k).or_default().push(cell);
+    }
+    for v in out.values_mut() {
+        v.sort_by(|a, b| a.nu.total_cmp(&b.nu));
+    }
+    out
+}
+
+/// [`SweepReport::markdown`] of any rows.
+pub(crate) fn markdown(rows: &[Row]) -> String {
+    let table = table(rows);
+    let ks: Vec<usize> = table.keys().copied().collect();
+    let mut nus: Vec<f64> = table.values().flatten().map(|e| e.nu).collect();
+    nus.sort_by(f64::total_cmp);
+    nus.dedup();
+    let mut s = String::from("| nu |");
+    for k in &ks {
+        let _ = write!(s, " K = {k} |");
+    }
+    s.push_str("\n| ---: |");
+    for _ in &ks {
+        s.push_str(" ---: |");
+    }
+    s.push('\n');
+    for nu in nus {
+        let _ = write!(s, "| {nu} |");
+        for k in &ks {
+            match table.get(k).and_then(|v| v.iter().find(|e| e.nu == nu)) {
+                Some(c) if c.reached > 0 => {
+                    let _ = write!(
+                        s,
+                        " {:.1} ({}/{}, {:.2} s) |",
+                        c.mean_cost, c.reached, c.runs, c.time_to_goal
+                    );
+                }
+                Some(c) => {
+                    let _ = write!(s, " {:.1} (0/{}) |", c.mean_cost, c.runs);
+                }
+                None => s.push_str(" - |"),
+            }
         }
         s.push('\n');
-        for nu in nus {
-            let _ = write!(s, "| {nu} |");
-            for k in &ks {
-                match table.get(k).and_then(|v| v.iter().find(|e| e.nu == nu)) {
-                    Some(c) if c.reached > 0 => {
-                        let _ = write!(
-                            s,
-                            " {:.1} ({}/{}, {:.2} s) |",
-                            c.mean_cost, c.reached, c.runs, c.time_to_goal
-                        );
-                    }
-                    Some(c) => {
-                        let _ = write!(s, " {:.1} (0/{}) |", c.mean_cost, c.runs);
-                    }
-                    None => s.push_str(" - |"),
-                }
-            }
-            s.push('\n');
-        }
-        s
     }
+    s
+}
+
+/// Writes `table.md` and, if `plot` and the experiment asks for plots, `sweep.png`/`.svg` for
+/// `rows` into `out`; returns the files written.
+pub(crate) fn write_summary(
+    sweep: &Sweep,
+    rows: &[Row],
+    out: &Path,
+    plot: bool,
+) -> Result<Vec<PathBuf>, FileError> {
+    let mut files = Vec::new();
+    if plot && sweep.experiment.output.plots {
+        let lines: Vec<(usize, Vec<(f64, f64)>)> = table(rows)
+            .into_iter()
+            .map(|(k, v)| (k, v.into_iter().map(|e| (e.nu, e.mean_cost)).collect()))
+            .collect();
+        let title = sweep
+            .spec
+            .title
+            .clone()
+            .unwrap_or_else(|| format!("{} sweep", sweep.experiment.scenario.name()));
+        files.extend(draw(
+            &SweepFigure {
+                lines: &lines,
+                title,
+            },
+            &out.join("sweep"),
+        )?);
+    }
+    let path = out.join("table.md");
+    write_atomically(&path, markdown(rows).as_bytes())?;
+    files.push(path);
+    Ok(files)
 }
 
 /// Runs (or resumes) a sweep into `out`, holding its lock throughout.
@@ -349,6 +399,22 @@ pub fn run_sweep(
     out: &Path,
     progress: bool,
 ) -> Result<SweepReport, Box<dyn Error>> {
+    run_sweep_part(sweep, engine, out, None, progress)
+}
+
+/// [`run_sweep`] of one [`Shard`]'s points (`None`: all of them). The CSV keeps every row of
+/// the grid found in `out`, whichever shard ran it, so a shard run into a merged directory
+/// only fills in its own missing points; `skipped` counts the shard's points only. A shard
+/// writes the table of its directory's rows but no plot: a shard's plot is a scatter of
+/// fragments, and [`merge`](super::shard::merge) draws the whole one.
+pub fn run_sweep_part(
+    sweep: &Sweep,
+    engine: EngineKind,
+    out: &Path,
+    shard: Option<Shard>,
+    progress: bool,
+) -> Result<SweepReport, Box<dyn Error>> {
+    let mine = |i: usize| shard.is_none_or(|s| s.owns(i));
     create_dir(out)?;
     let lock = DirLock::acquire(out)?;
     let mut notes = Vec::new();
@@ -376,11 +442,14 @@ pub fn run_sweep(
         ));
     }
     let mut done = resume.done;
-    let skipped = done.iter().flatten().count();
+    let skipped = (done.iter().enumerate())
+        .filter(|(i, r)| r.is_some() && mine(*i))
+        .count();
+    let todo: Vec<usize> = resume.todo.into_iter().filter(|&i| mine(i)).collect();
     write_rows(&csv, done.iter().flatten())?;
 
     let bar = if progress {
-        ProgressBar::new(resume.todo.len() as u64)
+        ProgressBar::new(todo.len() as u64)
     } else {
         ProgressBar::hidden()
     };
@@ -390,8 +459,8 @@ pub fn run_sweep(
         )
         .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let ran = resume.todo.len();
-    for i in resume.todo {
+    let ran = todo.len();
+    for i in todo {
         let (o, p) = (&overrides[i], &points[i]);
         bar.set_message(format!(
             "K = {} nu = {} seed = {}",
@@ -406,37 +475,15 @@ pub fn run_sweep(
     bar.finish_and_clear();
     let rows: Vec<Row> = done.into_iter().flatten().collect();
 
-    let mut report = SweepReport {
+    let files = write_summary(sweep, &rows, out, shard.is_none())?;
+    drop(lock);
+    Ok(SweepReport {
         rows,
         ran,
         skipped,
         notes,
-        files: vec![csv],
-    };
-    let lines: Vec<(usize, Vec<(f64, f64)>)> = report
-        .table()
-        .into_iter()
-        .map(|(k, v)| (k, v.into_iter().map(|e| (e.nu, e.mean_cost)).collect()))
-        .collect();
-    if sweep.experiment.output.plots {
-        let title = sweep
-            .spec
-            .title
-            .clone()
-            .unwrap_or_else(|| format!("{} sweep", sweep.experiment.scenario.name()));
-        report.files.extend(draw(
-            &SweepFigure {
-                lines: &lines,
-                title,
-            },
-            &out.join("sweep"),
-        )?);
-    }
-    let table = out.join("table.md");
-    write_atomically(&table, report.markdown().as_bytes())?;
-    report.files.push(table);
-    drop(lock);
-    Ok(report)
+        files: std::iter::once(csv).chain(files).collect(),
+    })
 }
 
 #[cfg(test)]
