@@ -1,10 +1,10 @@
 //! Benchmarks of the streaming update (K = 1024, N = 50, NU = 1 and 4) and of the reference
-//! controller on a small model. `cargo bench -p mppi-core`; figures in docs/performance.md.
+//! controller on a small model, and the adaptive temperature's fit (K = 1024 to 16384). `cargo bench -p mppi-core`; figures in docs/performance.md.
 #![allow(missing_docs)]
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use mppi_core::noise::PerturbationStream;
-use mppi_core::update::Accumulator;
+use mppi_core::update::{Accumulator, fit_temperature};
 use mppi_core::{Cost, Dynamics, Mppi, MppiParams, ReferenceEngine, Weighting};
 use nalgebra::{SMatrix, SVector};
 use std::hint::black_box;
@@ -96,7 +96,27 @@ fn controller(c: &mut Criterion) {
     group.finish();
 }
 
+/// The adaptive temperature's search: one fit to `K` costs (of a spread like the cart-pole's),
+/// for an effective sample size of 1 % and 10 % of `K`.
+fn temperature_fit(c: &mut Criterion) {
+    let mut group = c.benchmark_group("temperature_fit");
+    for k in [1024usize, 4096, 16384] {
+        let costs: Vec<f32> = (0..k)
+            .map(|i| 300.0 + 500.0 * (i as f32 * 0.618).fract().powi(2))
+            .collect();
+        group.throughput(Throughput::Elements(k as u64));
+        for frac in [0.01f32, 0.1] {
+            let target = frac * k as f32;
+            group.bench_function(BenchmarkId::new(format!("ess={frac}K"), k), |b| {
+                b.iter(|| black_box(fit_temperature(black_box(&costs), target)))
+            });
+        }
+    }
+    group.finish();
+}
+
 fn benches(c: &mut Criterion) {
+    temperature_fit(c);
     for w in [Weighting::Total, Weighting::CostToGo] {
         update_for::<1>(c, w);
         update_for::<4>(c, w);

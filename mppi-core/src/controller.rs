@@ -138,8 +138,37 @@ impl<T: Real, const NX: usize, const NU: usize, const N: usize> Mppi<T, NX, NU, 
     where
         E: RolloutEngine<T, NX, NU, N> + ?Sized,
     {
+        self.improve_at(engine, x0, t0, self.iteration)
+    }
+
+    /// [`improve`](Self::improve) as optimisation pass `pass` of this control period (several
+    /// iterations a tick): pass 0 is `improve` itself; a later pass samples other noise, that of
+    /// iteration `self.iteration() ^ (pass << 48)`, around the plan the earlier passes left.
+    pub fn improve_pass<E>(
+        &mut self,
+        engine: &mut E,
+        x0: &SVector<T, NX>,
+        t0: T,
+        pass: u16,
+    ) -> Result<UpdateStatus<T>, E::Error>
+    where
+        E: RolloutEngine<T, NX, NU, N> + ?Sized,
+    {
+        self.improve_at(engine, x0, t0, self.iteration ^ (u64::from(pass) << 48))
+    }
+
+    fn improve_at<E>(
+        &mut self,
+        engine: &mut E,
+        x0: &SVector<T, NX>,
+        t0: T,
+        iteration: u64,
+    ) -> Result<UpdateStatus<T>, E::Error>
+    where
+        E: RolloutEngine<T, NX, NU, N> + ?Sized,
+    {
         let before = self.plan;
-        match engine.improve(&self.config, x0, t0, &mut self.plan, self.iteration) {
+        match engine.improve(&self.config, x0, t0, &mut self.plan, iteration) {
             Ok(status) if !status.degenerate && self.plan_is_admissible() => Ok(status),
             Ok(status) => {
                 self.plan = before;

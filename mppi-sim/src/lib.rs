@@ -35,6 +35,7 @@ pub mod models;
 pub mod plot;
 #[cfg(feature = "std")]
 pub mod sim;
+pub mod smoothing;
 
 #[cfg(feature = "std")]
 pub mod batch;

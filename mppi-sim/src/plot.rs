@@ -117,6 +117,74 @@ impl Figure for CartPoleFigure<'_> {
     }
 }
 
+/// The updates over an episode: the weights' temperature (log scale) and the effective
+/// sample size, one panel each.
+pub struct UpdateFigure<'a> {
+    /// Time of each update \[s\].
+    pub times: &'a [f64],
+    /// The temperature of each update (0 when degenerate: not drawn).
+    pub temperatures: &'a [f64],
+    /// The effective sample size of each update.
+    pub effective_samples: &'a [f64],
+    /// Title.
+    pub title: String,
+}
+
+impl Figure for UpdateFigure<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> PlotResult<()>
+    where
+        DB::ErrorType: 'static,
+    {
+        let (top, bottom) = root.split_vertically(SIZE.1 / 2);
+        let t_max = self.times.last().copied().unwrap_or(1.0).max(1e-6);
+        let live = || {
+            self.times
+                .iter()
+                .copied()
+                .zip(self.temperatures.iter().copied())
+                .filter(|(_, tau)| tau.is_finite() && *tau > 0.0)
+        };
+        let (lo, hi) = live().fold((f64::INFINITY, 0.0f64), |(a, b), (_, v)| {
+            (a.min(v), b.max(v))
+        });
+        let (lo, hi) = if lo.is_finite() && hi > 0.0 {
+            (lo / 1.5, hi * 1.5)
+        } else {
+            (0.1, 10.0)
+        };
+        let mut c = ChartBuilder::on(&top)
+            .caption(&self.title, ("sans-serif", 18))
+            .margin(8)
+            .x_label_area_size(28)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..t_max, (lo..hi).log_scale())?;
+        c.configure_mesh()
+            .max_light_lines(0)
+            .y_desc("temperature")
+            .draw()?;
+        c.draw_series(LineSeries::new(live(), &BLUE))?;
+        let (_, e_hi) = range(self.effective_samples.iter().copied().chain([1.0]));
+        let mut c = ChartBuilder::on(&bottom)
+            .margin(8)
+            .x_label_area_size(32)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..t_max, 0.0..e_hi)?;
+        c.configure_mesh()
+            .max_light_lines(0)
+            .x_desc("time [s]")
+            .y_desc("effective samples")
+            .draw()?;
+        c.draw_series(LineSeries::new(
+            self.times
+                .iter()
+                .copied()
+                .zip(self.effective_samples.iter().copied()),
+            &RED,
+        ))?;
+        Ok(())
+    }
+}
+
 /// A top-down path coloured by a scalar (speed), with an optional reference curve.
 pub struct PathFigure<'a> {
     /// Path points `(x, y)` \[m\].

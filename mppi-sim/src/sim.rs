@@ -23,12 +23,13 @@
 use std::cmp::Ordering;
 use std::time::Instant;
 
-use mppi_core::{Dynamics, Mppi, RolloutEngine};
+use mppi_core::{Dynamics, Mppi, RolloutEngine, StepOutput};
 use nalgebra::SVector;
 use rand_core::Rng;
 use rand_pcg::Pcg32;
 
 use crate::integrate::rk4;
+use crate::smoothing::PlanSmoother;
 
 /// The most control periods of an episode: 1,000,000 (5.6 hours at 50 Hz). Each period stores a
 /// state, a control and four numbers, so the episode's record stays under about 1 GB for the
@@ -39,6 +40,8 @@ pub const MAX_PERIODS: usize = 1_000_000;
 pub const MAX_SUBSTEPS: usize = 1000;
 /// The most warm-up iterations: 10,000 (a converged plan needs tens).
 pub const MAX_WARMUP: usize = 10_000;
+/// The most optimisation iterations per control period: 64.
+pub const MAX_ITERATIONS: usize = 64;
 /// The default [`Monitor::state_limit`]: 1e6 in the models' SI units (m, rad, m/s, rad/s, rpm).
 /// No platform here reaches it (a cart 1000 km away, a pole at 1e6 rad/s); a state beyond it has
 /// run away.
@@ -47,7 +50,7 @@ pub const STATE_LIMIT: f64 = 1e6;
 /// Why [`SimSettings`] cannot be run with a control period.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct SettingsError {
-    /// The field at fault: `duration`, `substeps` or `warmup_iterations`.
+    /// The field at fault: `duration`, `substeps`, `warmup_iterations` or `iterations`.
     pub field: &'static str,
     /// What is wrong, with the allowed range.
     pub message: String,
@@ -72,6 +75,12 @@ pub struct SimSettings {
     pub noise_seed: u64,
     /// Extra optimisation passes from the initial state before the first control.
     pub warmup_iterations: usize,
+    /// Optimisation iterations per control period (1: Algorithm 1), each on fresh noise
+    /// ([`Mppi::improve_pass`]).
+    pub iterations: usize,
+    /// A Savitzky-Golay smoothing of the plan after each period's iterations, before its first
+    /// control is executed (none by default).
+    pub smoothing: Option<PlanSmoother>,
     /// End the episode when the goal is reached.
     pub stop_at_goal: bool,
 }
@@ -84,6 +93,8 @@ impl Default for SimSettings {
             process_noise: Vec::new(),
             noise_seed: 0,
             warmup_iterations: 0,
+            iterations: 1,
+            smoothing: None,
             stop_at_goal: false,
         }
     }
@@ -146,6 +157,12 @@ impl SimSettings {
                 format!("{}: allowed 0..={MAX_WARMUP}", self.warmup_iterations),
             );
         }
+        if !(1..=MAX_ITERATIONS).contains(&self.iterations) {
+            return err(
+                "iterations",
+                format!("{}: allowed 1..={MAX_ITERATIONS}", self.iterations),
+            );
+        }
         Ok(periods as usize)
     }
 }
@@ -193,6 +210,23 @@ pub struct Metrics {
     pub max_compute_ms: f64,
     /// Iterations whose update was degenerate (no finite rollout).
     pub degenerate_updates: usize,
+    /// Control chatter: the mean of `|u_{k+1,j} - u_{k,j}| / dt` over consecutive periods and
+    /// channels (0 with fewer than two periods).
+    pub chatter: f64,
+    /// The mean effective sample size of the updates that were not degenerate.
+    pub mean_effective_samples: f64,
+    /// The geometric mean of the weights' temperature over those updates.
+    pub mean_temperature: f64,
+}
+
+/// [`Metrics::chatter`] of a control sequence.
+pub fn chatter<const NU: usize>(controls: &[SVector<f64, NU>], dt: f64) -> f64 {
+    let pairs = controls.len().saturating_sub(1) * NU;
+    if pairs == 0 {
+        return 0.0;
+    }
+    let sum: f64 = controls.windows(2).map(|w| (w[1] - w[0]).abs().sum()).sum();
+    sum / (pairs as f64 * dt)
 }
 
 /// Everything recorded in an episode (`steps + 1` states, `steps` of everything else).
@@ -208,8 +242,12 @@ pub struct Episode<const NX: usize, const NU: usize> {
     pub running_costs: Vec<f64>,
     /// Wall time of each controller iteration \[s\].
     pub compute_s: Vec<f64>,
-    /// Effective sample size of each update.
+    /// Effective sample size of each update (of the period's last iteration).
     pub effective_samples: Vec<f64>,
+    /// The weights' temperature of each update (0 when degenerate).
+    pub temperatures: Vec<f64>,
+    /// The smallest rollout cost `S~` of each update.
+    pub min_costs: Vec<f64>,
     /// The summary.
     pub metrics: Metrics,
 }
@@ -323,6 +361,8 @@ where
         running_costs: Vec::with_capacity(steps),
         compute_s: Vec::with_capacity(steps),
         effective_samples: Vec::with_capacity(steps),
+        temperatures: Vec::with_capacity(steps),
+        min_costs: Vec::with_capacity(steps),
         metrics: Metrics {
             total_cost: 0.0,
             mean_cost: 0.0,
@@ -333,6 +373,9 @@ where
             mean_compute_ms: 0.0,
             max_compute_ms: 0.0,
             degenerate_updates: 0,
+            chatter: 0.0,
+            mean_effective_samples: 0.0,
+            mean_temperature: 0.0,
         },
     };
     let mut x = *x0;
@@ -353,13 +396,33 @@ where
         let t = k as f64 * dt;
         before_replan(engine, t, &x);
         let start = Instant::now();
-        let out = mppi.step(engine, &x, t).map_err(|error| SimError::Engine {
+        let engine_error = |error| SimError::Engine {
             step: k,
             time: t,
             error,
-        })?;
+        };
+        let mut status = mppi.improve(engine, &x, t).map_err(engine_error)?;
+        for pass in 1..settings.iterations {
+            // At most MAX_ITERATIONS passes (`periods` checked it).
+            let pass = u16::try_from(pass).unwrap_or(u16::MAX);
+            status = mppi
+                .improve_pass(engine, &x, t, pass)
+                .map_err(engine_error)?;
+        }
+        if let Some(smoother) = &settings.smoothing {
+            let mut plan = *mppi.plan();
+            if smoother.apply(&mut plan) {
+                mppi.set_plan(plan);
+            }
+        }
+        let out = StepOutput {
+            control: mppi.advance(),
+            status,
+        };
         ep.compute_s.push(start.elapsed().as_secs_f64());
         ep.effective_samples.push(out.status.effective_samples);
+        ep.temperatures.push(out.status.temperature);
+        ep.min_costs.push(out.status.min_cost);
         if out.status.degenerate {
             ep.metrics.degenerate_updates += 1;
             // Every rollout non-finite: the model blew up along all of them, and the plan can
@@ -436,6 +499,19 @@ where
     // At least one period ran (`periods >= 1`, and every early exit comes after a push).
     m.mean_cost = m.total_cost / (m.steps.max(1) as f64 * dt);
     m.success = m.time_to_goal.is_some() && !m.crashed;
+    m.chatter = chatter(&ep.controls, dt);
+    let live: Vec<(f64, f64)> = ep
+        .effective_samples
+        .iter()
+        .zip(&ep.temperatures)
+        .filter(|(_, tau)| **tau > 0.0)
+        .map(|(e, tau)| (*e, *tau))
+        .collect();
+    if !live.is_empty() {
+        let n = live.len() as f64;
+        m.mean_effective_samples = live.iter().map(|(e, _)| e).sum::<f64>() / n;
+        m.mean_temperature = (live.iter().map(|(_, tau)| tau.ln()).sum::<f64>() / n).exp();
+    }
     if !ep.compute_s.is_empty() {
         m.mean_compute_ms = 1e3 * ep.compute_s.iter().sum::<f64>() / ep.compute_s.len() as f64;
         m.max_compute_ms = 1e3 * ep.compute_s.iter().copied().fold(0.0, f64::max);

@@ -208,3 +208,87 @@ fn the_gpu_sampler_gives_the_reference_totals_and_serves_the_offload_host() {
     req.config_hash = server.config_hash(300).unwrap();
     assert_eq!(server.costs(&req).unwrap(), &all[..]);
 }
+
+/// The adaptive temperature on the device: the rollouts once, their totals read back and the
+/// temperature fitted to them, the update's passes at that temperature. The plan is the core's
+/// update of the device's own cost-to-go at the temperature fitted to its totals, and both are
+/// near the reference engine's (whose costs differ by the device's rounding).
+#[test]
+fn the_gpu_engine_fits_the_temperature_to_its_own_costs() {
+    use mppi_core::RolloutEngine;
+    use mppi_core::engine::{StoredCosts, update_from_costs};
+    use mppi_core::update::{EssTarget, Temperature, fit_temperature};
+    let Some(ctx) = gpu_common::context("the_gpu_engine_fits_the_temperature") else {
+        return;
+    };
+    let (dynamics, cost) = (
+        CartPoleVelocity::<f32>::default(),
+        CartPoleCost::<f32>::default(),
+    );
+    let x0 = SVector::<f32, 4>::new(0.1, -0.2, 0.3, 0.5);
+    for weighting in [Weighting::CostToGo, Weighting::Total] {
+        let mut p = params(400, weighting);
+        p.temperature = Temperature::Adaptive(EssTarget::Fraction(0.05));
+        let cfg = p.validate(N).unwrap();
+        let mut engine = GpuEngine::<CartPole, 4, 1, N>::new(
+            &ctx,
+            CartPole::default(),
+            &cfg,
+            Default::default(),
+        )
+        .unwrap();
+        let mut got = plan();
+        let status = engine.improve(&cfg, &x0, 0.0, &mut got, 3).unwrap();
+        let mut rows = vec![[0.0f32; N]; 400];
+        engine
+            .sample_cost_to_go(&cfg, &x0, 0.0, &plan(), 3, 0, &mut rows)
+            .unwrap();
+        let totals: Vec<f32> = rows.iter().map(|r| r[0]).collect();
+        let fit = fit_temperature(&totals, 20.0).unwrap();
+        assert_eq!(status.temperature, fit.temperature, "{weighting:?}");
+        assert!((status.effective_samples - 20.0).abs() < 0.05, "{status:?}");
+        let costs = match weighting {
+            Weighting::Total => StoredCosts::Totals(&totals),
+            Weighting::CostToGo => StoredCosts::CostToGo(&rows),
+        };
+        let mut want = plan();
+        update_from_costs(
+            &cfg,
+            &mppi_core::SeededNoise,
+            &mut want,
+            3,
+            costs,
+            fit.temperature,
+        )
+        .unwrap();
+        // The device's perturbations are the seeded ones within 2^-20 (1 + |z|).
+        for (a, b) in got.iter().zip(want.iter()) {
+            assert!(
+                (a[0] - b[0]).abs() < 1e-3,
+                "{weighting:?}: {} vs {}",
+                a[0],
+                b[0]
+            );
+        }
+        // The reference engine: the same rollouts in f32 on the host.
+        let mut reference = ReferenceEngine::<_, _, f32, 1, N>::new(dynamics, cost);
+        let mut r = plan();
+        let rs = reference.improve(&cfg, &x0, 0.0, &mut r, 3).unwrap();
+        let rel = (rs.temperature - status.temperature).abs() / rs.temperature;
+        assert!(
+            rel < 2e-2,
+            "{weighting:?}: {} vs {}",
+            status.temperature,
+            rs.temperature
+        );
+        for (a, b) in got.iter().zip(r.iter()) {
+            assert!(
+                (a[0] - b[0]).abs() < 5e-2,
+                "{weighting:?}: {} vs {}",
+                a[0],
+                b[0]
+            );
+        }
+        assert_ne!(got, plan(), "the update moved the plan");
+    }
+}

@@ -16,6 +16,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use mppi_core::nalgebra::SVector;
+use mppi_core::update::Temperature;
 use mppi_core::{Dynamics, Mppi, MppiParams, ParamError, ReferenceEngine, RolloutEngine};
 use mppi_host_gpu::cpu::{BatchEngine, BatchModel, Isa, ThreadedEngine, Workers};
 use plotters::prelude::*;
@@ -94,6 +95,9 @@ pub struct BenchOptions {
     pub suites: Vec<String>,
     /// Engines to compare in the model suites; empty means all.
     pub engines: Vec<EngineKind>,
+    /// The weights' temperature of every case (default: the paper's, coupled to `lambda`); an
+    /// adaptive one measures what its fit and stored-cost update cost.
+    pub temperature: Temperature<f32>,
 }
 
 impl Default for BenchOptions {
@@ -106,6 +110,7 @@ impl Default for BenchOptions {
             quick: false,
             suites: Vec::new(),
             engines: Vec::new(),
+            temperature: Temperature::Coupled,
         }
     }
 }
@@ -121,6 +126,7 @@ impl BenchOptions {
             quick: true,
             suites: Vec::new(),
             engines: Vec::new(),
+            temperature: Temperature::Coupled,
         }
     }
 
@@ -252,7 +258,9 @@ where
     E: RolloutEngine<f32, NX, NU, N>,
     M: Dynamics<f32, NX, NU>,
 {
-    let mut mppi = Mppi::<f32, NX, NU, N>::new(case.params)?;
+    let mut params = case.params;
+    params.temperature = opts.temperature;
+    let mut mppi = Mppi::<f32, NX, NU, N>::new(params)?;
     let dt = case.params.dt;
     let mut x = case.x0;
     let mut t = 0.0f32;

@@ -7,6 +7,7 @@
 //! Writes `DIR/cpu_bench.csv` and SVG plots (default `DIR = target/mppi-bench`) and prints
 //! one line per case. Suites: diffdrive, quadrotor, cartpole, scaling-n, scaling-threads.
 
+use mppi_core::update::{EssTarget, Temperature};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -45,6 +46,12 @@ fn main() -> ExitCode {
                 }
                 _ => return usage("--samples needs a positive count"),
             },
+            "--ess-fraction" => match args.next().and_then(|f| f.parse::<f32>().ok()) {
+                Some(f) if f > 0.0 && f <= 1.0 => {
+                    opts.temperature = Temperature::Adaptive(EssTarget::Fraction(f));
+                }
+                _ => return usage("--ess-fraction needs a fraction in (0, 1]"),
+            },
             "-h" | "--help" => return usage(""),
             other => return usage(&format!("unknown argument {other}")),
         }
@@ -76,7 +83,7 @@ fn usage(err: &str) -> ExitCode {
     }
     eprintln!(
         "usage: mppi-bench [--out DIR] [--quick] [--suite diffdrive|quadrotor|cartpole|scaling-n|scaling-threads]... \
-         [--engine batch|batch-baseline|threaded-scalar|reference-1-thread]... [--samples COUNT]"
+         [--engine batch|batch-baseline|threaded-scalar|reference-1-thread]... [--samples COUNT] [--ess-fraction F]"
     );
     if err.is_empty() {
         ExitCode::SUCCESS

@@ -9,6 +9,9 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 
 use mppi_core::params::lambda_from_control_weight;
+use mppi_core::update::{EssTarget, Temperature};
+
+use crate::smoothing::PlanSmoother;
 use mppi_core::{MppiParams, Weighting};
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
@@ -108,6 +111,24 @@ pub struct ControllerToml {
     /// `"cost-to-go"` (Eq. 34, default) or `"total"`.
     #[serde(default)]
     pub weighting: WeightingToml,
+    /// A fixed temperature of the importance weights (default: `lambda`, the paper's); `R`
+    /// stays `lambda Sigma_u^-1`. At most one of `temperature`, `ess_fraction`, `ess_count`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub temperature: Option<f64>,
+    /// An adaptive temperature: each iteration, the one whose effective sample size is this
+    /// fraction of the rollouts, in `(0, 1]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ess_fraction: Option<f64>,
+    /// An adaptive temperature aiming at this many effective samples, in `[1, rollouts]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ess_count: Option<f64>,
+    /// Smooth the plan after each update with a Savitzky-Golay filter of this window (odd,
+    /// 3 to 21, 25 or 31; default: no smoothing).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub smoothing_window: Option<usize>,
+    /// The smoothing polynomial's order, below the window (default 2).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub smoothing_order: Option<usize>,
     /// Noise seed.
     #[serde(default)]
     pub seed: u64,
@@ -160,6 +181,9 @@ pub struct SimToml {
     /// Optimisation passes before the first control.
     #[serde(default)]
     pub warmup_iterations: usize,
+    /// Optimisation iterations per control period (default 1).
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub iterations: usize,
     /// Initial state (default: the scenario's).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub initial_state: Option<Vec<f64>>,
@@ -167,6 +191,12 @@ pub struct SimToml {
 
 fn default_duration() -> f64 {
     10.0
+}
+fn one() -> usize {
+    1
+}
+fn is_one(v: &usize) -> bool {
+    *v == 1
 }
 fn default_substeps() -> usize {
     10
@@ -180,6 +210,7 @@ impl Default for SimToml {
             process_noise: Vec::new(),
             noise_seed: 0,
             warmup_iterations: 0,
+            iterations: 1,
             initial_state: None,
         }
     }
@@ -453,10 +484,32 @@ impl Experiment {
             WeightingToml::Total => Weighting::Total,
         };
         p.seed = c.seed;
+        p.temperature = match (c.temperature, c.ess_fraction, c.ess_count) {
+            (None, None, None) => Temperature::Coupled,
+            (Some(t), None, None) => Temperature::Fixed(t),
+            (None, Some(f), None) => Temperature::Adaptive(EssTarget::Fraction(f)),
+            (None, None, Some(n)) => Temperature::Adaptive(EssTarget::Count(n)),
+            _ => {
+                let key = if c.temperature.is_some() {
+                    "temperature"
+                } else {
+                    "ess_fraction"
+                };
+                return Err(self.error(
+                    "controller",
+                    key,
+                    "give at most one of temperature (fixed), ess_fraction or ess_count \
+                     (adaptive)",
+                ));
+            }
+        };
         p.validate(horizon).map_err(|e| {
             let text = e.to_string();
             // The core names its field; map it to the file's key.
             let key = [
+                ("temperature.ess_fraction", "ess_fraction"),
+                ("temperature.ess_count", "ess_count"),
+                ("temperature", "temperature"),
                 ("noise_cov", "noise_std"),
                 ("u_init", "u_init"),
                 ("lambda", "lambda"),
@@ -508,12 +561,33 @@ impl Experiment {
                 format!("{v}: every entry must be finite and at least 0"),
             ));
         }
+        let c = &self.controller;
+        let smoothing = match (c.smoothing_window, c.smoothing_order) {
+            (None, None) => None,
+            (None, Some(_)) => {
+                return Err(self.error(
+                    "controller",
+                    "smoothing_order",
+                    "give smoothing_window too (the order alone smooths nothing)",
+                ));
+            }
+            (Some(w), order) => Some(PlanSmoother::new(w, order.unwrap_or(2)).map_err(|m| {
+                let key = if m.starts_with("smoothing_window") {
+                    "smoothing_window"
+                } else {
+                    "smoothing_order"
+                };
+                self.error("controller", key, m)
+            })?),
+        };
         let settings = SimSettings {
             duration: s.duration,
             substeps: s.substeps,
             process_noise: s.process_noise.clone(),
             noise_seed: s.noise_seed,
             warmup_iterations: s.warmup_iterations,
+            iterations: s.iterations,
+            smoothing,
             stop_at_goal: false,
         };
         settings

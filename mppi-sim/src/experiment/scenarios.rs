@@ -27,7 +27,7 @@ use crate::env::forest::{Forest, OwnedGrid};
 use crate::models::cartpole::CartPoleVelocity;
 use crate::models::quadrotor::{QUAD_NU, QUAD_NX, Quadrotor};
 use crate::models::team::{BODY_NX, Team};
-use crate::plot::{CartPoleFigure, ForestFigure, PathFigure};
+use crate::plot::{CartPoleFigure, ForestFigure, PathFigure, UpdateFigure};
 use crate::sim::{Episode, Metrics, Monitor, run_episode};
 use mppi_core::{Dynamics, MppiParams};
 use mppi_host_gpu::gpu::GpuModel;
@@ -131,6 +131,16 @@ impl RunReport {
             "compute / iter  {:.2} ms mean, {:.2} ms max",
             m.mean_compute_ms, m.max_compute_ms
         );
+        let _ = writeln!(
+            s,
+            "chatter         {:.3} (mean |du/dt| of the command)",
+            m.chatter
+        );
+        let _ = writeln!(
+            s,
+            "ESS / temp.     {:.1} mean / {:.4e} geometric mean",
+            m.mean_effective_samples, m.mean_temperature
+        );
         if m.degenerate_updates > 0 {
             let _ = writeln!(s, "degenerate      {} updates", m.degenerate_updates);
         }
@@ -144,19 +154,24 @@ impl RunReport {
     }
 }
 
-/// Writes `episode.csv`: time, state..., control..., q.
+/// Writes `episode.csv`: time, state..., control..., q, and the update that chose each
+/// control: its effective sample size, temperature and least rollout cost.
+///
+/// With `plots`, also draws the updates' temperature and effective sample size over the
+/// episode (`updates.png`, `updates.svg`).
 fn write_episode<const NX: usize, const NU: usize>(
     ep: &Episode<NX, NU>,
     dir: &Path,
     state_names: &[&str],
     control_names: &[&str],
-) -> Result<PathBuf, Box<dyn Error>> {
+    plots: bool,
+) -> Result<Vec<PathBuf>, Box<dyn Error>> {
     let mut text = String::from("t");
     for n in state_names.iter().chain(control_names.iter()) {
         text.push(',');
         text.push_str(n);
     }
-    text.push_str(",q\n");
+    text.push_str(",q,ess,temperature,min_rollout_cost\n");
     for (k, (t, x)) in ep.times.iter().zip(ep.states.iter()).enumerate() {
         let _ = write!(text, "{t:.4}");
         for v in x.iter() {
@@ -173,14 +188,35 @@ fn write_episode<const NX: usize, const NU: usize>(
         }
         match k.checked_sub(1).and_then(|i| ep.running_costs.get(i)) {
             Some(q) => {
-                let _ = writeln!(text, ",{q:.6}");
+                let _ = write!(text, ",{q:.6}");
             }
-            None => text.push_str(",\n"),
+            None => text.push(','),
+        }
+        let update = (
+            ep.effective_samples.get(k),
+            ep.temperatures.get(k),
+            ep.min_costs.get(k),
+        );
+        match update {
+            (Some(e), Some(tau), Some(m)) => {
+                let _ = writeln!(text, ",{e:.4},{tau:e},{m:.6}");
+            }
+            _ => text.push_str(",,,\n"),
         }
     }
     let path = dir.join("episode.csv");
     crate::experiment::files::write_atomically(&path, text.as_bytes())?;
-    Ok(path)
+    let mut files = vec![path];
+    if plots {
+        let fig = UpdateFigure {
+            times: ep.times.get(..ep.temperatures.len()).unwrap_or(&[]),
+            temperatures: &ep.temperatures,
+            effective_samples: &ep.effective_samples,
+            title: "the updates: temperature and effective sample size".into(),
+        };
+        files.extend(draw(&fig, &dir.join("updates"))?);
+    }
+    Ok(files)
 }
 
 /// The engine for a scenario: [`make_engine`], wrapped in a [`FallbackEngine`] when the
@@ -410,11 +446,12 @@ fn cartpole(
         late.iter().filter(|x| from_upright(x.y) < 0.3).count() as f64 / late.len().max(1) as f64;
     let mut files = Vec::new();
     if let Some(dir) = out {
-        files.push(write_episode(
+        files.extend(write_episode(
             &ep,
             dir,
             &["p", "theta", "p_dot", "theta_dot"],
             &["u"],
+            exp.output.plots,
         )?);
         if exp.output.plots {
             let angles: Vec<f64> = ep.states.iter().map(|x| x.y).collect();
@@ -524,11 +561,12 @@ fn racecar(
         .fold(0.0, f64::max);
     let mut files = Vec::new();
     if let Some(dir) = out {
-        files.push(write_episode(
+        files.extend(write_episode(
             &ep,
             dir,
             &["x", "y", "psi", "v_x", "v_y", "r", "delta", "F_x"],
             &["delta_des", "F_x_des"],
+            exp.output.plots,
         )?);
         if exp.output.plots {
             let path: Vec<(f64, f64)> = ep.states.iter().map(|x| (x[0], x[1])).collect();
@@ -724,7 +762,13 @@ fn quadrotor(
         .map(|s| (*s).to_string())
         .collect();
         let names: Vec<&str> = names.iter().map(String::as_str).collect();
-        files.push(write_episode(&ep, dir, &names, &["u1", "u2", "u3", "u4"])?);
+        files.extend(write_episode(
+            &ep,
+            dir,
+            &names,
+            &["u1", "u2", "u3", "u4"],
+            exp.output.plots,
+        )?);
         if exp.output.plots {
             let t_end = ep.times.last().copied().unwrap_or(0.0);
             let path: Vec<(f64, f64)> = ep.states.iter().map(|x| (x[0], x[1])).collect();
@@ -852,7 +896,7 @@ fn team<const M: usize, const NX: usize, const NU: usize>(
         let names: Vec<&str> = names.iter().map(String::as_str).collect();
         let unames: Vec<String> = (0..NU).map(|k| format!("u{k}")).collect();
         let unames: Vec<&str> = unames.iter().map(String::as_str).collect();
-        files.push(write_episode(&ep, dir, &names, &unames)?);
+        files.extend(write_episode(&ep, dir, &names, &unames, exp.output.plots)?);
         if exp.output.plots {
             let t_end = ep.times.last().copied().unwrap_or(0.0);
             let paths: Vec<Vec<(f64, f64)>> = (0..M)
