@@ -17,6 +17,7 @@
 #[macro_use]
 extern crate std;
 
+pub mod colored;
 pub mod controller;
 pub mod engine;
 pub mod error;

@@ -12,6 +12,7 @@
 #![allow(dead_code)]
 
 mod against_reference;
+mod colored;
 mod common;
 mod controller;
 mod edges;
