@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# The runner end to end with reduced sizes: the README's main job, the CI smoke sweep (run twice:
-# the second run must resume and add nothing), the reduced MPC-DDP comparisons of Figs. 3-10,
-# and the Fig. 11 timing harness on whatever adapter is present (lavapipe in CI: a functional
-# run, not a speed figure).
+# The runner end to end with reduced sizes: the README's main job against the paper's settings
+# (chatter at least 5x lower, mean cost at most 41.6), the CI smoke sweep (run twice: the second
+# run must resume and add nothing; then in two shards, merged), the reduced MPC-DDP comparisons
+# of Figs. 3-10, and the Fig. 11 timing harness on whatever adapter is present (lavapipe in CI: a
+# functional run, not a speed figure).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=target/ci-experiments
@@ -13,12 +14,34 @@ echo "main job: mppi-sim cartpole"
 cargo run --release -q -p mppi-sim -- cartpole --out "$out/cartpole" | tee "$out/cartpole.txt"
 grep -q "^success *true" "$out/cartpole.txt" || { echo "the cart-pole main job did not swing up" >&2; exit 1; }
 
+echo "the paper's settings: the chatter the main job removes"
+cargo run --release -q -p mppi-sim -- run mppi-sim/experiments/cartpole-paper.toml \
+  --out "$out/cartpole-paper" | tee "$out/cartpole-paper.txt"
+awk '/^chatter/ { c[FILENAME] = $2 } /^mean cost/ { m[FILENAME] = $3 }
+  END {
+    main = ARGV[1]; paper = ARGV[2]
+    ratio = c[paper] / c[main]
+    printf "chatter %s -> %s (%.1fx lower), mean cost %s -> %s\n", c[paper], c[main], ratio, m[paper], m[main]
+    if (ratio < 5 || m[main] > 41.6) { print "the main job must chatter 5x less than the paper settings at mean cost <= 41.6" > "/dev/stderr"; exit 1 }
+  }' "$out/cartpole.txt" "$out/cartpole-paper.txt"
+
 echo "smoke sweep (and resume)"
 cargo run --release -q -p mppi-sim -- sweep mppi-sim/experiments/ci-smoke.toml --out "$out/smoke"
 rows=$(wc -l < "$out/smoke/results.csv")
 cargo run --release -q -p mppi-sim -- sweep mppi-sim/experiments/ci-smoke.toml --out "$out/smoke"
 rows2=$(wc -l < "$out/smoke/results.csv")
 [ "$rows" = "$rows2" ] || { echo "a resumed sweep changed its rows ($rows -> $rows2)" >&2; exit 1; }
+
+echo "the smoke sweep in two shards, merged"
+for i in 1 2; do
+  cargo run --release -q -p mppi-sim -- sweep mppi-sim/experiments/ci-smoke.toml --quiet \
+    --shard "$i/2" --out "$out/shards/shard-$i-of-2" > /dev/null
+done
+cargo run --release -q -p mppi-sim -- merge mppi-sim/experiments/ci-smoke.toml --complete \
+  "$out/shards/shard-1-of-2" "$out/shards/shard-2-of-2" --out "$out/merged"
+cut -d, -f1-3 "$out/smoke/results.csv" > "$out/whole.keys"
+cut -d, -f1-3 "$out/merged/results.csv" > "$out/merged.keys"
+cmp "$out/whole.keys" "$out/merged.keys" || { echo "the merged shards differ from the whole sweep" >&2; exit 1; }
 
 for f in fig3 fig4-5 fig7-8 fig9-10; do
   echo "reduced comparison: $f"

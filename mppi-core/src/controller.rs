@@ -143,7 +143,8 @@ impl<T: Real, const NX: usize, const NU: usize, const N: usize> Mppi<T, NX, NU, 
 
     /// [`improve`](Self::improve) as optimisation pass `pass` of this control period (several
     /// iterations a tick): pass 0 is `improve` itself; a later pass samples other noise, that of
-    /// iteration `self.iteration() ^ (pass << 48)`, around the plan the earlier passes left.
+    /// iteration `self.iteration() + (pass << 48)` (wrapping), around the plan the earlier
+    /// passes left.
     pub fn improve_pass<E>(
         &mut self,
         engine: &mut E,
@@ -154,7 +155,12 @@ impl<T: Real, const NX: usize, const NU: usize, const N: usize> Mppi<T, NX, NU, 
     where
         E: RolloutEngine<T, NX, NU, N> + ?Sized,
     {
-        self.improve_at(engine, x0, t0, self.iteration ^ (u64::from(pass) << 48))
+        self.improve_at(
+            engine,
+            x0,
+            t0,
+            self.iteration.wrapping_add(u64::from(pass) << 48),
+        )
     }
 
     fn improve_at<E>(

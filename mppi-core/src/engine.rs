@@ -198,7 +198,9 @@ where
     } else {
         sampler.sample_cost_to_go(config, x0, t0, plan, iteration, 0, rows)?;
         for (t, r) in totals.iter_mut().zip(rows.iter()) {
-            *t = r.first().copied().unwrap_or(T::zero() / T::zero());
+            if let Some(total) = r.first() {
+                *t = *total;
+            }
         }
     }
     let temperature = config
@@ -355,9 +357,10 @@ where
                 k,
                 &mut engine.buf,
             );
+            // After an error the fit is discarded: any stand-in cost will do.
             total.unwrap_or_else(|e| {
                 failed.get_or_insert(e);
-                T::zero() / T::zero()
+                T::zero()
             })
         };
         let k_all = config.rollouts();

@@ -459,7 +459,9 @@ fn the_sampler_gives_each_rollouts_cost_to_go() {
     let plan = P::filled(SVector::<f64, 2>::new(0.5, 0.1));
     let mut engine = ReferenceEngine::<_, _, f64, 2, H>::new(Drift, Drift);
     let mut rows = [[0.0; H]; 6];
-    mppi_core::Sampler::sample_cost_to_go(&mut engine, &cfg, &x0, 0.2, &plan, 4, 3, &mut rows)
+    // Through the `&mut` forwarding impl, as a caller holding a borrowed engine samples.
+    let mut borrowed = &mut engine;
+    mppi_core::Sampler::sample_cost_to_go(&mut borrowed, &cfg, &x0, 0.2, &plan, 4, 3, &mut rows)
         .unwrap();
     let mut buf = RolloutBuffers::<f64, 2, H>::default();
     for (j, row) in rows.iter().enumerate() {
@@ -476,4 +478,32 @@ fn the_sampler_gives_each_rollouts_cost_to_go() {
         );
         assert_eq!(*row, buf.cost_to_go, "rollout {}", 3 + j);
     }
+}
+
+#[test]
+fn a_later_pass_samples_the_noise_of_its_own_iteration() {
+    let cfg = adaptive(Weighting::CostToGo, 16);
+    let mut p = *cfg.params();
+    p.temperature = Temperature::Fixed(0.3);
+    let x0 = SVector::<f64, 1>::new(0.3);
+    let start = P::filled(SVector::<f64, 2>::new(0.2, -0.1));
+    let cfg = p.validate(H).unwrap();
+    let mut engine = ReferenceEngine::<_, _, f64, 2, H>::new(Drift, Drift);
+    let mut mppi = Mppi::<f64, 1, 2, H>::new(p).unwrap();
+    for _ in 0..5 {
+        mppi.advance();
+    }
+    // Pass 0 is `improve`: the noise of iteration 5.
+    mppi.set_plan(start);
+    let a = mppi.improve_pass(&mut engine, &x0, 0.0, 0).unwrap();
+    let mut want = start;
+    let wa = engine.improve(&cfg, &x0, 0.0, &mut want, 5).unwrap();
+    assert_eq!((*mppi.plan(), a), (want, wa));
+    // Pass 2 from the plan pass 0 left: iteration 5 + 2^49.
+    let b = mppi.improve_pass(&mut engine, &x0, 0.0, 2).unwrap();
+    let wb = engine
+        .improve(&cfg, &x0, 0.0, &mut want, 5 + (2u64 << 48))
+        .unwrap();
+    assert_eq!((*mppi.plan(), b), (want, wb));
+    assert_eq!(mppi.iteration(), 5, "a pass does not advance the iteration");
 }
