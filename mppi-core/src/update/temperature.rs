@@ -53,7 +53,7 @@ impl<T: Real> EssTarget<T> {
             Self::Fraction(f) => f * k,
             Self::Count(n) => n,
         };
-        if n < T::one() { T::one() } else { n }
+        n.max(T::one())
     }
 }
 
@@ -141,8 +141,8 @@ impl<T: Real> CostRange<T> {
                     finite: 1,
                 },
                 Some(r) => Self {
-                    min: if c < r.min { c } else { r.min },
-                    max: if c > r.max { c } else { r.max },
+                    min: r.min.min(c),
+                    max: r.max.max(c),
                     finite: r.finite.saturating_add(1),
                 },
             });

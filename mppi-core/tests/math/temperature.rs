@@ -106,6 +106,20 @@ fn targets_out_of_reach_get_the_ends_of_the_interval() {
 }
 
 #[test]
+fn costs_spread_beyond_the_largest_float_still_get_a_finite_temperature() {
+    let big = f32::MAX * 0.9;
+    let costs = [-big, big, 0.0, 1e30, -1e30];
+    let fit = fit_temperature(&costs, 1.5f32).unwrap();
+    assert!(
+        fit.temperature.is_finite() && fit.temperature > 0.0,
+        "{fit:?}"
+    );
+    assert!(fit.effective_samples >= 1.0, "{fit:?}");
+    let flat = fit_temperature(&costs, 5.0f32).unwrap();
+    assert!(flat.temperature.is_finite(), "{flat:?}");
+}
+
+#[test]
 fn a_search_that_runs_out_of_steps_says_so() {
     // An oracle whose ESS never comes within the tolerance: the search stops at its bound.
     let range = CostRange {

@@ -10,7 +10,9 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
+use mppi_core::update::{EssTarget, Temperature};
 use mppi_core::{Mppi, MppiParams, ReferenceEngine, Weighting};
+use mppi_host_gpu::cpu::ThreadedEngine;
 use nalgebra::{SMatrix, SVector, Vector3};
 use serde::Deserialize;
 
@@ -60,6 +62,14 @@ pub struct TeamExperiment {
     pub sigma_rpm: f64,
     /// Largest rotor command \[rpm\].
     pub rpm_max: f64,
+    /// An adaptive temperature of the weights: each iteration, the one whose effective sample
+    /// size is this fraction of `K` (none: `lambda`, the paper's).
+    pub ess_fraction: Option<f64>,
+    /// The collective part of each vehicle's rotor noise: `Sigma_v = sigma^2 (I + c 1 1^T)` for
+    /// its four rotors (0: independent rotors, the paper's); vehicles stay independent.
+    pub collective: f64,
+    /// The engine: `reference` (the core's, single-threaded; the default) or `cpu` (threaded).
+    pub engine: String,
 }
 
 impl Default for TeamExperiment {
@@ -79,6 +89,9 @@ impl Default for TeamExperiment {
             lambda: 0.1,
             sigma_rpm: 20.0,
             rpm_max: 6000.0,
+            ess_fraction: None,
+            collective: 0.0,
+            engine: "reference".into(),
         }
     }
 }
@@ -144,17 +157,36 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
         Vector3::new(g[0] + dx, g[1] + dy, g[2])
     });
     let hover = team.hover_control();
+    // Block-diagonal: each vehicle's four rotors share a collective component.
+    let noise_cov = SMatrix::<f64, NU, NU>::from_fn(|r, c| {
+        let same_vehicle = r / 4 == c / 4;
+        let v = if r == c { 1.0 } else { 0.0 } + if same_vehicle { exp.collective } else { 0.0 };
+        v * exp.sigma_rpm.powi(2)
+    });
+    let temperature = match exp.ess_fraction {
+        Some(f) => Temperature::Adaptive(EssTarget::Fraction(f)),
+        None => Temperature::Coupled,
+    };
+    let threaded = match exp.engine.as_str() {
+        "reference" => false,
+        "cpu" => true,
+        other => {
+            return Err(CompareError::Run(format!(
+                "engine: `{other}`: expected reference or cpu"
+            )));
+        }
+    };
     let params = MppiParams {
         lambda: exp.lambda,
         nu: exp.nu,
         dt: exp.dt,
         rollouts,
-        noise_cov: SMatrix::<f64, NU, NU>::identity() * exp.sigma_rpm.powi(2),
+        noise_cov,
         u_min: -hover,
         u_max: SVector::repeat(exp.rpm_max) - hover,
         u_init: SVector::zeros(),
         weighting: Weighting::CostToGo,
-        temperature: Default::default(),
+        temperature,
         seed,
     };
     let mut mppi = Mppi::<f64, NX, NU, TEAM_N>::new(params).map_err(CompareError::from_debug)?;
@@ -184,8 +216,14 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
             model: team,
             trim: hover,
         };
-        let mut engine = ReferenceEngine::<_, _, f64, NU, TEAM_N>::new(model, cost);
-        let u = match mppi.step(&mut engine, &x, t) {
+        let step = if threaded {
+            let mut engine = ThreadedEngine::<_, _, f64, NU, TEAM_N>::new(model, cost);
+            mppi.step(&mut engine, &x, t)
+        } else {
+            let mut engine = ReferenceEngine::<_, _, f64, NU, TEAM_N>::new(model, cost);
+            mppi.step(&mut engine, &x, t)
+        };
+        let u = match step {
             Ok(out) => out.control + hover,
             Err(e) => match e {},
         };

@@ -15,6 +15,7 @@ use core::panic::PanicInfo;
 use core::ptr::read_volatile;
 
 use cortex_m_rt::entry;
+use mppi_core::engine::{StoredCosts, update_from_costs};
 use mppi_core::fastmath;
 use mppi_core::likelihood::{control_terms, exploration_coeff};
 use mppi_core::link::{
@@ -32,7 +33,8 @@ use mppi_core::theorem1::{
     ImportanceTerms, general_update, innovation, path_integral_sigma, substitution_matrix,
 };
 use mppi_core::update::{
-    Accumulator, LogSumExp, Reduced, UpdateStatus, Weights, softmin_weights, weight_cutoff,
+    Accumulator, EssTarget, LogSumExp, Reduced, Temperature, UpdateStatus, Weights,
+    effective_samples_at, fit_temperature, softmin_weights, weight_cutoff,
 };
 use mppi_core::{
     Cost, Dynamics, FeedSet, Mppi, MppiParams, NoiseSource, NoiseTensor, Plan, Real,
@@ -301,6 +303,50 @@ fn scalar<T: Real, const NU: usize, const N: usize>() {
     .is_ok()
     {
         sink_t(totals[2]);
+    }
+
+    // The weights' own temperature: the fit, the adaptive reference engine, the stored-cost
+    // update and the split API's temper.
+    let spread = [real::<T>(1), real(2), real(3), real(9)];
+    if let Some(fit) = fit_temperature(&spread, real(2)) {
+        sink_t(fit.temperature + fit.effective_samples);
+    }
+    sink_t(effective_samples_at(
+        spread.iter().copied(),
+        real(1),
+        real(3),
+    ));
+    let mut tp = *cfg.params();
+    tp.temperature = Temperature::Adaptive(EssTarget::Fraction(T::c(0.5)));
+    if let Ok(tcfg) = tp.validate(N) {
+        sink_t(tcfg.weight_temperature() + tcfg.ess_target().unwrap_or(T::zero()));
+        let mut tplan = *ctrl.plan();
+        let Ok(st) = RolloutEngine::<T, 4, NU, N>::improve(
+            &mut engine,
+            &tcfg,
+            &x0,
+            T::zero(),
+            &mut tplan,
+            2,
+        );
+        sink_t(st.temperature);
+        let Ok(st) = update_from_costs(
+            &tcfg,
+            &SeededNoise,
+            &mut tplan,
+            2,
+            StoredCosts::<T, N>::Totals(&spread),
+            real(2),
+        );
+        sink_t(st.temperature);
+        if let Ok(mut tctrl) = Mppi::<T, 4, NU, N>::new(tp) {
+            tctrl.begin();
+            if let Ok(Some(fit)) = tctrl.temper(&spread) {
+                sink_t(fit.temperature);
+            }
+            let Ok(st) = tctrl.improve_pass(&mut engine, &x0, T::zero(), u16::from(byte(10)));
+            sink_t(st.effective_samples);
+        }
     }
 
     // Rollouts, with seeded noise and with a caller's normals.
