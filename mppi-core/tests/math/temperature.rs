@@ -114,7 +114,12 @@ fn costs_spread_beyond_the_largest_float_still_get_a_finite_temperature() {
         fit.temperature.is_finite() && fit.temperature > 0.0,
         "{fit:?}"
     );
-    assert!(fit.effective_samples >= 1.0, "{fit:?}");
+    // Only -big and -1e30 are within reach of each other: an ESS of 1.5 is reachable.
+    assert!(
+        fit.converged && (fit.effective_samples - 1.5).abs() <= 2e-3,
+        "{fit:?}"
+    );
+    assert!(fit.temperature > 1e36, "{fit:?}");
     let flat = fit_temperature(&costs, 5.0f32).unwrap();
     assert!(flat.temperature.is_finite(), "{flat:?}");
 }
