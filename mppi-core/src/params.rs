@@ -54,6 +54,10 @@ pub struct MppiParams<T: Real, const NU: usize> {
     /// The importance weights' temperature ([`Temperature`]; the default is the paper's,
     /// `lambda`). The control weight stays `R = lambda Sigma_u^-1` whatever this is.
     pub temperature: Temperature<T>,
+    /// The weight `w >= 0` of a control-rate penalty in the rollout cost: step `i >= 1` of a
+    /// rollout is charged `w dt |(v_i - v_{i-1}) / dt|^2` for its sampled controls `v = u + du`
+    /// (0, the default, is the paper's cost).
+    pub control_rate_weight: T,
     /// Seed of the noise streams (see [`noise`](crate::noise)).
     pub seed: u64,
 }
@@ -73,6 +77,7 @@ impl<T: Real, const NU: usize> MppiParams<T, NU> {
             u_init: fixed::zeros(),
             weighting: Weighting::CostToGo,
             temperature: Temperature::Coupled,
+            control_rate_weight: T::zero(),
             seed: 0,
         }
     }
@@ -141,6 +146,13 @@ impl<T: Real, const NU: usize> MppiParams<T, NU> {
             });
         }
         self.check_temperature()?;
+        if !(self.control_rate_weight.is_finite() && self.control_rate_weight >= T::zero()) {
+            return Err(ParamError::OutOfRange {
+                field: "control_rate_weight",
+                value: self.control_rate_weight.to_f64(),
+                allowed: "[0, inf), finite",
+            });
+        }
         let (sample_scale, exploration_coeff) = derived(self.nu, self.dt)?;
         Ok(Config {
             params: *self,
@@ -377,6 +389,12 @@ impl<T: Real, const NU: usize> Config<T, NU> {
             Temperature::Adaptive(target) => Some(target.count(self.rollouts())),
             Temperature::Coupled | Temperature::Fixed(_) => None,
         }
+    }
+    /// `w / dt`, the coefficient of `|v_i - v_{i-1}|^2` in the cost of rollout step `i >= 1`
+    /// ([`MppiParams::control_rate_weight`]).
+    #[inline]
+    pub fn rate_coeff(&self) -> T {
+        self.params.control_rate_weight / self.params.dt
     }
     /// Changes the exploration factor `nu` in place (the rest stays validated).
     pub fn set_nu(&mut self, nu: T) -> Result<(), ParamError> {

@@ -7,6 +7,7 @@
 //! v_i     = clamp(u_i + du_i),   du_i <- v_i - u_i
 //! x_{i+1} = x_i + (f(x_i) + G(x_i) v_i) dt
 //! c_i     = dt * [ q(x_{i+1}) + (1 - 1/nu)/2 du_i^T R du_i + u_i^T R du_i + 1/2 u_i^T R u_i ]
+//!           + (w / dt) |v_i - v_{i-1}|^2      (i >= 1; the control-rate penalty, w = 0 by default)
 //! S~_i    = phi(x_N) + sum_{j >= i} c_j          (cost-to-go; S~_0 is the total)
 //! ```
 //!
@@ -147,6 +148,8 @@ where
     let coeff = config.exploration_coeff();
     let normals = noise.normals(config.params().seed, iteration, k)?;
     let mut noise = PerturbationStream::from_normals(config, normals);
+    let rate = config.rate_coeff();
+    let mut previous: Option<SVector<T, NU>> = None;
     let mut x = *x0;
     let mut frozen = cost.terminated(&x);
     let mut t = t0;
@@ -163,6 +166,11 @@ where
         }
         *du_out = du;
         *c_out = dt * (cost.running(&x, i) + control_terms(u, &du, r, coeff));
+        let v = u + du;
+        if let Some(p) = previous.filter(|_| rate != T::zero()) {
+            *c_out += rate * (v - p).norm_squared();
+        }
+        previous = Some(v);
         t += dt;
     }
     // Cost-to-go, backwards, compensated.

@@ -44,6 +44,7 @@ where
         u_init: params.u_init.cast(),
         weighting: params.weighting,
         temperature: params.temperature.map(f64::from),
+        control_rate_weight: params.control_rate_weight.into(),
         seed: params.seed,
     };
     let cfg = p.validate(N).unwrap();

@@ -49,8 +49,15 @@ fn cartpole_rollouts_and_update_match_the_core() {
         CartPoleCost::<f32>::default(),
     );
     let x0 = SVector::<f32, 4>::new(0.1, -0.2, 0.3, 0.5);
-    for weighting in [Weighting::CostToGo, Weighting::Total] {
-        let cfg = params(200, weighting).validate(N).unwrap();
+    for (weighting, rate) in [
+        (Weighting::CostToGo, 0.0),
+        (Weighting::Total, 0.0),
+        (Weighting::CostToGo, 0.05),
+    ] {
+        let mut p = params(200, weighting);
+        // The last case adds the control-rate penalty.
+        p.control_rate_weight = rate;
+        let cfg = p.validate(N).unwrap();
         let (worst, mut engine) = check_rollouts(
             &ctx,
             model,

@@ -127,12 +127,20 @@ fn team_check<const M: usize, const NX: usize, const NU: usize>(launch: Launch) 
         launch,
         ..GpuEngineOptions::default()
     };
-    for weighting in [Weighting::CostToGo, Weighting::Total] {
-        let cfg = params::<NU>(64, weighting).validate(N).unwrap();
+    // The last case adds the control-rate penalty (each vehicle's share on the per-vehicle
+    // launch).
+    for (weighting, rate) in [
+        (Weighting::CostToGo, 0.0),
+        (Weighting::Total, 0.0),
+        (Weighting::CostToGo, 1e-4),
+    ] {
+        let mut p = params::<NU>(64, weighting);
+        p.control_rate_weight = rate;
+        let cfg = p.validate(N).unwrap();
         let (worst, mut engine) =
             check_rollouts(&ctx, model.clone(), &team, &cost, &cfg, opts, x0, plan, TOL);
         eprintln!(
-            "team of {M} {launch:?} {weighting:?}: worst du {:e}, cost {:e}",
+            "team of {M} {launch:?} {weighting:?} rate {rate}: worst du {:e}, cost {:e}",
             worst.du, worst.cost
         );
         let err = check_update(&mut engine, &cfg, x0, plan, 1e-4);

@@ -14,6 +14,7 @@
 mod against_reference;
 mod colored;
 mod common;
+mod control_rate;
 mod controller;
 mod edges;
 mod feed_once;

@@ -197,6 +197,7 @@ pub fn fly_mppi(
         u_init: SVector::zeros(),
         weighting: Weighting::CostToGo,
         temperature: Default::default(),
+        control_rate_weight: 0.0,
         seed,
     };
     let mut mppi =

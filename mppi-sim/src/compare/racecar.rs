@@ -156,6 +156,7 @@ pub fn run_mppi(cfg: &RaceConfig, nu: f64, k: usize, seed: u64) -> Result<RaceRu
         u_init: SVector::zeros(),
         weighting: Weighting::CostToGo,
         temperature: Default::default(),
+        control_rate_weight: 0.0,
         seed,
     };
     let mut mppi = Mppi::<f64, 8, 2, RACE_N>::new(params).map_err(CompareError::from_debug)?;

@@ -122,6 +122,10 @@ pub struct ControllerToml {
     /// An adaptive temperature aiming at this many effective samples, in `[1, rollouts]`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ess_count: Option<f64>,
+    /// The weight `w` of the control-rate penalty `w dt |du/dt|^2` on each rollout step after
+    /// the first (default 0: the paper's cost).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub control_rate_weight: Option<f64>,
     /// Smooth the plan after each update with a Savitzky-Golay filter of this window (odd,
     /// 3 to 21, 25 or 31; default: no smoothing).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -503,6 +507,7 @@ impl Experiment {
                 ));
             }
         };
+        p.control_rate_weight = c.control_rate_weight.unwrap_or(0.0);
         p.validate(horizon).map_err(|e| {
             let text = e.to_string();
             // The core names its field; map it to the file's key.
@@ -510,6 +515,7 @@ impl Experiment {
                 ("temperature.ess_fraction", "ess_fraction"),
                 ("temperature.ess_count", "ess_count"),
                 ("temperature", "temperature"),
+                ("control_rate_weight", "control_rate_weight"),
                 ("noise_cov", "noise_std"),
                 ("u_init", "u_init"),
                 ("lambda", "lambda"),

@@ -290,6 +290,9 @@ fn simulate_block<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
         let q = model.running::<A>(&x, N - 1);
         charge::<A, NU, L>(p, &ctx.plan[N - 1], &q, &out.du[N - 1], &mut out.ctg[N - 1]);
     }
+    if p.rate != 0.0 {
+        charge_rate::<NU, N, L>(p, &ctx.plan, out);
+    }
     // Cost-to-go, backwards, compensated (the core's KahanSum as selects).
     let mut sum = model.terminal::<A>(&x);
     let mut comp = [0.0f32; L];
@@ -303,6 +306,29 @@ fn simulate_block<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
             };
             *s = t;
             *v = *s + *k;
+        }
+    }
+}
+
+/// The control-rate penalty `(w / dt) |v_i - v_{i-1}|^2` of steps `i >= 1`, added to each
+/// lane's step cost as the core's rollout does (the squares summed over channels in order).
+#[inline(always)]
+fn charge_rate<const NU: usize, const N: usize, const L: usize>(
+    p: &Prepared<NU>,
+    plan: &[[f32; NU]; N],
+    out: &mut Block<NU, N, L>,
+) {
+    for i in 1..N {
+        let mut sq = [0.0f32; L];
+        let steps = (&plan[i], &plan[i - 1], &out.du[i], &out.du[i - 1]);
+        for (((u, u_prev), du), du_prev) in steps.0.iter().zip(steps.1).zip(steps.2).zip(steps.3) {
+            for ((s, d), dp) in sq.iter_mut().zip(du).zip(du_prev) {
+                let diff = (u + d) - (u_prev + dp);
+                *s += diff * diff;
+            }
+        }
+        for (c, s) in out.ctg[i].iter_mut().zip(sq) {
+            *c += p.rate * s;
         }
     }
 }

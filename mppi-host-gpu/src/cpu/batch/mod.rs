@@ -165,6 +165,8 @@ struct Prepared<const NU: usize> {
     scale: f32,
     coeff: f32,
     dt: f32,
+    /// `w / dt` of the control-rate penalty.
+    rate: f32,
     seed: u64,
 }
 
@@ -179,6 +181,7 @@ impl<const NU: usize> Prepared<NU> {
             scale: config.sample_scale(),
             coeff: config.exploration_coeff(),
             dt: p.dt,
+            rate: config.rate_coeff(),
             seed: p.seed,
         }
     }

@@ -375,7 +375,7 @@ where
             config.exploration_coeff().to_bits(),
             config.rollouts(),
             u32::from(p.weighting == Weighting::Total),
-            0,
+            config.rate_coeff().to_bits(),
             0,
         ]);
         let l = config.noise_chol();

@@ -20,6 +20,8 @@ fn rollout(@builtin(global_invocation_id) gid: vec3<u32>) {
         x[j] = fin(OFF_X0 + j);
     }
     var frozen = model_terminated(&x);
+    let rate = fin(CFG_RATE);
+    var previous: array<f32, NU>;
     for (var i = 0u; i < N; i++) {
         var eps: array<f32, NU>;
         for (var c = 0u; c < NU; c++) {
@@ -60,7 +62,18 @@ fn rollout(@builtin(global_invocation_id) gid: vec3<u32>) {
             b += u[r] * rdu;
             cc += u[r] * ru;
         }
-        costs[i * kk + k] = dt * (model_running(&x, i) + (coeff * a + b + 0.5 * cc));
+        var c_i = dt * (model_running(&x, i) + (coeff * a + b + 0.5 * cc));
+        // The control-rate penalty (w / dt) |v_i - v_{i-1}|^2 of steps i >= 1.
+        if (i > 0u && rate != 0.0) {
+            var sq = 0.0;
+            for (var r = 0u; r < NU; r++) {
+                let d = applied[r] - previous[r];
+                sq += d * d;
+            }
+            c_i += rate * sq;
+        }
+        previous = applied;
+        costs[i * kk + k] = c_i;
         t += dt;
     }
     cost_to_go(k, kk, model_terminal(&x));

@@ -44,6 +44,8 @@ fn rollout(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) 
         frozen = frozen || term_wg[slot * M + l] != 0u;
     }
     workgroupBarrier();
+    let rate = fin(CFG_RATE);
+    var previous: array<f32, NUV>;
     for (var i = 0u; i < N; i++) {
         var eps: array<f32, NUV>;
         for (var c = 0u; c < NUV; c += 2u) {
@@ -93,7 +95,18 @@ fn rollout(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) 
             b += u[r] * rdu;
             cc += u[r] * ru;
         }
-        share_wg[lane] = vehicle_running(j, &x, i) + (coeff * a + b + 0.5 * cc);
+        // This vehicle's part of the control-rate penalty, in the share's units (times dt below).
+        var rate_share = 0.0;
+        if (i > 0u && rate != 0.0) {
+            var sq = 0.0;
+            for (var r = 0u; r < NUV; r++) {
+                let d = applied[r] - previous[r];
+                sq += d * d;
+            }
+            rate_share = rate * sq / dt;
+        }
+        previous = applied;
+        share_wg[lane] = vehicle_running(j, &x, i) + (coeff * a + b + 0.5 * cc) + rate_share;
         term_wg[lane] = select(0u, 1u, !frozen && vehicle_terminated(j, &x));
         workgroupBarrier();
         var total = 0.0;
