@@ -148,8 +148,6 @@ where
     let coeff = config.exploration_coeff();
     let normals = noise.normals(config.params().seed, iteration, k)?;
     let mut noise = PerturbationStream::from_normals(config, normals);
-    let rate = config.rate_coeff();
-    let mut previous: Option<SVector<T, NU>> = None;
     let mut x = *x0;
     let mut frozen = cost.terminated(&x);
     let mut t = t0;
@@ -166,12 +164,24 @@ where
         }
         *du_out = du;
         *c_out = dt * (cost.running(&x, i) + control_terms(u, &du, r, coeff));
-        let v = u + du;
-        if let Some(p) = previous.filter(|_| rate != T::zero()) {
-            *c_out += rate * (v - p).norm_squared();
-        }
-        previous = Some(v);
         t += dt;
+    }
+    // The control-rate penalty in a pass of its own: the loop above stays what it was (on the
+    // Cortex-M4F a penalty inside it cost 7% of the local controller even when off).
+    let rate = config.rate_coeff();
+    if rate != T::zero() {
+        let mut previous: Option<SVector<T, NU>> = None;
+        for ((u, du), c) in plan
+            .iter()
+            .zip(buf.perturbations.iter())
+            .zip(buf.cost_to_go.iter_mut())
+        {
+            let v = u + du;
+            if let Some(p) = previous {
+                *c += rate * (v - p).norm_squared();
+            }
+            previous = Some(v);
+        }
     }
     // Cost-to-go, backwards, compensated.
     let mut acc = KahanSum::new(cost.terminal(&x));

@@ -35,6 +35,7 @@ pub mod models;
 pub mod plot;
 #[cfg(feature = "std")]
 pub mod sim;
+#[cfg(feature = "std")]
 pub mod smoothing;
 
 #[cfg(feature = "std")]
