@@ -14,7 +14,7 @@ use crate::cpu::reduce::{mask_block, reduce};
 pub(super) fn run_chunk<M, const NX: usize, const NU: usize, const N: usize, const L: usize>(
     isa: Isa,
     ctx: &Ctx<'_, M, NX, NU, N>,
-    job: Job<'_, NU, N>,
+    job: Job<'_, NU, N, L>,
     chunk: usize,
     scratch: &mut Scratch<NU, N, L>,
 ) where
@@ -47,7 +47,7 @@ pub(super) fn run_chunk<M, const NX: usize, const NU: usize, const N: usize, con
 #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx512bw,avx2,fma")]
 fn run_chunk_avx512<M, const NX: usize, const NU: usize, const N: usize, const L: usize>(
     ctx: &Ctx<'_, M, NX, NU, N>,
-    job: Job<'_, NU, N>,
+    job: Job<'_, NU, N, L>,
     chunk: usize,
     scratch: &mut Scratch<NU, N, L>,
 ) where
@@ -60,7 +60,7 @@ fn run_chunk_avx512<M, const NX: usize, const NU: usize, const N: usize, const L
 #[target_feature(enable = "avx2,fma")]
 fn run_chunk_avx2<M, const NX: usize, const NU: usize, const N: usize, const L: usize>(
     ctx: &Ctx<'_, M, NX, NU, N>,
-    job: Job<'_, NU, N>,
+    job: Job<'_, NU, N, L>,
     chunk: usize,
     scratch: &mut Scratch<NU, N, L>,
 ) where
@@ -86,7 +86,7 @@ pub(crate) type BaselineArith = lanes::Unfused;
 #[inline(always)]
 fn run_chunk_impl<M, A: Arith, const NX: usize, const NU: usize, const N: usize, const L: usize>(
     ctx: &Ctx<'_, M, NX, NU, N>,
-    job: Job<'_, NU, N>,
+    job: Job<'_, NU, N, L>,
     chunk: usize,
     scratch: &mut Scratch<NU, N, L>,
 ) where
@@ -103,8 +103,19 @@ fn run_chunk_impl<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
             ctg: [[0.0; L]; N],
         });
     }
-    let acc = match job {
-        Job::Update(acc) => acc,
+    let (acc, kept) = match job {
+        Job::Update(acc) => (acc, None),
+        Job::Keep(kept) => {
+            kept.resize_with(count, || Block {
+                du: [[[0.0; L]; NU]; N],
+                ctg: [[0.0; L]; N],
+            });
+            for (b, block) in kept.iter_mut().enumerate() {
+                simulate_block::<M, A, NX, NU, N, L>(ctx, (start + b * L) as u32, block);
+            }
+            return;
+        }
+        Job::Reduce(acc, kept) => (acc, Some(kept)),
         Job::Totals(out) => {
             for (b, (block, out)) in scratch.blocks[..count]
                 .iter_mut()
@@ -138,12 +149,16 @@ fn run_chunk_impl<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
             return;
         }
     };
-    // Every entry is overwritten by `simulate_block`.
-    let (blocks, w, mins) = (
-        &mut scratch.blocks[..count],
-        &mut scratch.weights,
-        &mut scratch.mins,
-    );
+    // Every entry is overwritten by `simulate_block`, or was by a `Keep` of this chunk.
+    let simulate = kept.is_none();
+    let blocks = match kept {
+        Some(kept) => {
+            let n = count.min(kept.len());
+            &mut kept[..n]
+        }
+        None => &mut scratch.blocks[..count],
+    };
+    let (w, mins) = (&mut scratch.weights, &mut scratch.mins);
     // Total-cost weighting reads only step 0's cost-to-go (the rollout's total).
     let slots_read = match ctx.weighting {
         Weighting::Total => 1,
@@ -155,7 +170,9 @@ fn run_chunk_impl<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
     for (b, block) in blocks.iter_mut().enumerate() {
         let k0 = start + b * L;
         let valid = (end - k0).min(L);
-        simulate_block::<M, A, NX, NU, N, L>(ctx, k0 as u32, block);
+        if simulate {
+            simulate_block::<M, A, NX, NU, N, L>(ctx, k0 as u32, block);
+        }
         non_finite = non_finite.saturating_add(mask_block(block, valid, mins));
     }
     let weights = *acc.weights();

@@ -19,9 +19,9 @@ use core::convert::Infallible;
 use std::sync::Mutex;
 
 use mppi_core::nalgebra::SVector;
-use mppi_core::update::Reduced;
 #[cfg(doc)]
 use mppi_core::update::Weights;
+use mppi_core::update::{Reduced, fit_temperature};
 use mppi_core::{Accumulator, Config, Plan, RolloutEngine, Sampler, UpdateStatus, Weighting};
 use rayon::prelude::*;
 
@@ -32,7 +32,6 @@ pub(crate) use chunk::BaselineArith;
 use super::isa::Isa;
 use super::lanes::Arith;
 use super::pool::{CHUNK, CpuEngineError, Workers, merge_in_order};
-use super::stored::CostStore;
 use chunk::run_chunk;
 
 /// A model (dynamics and state cost) evaluated on `L` rollouts at once.
@@ -204,9 +203,16 @@ struct Ctx<'a, M, const NX: usize, const NU: usize, const N: usize> {
 }
 
 /// What a chunk's rollouts are for.
-enum Job<'a, const NU: usize, const N: usize> {
+enum Job<'a, const NU: usize, const N: usize, const L: usize> {
     /// The update: the chunk's sums into its accumulator.
     Update(&'a mut Accumulator<f32, NU, N>),
+    /// The rollouts of an adaptive temperature's iteration, kept for [`Job::Reduce`].
+    Keep(&'a mut Vec<Block<NU, N, L>>),
+    /// The update of kept rollouts, at the accumulator's (fitted) temperature.
+    Reduce(
+        &'a mut Accumulator<f32, NU, N>,
+        &'a mut Vec<Block<NU, N, L>>,
+    ),
     /// The sampler: each rollout's total cost into the chunk's slice.
     Totals(&'a mut [f32]),
     /// The sampler: each rollout's cost-to-go profile into the chunk's slice.
@@ -214,6 +220,7 @@ enum Job<'a, const NU: usize, const N: usize> {
 }
 
 /// The perturbations and cost-to-go of one block of `L` rollouts.
+#[derive(Debug)]
 pub(super) struct Block<const NU: usize, const N: usize, const L: usize> {
     pub(super) du: [[[f32; L]; NU]; N],
     pub(super) ctg: [[f32; L]; N],
@@ -264,8 +271,10 @@ pub struct BatchEngine<M, const NU: usize, const N: usize, const L: usize = 32> 
     chunks: Vec<Accumulator<f32, NU, N>>,
     /// One per worker thread, plus one for a caller outside the pool.
     scratch: Vec<Mutex<Scratch<NU, N, L>>>,
-    /// The costs kept under an adaptive temperature.
-    store: CostStore<f32, NU, N>,
+    /// Each chunk's rollouts, kept under an adaptive temperature.
+    kept: Vec<Vec<Block<NU, N, L>>>,
+    /// The kept rollouts' totals, for the temperature's fit.
+    totals: Vec<f32>,
 }
 
 impl<M, const NU: usize, const N: usize, const L: usize> BatchEngine<M, NU, N, L> {
@@ -284,7 +293,8 @@ impl<M, const NU: usize, const N: usize, const L: usize> BatchEngine<M, NU, N, L
             isa: Isa::from_env_or_detect(),
             chunks: Vec::new(),
             scratch: Vec::new(),
-            store: CostStore::default(),
+            kept: Vec::new(),
+            totals: Vec::new(),
         }
     }
 
@@ -355,6 +365,75 @@ impl<M, const NU: usize, const N: usize, const L: usize> BatchEngine<M, NU, N, L
     }
 }
 
+impl<M, const NU: usize, const N: usize, const L: usize> BatchEngine<M, NU, N, L> {
+    /// An iteration at the temperature fitted to its own costs: every chunk's blocks are
+    /// simulated and kept (`K N (NU + 1)` floats), the totals fitted, and each chunk reduced
+    /// from its kept blocks as [`RolloutEngine::improve`] reduces its fresh ones. One rollout
+    /// pass, and the same lane reduction.
+    #[allow(clippy::too_many_arguments)]
+    fn improve_adaptive<const NX: usize>(
+        &mut self,
+        config: &Config<f32, NU>,
+        x0: &SVector<f32, NX>,
+        t0: f32,
+        plan: &mut Plan<f32, NU, N>,
+        iteration: u64,
+        target: f32,
+    ) -> UpdateStatus<f32>
+    where
+        M: BatchModel<NX, NU, L>,
+    {
+        self.ensure_scratch();
+        let (mut kept, mut chunks, mut totals) = (
+            core::mem::take(&mut self.kept),
+            core::mem::take(&mut self.chunks),
+            core::mem::take(&mut self.totals),
+        );
+        let ctx = self.ctx(config, x0, t0, plan, iteration, 0, config.rollouts());
+        let (k, len) = (ctx.rollouts as usize, ctx.chunk as usize);
+        kept.resize_with(k.div_ceil(len), Vec::new);
+        let (scratch, isa) = (&self.scratch, self.isa);
+        self.workers.install(|| {
+            kept.par_iter_mut().enumerate().for_each(|(c, blocks)| {
+                with_scratch(scratch, |s| {
+                    run_chunk::<M, NX, NU, N, L>(isa, &ctx, Job::Keep(blocks), c, s)
+                });
+            });
+        });
+        totals.clear();
+        for (c, blocks) in kept.iter().enumerate() {
+            for (b, block) in blocks.iter().enumerate() {
+                let k0 = c * len + b * L;
+                let valid = k.min(k0 + L).saturating_sub(k0).min(len - b * L);
+                if let Some(total) = block.ctg.first() {
+                    totals.extend(total.iter().take(valid));
+                }
+            }
+        }
+        let tau = fit_temperature(&totals, target)
+            .map_or(config.weight_temperature(), |fit| fit.temperature);
+        chunks.clear();
+        chunks.resize(kept.len(), Accumulator::new(config.params().weighting, tau));
+        self.workers.install(|| {
+            chunks
+                .par_iter_mut()
+                .zip(kept.par_iter_mut())
+                .enumerate()
+                .for_each(|(c, (acc, blocks))| {
+                    with_scratch(scratch, |s| {
+                        run_chunk::<M, NX, NU, N, L>(isa, &ctx, Job::Reduce(acc, blocks), c, s)
+                    });
+                });
+        });
+        let status = match merge_in_order(&mut chunks) {
+            Some(acc) => acc.apply(plan, config),
+            None => UpdateStatus::degenerate(0, 0),
+        };
+        (self.kept, self.chunks, self.totals) = (kept, chunks, totals);
+        status
+    }
+}
+
 /// Runs `f` on the calling thread's scratch slot. A thread only takes its own slot, so the lock
 /// is never contended; should it be (or poisoned), `f` runs on fresh memory instead.
 fn with_scratch<const NU: usize, const N: usize, const L: usize>(
@@ -386,11 +465,8 @@ where
         plan: &mut Plan<f32, NU, N>,
         iteration: u64,
     ) -> Result<UpdateStatus<f32>, Infallible> {
-        if config.ess_target().is_some() {
-            let (mut store, workers) = (core::mem::take(&mut self.store), self.workers.clone());
-            let status = store.improve(self, &workers, config, x0, t0, plan, iteration);
-            self.store = store;
-            return status;
+        if let Some(target) = config.ess_target() {
+            return Ok(self.improve_adaptive(config, x0, t0, plan, iteration, target));
         }
         self.ensure_scratch();
         let mut chunks = core::mem::take(&mut self.chunks);
