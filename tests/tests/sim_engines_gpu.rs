@@ -27,10 +27,15 @@ const TOL_LATE: f64 = 0.1;
 const TOL: f64 = 1e-3 * 7.07;
 
 /// A tiny cart-pole run: K = 256, 3 control periods, temperature high enough that the weights
-/// are smooth (so an f32 rounding cannot flip an arg-min).
+/// are smooth (so an f32 rounding cannot flip an arg-min), one iteration a period and no
+/// smoothing (the main job's averaging is [`tiny_averaging`]).
 fn tiny() -> Experiment {
     let (name, text) = builtin(Scenario::Cartpole);
     let mut e = Experiment::parse(text, Path::new(name)).unwrap();
+    e.controller.ess_fraction = None;
+    e.controller.smoothing_window = None;
+    e.controller.smoothing_order = None;
+    e.sim.iterations = 1;
     e.controller.rollouts = 256;
     e.controller.nu = 1.0;
     e.controller.control_weight = None;
@@ -56,6 +61,16 @@ fn out_dir(tag: &str) -> PathBuf {
     std::env::temp_dir().join(format!("mppi-sim-engines-{tag}-{}", std::process::id()))
 }
 
+/// [`tiny`] with the main job's averaging: an adaptive temperature (here an ESS of half of K,
+/// so that the weights stay smooth), two iterations a period and 15-step smoothing.
+fn tiny_averaging() -> Experiment {
+    let mut e = tiny();
+    e.controller.ess_fraction = Some(0.5);
+    e.controller.smoothing_window = Some(15);
+    e.sim.iterations = 2;
+    e
+}
+
 #[test]
 fn cartpole_episode_on_the_gpu_engine_agrees_with_the_cpu_engine() {
     if gpu_common::context("cartpole_episode_on_the_gpu_engine_agrees_with_the_cpu_engine")
@@ -63,8 +78,24 @@ fn cartpole_episode_on_the_gpu_engine_agrees_with_the_cpu_engine() {
     {
         return;
     }
-    let exp = tiny();
-    let (gdir, cdir) = (out_dir("gpu"), out_dir("cpu"));
+    agree(tiny(), "plain");
+}
+
+#[test]
+fn the_averaging_cartpole_on_the_gpu_engine_agrees_with_the_cpu_engine() {
+    if gpu_common::context("the_averaging_cartpole_on_the_gpu_engine_agrees_with_the_cpu_engine")
+        .is_none()
+    {
+        return;
+    }
+    agree(tiny_averaging(), "averaging");
+}
+
+fn agree(exp: Experiment, tag: &str) {
+    let (gdir, cdir) = (
+        out_dir(&format!("gpu-{tag}")),
+        out_dir(&format!("cpu-{tag}")),
+    );
     let g = run(&exp, EngineKind::Gpu, &Overrides::default(), Some(&gdir)).unwrap();
     let c = run(&exp, EngineKind::Cpu, &Overrides::default(), Some(&cdir)).unwrap();
     assert_eq!(g.engine, "gpu");
@@ -77,11 +108,14 @@ fn cartpole_episode_on_the_gpu_engine_agrees_with_the_cpu_engine() {
     let (ug, uc) = (controls(&gdir), controls(&cdir));
     assert_eq!((ug.len(), uc.len()), (STEPS, STEPS));
     for (i, (a, b)) in ug.iter().zip(uc.iter()).enumerate() {
-        eprintln!("step {i}: gpu {a:.6}, cpu {b:.6}, diff {:e}", (a - b).abs());
+        eprintln!(
+            "{tag} step {i}: gpu {a:.6}, cpu {b:.6}, diff {:e}",
+            (a - b).abs()
+        );
         let tol = if i < COMPARED { TOL } else { TOL_LATE };
         assert!(
             (a - b).abs() <= tol,
-            "step {i}: gpu {a} vs cpu {b} (tolerance {tol})"
+            "{tag} step {i}: gpu {a} vs cpu {b} (tolerance {tol})"
         );
     }
     let _ = std::fs::remove_dir_all(&gdir);
