@@ -1,10 +1,13 @@
-//! Parameter validation fed arbitrary fields. Asserts: no panic; `Ok` means every derived
-//! quantity is finite and the bounds contain `u_init`; `Err` displays without panicking.
+//! Parameter validation fed arbitrary fields (the temperature modes and the control-rate weight
+//! included). Asserts: no panic; `Ok` means every derived quantity is finite, the weights'
+//! temperature usable, the ESS target in `[1, K]`, and the bounds contain `u_init`; `Err`
+//! displays without panicking.
 #![no_main]
 
 use arbitrary::Arbitrary;
 use libfuzzer_sys::fuzz_target;
 use mppi_core::params::lambda_from_control_weight;
+use mppi_core::update::{EssTarget, Temperature};
 use mppi_core::{MppiParams, Weighting};
 use nalgebra::{SMatrix, SVector};
 
@@ -21,6 +24,10 @@ struct Input {
     u_init: [f32; 2],
     total: bool,
     seed: u64,
+    // Appended, so the earlier corpus still decodes (missing bytes read as zeros).
+    temperature_mode: u8,
+    temperature: f32,
+    control_rate_weight: f32,
 }
 
 struct Sink(usize);
@@ -42,6 +49,13 @@ fuzz_target!(|i: Input| {
         u_max: SVector::from(i.u_max),
         u_init: SVector::from(i.u_init),
         weighting: if i.total { Weighting::Total } else { Weighting::CostToGo },
+        temperature: match i.temperature_mode % 4 {
+            0 => Temperature::Coupled,
+            1 => Temperature::Fixed(i.temperature),
+            2 => Temperature::Adaptive(EssTarget::Fraction(i.temperature)),
+            _ => Temperature::Adaptive(EssTarget::Count(i.temperature)),
+        },
+        control_rate_weight: i.control_rate_weight,
         seed: i.seed,
     };
     match p.validate(i.horizon) {
@@ -52,6 +66,13 @@ fuzz_target!(|i: Input| {
                 assert!(m.iter().all(|v| v.is_finite()));
             }
             assert!(cfg.sample_scale().is_finite() && cfg.exploration_coeff().is_finite());
+            let tau = cfg.weight_temperature();
+            assert!(tau.is_finite() && tau > 0.0 && (1.0 / tau).is_finite());
+            if let Some(n) = cfg.ess_target() {
+                assert!(n >= 1.0 && n <= cfg.rollouts() as f32, "ESS target {n}");
+            }
+            let rate = cfg.rate_coeff();
+            assert!(rate.is_finite() && rate >= 0.0, "rate coefficient {rate}");
             let u = cfg.clamp(&p.u_init);
             assert_eq!(u, p.u_init, "u_init must already be inside the bounds");
         }

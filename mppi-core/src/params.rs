@@ -153,6 +153,13 @@ impl<T: Real, const NU: usize> MppiParams<T, NU> {
                 allowed: "[0, inf), finite",
             });
         }
+        if !(self.control_rate_weight / self.dt).is_finite() {
+            return Err(ParamError::OutOfRange {
+                field: "control_rate_weight",
+                value: self.control_rate_weight.to_f64(),
+                allowed: "[0, inf) with control_rate_weight / dt finite",
+            });
+        }
         let (sample_scale, exploration_coeff) = derived(self.nu, self.dt)?;
         Ok(Config {
             params: *self,

@@ -93,4 +93,16 @@ fn a_negative_or_non_finite_rate_weight_is_refused_by_name() {
     let mut p = MppiParams::<f64, 2>::isotropic(0.5, 2.0, 0.05, 8, 1.5);
     p.control_rate_weight = 0.0;
     assert!(p.validate(H).is_ok());
+    // A weight whose `w / dt` overflows (found by the `params` fuzz target).
+    let mut q = MppiParams::<f32, 2>::isotropic(0.5, 2.0, 0.01, 8, 1.5);
+    q.control_rate_weight = f32::MAX;
+    match q.validate(H) {
+        Err(ParamError::OutOfRange { field, allowed, .. }) => {
+            assert_eq!(field, "control_rate_weight");
+            assert!(allowed.contains("/ dt finite"), "{allowed}");
+        }
+        other => panic!("{other:?}"),
+    }
+    q.control_rate_weight = f32::MAX * 0.01;
+    assert!(q.validate(H).unwrap().rate_coeff().is_finite());
 }

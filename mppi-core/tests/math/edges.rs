@@ -495,3 +495,22 @@ fn no_engine_plan_replaces_the_old_one_unchecked() {
     assert!(!st.degenerate && st.min_cost == 1.0);
     assert_eq!(mppi.plan(), &good);
 }
+
+#[test]
+fn the_clamp_keeps_fmax_and_fmin_ties_down_to_the_sign_of_zero() {
+    // `fmax(x, y)` is `y` only when `x < y`, `fmin(x, y)` is `x` only when `x < y`: at a tie of
+    // signed zeros the clamp keeps the control below the lower bound's test and takes the upper
+    // bound at the upper test.
+    let mut p = MppiParams::<f64, 1>::isotropic(1.0, 2.0, 0.1, 4, 1.0);
+    p.u_min = SVector::<f64, 1>::new(0.0);
+    p.u_max = SVector::<f64, 1>::new(1.0);
+    let cfg = p.validate(2).unwrap();
+    let low = cfg.clamp(&SVector::<f64, 1>::new(-0.0))[0];
+    assert_eq!(low.to_bits(), (-0.0f64).to_bits(), "fmax(-0, +0) is -0");
+    p.u_min = SVector::<f64, 1>::new(-1.0);
+    p.u_max = SVector::<f64, 1>::new(-0.0);
+    p.u_init = SVector::<f64, 1>::new(-0.5);
+    let cfg = p.validate(2).unwrap();
+    let high = cfg.clamp(&SVector::<f64, 1>::new(0.0))[0];
+    assert_eq!(high.to_bits(), (-0.0f64).to_bits(), "fmin(+0, -0) is -0");
+}
