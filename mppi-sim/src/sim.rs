@@ -217,6 +217,10 @@ pub struct Metrics {
     pub mean_effective_samples: f64,
     /// The geometric mean of the weights' temperature over those updates.
     pub mean_temperature: f64,
+    /// The mean over those updates of each one's smallest rollout cost `S~`.
+    pub mean_min_rollout_cost: f64,
+    /// The mean over those updates of each one's mean finite rollout cost `S~`.
+    pub mean_rollout_cost: f64,
 }
 
 /// [`Metrics::chatter`] of a control sequence.
@@ -248,6 +252,8 @@ pub struct Episode<const NX: usize, const NU: usize> {
     pub temperatures: Vec<f64>,
     /// The smallest rollout cost `S~` of each update.
     pub min_costs: Vec<f64>,
+    /// The mean finite rollout cost `S~` of each update.
+    pub mean_costs: Vec<f64>,
     /// The summary.
     pub metrics: Metrics,
 }
@@ -363,6 +369,7 @@ where
         effective_samples: Vec::with_capacity(steps),
         temperatures: Vec::with_capacity(steps),
         min_costs: Vec::with_capacity(steps),
+        mean_costs: Vec::with_capacity(steps),
         metrics: Metrics {
             total_cost: 0.0,
             mean_cost: 0.0,
@@ -375,6 +382,8 @@ where
             degenerate_updates: 0,
             chatter: 0.0,
             mean_effective_samples: 0.0,
+            mean_min_rollout_cost: 0.0,
+            mean_rollout_cost: 0.0,
             mean_temperature: 0.0,
         },
     };
@@ -423,6 +432,7 @@ where
         ep.effective_samples.push(out.status.effective_samples);
         ep.temperatures.push(out.status.temperature);
         ep.min_costs.push(out.status.min_cost);
+        ep.mean_costs.push(out.status.mean_cost);
         if out.status.degenerate {
             ep.metrics.degenerate_updates += 1;
             // Every rollout non-finite: the model blew up along all of them, and the plan can
@@ -500,17 +510,22 @@ where
     m.mean_cost = m.total_cost / (m.steps.max(1) as f64 * dt);
     m.success = m.time_to_goal.is_some() && !m.crashed;
     m.chatter = chatter(&ep.controls, dt);
-    let live: Vec<(f64, f64)> = ep
+    // Degenerate updates report a temperature of 0 and take no part in these means.
+    let live: Vec<[f64; 4]> = ep
         .effective_samples
         .iter()
         .zip(&ep.temperatures)
-        .filter(|(_, tau)| **tau > 0.0)
-        .map(|(e, tau)| (*e, *tau))
+        .zip(ep.min_costs.iter().zip(&ep.mean_costs))
+        .filter(|((_, tau), _)| **tau > 0.0)
+        .map(|((e, tau), (lo, mean))| [*e, tau.ln(), *lo, *mean])
         .collect();
     if !live.is_empty() {
         let n = live.len() as f64;
-        m.mean_effective_samples = live.iter().map(|(e, _)| e).sum::<f64>() / n;
-        m.mean_temperature = (live.iter().map(|(_, tau)| tau.ln()).sum::<f64>() / n).exp();
+        let mean = |j: usize| live.iter().map(|v| v[j]).sum::<f64>() / n;
+        m.mean_effective_samples = mean(0);
+        m.mean_temperature = mean(1).exp();
+        m.mean_min_rollout_cost = mean(2);
+        m.mean_rollout_cost = mean(3);
     }
     if !ep.compute_s.is_empty() {
         m.mean_compute_ms = 1e3 * ep.compute_s.iter().sum::<f64>() / ep.compute_s.len() as f64;

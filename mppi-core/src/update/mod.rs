@@ -35,6 +35,8 @@ pub use weight::{LogSumExp, Weights, softmin_weights, weight_cutoff};
 pub struct UpdateStatus<T> {
     /// The smallest total cost `S~` among the rollouts (`+inf` when none was finite).
     pub min_cost: T,
+    /// The mean total cost `S~` of the rollouts whose total was finite (`+inf` when none was).
+    pub mean_cost: T,
     /// Effective sample size `1 / sum_k w_k^2` of the total-cost weights, in `[1, K]`
     /// (`0` when degenerate).
     pub effective_samples: T,
@@ -53,6 +55,7 @@ impl<T: Real> UpdateStatus<T> {
     pub fn degenerate(rollouts: u32, non_finite: u32) -> Self {
         Self {
             min_cost: T::one() / T::zero(),
+            mean_cost: T::one() / T::zero(),
             effective_samples: T::zero(),
             rollouts,
             non_finite,
@@ -81,6 +84,8 @@ pub struct Reduced<T: Real, const NU: usize, const N: usize> {
     pub rollouts: u32,
     /// Rollouts whose total cost was not finite.
     pub non_finite: u32,
+    /// The mean of the block's finite totals (any value when all were non-finite).
+    pub mean_cost: T,
 }
 
 impl<T: Real, const NU: usize, const N: usize> Reduced<T, NU, N> {
@@ -92,7 +97,40 @@ impl<T: Real, const NU: usize, const N: usize> Reduced<T, NU, N> {
             weighted: [fixed::zeros(); N],
             rollouts: 0,
             non_finite: 0,
+            mean_cost: T::zero(),
         }
+    }
+}
+
+/// The running mean of the finite totals, merged by counts, so that costs near `T::MAX` do not
+/// overflow a sum.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct RunningMean<T> {
+    mean: T,
+    count: u32,
+}
+
+impl<T: Real> RunningMean<T> {
+    fn empty() -> Self {
+        Self {
+            mean: T::zero(),
+            count: 0,
+        }
+    }
+
+    fn push(&mut self, cost: T) {
+        self.merge(cost, 1);
+    }
+
+    /// Takes in `count` costs of mean `mean`.
+    fn merge(&mut self, mean: T, count: u32) {
+        if count == 0 {
+            return;
+        }
+        self.count = self.count.saturating_add(count);
+        // `f32` counts, exact below 2^24 rollouts, so the MCU does no `f64` division.
+        let share = T::of_f32(count as f32) / T::of_f32(self.count as f32);
+        self.mean += (mean - self.mean) * share;
     }
 }
 
@@ -121,6 +159,7 @@ pub struct Accumulator<T: Real, const NU: usize, const N: usize> {
     acc: [SVector<T, NU>; N],
     rollouts: u32,
     non_finite: u32,
+    mean: RunningMean<T>,
 }
 
 impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
@@ -142,6 +181,7 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
             acc: [fixed::zeros(); N],
             rollouts: 0,
             non_finite: 0,
+            mean: RunningMean::empty(),
         }
     }
 
@@ -185,6 +225,7 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
             self.non_finite = self.non_finite.saturating_add(1);
             return;
         }
+        self.mean.push(cost);
         let (w, rescale) = self.total.push(cost, &self.weights);
         let one = T::one();
         if w == T::zero() {
@@ -214,6 +255,7 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
         // later cost-to-go is finite: it is one rollout, counted once as non-finite.
         match cost_to_go.first() {
             Some(c) if self.weights.accepts(*c) => {
+                self.mean.push(*c);
                 self.total.push(*c, &self.weights);
             }
             _ => {
@@ -278,6 +320,7 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
             other.rollouts,
             other.non_finite,
         );
+        self.mean.merge(other.mean.mean, other.mean.count);
         true
     }
 
@@ -293,6 +336,8 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
             reduced.rollouts,
             reduced.non_finite,
         );
+        let finite = reduced.rollouts.saturating_sub(reduced.non_finite);
+        self.mean.merge(reduced.mean_cost, finite);
     }
 
     /// The log-sum-exp of the union with another set of rollouts, given as its parts.
@@ -335,6 +380,7 @@ impl<T: Real, const NU: usize, const N: usize> Accumulator<T, NU, N> {
         }
         UpdateStatus {
             min_cost: self.total.min(),
+            mean_cost: self.mean.mean,
             effective_samples: self.total.effective_samples(),
             rollouts: self.rollouts,
             non_finite: self.non_finite,

@@ -76,6 +76,7 @@ fn reduce(weighting: Weighting, weights: &Weights<f64>, ks: &[usize]) -> Reduced
         .filter(|(c, _)| c[0].is_finite())
         .collect();
     r.non_finite = (ks.len() - live.len()) as u32;
+    r.mean_cost = live.iter().map(|(c, _)| c[0]).sum::<f64>() / live.len().max(1) as f64;
     let slot = |i: usize| {
         let min = live.iter().map(|(c, _)| c[i]).fold(f64::INFINITY, f64::min);
         let w: Vec<f64> = live
@@ -119,6 +120,17 @@ fn add_reduced_is_the_streaming_update_of_the_same_rollouts() {
             assert_eq!((a.rollouts, a.non_finite), (12, 1));
             assert_eq!((b.rollouts, b.non_finite), (12, 1));
             assert_eq!(a.min_cost, b.min_cost);
+            assert!((a.mean_cost - b.mean_cost).abs() < 1e-12);
+            let finite: Vec<f64> = (0..12)
+                .map(|k| rollout(k).0[0])
+                .filter(|c| c.is_finite())
+                .collect();
+            let want = finite.iter().sum::<f64>() / finite.len() as f64;
+            assert!(
+                (a.mean_cost - want).abs() < 1e-12,
+                "{} vs {want}",
+                a.mean_cost
+            );
             assert!((a.effective_samples - b.effective_samples).abs() < 1e-12);
             for i in 0..N {
                 let (x, y) = (stream.mean_perturbation(i), lanes.mean_perturbation(i));
@@ -144,8 +156,8 @@ fn an_empty_reduced_block_only_adds_its_counts() {
     let (a, b) = (before.status(), acc.status());
     assert_eq!((b.rollouts, b.non_finite), (5, 4));
     assert_eq!(
-        (a.min_cost, a.effective_samples),
-        (b.min_cost, b.effective_samples)
+        (a.min_cost, a.mean_cost, a.effective_samples),
+        (b.min_cost, b.mean_cost, b.effective_samples)
     );
     for i in 0..N {
         assert_eq!(before.mean_perturbation(i), acc.mean_perturbation(i));

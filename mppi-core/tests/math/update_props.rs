@@ -270,9 +270,66 @@ proptest! {
         }
         let (sa, sb) = (whole.status(), merged.status());
         prop_assert_eq!(sa.min_cost, sb.min_cost);
+        prop_assert!((sa.mean_cost - sb.mean_cost).abs() <= 1e-12 * (1.0 + sa.mean_cost.abs()));
         prop_assert_eq!(sa.rollouts, sb.rollouts);
         prop_assert!((sa.effective_samples - sb.effective_samples).abs() < 1e-9 * sa.effective_samples);
         // Different weighting or temperature: refused.
         prop_assert!(!merged.merge(&Accumulator::new(weighting, lambda * 2.0)));
     }
+}
+
+proptest! {
+    #![proptest_config(config())]
+
+    /// The status's mean cost is the arithmetic mean of the finite totals, non-finite ones left
+    /// out, under both weightings, in f64 and streamed in f32 (whose running mean is within a
+    /// few ulps per rollout of the f64 sum), and `+inf` when no total is finite.
+    #[test]
+    fn the_mean_cost_is_the_mean_of_the_finite_totals(
+        (mut costs, dus) in rollouts(1..64), lambda in 0.01f64..100.0, shift in -1e4f64..1e4,
+        bad in prop::collection::vec((any::<prop::sample::Index>(), 0u8..3), 0..4), ctg in any::<bool>(),
+    ) {
+        for c in costs.iter_mut() {
+            *c += shift;
+        }
+        for (idx, kind) in bad {
+            let b = idx.index(costs.len());
+            costs[b] = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY][kind as usize];
+        }
+        let finite: Vec<f64> = costs.iter().copied().filter(|c| c.is_finite()).collect();
+        let weighting = if ctg { Weighting::CostToGo } else { Weighting::Total };
+        let mut acc = Accumulator::<f64, 1, N>::new(weighting, lambda);
+        let mut acc32 = Accumulator::<f32, 1, N>::new(weighting, lambda as f32);
+        for (c, du) in costs.iter().zip(&dus) {
+            match weighting {
+                Weighting::Total => acc.add_total(*c, du.map(V::new)),
+                Weighting::CostToGo => acc.add_cost_to_go(&[*c; N], du.map(V::new)),
+            }
+            acc32.add_total(*c as f32, du.map(|d| SVector::<f32, 1>::new(d as f32)));
+        }
+        let (st, st32) = (acc.status(), acc32.status());
+        if finite.is_empty() {
+            prop_assert!(st.degenerate && st.mean_cost == f64::INFINITY);
+            prop_assert!(st32.mean_cost == f32::INFINITY);
+        } else {
+            let want = finite.iter().sum::<f64>() / finite.len() as f64;
+            let scale = 1.0 + finite.iter().map(|c| c.abs()).fold(0.0, f64::max);
+            prop_assert!((st.mean_cost - want).abs() <= 1e-12 * scale, "{} vs {}", st.mean_cost, want);
+            let tol = 4.0 * f64::from(f32::EPSILON) * scale * finite.len() as f64;
+            prop_assert!((f64::from(st32.mean_cost) - want).abs() <= tol, "{} vs {}", st32.mean_cost, want);
+        }
+    }
+}
+
+/// Totals near `f32::MAX` whose sum overflows: the running mean stays finite and right.
+#[test]
+fn the_mean_cost_does_not_overflow_where_a_sum_would() {
+    let big = f32::MAX * 0.75;
+    let mut acc = Accumulator::<f32, 1, N>::new(Weighting::Total, 1.0);
+    for c in [big, big, big * 0.5, big] {
+        acc.add_total(c, [SVector::<f32, 1>::new(0.0); N]);
+    }
+    let want = (f64::from(big) * 3.5) / 4.0;
+    let got = f64::from(acc.status().mean_cost);
+    assert!((got - want).abs() <= 1e-6 * want, "{got} vs {want}");
 }

@@ -45,6 +45,22 @@ pub(super) fn mask_block<const NU: usize, const N: usize, const L: usize>(
     non_finite
 }
 
+/// The mean of the masked blocks' finite totals (step 0's cost-to-go; the mask made every other
+/// `+inf`), taken against their minimum so that no sum of costs overflows first; `0` when none.
+pub(super) fn mean_finite_total<const NU: usize, const N: usize, const L: usize>(
+    blocks: &[Block<NU, N, L>],
+) -> f32 {
+    let totals = || blocks.iter().flat_map(|b| b.ctg.first()).flatten();
+    let min = totals().fold(f32::INFINITY, |m, c| m.min(*c));
+    let (sum, count) = totals()
+        .filter(|c| c.is_finite())
+        .fold((0.0f64, 0u32), |(s, n), c| (s + f64::from(*c - min), n + 1));
+    if count == 0 {
+        return 0.0;
+    }
+    (f64::from(min) + sum / f64::from(count)) as f32
+}
+
 /// The chunk's slots and weighted sums (see [`Reduced`]) from its blocks, whose lane-wise
 /// minima per slot are `mins` (`first_min` for the totals).
 #[inline(always)]
@@ -255,6 +271,7 @@ mod tests {
         for (b, block) in bl.iter_mut().enumerate() {
             r.non_finite += mask_block(block, (K - b * L).min(L), &mut mins);
         }
+        r.mean_cost = mean_finite_total(&bl);
         let weights = Weights::new(lambda);
         reduce::<Unfused, NU, N, L>(
             weighting,
@@ -277,6 +294,8 @@ mod tests {
                 let [core, lanes] = both(weighting, lambda, 4.0);
                 let (a, b) = (core.status(), lanes.status());
                 assert_eq!(a.min_cost.to_bits(), b.min_cost.to_bits(), "{weighting:?}");
+                let mean_err = (a.mean_cost - b.mean_cost).abs() / a.mean_cost.abs();
+                assert!(mean_err < 1e-6, "{weighting:?}: mean {a:?} {b:?}");
                 assert_eq!((a.rollouts, a.non_finite), (b.rollouts, b.non_finite));
                 assert_eq!((a.rollouts, a.non_finite), (K as u32, 1));
                 let rel = (a.effective_samples - b.effective_samples).abs() / a.effective_samples;

@@ -107,6 +107,7 @@ where
 fn widen(s: UpdateStatus<f32>) -> UpdateStatus<f64> {
     UpdateStatus {
         min_cost: f64::from(s.min_cost),
+        mean_cost: f64::from(s.mean_cost),
         effective_samples: f64::from(s.effective_samples),
         rollouts: s.rollouts,
         non_finite: s.non_finite,

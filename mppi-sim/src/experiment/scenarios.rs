@@ -141,6 +141,11 @@ impl RunReport {
             "ESS / temp.     {:.1} mean / {:.4e} geometric mean",
             m.mean_effective_samples, m.mean_temperature
         );
+        let _ = writeln!(
+            s,
+            "rollout cost    {:.2} least / {:.2} mean (per update, averaged)",
+            m.mean_min_rollout_cost, m.mean_rollout_cost
+        );
         if m.degenerate_updates > 0 {
             let _ = writeln!(s, "degenerate      {} updates", m.degenerate_updates);
         }
@@ -171,7 +176,7 @@ fn write_episode<const NX: usize, const NU: usize>(
         text.push(',');
         text.push_str(n);
     }
-    text.push_str(",q,ess,temperature,min_rollout_cost\n");
+    text.push_str(",q,ess,temperature,min_rollout_cost,mean_rollout_cost\n");
     for (k, (t, x)) in ep.times.iter().zip(ep.states.iter()).enumerate() {
         let _ = write!(text, "{t:.4}");
         for v in x.iter() {
@@ -196,12 +201,13 @@ fn write_episode<const NX: usize, const NU: usize>(
             ep.effective_samples.get(k),
             ep.temperatures.get(k),
             ep.min_costs.get(k),
+            ep.mean_costs.get(k),
         );
         match update {
-            (Some(e), Some(tau), Some(m)) => {
-                let _ = writeln!(text, ",{e:.4},{tau:e},{m:.6}");
+            (Some(e), Some(tau), Some(m), Some(mean)) => {
+                let _ = writeln!(text, ",{e:.4},{tau:e},{m:.6},{mean:.6}");
             }
-            _ => text.push_str(",,,\n"),
+            _ => text.push_str(",,,,\n"),
         }
     }
     let path = dir.join("episode.csv");

@@ -121,6 +121,14 @@ where
             (f64::from(status.min_cost) - want.min_cost).abs()
                 <= 1e-6 * (1.0 + want.min_cost.abs())
         );
+        // The device sums K f32 differences from the least cost in a tree.
+        let mean_err = (f64::from(status.mean_cost) - want.mean_cost).abs();
+        assert!(
+            mean_err <= 1e-5 * (1.0 + want.mean_cost.abs()),
+            "mean cost gpu {} core {}",
+            status.mean_cost,
+            want.mean_cost
+        );
         let ess_err = (f64::from(status.effective_samples) - want.effective_samples).abs()
             / want.effective_samples;
         assert!(

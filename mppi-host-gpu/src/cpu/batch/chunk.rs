@@ -9,7 +9,7 @@ use super::{BatchModel, Block, Ctx, Job, Prepared, Scratch};
 use crate::cpu::isa::Isa;
 use crate::cpu::lanes::{self, Arith, Fused};
 use crate::cpu::noise::LaneNormals;
-use crate::cpu::reduce::{mask_block, reduce};
+use crate::cpu::reduce::{mask_block, mean_finite_total, reduce};
 
 pub(super) fn run_chunk<M, const NX: usize, const NU: usize, const N: usize, const L: usize>(
     isa: Isa,
@@ -180,6 +180,7 @@ fn run_chunk_impl<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
     *r = Reduced::empty();
     r.rollouts = (end.saturating_sub(start)) as u32;
     r.non_finite = non_finite;
+    r.mean_cost = mean_finite_total(blocks);
     // The total cost is step 0's cost-to-go; its slot carries the status for both weightings.
     if let Some(first_min) = mins.first() {
         reduce::<A, NU, N, L>(ctx.weighting, blocks, mins, first_min, &weights, w, r);

@@ -611,6 +611,7 @@ where
         }
         Ok(UpdateStatus {
             min_cost: word(0),
+            mean_cost: word(5),
             effective_samples: word(1),
             rollouts,
             non_finite,

@@ -4,10 +4,13 @@
 //               non-finite ones;
 // reduce_mean:  per (step i, channel j), a_ij = sum_k e_{i,k} du_{i,j,k};
 // apply:        u_i <- clamp(u_i + a_i / s_i), the status from slot 0 (the total cost).
+// Slot 0 also writes the mean finite total, as m_0 + sum_k (S_k - m_0) / count (no sum of
+// costs near f32::MAX overflows before its differences do), into status word 5.
 // Under total-cost weighting there is one slot (row 0, the totals) used by every step.
 
 var<workgroup> red_f: array<f32, RWG>;
 var<workgroup> red_g: array<f32, RWG>;
+var<workgroup> red_h: array<f32, RWG>;
 var<workgroup> red_u: array<u32, RWG>;
 
 const BIG: f32 = 3.4028235e38;
@@ -54,23 +57,30 @@ fn reduce_slots(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
     workgroupBarrier();
     var s1 = 0.0;
     var s2 = 0.0;
+    var s3 = 0.0;
     for (var k = l; k < kk; k += RWG) {
         let c = costs[i * kk + k];
         if (is_finite_f32(c)) {
             let e = weight(c, mn, inv_lambda);
             s1 += e;
             s2 += e * e;
+            s3 += c - mn;
         }
     }
     red_f[l] = s1;
     red_g[l] = s2;
+    red_h[l] = s3;
     workgroupBarrier();
     for (var s = RWG / 2u; s > 0u; s = s >> 1u) {
         if (l < s) {
             red_f[l] = red_f[l] + red_f[l + s];
             red_g[l] = red_g[l] + red_g[l + s];
+            red_h[l] = red_h[l] + red_h[l + s];
         }
         workgroupBarrier();
+    }
+    if (l == 0u && i == 0u && kk > nbad) {
+        work[W_STATUS + 5u] = mn + red_h[0] / f32(kk - nbad);
     }
     if (l == 0u) {
         work[W_SLOTS + 4u * i] = mn;
