@@ -28,6 +28,7 @@ struct Input {
     temperature_mode: u8,
     temperature: f32,
     control_rate_weight: f32,
+    noise_correlation: f32,
 }
 
 struct Sink(usize);
@@ -56,6 +57,7 @@ fuzz_target!(|i: Input| {
             _ => Temperature::Adaptive(EssTarget::Count(i.temperature)),
         },
         control_rate_weight: i.control_rate_weight,
+        noise_correlation: i.noise_correlation,
         seed: i.seed,
     };
     match p.validate(i.horizon) {
@@ -73,6 +75,8 @@ fuzz_target!(|i: Input| {
             }
             let rate = cfg.rate_coeff();
             assert!(rate.is_finite() && rate >= 0.0, "rate coefficient {rate}");
+            let ou = cfg.colored().ou();
+            assert!(ou.a() >= 0.0 && ou.a() < 1.0 && ou.b() > 0.0 && ou.b() <= 1.0);
             let u = cfg.clamp(&p.u_init);
             assert_eq!(u, p.u_init, "u_init must already be inside the bounds");
         }

@@ -72,9 +72,15 @@
 //! does not grow with the correlation; clamping to the control bounds breaks the Gaussian law
 //! here as it does for white noise, and the terms are evaluated on the clamped `du`.
 //!
-//! The engines are not wired to these terms: a [`ColoredNoise`] source handed to an engine
-//! samples coloured perturbations and charges the white terms of the special case (the common
-//! practice of coloured-noise MPPI); the exact charge is the `c_i` above.
+//! # In the engines
+//!
+//! [`MppiParams::noise_correlation`](crate::MppiParams::noise_correlation) sets `a` for every
+//! engine: the perturbation stream colours the seeded normals before `L` and the scale, and the
+//! rollout charges the white terms of the special case plus, at each step `i >= 1`, the
+//! [`correction`](ColoredTerms::correction) `dt (du_i^T R du_i - m_i) / (2 nu)` in a pass after
+//! the rollout loop (as the control-rate penalty is). At `a = 0` both are skipped, so white
+//! noise costs nothing extra. A [`ColoredNoise`] source colours the normals of any other
+//! source the same way, for callers that bring their own; it does not change the charge.
 
 use nalgebra::{SMatrix, SVector};
 
@@ -384,6 +390,25 @@ impl<T: Real> ColoredTerms<T> {
             + (own - m) * self.half_inv_nu
             + u.dot(&r_du)
             + T::c(0.5) * u.dot(&r_u)
+    }
+
+    /// What step `i >= 1` is charged beyond the white terms of the special case, without `dt`:
+    /// `(du^T R du - m_i) / (2 nu)` with `m_i = e^T R e / (1 - a^2)`, `e = du - a du_prev`, so
+    /// that `control_terms = likelihood::control_terms + correction`. Zero at step 0
+    /// (`du_prev = None`) and at `a = 0`.
+    #[inline]
+    pub fn correction<const NU: usize>(
+        &self,
+        du: &SVector<T, NU>,
+        du_prev: Option<&SVector<T, NU>>,
+        r: &SMatrix<T, NU, NU>,
+    ) -> T {
+        match du_prev {
+            Some(_) if self.ou.a != T::zero() => {
+                (du.dot(&(r * du)) - self.ou.precision_step(du, du_prev, r)) * self.half_inv_nu
+            }
+            _ => T::zero(),
+        }
     }
 
     /// Step `i`'s exact conditional log ratio `ln p(du_i) - ln q(du_i | du_{i-1})` (module

@@ -304,6 +304,8 @@ impl<T: Real, const NU: usize, const N: usize> NoiseSource<T, NU> for NoiseTenso
 pub struct PerturbationStream<'a, T: Real, const NU: usize, I = SeededNormals<T, NU>> {
     config: &'a Config<T, NU>,
     normals: I,
+    /// The previous coloured normal (time-correlated noise only).
+    prev: Option<SVector<T, NU>>,
 }
 
 impl<'a, T: Real, const NU: usize> PerturbationStream<'a, T, NU> {
@@ -323,17 +325,28 @@ where
 {
     /// The perturbations made from the standard normals `normals` (see [`NoiseSource`]).
     pub fn from_normals(config: &'a Config<T, NU>, normals: I) -> Self {
-        Self { config, normals }
+        Self {
+            config,
+            normals,
+            prev: None,
+        }
     }
 
-    /// The raw (unclamped) perturbation of the next step: `sqrt(nu/dt) L eps` (NaN once the
-    /// normals run out).
+    /// The raw (unclamped) perturbation of the next step: `sqrt(nu/dt) L z` (NaN once the
+    /// normals run out), where `z` is the normal `eps` itself for white noise and its
+    /// colouring `a z_prev + sqrt(1 - a^2) eps` under
+    /// [`MppiParams::noise_correlation`](crate::MppiParams::noise_correlation) `a > 0`.
     #[inline]
     pub fn next_raw(&mut self) -> SVector<T, NU> {
-        let eps = self
+        let mut eps = self
             .normals
             .next()
             .unwrap_or_else(|| fixed::repeat(T::zero() / T::zero()));
+        let ou = self.config.colored().ou();
+        if ou.a() != T::zero() {
+            eps = ou.step(self.prev.as_ref(), &eps);
+            self.prev = Some(eps);
+        }
         self.config.noise_chol() * eps * self.config.sample_scale()
     }
 

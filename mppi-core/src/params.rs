@@ -10,6 +10,7 @@
 
 use nalgebra::{Cholesky, SMatrix, SVector};
 
+use crate::colored::{ColoredTerms, Ou};
 use crate::likelihood::exploration_coeff;
 use crate::scalar::fixed;
 use crate::update::{EssTarget, Temperature};
@@ -58,6 +59,13 @@ pub struct MppiParams<T: Real, const NU: usize> {
     /// rollout is charged `w dt |(v_i - v_{i-1}) / dt|^2` for its sampled controls `v = u + du`
     /// (0, the default, is the paper's cost).
     pub control_rate_weight: T,
+    /// The time correlation `a` in `[0, 1)` of the exploration noise: the normals of a rollout
+    /// are coloured as `z_i = a z_{i-1} + sqrt(1 - a^2) eps_i` (a first-order low-pass, see
+    /// [`colored`](crate::colored)), and the rollout cost charges the likelihood ratio of that
+    /// sampling law. `0`, the default, is the paper's white noise.
+    /// [`Ou::from_time_constant`](crate::colored::Ou::from_time_constant) gives `a` of a time
+    /// constant.
+    pub noise_correlation: T,
     /// Seed of the noise streams (see [`noise`](crate::noise)).
     pub seed: u64,
 }
@@ -78,6 +86,7 @@ impl<T: Real, const NU: usize> MppiParams<T, NU> {
             weighting: Weighting::CostToGo,
             temperature: Temperature::Coupled,
             control_rate_weight: T::zero(),
+            noise_correlation: T::zero(),
             seed: 0,
         }
     }
@@ -161,6 +170,7 @@ impl<T: Real, const NU: usize> MppiParams<T, NU> {
             });
         }
         let (sample_scale, exploration_coeff) = derived(self.nu, self.dt)?;
+        let colored = ColoredTerms::new(Ou::new(self.noise_correlation)?, self.nu)?;
         Ok(Config {
             params: *self,
             horizon,
@@ -169,6 +179,7 @@ impl<T: Real, const NU: usize> MppiParams<T, NU> {
             control_weight,
             sample_scale,
             exploration_coeff,
+            colored,
         })
     }
 }
@@ -316,6 +327,7 @@ pub struct Config<T: Real, const NU: usize> {
     control_weight: SMatrix<T, NU, NU>,
     sample_scale: T,
     exploration_coeff: T,
+    colored: ColoredTerms<T>,
 }
 
 impl<T: Real, const NU: usize> Config<T, NU> {
@@ -403,13 +415,21 @@ impl<T: Real, const NU: usize> Config<T, NU> {
     pub fn rate_coeff(&self) -> T {
         self.params.control_rate_weight / self.params.dt
     }
+    /// The time correlation of the exploration noise and its likelihood-ratio terms
+    /// ([`MppiParams::noise_correlation`]).
+    #[inline]
+    pub fn colored(&self) -> &ColoredTerms<T> {
+        &self.colored
+    }
     /// Changes the exploration factor `nu` in place (the rest stays validated).
     pub fn set_nu(&mut self, nu: T) -> Result<(), ParamError> {
         positive_finite("nu", nu)?;
         let (scale, coeff) = derived(nu, self.params.dt)?;
+        let colored = ColoredTerms::new(*self.colored.ou(), nu)?;
         self.params.nu = nu;
         self.sample_scale = scale;
         self.exploration_coeff = coeff;
+        self.colored = colored;
         Ok(())
     }
 }

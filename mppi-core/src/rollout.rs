@@ -8,6 +8,7 @@
 //! x_{i+1} = x_i + (f(x_i) + G(x_i) v_i) dt
 //! c_i     = dt * [ q(x_{i+1}) + (1 - 1/nu)/2 du_i^T R du_i + u_i^T R du_i + 1/2 u_i^T R u_i ]
 //!           + (w / dt) |v_i - v_{i-1}|^2      (i >= 1; the control-rate penalty, w = 0 by default)
+//!           + dt (du_i^T R du_i - m_i) / (2 nu) (i >= 1; time-correlated noise, see `colored`)
 //! S~_i    = phi(x_N) + sum_{j >= i} c_j          (cost-to-go; S~_0 is the total)
 //! ```
 //!
@@ -181,6 +182,16 @@ where
                 *c += rate * (v - p).norm_squared();
             }
             previous = Some(v);
+        }
+    }
+    // The likelihood ratio of time-correlated noise beyond the white terms, also in a pass of
+    // its own and skipped for white noise.
+    let colored = config.colored();
+    if colored.ou().a() != T::zero() {
+        let mut previous: Option<&SVector<T, NU>> = None;
+        for (du, c) in buf.perturbations.iter().zip(buf.cost_to_go.iter_mut()) {
+            *c += dt * colored.correction(du, previous, r);
+            previous = Some(du);
         }
     }
     // Cost-to-go, backwards, compensated.

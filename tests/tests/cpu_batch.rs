@@ -45,6 +45,7 @@ where
         weighting: params.weighting,
         temperature: params.temperature.map(f64::from),
         control_rate_weight: params.control_rate_weight.into(),
+        noise_correlation: params.noise_correlation.into(),
         seed: params.seed,
     };
     let cfg = p.validate(N).unwrap();

@@ -71,6 +71,7 @@ fn check<D, C, D32, C32, const NX: usize, const NU: usize>(
         weighting: params.weighting,
         temperature: params.temperature.map(|v| v as f32),
         control_rate_weight: params.control_rate_weight as f32,
+        noise_correlation: params.noise_correlation as f32,
         seed: params.seed,
     };
     let x32 = x0.cast::<f32>();

@@ -431,3 +431,163 @@ fn dense_property<const NU: usize>(case: HorizonCase) -> Result<(), TestCaseErro
     }
     Ok(())
 }
+
+/// A model whose state never moves and costs nothing: a rollout's cost is its control terms.
+struct Still;
+
+impl mppi_core::Dynamics<f64, 1, 2> for Still {
+    fn drift(&self, _: &SVector<f64, 1>, _: f64) -> SVector<f64, 1> {
+        SVector::zeros()
+    }
+    fn control_matrix(&self, _: &SVector<f64, 1>, _: f64) -> SMatrix<f64, 1, 2> {
+        SMatrix::zeros()
+    }
+}
+
+impl mppi_core::Cost<f64, 1> for Still {
+    fn running(&self, _: &SVector<f64, 1>, _: usize) -> f64 {
+        0.0
+    }
+}
+
+const RN: usize = 12;
+
+/// A validated configuration with a non-diagonal `Sigma_u` and the noise correlation `a`.
+fn colored_config(a: f64, nu: f64, lambda: f64, m: &[f64]) -> mppi_core::Config<f64, 2> {
+    let mut p = mppi_core::MppiParams::<f64, 2>::isotropic(lambda, nu, 0.02, 8, 1.0);
+    p.noise_cov = smatrix::<2>(&spd_from(m, 2, 0.1));
+    p.noise_correlation = a;
+    p.seed = 11;
+    p.validate(RN).unwrap()
+}
+
+proptest! {
+    #![proptest_config(config())]
+
+    /// What the rollout samples and charges under `noise_correlation = a`, against
+    /// computations that do not use the stream or the rollout:
+    /// - its perturbations are `sqrt(nu/dt) L z` with `z` the AR(1) colouring of the seeded
+    ///   normals (`Ou::colour`);
+    /// - its cost (a model with no state cost) is `-lambda (log p/q - constant)` of the two
+    ///   Gaussian laws of the whole horizon, evaluated densely (Theorem 1 with a covariance
+    ///   correlated across time and within a step).
+    #[test]
+    fn the_rollout_samples_the_coloured_law_and_charges_its_likelihood_ratio(
+        a in 0.0f64..0.95, nu in 1.0f64..10.0, lambda in 0.01f64..10.0, m in square(2),
+        plan_steps in vector(2 * RN, 5.0), k in 0u32..8,
+    ) {
+        use mppi_core::rollout::{RolloutBuffers, simulate};
+        let cfg = colored_config(a, nu, lambda, &m);
+        let plan = mppi_core::Plan::<f64, 2, RN>::from_steps(core::array::from_fn(|i| {
+            SVector::<f64, 2>::new(plan_steps[2 * i], plan_steps[2 * i + 1])
+        }));
+        let mut buf = RolloutBuffers::<f64, 2, RN>::default();
+        let total = simulate(&Still, &Still, &cfg, &SVector::zeros(), 0.0, &plan, 3, k, &mut buf);
+
+        let white = SeededNormals::<f64, 2>::new(11, 3, k);
+        let z: Vec<SVector<f64, 2>> = Ou::new(a).unwrap().colour(white).take(RN).collect();
+        let dt = 0.02;
+        for (i, (zi, du)) in z.iter().zip(&buf.perturbations).enumerate() {
+            let want = cfg.noise_chol() * zi * (nu / dt).sqrt();
+            prop_assert!((du - want).norm() < 1e-9 * (1.0 + want.norm()), "step {i}: {du} vs {want}");
+        }
+
+        let sig: Vec<f64> = cfg.params().noise_cov.transpose().iter().copied().collect();
+        let d = RN * 2;
+        let du_flat: Vec<f64> = buf.perturbations.iter().flat_map(|v| [v[0], v[1]]).collect();
+        let mean_p: Vec<f64> = plan.iter().flat_map(|u| [-u[0], -u[1]]).collect();
+        let cov_p: Vec<f64> = kron(&correlation(0.0, RN), RN, &sig, 2).iter().map(|v| v / dt).collect();
+        let cov_q: Vec<f64> = kron(&correlation(a, RN), RN, &sig, 2).iter().map(|v| v * nu / dt).collect();
+        let log_p = log_normal(&du_flat, &mean_p, &cov_p, d);
+        let log_q = log_normal(&du_flat, &vec![0.0; d], &cov_q, d);
+        let constant = 0.5 * (log_det(&cov_q, d) - log_det(&cov_p, d));
+        let want = -lambda * (log_p - log_q - constant);
+        let tol = 1e-8 * lambda * (1.0 + log_p.abs() + log_q.abs());
+        prop_assert!((total - want).abs() < tol, "charged {total} vs {want} (a {a})");
+    }
+
+    /// `correction` is what the coloured control terms add to the white ones.
+    #[test]
+    fn the_correction_is_the_coloured_terms_less_the_white_ones(
+        a in 0.0f64..0.99, nu in 0.5f64..10.0, lambda in 0.01f64..10.0, m in square(2),
+        v in vector(6, 3.0),
+    ) {
+        let sigma = smatrix::<2>(&spd_from(&m, 2, 0.1));
+        let r = sigma.try_inverse().unwrap() * lambda;
+        let terms = ColoredTerms::new(Ou::new(a).unwrap(), nu).unwrap();
+        let (u, du, prev) = (
+            SVector::<f64, 2>::new(v[0], v[1]),
+            SVector::<f64, 2>::new(v[2], v[3]),
+            SVector::<f64, 2>::new(v[4], v[5]),
+        );
+        let white = control_terms(&u, &du, &r, exploration_coeff(nu));
+        for p in [None, Some(&prev)] {
+            let full = terms.control_terms(&u, &du, p, &r);
+            let got = white + terms.correction(&du, p, &r);
+            prop_assert!((got - full).abs() < 1e-9 * (1.0 + full.abs()), "{got} vs {full}");
+        }
+        prop_assert_eq!(terms.correction(&du, None, &r), 0.0);
+    }
+}
+
+/// `noise_correlation` is validated by name, `a = 0` charges the white terms, a correlated
+/// rollout differs from the white one from step 1 on, and `set_nu` keeps the terms' `nu`.
+#[test]
+fn the_noise_correlation_is_validated_and_zero_is_white() {
+    let m = [1.0, 0.3, -0.2, 0.8];
+    for bad in [-0.1, 1.0, 1.5, f64::NAN, f64::INFINITY] {
+        let mut p = mppi_core::MppiParams::<f64, 2>::isotropic(1.0, 2.0, 0.02, 8, 1.0);
+        p.noise_correlation = bad;
+        let e = p.validate(RN).unwrap_err();
+        assert_eq!(out_of_range(e), ("noise_correlation", "[0, 1)"), "{bad}");
+    }
+    use mppi_core::rollout::{RolloutBuffers, simulate};
+    let plan = mppi_core::Plan::<f64, 2, RN>::filled(SVector::<f64, 2>::new(0.5, -0.25));
+    let white = colored_config(0.0, 2.0, 1.0, &m);
+    let mut a = RolloutBuffers::<f64, 2, RN>::default();
+    let ta = simulate(
+        &Still,
+        &Still,
+        &white,
+        &SVector::zeros(),
+        0.0,
+        &plan,
+        1,
+        2,
+        &mut a,
+    );
+    // Against the white terms written out.
+    let (dt, r, coeff) = (0.02, white.control_weight(), white.exploration_coeff());
+    let want: f64 = plan
+        .iter()
+        .zip(&a.perturbations)
+        .map(|(u, du)| dt * control_terms(u, du, r, coeff))
+        .sum();
+    assert!(
+        (ta - want).abs() < 1e-12 * (1.0 + want.abs()),
+        "{ta} vs {want}"
+    );
+    // A correlated rollout is charged differently from the white one of the same normals.
+    let mut c = RolloutBuffers::<f64, 2, RN>::default();
+    let tc = simulate(
+        &Still,
+        &Still,
+        &colored_config(0.8, 2.0, 1.0, &m),
+        &SVector::zeros(),
+        0.0,
+        &plan,
+        1,
+        2,
+        &mut c,
+    );
+    assert_ne!(ta, tc);
+    assert_eq!(
+        a.perturbations[0], c.perturbations[0],
+        "step 0 is the stationary start"
+    );
+    assert_ne!(a.perturbations[1], c.perturbations[1]);
+    let mut moved = colored_config(0.8, 2.0, 1.0, &m);
+    moved.set_nu(4.0).unwrap();
+    let fresh = colored_config(0.8, 4.0, 1.0, &m);
+    assert_eq!(moved.colored(), fresh.colored());
+}

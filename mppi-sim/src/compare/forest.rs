@@ -198,6 +198,7 @@ pub fn fly_mppi(
         weighting: Weighting::CostToGo,
         temperature: Default::default(),
         control_rate_weight: 0.0,
+        noise_correlation: 0.0,
         seed,
     };
     let mut mppi =

@@ -157,6 +157,7 @@ pub fn run_mppi(cfg: &RaceConfig, nu: f64, k: usize, seed: u64) -> Result<RaceRu
         weighting: Weighting::CostToGo,
         temperature: Default::default(),
         control_rate_weight: 0.0,
+        noise_correlation: 0.0,
         seed,
     };
     let mut mppi = Mppi::<f64, 8, 2, RACE_N>::new(params).map_err(CompareError::from_debug)?;

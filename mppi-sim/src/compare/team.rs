@@ -188,6 +188,7 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
         weighting: Weighting::CostToGo,
         temperature,
         control_rate_weight: 0.0,
+        noise_correlation: 0.0,
         seed,
     };
     let mut mppi = Mppi::<f64, NX, NU, TEAM_N>::new(params).map_err(CompareError::from_debug)?;

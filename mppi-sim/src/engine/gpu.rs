@@ -46,6 +46,7 @@ pub fn params_f32<const NU: usize>(p: &MppiParams<f64, NU>) -> MppiParams<f32, N
         weighting: p.weighting,
         temperature: p.temperature.map(|v| v as f32),
         control_rate_weight: p.control_rate_weight as f32,
+        noise_correlation: p.noise_correlation as f32,
         seed: p.seed,
     }
 }

@@ -126,6 +126,14 @@ pub struct ControllerToml {
     /// the first (default 0: the paper's cost).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub control_rate_weight: Option<f64>,
+    /// Time-correlated exploration: the AR(1) correlation `a` in `[0, 1)` of consecutive
+    /// steps' noise (default 0: the paper's white noise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise_correlation: Option<f64>,
+    /// Time-correlated exploration by its time constant `tau_c` \[s\]: `a = exp(-dt / tau_c)`
+    /// (at most one of this and `noise_correlation`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise_time_constant: Option<f64>,
     /// Smooth the plan after each update with a Savitzky-Golay filter of this window (odd,
     /// 3 to 21, 25 or 31; default: no smoothing).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -508,6 +516,20 @@ impl Experiment {
             }
         };
         p.control_rate_weight = c.control_rate_weight.unwrap_or(0.0);
+        p.noise_correlation = match (c.noise_correlation, c.noise_time_constant) {
+            (None, None) => 0.0,
+            (Some(a), None) => a,
+            (None, Some(tau_c)) => mppi_core::colored::Ou::from_time_constant(c.dt, tau_c)
+                .map_err(|e| self.error("controller", "noise_time_constant", e.to_string()))?
+                .a(),
+            (Some(_), Some(_)) => {
+                return Err(self.error(
+                    "controller",
+                    "noise_correlation",
+                    "give at most one of noise_correlation and noise_time_constant",
+                ));
+            }
+        };
         p.validate(horizon).map_err(|e| {
             let text = e.to_string();
             // The core names its field; map it to the file's key.
@@ -516,6 +538,7 @@ impl Experiment {
                 ("temperature.ess_count", "ess_count"),
                 ("temperature", "temperature"),
                 ("control_rate_weight", "control_rate_weight"),
+                ("noise_correlation", "noise_correlation"),
                 ("noise_cov", "noise_std"),
                 ("u_init", "u_init"),
                 ("lambda", "lambda"),
