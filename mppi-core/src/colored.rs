@@ -142,6 +142,12 @@ impl<T: Real> Ou<T> {
         self.b
     }
 
+    /// `1 / (1 - a^2)`, the weight of the innovations' quadratic form.
+    #[inline]
+    pub fn inv_b2(&self) -> T {
+        self.inv_b2
+    }
+
     /// One step of the colouring: `eps` at the first step (`prev = None`), `a prev + b eps`
     /// after it; with `a = 0`, `eps` unchanged.
     #[inline]
@@ -357,6 +363,12 @@ impl<T: Real> ColoredTerms<T> {
     #[inline]
     pub fn ou(&self) -> &Ou<T> {
         &self.ou
+    }
+
+    /// `1 / (2 nu)`, the weight of the correction's quadratic forms.
+    #[inline]
+    pub fn half_inv_nu(&self) -> T {
+        self.half_inv_nu
     }
 
     /// Step `i`'s control terms of the cost, without `dt` (module docs):

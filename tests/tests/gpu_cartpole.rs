@@ -49,14 +49,16 @@ fn cartpole_rollouts_and_update_match_the_core() {
         CartPoleCost::<f32>::default(),
     );
     let x0 = SVector::<f32, 4>::new(0.1, -0.2, 0.3, 0.5);
-    for (weighting, rate) in [
-        (Weighting::CostToGo, 0.0),
-        (Weighting::Total, 0.0),
-        (Weighting::CostToGo, 0.05),
+    for (weighting, rate, corr) in [
+        (Weighting::CostToGo, 0.0, 0.0),
+        (Weighting::Total, 0.0, 0.0),
+        (Weighting::CostToGo, 0.05, 0.0),
+        (Weighting::CostToGo, 0.0, 0.8),
     ] {
         let mut p = params(200, weighting);
-        // The last case adds the control-rate penalty.
+        // The third case adds the control-rate penalty, the last time-correlated noise.
         p.control_rate_weight = rate;
+        p.noise_correlation = corr;
         let cfg = p.validate(N).unwrap();
         let (worst, mut engine) = check_rollouts(
             &ctx,
@@ -70,7 +72,7 @@ fn cartpole_rollouts_and_update_match_the_core() {
             TOL,
         );
         eprintln!(
-            "cartpole {weighting:?}: worst du {:e}, worst cost {:e}",
+            "cartpole {weighting:?} rate {rate} a {corr}: worst du {:e}, worst cost {:e}",
             worst.du, worst.cost
         );
         let err = check_update(&mut engine, &cfg, x0, plan(), 1e-4);

@@ -129,18 +129,29 @@ fn team_check<const M: usize, const NX: usize, const NU: usize>(launch: Launch) 
     };
     // The last case adds the control-rate penalty (each vehicle's share on the per-vehicle
     // launch).
-    for (weighting, rate) in [
-        (Weighting::CostToGo, 0.0),
-        (Weighting::Total, 0.0),
-        (Weighting::CostToGo, 1e-4),
+    // The last case has time-correlated noise with a collective part per vehicle
+    // (block-diagonal across vehicles, as the per-vehicle launch needs).
+    for (weighting, rate, corr) in [
+        (Weighting::CostToGo, 0.0, 0.0),
+        (Weighting::Total, 0.0, 0.0),
+        (Weighting::CostToGo, 1e-4, 0.0),
+        (Weighting::CostToGo, 0.0, 0.5),
     ] {
         let mut p = params::<NU>(64, weighting);
         p.control_rate_weight = rate;
+        p.noise_correlation = corr;
+        if corr != 0.0 {
+            let s2 = p.noise_cov[(0, 0)];
+            p.noise_cov = SMatrix::<f32, NU, NU>::from_fn(|r, c| {
+                let same = r / 4 == c / 4;
+                s2 * (f32::from(u8::from(r == c)) + if same { 0.5 } else { 0.0 })
+            });
+        }
         let cfg = p.validate(N).unwrap();
         let (worst, mut engine) =
             check_rollouts(&ctx, model.clone(), &team, &cost, &cfg, opts, x0, plan, TOL);
         eprintln!(
-            "team of {M} {launch:?} {weighting:?} rate {rate}: worst du {:e}, cost {:e}",
+            "team of {M} {launch:?} {weighting:?} rate {rate} a {corr}: worst du {:e}, cost {:e}",
             worst.du, worst.cost
         );
         let err = check_update(&mut engine, &cfg, x0, plan, 1e-4);

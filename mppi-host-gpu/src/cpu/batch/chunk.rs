@@ -188,6 +188,35 @@ fn run_chunk_impl<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
     acc.add_reduced(r);
 }
 
+/// The AR(1) colouring of a block's normals (the core's `Ou::step`, unfused as there):
+/// `z_0 = eps_0`, `z_i = a z_{i-1} + b eps_i`.
+struct Colour<const NU: usize, const L: usize> {
+    prev: [[f32; L]; NU],
+    started: bool,
+}
+
+impl<const NU: usize, const L: usize> Colour<NU, L> {
+    fn new() -> Self {
+        Self {
+            prev: [[0.0; L]; NU],
+            started: false,
+        }
+    }
+
+    #[inline(always)]
+    fn apply(&mut self, p: &Prepared<NU>, eps: &mut [[f32; L]; NU]) {
+        if self.started {
+            for (e, z) in eps.iter_mut().zip(self.prev.iter()) {
+                for (el, zl) in e.iter_mut().zip(z) {
+                    *el = *zl * p.corr + *el * p.corr_b;
+                }
+            }
+        }
+        self.prev = *eps;
+        self.started = true;
+    }
+}
+
 /// The perturbed, clamped controls of one step (Algorithm 1 line 11) for plan entry `u`,
 /// with `du = v - u` stored in `du_out`.
 #[inline(always)]
@@ -195,6 +224,7 @@ fn sample<A: Arith, const NU: usize, const L: usize>(
     p: &Prepared<NU>,
     u: &[f32; NU],
     normals: &mut LaneNormals<L>,
+    colour: &mut Colour<NU, L>,
     du_out: &mut [[f32; L]; NU],
 ) -> [[f32; L]; NU] {
     // A plain loop, not `array::from_fn`: its closure is not inlined into the
@@ -202,6 +232,9 @@ fn sample<A: Arith, const NU: usize, const L: usize>(
     let mut eps = [[0.0f32; L]; NU];
     for e in eps.iter_mut() {
         *e = normals.next_normal::<A>();
+    }
+    if p.corr != 0.0 {
+        colour.apply(p, &mut eps);
     }
     let mut v = [[0.0f32; L]; NU];
     for (j, (vj, duj)) in v.iter_mut().zip(du_out.iter_mut()).enumerate() {
@@ -274,10 +307,11 @@ fn simulate_block<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
         }
     }
     let mut normals = LaneNormals::<L>::new(p.seed, ctx.iteration, k0);
+    let mut colour = Colour::<NU, L>::new();
     let mut t = ctx.t0;
     if M::CAN_TERMINATE {
         for i in 0..N {
-            let v = sample::<A, NU, L>(p, &ctx.plan[i], &mut normals, &mut out.du[i]);
+            let v = sample::<A, NU, L>(p, &ctx.plan[i], &mut normals, &mut colour, &mut out.du[i]);
             let prev = x;
             model.step::<A>(&mut x, &v, t, p.dt);
             for (xj, pj) in x.iter_mut().zip(prev.iter()) {
@@ -296,11 +330,17 @@ fn simulate_block<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
         // Step `i + 1`'s controls are drawn before step `i`'s cost, so the cost at `x_{i+1}`
         // and the step from it are one call: the same values in the same order as
         // `step` then `running` per step.
-        let v = sample::<A, NU, L>(p, &ctx.plan[0], &mut normals, &mut out.du[0]);
+        let v = sample::<A, NU, L>(p, &ctx.plan[0], &mut normals, &mut colour, &mut out.du[0]);
         model.step::<A>(&mut x, &v, t, p.dt);
         t += p.dt;
         for i in 0..N - 1 {
-            let v = sample::<A, NU, L>(p, &ctx.plan[i + 1], &mut normals, &mut out.du[i + 1]);
+            let v = sample::<A, NU, L>(
+                p,
+                &ctx.plan[i + 1],
+                &mut normals,
+                &mut colour,
+                &mut out.du[i + 1],
+            );
             let q = model.running_then_step::<A>(&mut x, &v, i, t, p.dt);
             t += p.dt;
             charge::<A, NU, L>(p, &ctx.plan[i], &q, &out.du[i], &mut out.ctg[i]);
@@ -310,6 +350,9 @@ fn simulate_block<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
     }
     if p.rate != 0.0 {
         charge_rate::<NU, N, L>(p, &ctx.plan, out);
+    }
+    if p.corr != 0.0 {
+        charge_correlation::<NU, N, L>(p, out);
     }
     // Cost-to-go, backwards, compensated (the core's KahanSum as selects).
     let mut sum = model.terminal::<A>(&x);
@@ -326,6 +369,49 @@ fn simulate_block<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
             *v = *s + *k;
         }
     }
+}
+
+/// The likelihood ratio of time-correlated noise beyond the white terms (the core's
+/// `ColoredTerms::correction`): step `i >= 1` gets `dt (du^T R du - e^T R e / (1 - a^2)) / (2 nu)`
+/// with `e = du_i - a du_{i-1}`, in the core's order of operations.
+#[inline(always)]
+fn charge_correlation<const NU: usize, const N: usize, const L: usize>(
+    p: &Prepared<NU>,
+    out: &mut Block<NU, N, L>,
+) {
+    for i in 1..N {
+        let (du, du_prev) = (&out.du[i], &out.du[i - 1]);
+        let mut e = [[0.0f32; L]; NU];
+        for ((ej, d), dp) in e.iter_mut().zip(du).zip(du_prev) {
+            for ((el, dl), pl) in ej.iter_mut().zip(d).zip(dp) {
+                *el = *dl - *pl * p.corr;
+            }
+        }
+        let own = quadratic::<NU, L>(&p.r, du);
+        let innov = quadratic::<NU, L>(&p.r, &e);
+        for ((c, o), m) in out.ctg[i].iter_mut().zip(own).zip(innov) {
+            *c += p.dt * ((o - m * p.corr_inv_b2) * p.half_inv_nu);
+        }
+    }
+}
+
+/// `v^T R v` per lane, as nalgebra's `v.dot(&(r * v))`: `(R v)_j = sum_m R_jm v_m`, then the
+/// dot product in channel order.
+#[inline(always)]
+fn quadratic<const NU: usize, const L: usize>(r: &[[f32; NU]; NU], v: &[[f32; L]; NU]) -> [f32; L] {
+    let mut out = [0.0f32; L];
+    for (l, o) in out.iter_mut().enumerate() {
+        let mut dot = 0.0f32;
+        for (rj, vj) in r.iter().zip(v) {
+            let mut rv = 0.0f32;
+            for (rjm, vm) in rj.iter().zip(v) {
+                rv += rjm * vm[l];
+            }
+            dot += vj[l] * rv;
+        }
+        *o = dot;
+    }
+    out
 }
 
 /// The control-rate penalty `(w / dt) |v_i - v_{i-1}|^2` of steps `i >= 1`, added to each

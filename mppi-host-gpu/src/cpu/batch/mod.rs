@@ -166,6 +166,12 @@ struct Prepared<const NU: usize> {
     dt: f32,
     /// `w / dt` of the control-rate penalty.
     rate: f32,
+    /// The noise's time correlation `a` (0: white), `sqrt(1 - a^2)`, `1 / (1 - a^2)` and
+    /// `1 / (2 nu)` (mppi_core::colored).
+    corr: f32,
+    corr_b: f32,
+    corr_inv_b2: f32,
+    half_inv_nu: f32,
     seed: u64,
 }
 
@@ -181,6 +187,10 @@ impl<const NU: usize> Prepared<NU> {
             coeff: config.exploration_coeff(),
             dt: p.dt,
             rate: config.rate_coeff(),
+            corr: config.colored().ou().a(),
+            corr_b: config.colored().ou().b(),
+            corr_inv_b2: config.colored().ou().inv_b2(),
+            half_inv_nu: config.colored().half_inv_nu(),
             seed: p.seed,
         }
     }

@@ -47,7 +47,7 @@ impl Default for GpuEngineOptions {
 }
 
 /// Words of the configuration block before the matrices.
-const CFG_HEAD: usize = 8;
+const CFG_HEAD: usize = 12;
 /// Words of the step block before `x0`.
 const STEP_HEAD: usize = 4;
 /// Words of the status after the plan in the output.
@@ -376,6 +376,10 @@ where
             config.rollouts(),
             u32::from(p.weighting == Weighting::Total),
             config.rate_coeff().to_bits(),
+            config.colored().ou().a().to_bits(),
+            config.colored().ou().b().to_bits(),
+            config.colored().ou().inv_b2().to_bits(),
+            config.colored().half_inv_nu().to_bits(),
             0,
         ]);
         let l = config.noise_chol();

@@ -21,12 +21,22 @@ fn rollout(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     var frozen = model_terminated(&x);
     let rate = fin(CFG_RATE);
+    let corr = fin(CFG_CORR);
     var previous: array<f32, NU>;
+    var z_prev: array<f32, NU>;
+    var du_prev: array<f32, NU>;
     for (var i = 0u; i < N; i++) {
         var eps: array<f32, NU>;
         for (var c = 0u; c < NU; c++) {
             eps[c] = normal_next(&ns);
         }
+        // Time-correlated noise (mppi_core::colored): z_i = a z_{i-1} + b eps_i.
+        if (i > 0u && corr != 0.0) {
+            for (var c = 0u; c < NU; c++) {
+                eps[c] = z_prev[c] * corr + eps[c] * fin(CFG_CORR_B);
+            }
+        }
+        z_prev = eps;
         var u: array<f32, NU>;
         var du: array<f32, NU>;
         var applied: array<f32, NU>;
@@ -73,6 +83,24 @@ fn rollout(@builtin(global_invocation_id) gid: vec3<u32>) {
             c_i += rate * sq;
         }
         previous = applied;
+        // Its likelihood ratio beyond the white terms: dt (du^T R du - e^T R e / (1 - a^2)) / (2 nu),
+        // e = du_i - a du_{i-1}, for i >= 1.
+        if (i > 0u && corr != 0.0) {
+            var e: array<f32, NU>;
+            for (var r = 0u; r < NU; r++) {
+                e[r] = du[r] - du_prev[r] * corr;
+            }
+            var m = 0.0;
+            for (var r = 0u; r < NU; r++) {
+                var re = 0.0;
+                for (var c = 0u; c < NU; c++) {
+                    re += fin(CFG_R + r * NU + c) * e[c];
+                }
+                m += e[r] * re;
+            }
+            c_i += dt * ((a - m * fin(CFG_CORR_INV_B2)) * fin(CFG_HALF_INV_NU));
+        }
+        du_prev = du;
         costs[i * kk + k] = c_i;
         t += dt;
     }

@@ -45,7 +45,10 @@ fn rollout(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) 
     }
     workgroupBarrier();
     let rate = fin(CFG_RATE);
+    let corr = fin(CFG_CORR);
     var previous: array<f32, NUV>;
+    var z_prev: array<f32, NUV>;
+    var du_prev: array<f32, NUV>;
     for (var i = 0u; i < N; i++) {
         var eps: array<f32, NUV>;
         for (var c = 0u; c < NUV; c += 2u) {
@@ -55,6 +58,13 @@ fn rollout(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) 
             eps[c] = z.x;
             eps[c + 1u] = z.y;
         }
+        // Time-correlated noise (mppi_core::colored), per channel: z_i = a z_{i-1} + b eps_i.
+        if (i > 0u && corr != 0.0) {
+            for (var c = 0u; c < NUV; c++) {
+                eps[c] = z_prev[c] * corr + eps[c] * fin(CFG_CORR_B);
+            }
+        }
+        z_prev = eps;
         g.state = jump_apply(jump, g.state);
         var u: array<f32, NUV>;
         var du: array<f32, NUV>;
@@ -106,7 +116,27 @@ fn rollout(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) 
             rate_share = rate * sq / dt;
         }
         previous = applied;
-        share_wg[lane] = vehicle_running(j, &x, i) + (coeff * a + b + 0.5 * cc) + rate_share;
+        // This vehicle's part of the likelihood ratio of time-correlated noise (R is
+        // block-diagonal here, so the quadratic forms split by vehicle).
+        var corr_share = 0.0;
+        if (i > 0u && corr != 0.0) {
+            var e: array<f32, NUV>;
+            for (var r = 0u; r < NUV; r++) {
+                e[r] = du[r] - du_prev[r] * corr;
+            }
+            var m = 0.0;
+            for (var r = 0u; r < NUV; r++) {
+                var re = 0.0;
+                for (var c = 0u; c < NUV; c++) {
+                    re += fin(CFG_R + (j * NUV + r) * NU + j * NUV + c) * e[c];
+                }
+                m += e[r] * re;
+            }
+            corr_share = (a - m * fin(CFG_CORR_INV_B2)) * fin(CFG_HALF_INV_NU);
+        }
+        du_prev = du;
+        share_wg[lane] = vehicle_running(j, &x, i) + (coeff * a + b + 0.5 * cc) + rate_share
+            + corr_share;
         term_wg[lane] = select(0u, 1u, !frozen && vehicle_terminated(j, &x));
         workgroupBarrier();
         var total = 0.0;
