@@ -23,7 +23,7 @@
 use std::cmp::Ordering;
 use std::time::Instant;
 
-use mppi_core::{Dynamics, Mppi, RolloutEngine, StepOutput};
+use mppi_core::{Dynamics, Mppi, RolloutEngine, StepOutput, UpdateStatus};
 use nalgebra::SVector;
 use rand_core::Rng;
 use rand_pcg::Pcg32;
@@ -223,6 +223,35 @@ pub struct Metrics {
     pub mean_rollout_cost: f64,
 }
 
+/// One control period's optimisation, the same in every closed loop of the crate: `iterations`
+/// passes of the controller (each with its own noise, [`Mppi::improve_pass`]), then the
+/// Savitzky-Golay smoothing of the plan. The status is the last pass's; the caller shifts the
+/// plan ([`Mppi::advance`]).
+pub fn optimise<E, const NX: usize, const NU: usize, const N: usize>(
+    mppi: &mut Mppi<f64, NX, NU, N>,
+    engine: &mut E,
+    x: &SVector<f64, NX>,
+    t: f64,
+    iterations: usize,
+    smoother: Option<&PlanSmoother>,
+) -> Result<UpdateStatus<f64>, E::Error>
+where
+    E: RolloutEngine<f64, NX, NU, N> + ?Sized,
+{
+    let mut status = mppi.improve(engine, x, t)?;
+    for pass in 1..iterations {
+        let pass = u16::try_from(pass).unwrap_or(u16::MAX);
+        status = mppi.improve_pass(engine, x, t, pass)?;
+    }
+    if let Some(smoother) = smoother {
+        let mut plan = *mppi.plan();
+        if smoother.apply(&mut plan) {
+            mppi.set_plan(plan);
+        }
+    }
+    Ok(status)
+}
+
 /// [`Metrics::chatter`] of a control sequence.
 pub fn chatter<const NU: usize>(controls: &[SVector<f64, NU>], dt: f64) -> f64 {
     let pairs = controls.len().saturating_sub(1) * NU;
@@ -410,20 +439,16 @@ where
             time: t,
             error,
         };
-        let mut status = mppi.improve(engine, &x, t).map_err(engine_error)?;
-        for pass in 1..settings.iterations {
-            // At most MAX_ITERATIONS passes (`periods` checked it).
-            let pass = u16::try_from(pass).unwrap_or(u16::MAX);
-            status = mppi
-                .improve_pass(engine, &x, t, pass)
-                .map_err(engine_error)?;
-        }
-        if let Some(smoother) = &settings.smoothing {
-            let mut plan = *mppi.plan();
-            if smoother.apply(&mut plan) {
-                mppi.set_plan(plan);
-            }
-        }
+        // At most MAX_ITERATIONS passes (`periods` checked it).
+        let status = optimise(
+            mppi,
+            engine,
+            &x,
+            t,
+            settings.iterations,
+            settings.smoothing.as_ref(),
+        )
+        .map_err(engine_error)?;
         let out = StepOutput {
             control: mppi.advance(),
             status,

@@ -11,10 +11,11 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use mppi_core::{Mppi, MppiParams, ReferenceEngine, Weighting};
+use mppi_core::{MppiParams, Weighting};
 use nalgebra::{SMatrix, SVector, Vector3};
 use serde::Deserialize;
 
+use super::controller::ControllerSettings;
 use super::offset::Offset;
 use super::stats::{summarize, wilson};
 use super::svg::{COLORS, Plot, Series, Style};
@@ -61,6 +62,8 @@ pub struct ForestExperiment {
     pub ddp_iterations: usize,
     /// Spacing whose paths are plotted (Fig. 7).
     pub path_spacing: f64,
+    /// MPPI's settings beyond the paper's (`[controller]`; absent: the paper's).
+    pub controller: ControllerSettings,
 }
 
 impl Default for ForestExperiment {
@@ -80,6 +83,7 @@ impl Default for ForestExperiment {
             rpm_max: 6000.0,
             ddp_iterations: 3,
             path_spacing: 4.0,
+            controller: ControllerSettings::default(),
         }
     }
 }
@@ -201,8 +205,7 @@ pub fn fly_mppi(
         noise_correlation: 0.0,
         seed,
     };
-    let mut mppi =
-        Mppi::<f64, QUAD_NX, QUAD_NU, FOREST_N>::new(params).map_err(CompareError::from_debug)?;
+    let mut mppi = exp.controller.build::<QUAD_NX, QUAD_NU, FOREST_N>(params)?;
     let grid = forest.grid::<f64>(0.0).map_err(CompareError::from_debug)?;
     let g = forest.config.goal;
     let mut scene = ForestScene::new(grid.view());
@@ -215,13 +218,10 @@ pub fn fly_mppi(
         model: quad,
         trim: quad.hover_control(),
     };
-    let mut engine = ReferenceEngine::<_, _, f64, QUAD_NU, FOREST_N>::new(model, cost);
     fly(exp, forest, |x, t| {
-        engine.cost_mut().scene.start_time = t;
-        match mppi.step(&mut engine, x, t) {
-            Ok(out) => Ok(out.control),
-            Err(e) => match e {},
-        }
+        let mut cost = cost.clone();
+        cost.scene.start_time = t;
+        Ok(mppi.tick(model, cost, x, t).0)
     })
 }
 

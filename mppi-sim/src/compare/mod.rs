@@ -4,6 +4,7 @@
 //! Each runner writes CSV files and SVG plots into an output folder and returns a short CSV
 //! summary. `mppi-sim compare <file.toml>` (or `mppi-compare <file.toml>`) runs one file.
 
+pub mod controller;
 pub mod forest;
 pub mod offset;
 pub mod racecar;

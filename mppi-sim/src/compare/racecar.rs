@@ -9,10 +9,11 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use mppi_core::{Cost, Mppi, MppiParams, ReferenceEngine, Weighting};
+use mppi_core::{Cost, MppiParams, Weighting};
 use nalgebra::{SMatrix, SVector};
 use serde::Deserialize;
 
+use super::controller::ControllerSettings;
 use super::stats::summarize;
 use super::svg::{COLORS, Plot, Series, Style};
 use super::{CompareError, write_file};
@@ -59,6 +60,8 @@ pub struct RaceConfig {
     pub ddp_iterations: usize,
     /// Cap on a run's average cost (Fig. 3).
     pub cap: f64,
+    /// MPPI's settings beyond the paper's (`[controller]`; absent: the paper's).
+    pub controller: ControllerSettings,
 }
 
 impl Default for RaceConfig {
@@ -79,6 +82,7 @@ impl Default for RaceConfig {
             seeds: 3,
             ddp_iterations: 5,
             cap: 25.0,
+            controller: ControllerSettings::default(),
         }
     }
 }
@@ -160,14 +164,10 @@ pub fn run_mppi(cfg: &RaceConfig, nu: f64, k: usize, seed: u64) -> Result<RaceRu
         noise_correlation: 0.0,
         seed,
     };
-    let mut mppi = Mppi::<f64, 8, 2, RACE_N>::new(params).map_err(CompareError::from_debug)?;
-    let mut engine = ReferenceEngine::<_, _, f64, 2, RACE_N>::new(
-        RaceCar::<f64>::default(),
-        RaceTrackCost::<f64>::default(),
-    );
-    closed_loop(cfg, |x, t| match mppi.step(&mut engine, x, t) {
-        Ok(out) => Ok(out.control),
-        Err(e) => match e {},
+    let mut mppi = cfg.controller.build::<8, 2, RACE_N>(params)?;
+    closed_loop(cfg, |x, t| {
+        let car = RaceCar::<f64>::default();
+        Ok(mppi.tick(car, RaceTrackCost::<f64>::default(), x, t).0)
     })
 }
 

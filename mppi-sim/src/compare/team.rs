@@ -10,12 +10,11 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use mppi_core::update::{EssTarget, Temperature};
-use mppi_core::{Mppi, MppiParams, ReferenceEngine, Weighting};
-use mppi_host_gpu::cpu::ThreadedEngine;
+use mppi_core::{MppiParams, Weighting};
 use nalgebra::{SMatrix, SVector, Vector3};
 use serde::Deserialize;
 
+use super::controller::ControllerSettings;
 use super::offset::Offset;
 use super::stats::wilson;
 use super::svg::{COLORS, Plot, Series, Style};
@@ -62,14 +61,11 @@ pub struct TeamExperiment {
     pub sigma_rpm: f64,
     /// Largest rotor command \[rpm\].
     pub rpm_max: f64,
-    /// An adaptive temperature of the weights: each iteration, the one whose effective sample
-    /// size is this fraction of `K` (none: `lambda`, the paper's).
-    pub ess_fraction: Option<f64>,
     /// The collective part of each vehicle's rotor noise: `Sigma_v = sigma^2 (I + c 1 1^T)` for
     /// its four rotors (0: independent rotors, the paper's); vehicles stay independent.
     pub collective: f64,
-    /// The engine: `reference` (the core's, single-threaded; the default) or `cpu` (threaded).
-    pub engine: String,
+    /// MPPI's settings beyond the paper's (`[controller]`; absent: the paper's).
+    pub controller: ControllerSettings,
 }
 
 impl Default for TeamExperiment {
@@ -89,9 +85,8 @@ impl Default for TeamExperiment {
             lambda: 0.1,
             sigma_rpm: 20.0,
             rpm_max: 6000.0,
-            ess_fraction: None,
             collective: 0.0,
-            engine: "reference".into(),
+            controller: ControllerSettings::default(),
         }
     }
 }
@@ -163,19 +158,6 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
         let v = if r == c { 1.0 } else { 0.0 } + if same_vehicle { exp.collective } else { 0.0 };
         v * exp.sigma_rpm.powi(2)
     });
-    let temperature = match exp.ess_fraction {
-        Some(f) => Temperature::Adaptive(EssTarget::Fraction(f)),
-        None => Temperature::Coupled,
-    };
-    let threaded = match exp.engine.as_str() {
-        "reference" => false,
-        "cpu" => true,
-        other => {
-            return Err(CompareError::Run(format!(
-                "engine: `{other}`: expected reference or cpu"
-            )));
-        }
-    };
     let params = MppiParams {
         lambda: exp.lambda,
         nu: exp.nu,
@@ -186,12 +168,12 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
         u_max: SVector::repeat(exp.rpm_max) - hover,
         u_init: SVector::zeros(),
         weighting: Weighting::CostToGo,
-        temperature,
+        temperature: Default::default(),
         control_rate_weight: 0.0,
         noise_correlation: 0.0,
         seed,
     };
-    let mut mppi = Mppi::<f64, NX, NU, TEAM_N>::new(params).map_err(CompareError::from_debug)?;
+    let mut mppi = exp.controller.build::<NX, NU, TEAM_N>(params)?;
     let mut x = team.stack(&starts);
     let mut flight = TeamFlight {
         paths: starts
@@ -218,17 +200,7 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
             model: team,
             trim: hover,
         };
-        let step = if threaded {
-            let mut engine = ThreadedEngine::<_, _, f64, NU, TEAM_N>::new(model, cost);
-            mppi.step(&mut engine, &x, t)
-        } else {
-            let mut engine = ReferenceEngine::<_, _, f64, NU, TEAM_N>::new(model, cost);
-            mppi.step(&mut engine, &x, t)
-        };
-        let u = match step {
-            Ok(out) => out.control + hover,
-            Err(e) => match e {},
-        };
+        let u = mppi.tick(model, cost.clone(), &x, t).0 + hover;
         x = rk4(&team, &x, &u, t, exp.dt, exp.plant_substeps.max(1));
         let t1 = t + exp.dt;
         let mut reason = if !x.iter().all(|v| v.is_finite()) {

@@ -1,0 +1,174 @@
+//! The MPPI controller of the comparisons, one definition for Figs. 3-5, 7-8 and 9-10: the
+//! `[controller]` table of their files (the paper's settings when it is absent) and the tick
+//! that runs it on the chosen CPU engine.
+//!
+//! ```toml
+//! [controller]
+//! ess_fraction = 0.02      # adaptive temperature (none: lambda, the paper's)
+//! engine = "cpu"           # or "reference" (the default)
+//! iterations = 1           # optimisation passes per tick
+//! smoothing_window = 15    # Savitzky-Golay of the plan after the passes (none: off)
+//! smoothing_order = 2
+//! noise_correlation = 0.0  # AR(1) time correlation of the exploration noise
+//! control_rate_weight = 0.0
+//! ```
+//!
+//! The keys mean what they mean in a scenario file's `[controller]` (see
+//! `docs/averaging.md`).
+
+use mppi_core::update::{EssTarget, Temperature};
+use mppi_core::{Cost, Dynamics, Mppi, MppiParams, ReferenceEngine, UpdateStatus};
+use mppi_host_gpu::cpu::ThreadedEngine;
+use nalgebra::SVector;
+use serde::Deserialize;
+
+use super::CompareError;
+use crate::sim::{MAX_ITERATIONS, optimise};
+use crate::smoothing::PlanSmoother;
+
+/// The `[controller]` table: the settings of the averaging controller (issue 12) that differ
+/// from the paper's. Every default is the paper's.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct ControllerSettings {
+    /// An adaptive temperature of the weights: each iteration, the one whose effective sample
+    /// size is this fraction of `K` (none: `lambda`, the paper's).
+    pub ess_fraction: Option<f64>,
+    /// The engine: `reference` (the core's, single-threaded) or `cpu` (threaded, the same
+    /// rollouts).
+    pub engine: String,
+    /// Optimisation passes per control tick, in `[1, 64]`.
+    pub iterations: usize,
+    /// Savitzky-Golay smoothing of the plan after the passes: its window (none: off).
+    pub smoothing_window: Option<usize>,
+    /// The smoothing polynomial's order, below the window.
+    pub smoothing_order: usize,
+    /// The AR(1) time correlation `a` in `[0, 1)` of the exploration noise (0: white).
+    pub noise_correlation: f64,
+    /// The weight of the control-rate penalty `w dt |du/dt|^2` (0: none).
+    pub control_rate_weight: f64,
+}
+
+impl Default for ControllerSettings {
+    fn default() -> Self {
+        Self {
+            ess_fraction: None,
+            engine: "reference".into(),
+            iterations: 1,
+            smoothing_window: None,
+            smoothing_order: 2,
+            noise_correlation: 0.0,
+            control_rate_weight: 0.0,
+        }
+    }
+}
+
+/// The CPU engines a comparison can run on (both give the core's rollouts).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CpuEngineKind {
+    /// The core's single-threaded [`ReferenceEngine`].
+    Reference,
+    /// The threaded [`ThreadedEngine`].
+    Threaded,
+}
+
+impl ControllerSettings {
+    /// The weights' temperature these settings ask for.
+    pub fn temperature(&self) -> Temperature<f64> {
+        match self.ess_fraction {
+            Some(f) => Temperature::Adaptive(EssTarget::Fraction(f)),
+            None => Temperature::Coupled,
+        }
+    }
+
+    /// `params` with these settings' temperature, noise correlation and control-rate weight.
+    pub fn apply<const NU: usize>(&self, mut params: MppiParams<f64, NU>) -> MppiParams<f64, NU> {
+        params.temperature = self.temperature();
+        params.noise_correlation = self.noise_correlation;
+        params.control_rate_weight = self.control_rate_weight;
+        params
+    }
+
+    /// The engine named by `engine`.
+    pub fn engine_kind(&self) -> Result<CpuEngineKind, CompareError> {
+        match self.engine.as_str() {
+            "reference" => Ok(CpuEngineKind::Reference),
+            "cpu" => Ok(CpuEngineKind::Threaded),
+            other => Err(CompareError::Run(format!(
+                "controller.engine: `{other}`: expected reference or cpu"
+            ))),
+        }
+    }
+
+    /// The controller for `params` (with these settings applied), checked.
+    pub fn build<const NX: usize, const NU: usize, const N: usize>(
+        &self,
+        params: MppiParams<f64, NU>,
+    ) -> Result<Controller<NX, NU, N>, CompareError> {
+        if !(1..=MAX_ITERATIONS).contains(&self.iterations) {
+            return Err(CompareError::Run(format!(
+                "controller.iterations: {} is outside [1, {MAX_ITERATIONS}]",
+                self.iterations
+            )));
+        }
+        let smoother = match self.smoothing_window {
+            None => None,
+            Some(w) => Some(
+                PlanSmoother::new(w, self.smoothing_order)
+                    .map_err(|e| CompareError::Run(format!("controller.smoothing_window: {e}")))?,
+            ),
+        };
+        let mppi = Mppi::new(self.apply(params))
+            .map_err(|e| CompareError::Run(format!("controller: {e}")))?;
+        Ok(Controller {
+            mppi,
+            engine: self.engine_kind()?,
+            iterations: self.iterations,
+            smoother,
+        })
+    }
+}
+
+/// An MPPI controller of the comparisons: the passes of a tick, the smoothing, the shift.
+#[derive(Clone, Debug)]
+pub struct Controller<const NX: usize, const NU: usize, const N: usize> {
+    mppi: Mppi<f64, NX, NU, N>,
+    engine: CpuEngineKind,
+    iterations: usize,
+    smoother: Option<PlanSmoother>,
+}
+
+impl<const NX: usize, const NU: usize, const N: usize> Controller<NX, NU, N> {
+    /// One control tick from state `x` at time `t` with the rollouts of `dynamics` and `cost`:
+    /// the passes, the smoothing, then the plan's first control (the plan shifts). Returns the
+    /// control and the last pass's status.
+    pub fn tick<D, C>(
+        &mut self,
+        dynamics: D,
+        cost: C,
+        x: &SVector<f64, NX>,
+        t: f64,
+    ) -> (SVector<f64, NU>, UpdateStatus<f64>)
+    where
+        D: Dynamics<f64, NX, NU> + Sync,
+        C: Cost<f64, NX> + Sync,
+    {
+        // At most MAX_ITERATIONS passes (`build` checked it).
+        let (mppi, n, smoother) = (&mut self.mppi, self.iterations, self.smoother.as_ref());
+        let status = match self.engine {
+            CpuEngineKind::Reference => {
+                let mut engine = ReferenceEngine::<_, _, f64, NU, N>::new(dynamics, cost);
+                optimise(mppi, &mut engine, x, t, n, smoother)
+            }
+            CpuEngineKind::Threaded => {
+                let mut engine = ThreadedEngine::<_, _, f64, NU, N>::new(dynamics, cost);
+                optimise(mppi, &mut engine, x, t, n, smoother)
+            }
+        };
+        let status = match status {
+            Ok(s) => s,
+            Err(never) => match never {},
+        };
+        (self.mppi.advance(), status)
+    }
+}
