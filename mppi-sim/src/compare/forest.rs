@@ -219,7 +219,7 @@ pub fn fly_mppi(
         trim: quad.hover_control(),
     };
     fly(exp, forest, |x, t| {
-        let mut cost = cost.clone();
+        let mut cost = cost;
         cost.scene.start_time = t;
         Ok(mppi.tick(model, cost, x, t).0)
     })

@@ -200,7 +200,7 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
             model: team,
             trim: hover,
         };
-        let u = mppi.tick(model, cost.clone(), &x, t).0 + hover;
+        let u = mppi.tick(model, cost, &x, t).0 + hover;
         x = rk4(&team, &x, &u, t, exp.dt, exp.plant_substeps.max(1));
         let t1 = t + exp.dt;
         let mut reason = if !x.iter().all(|v| v.is_finite()) {
