@@ -226,7 +226,7 @@ fn the_gpu_sampler_gives_the_reference_totals_and_serves_the_offload_host() {
 fn the_gpu_engine_fits_the_temperature_to_its_own_costs() {
     use mppi_core::RolloutEngine;
     use mppi_core::engine::{StoredCosts, update_from_costs};
-    use mppi_core::update::{EssTarget, Temperature, fit_temperature};
+    use mppi_core::update::{EssTarget, Temperature, effective_samples_at, fit_temperature};
     let Some(ctx) = gpu_common::context("the_gpu_engine_fits_the_temperature") else {
         return;
     };
@@ -253,9 +253,24 @@ fn the_gpu_engine_fits_the_temperature_to_its_own_costs() {
             .sample_cost_to_go(&cfg, &x0, 0.0, &plan(), 3, 0, &mut rows)
             .unwrap();
         let totals: Vec<f32> = rows.iter().map(|r| r[0]).collect();
+        // The device's own bisection: its temperature gives the target ESS on the host's
+        // evaluation of the same totals within the search's tolerance (1e-3 of the target)
+        // and their rounding, and is the host's fit within the interval that tolerance spans.
         let fit = fit_temperature(&totals, 20.0).unwrap();
-        assert_eq!(status.temperature, fit.temperature, "{weighting:?}");
+        let min = totals.iter().copied().fold(f32::INFINITY, f32::min);
+        let at_device = effective_samples_at(totals.iter().copied(), min, status.temperature);
+        assert!(
+            (at_device - 20.0).abs() < 0.03,
+            "{weighting:?}: ESS {at_device}"
+        );
         assert!((status.effective_samples - 20.0).abs() < 0.05, "{status:?}");
+        let rel = (status.temperature - fit.temperature).abs() / fit.temperature;
+        assert!(
+            rel < 2e-3,
+            "{weighting:?}: {} vs {}",
+            status.temperature,
+            fit.temperature
+        );
         let costs = match weighting {
             Weighting::Total => StoredCosts::Totals(&totals),
             Weighting::CostToGo => StoredCosts::CostToGo(&rows),
@@ -267,7 +282,7 @@ fn the_gpu_engine_fits_the_temperature_to_its_own_costs() {
             &mut want,
             3,
             costs,
-            fit.temperature,
+            status.temperature,
         )
         .unwrap();
         // The device's perturbations are the seeded ones within 2^-20 (1 + |z|).
@@ -300,4 +315,22 @@ fn the_gpu_engine_fits_the_temperature_to_its_own_costs() {
         }
         assert_ne!(got, plan(), "the update moved the plan");
     }
+    // A target of every rollout, which no temperature reaches: the flattest weights of the
+    // interval, `spread e^17`, as on the host.
+    let mut p = params(400, Weighting::Total);
+    p.temperature = Temperature::Adaptive(EssTarget::Fraction(1.0));
+    let cfg = p.validate(N).unwrap();
+    let mut engine =
+        GpuEngine::<CartPole, 4, 1, N>::new(&ctx, CartPole::default(), &cfg, Default::default())
+            .unwrap();
+    let mut got = plan();
+    let status = engine.improve(&cfg, &x0, 0.0, &mut got, 4).unwrap();
+    let mut totals = vec![0.0f32; 400];
+    engine
+        .sample_totals(&cfg, &x0, 0.0, &plan(), 4, 0, &mut totals)
+        .unwrap();
+    let fit = fit_temperature(&totals, 400.0).unwrap();
+    let rel = (status.temperature - fit.temperature).abs() / fit.temperature;
+    assert!(rel < 1e-5, "{} vs {}", status.temperature, fit.temperature);
+    assert!(status.effective_samples > 390.0, "{status:?}");
 }

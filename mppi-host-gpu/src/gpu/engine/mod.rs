@@ -6,7 +6,6 @@
 //! changed, the configuration block; four dispatches run the rollouts and the update; the new
 //! plan and the status come back.
 
-use mppi_core::update::fit_temperature;
 use mppi_core::{Config, Plan, RolloutEngine, UpdateStatus, Weighting, nalgebra::SVector};
 
 mod readback;
@@ -103,6 +102,7 @@ pub struct GpuEngine<M, const NX: usize, const NU: usize, const N: usize> {
     staging: wgpu::Buffer,
     bufs: Buffers,
     rollout: wgpu::ComputePipeline,
+    fit: wgpu::ComputePipeline,
     slots: wgpu::ComputePipeline,
     mean: wgpu::ComputePipeline,
     apply: wgpu::ComputePipeline,
@@ -210,6 +210,7 @@ where
             immediate_size: 0,
         });
         let rollout = ctx.pipeline(&pl, &module, "rollout")?;
+        let fit = ctx.pipeline(&pl, &module, "fit_temperature")?;
         let slots = ctx.pipeline(&pl, &module, "reduce_slots")?;
         let mean = ctx.pipeline(&pl, &module, "reduce_mean")?;
         let apply = ctx.pipeline(&pl, &module, "apply")?;
@@ -257,6 +258,7 @@ where
             staging,
             bufs,
             rollout,
+            fit,
             slots,
             mean,
             apply,
@@ -380,7 +382,8 @@ where
             config.colored().ou().b().to_bits(),
             config.colored().ou().inv_b2().to_bits(),
             config.colored().half_inv_nu().to_bits(),
-            0,
+            // The adaptive temperature's target ESS (0: none).
+            config.ess_target().unwrap_or(0.0).to_bits(),
         ]);
         let l = config.noise_chol();
         let r = config.control_weight();
@@ -427,39 +430,6 @@ where
         Ok(())
     }
 
-    fn run(
-        &mut self,
-        config: &Config<f32, NU>,
-        x0: &SVector<f32, NX>,
-        t0: f32,
-        plan: &Plan<f32, NU, N>,
-        iteration: u64,
-    ) -> Result<(), GpuError> {
-        self.run_passes(config, x0, t0, plan, iteration, Passes::All)
-    }
-
-    /// The update's passes alone, on the rollouts of the last [`Passes::Rollouts`], at the
-    /// temperature `tau` (written into the configuration block; the next iteration's packing
-    /// sees the change and writes its own).
-    fn run_update_at(&mut self, config: &Config<f32, NU>, tau: f32) -> Result<(), GpuError> {
-        self.ctx.check_alive()?;
-        if let Some(w) = self.cfg_words.get_mut(1) {
-            *w = (1.0 / tau).to_bits();
-            self.ctx
-                .queue()
-                .write_buffer(&self.inb, 4, bytemuck::cast_slice(&[*w]));
-        }
-        let mut enc = self
-            .ctx
-            .device()
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("mppi update"),
-            });
-        self.encode_update(&mut enc, config);
-        self.ctx.queue().submit([enc.finish()]);
-        Ok(())
-    }
-
     /// The reduction, mean and apply passes, and the copy of their output to the staging buffer.
     fn encode_update(&self, enc: &mut wgpu::CommandEncoder, config: &Config<f32, NU>) {
         let slots = if config.params().weighting == Weighting::Total {
@@ -473,6 +443,10 @@ where
                 timestamp_writes: None,
             });
             pass.set_bind_group(0, &self.bufs.bind_group, &[]);
+            if config.ess_target().is_some() {
+                pass.set_pipeline(&self.fit);
+                pass.dispatch_workgroups(1, 1, 1);
+            }
             pass.set_pipeline(&self.slots);
             pass.dispatch_workgroups(slots, 1, 1);
             pass.set_pipeline(&self.mean);
@@ -490,14 +464,15 @@ where
         );
     }
 
-    fn run_passes(
+    /// One iteration on the device: the rollouts, the fit of an adaptive temperature, the
+    /// reductions, the mean and the apply, in one submission.
+    fn run(
         &mut self,
         config: &Config<f32, NU>,
         x0: &SVector<f32, NX>,
         t0: f32,
         plan: &Plan<f32, NU, N>,
         iteration: u64,
-        passes: Passes,
     ) -> Result<(), GpuError> {
         self.ctx.check_alive()?;
         self.check_config(config)?;
@@ -552,9 +527,7 @@ where
             pass.set_pipeline(&self.rollout);
             pass.dispatch_workgroups(groups, 1, 1);
         }
-        if passes == Passes::All {
-            self.encode_update(&mut enc, config);
-        }
+        self.encode_update(&mut enc, config);
         queue.submit([enc.finish()]);
         self.last_k = k;
         Ok(())
@@ -576,31 +549,18 @@ where
         plan: &mut Plan<f32, NU, N>,
         iteration: u64,
     ) -> Result<UpdateStatus<f32>, GpuError> {
-        // An adaptive temperature: the rollouts, their totals read back (`4 K` bytes) and the
-        // temperature fitted on the host, then the update's passes on the device.
-        let tau = match config.ess_target() {
-            Some(target) => {
-                self.run_passes(config, x0, t0, plan, iteration, Passes::Rollouts)?;
-                let k = config.rollouts();
-                let bytes = self
-                    .ctx
-                    .read_buffer(&self.bufs.costs, 0, u64::from(k) * 4)?;
-                let totals: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes);
-                let tau = fit_temperature(&totals, target)
-                    .map_or(config.weight_temperature(), |fit| fit.temperature);
-                self.run_update_at(config, tau)?;
-                tau
-            }
-            None => {
-                self.run(config, x0, t0, plan, iteration)?;
-                config.weight_temperature()
-            }
-        };
+        // An adaptive temperature is fitted on the device, between the rollouts and the
+        // reductions (`fit_temperature`), and comes back in status word 6.
+        self.run(config, x0, t0, plan, iteration)?;
         let out_bytes = ((N * NU + STATUS_WORDS) * 4) as u64;
         let bytes = map_read(&self.ctx, &self.staging, out_bytes)?;
         let out: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes);
         let (steps, status) = out.split_at(N * NU);
         let word = |i: usize| status.get(i).copied().unwrap_or(0.0);
+        let tau = match config.ess_target() {
+            Some(_) => word(6),
+            None => config.weight_temperature(),
+        };
         let degenerate = word(4).to_bits() != 0;
         let rollouts = word(2).to_bits();
         let non_finite = word(3).to_bits();
@@ -623,14 +583,4 @@ where
             temperature: tau,
         })
     }
-}
-
-/// Which passes an iteration's command buffer holds.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Passes {
-    /// Rollouts, reduction, mean and apply.
-    All,
-    /// The rollouts only (their costs stay on the device for the update at a fitted
-    /// temperature).
-    Rollouts,
 }

@@ -7,6 +7,10 @@
 // Slot 0 also writes the mean finite total, as m_0 + sum_k (S_k - m_0) / count (no sum of
 // costs near f32::MAX overflows before its differences do), into status word 5.
 // Under total-cost weighting there is one slot (row 0, the totals) used by every step.
+// fit_temperature (adaptive temperature only, before the reductions): one workgroup bisects for
+// the temperature whose total-cost weights have the target ESS, as
+// mppi_core::update::fit_temperature, and leaves it in status word 6, where the reductions
+// read it.
 
 var<workgroup> red_f: array<f32, RWG>;
 var<workgroup> red_g: array<f32, RWG>;
@@ -26,12 +30,146 @@ fn total_weighting() -> bool {
     return inb[CFG_WEIGHTING] == 1u;
 }
 
+fn adaptive() -> bool {
+    return fin(CFG_ESS_TARGET) > 0.0;
+}
+
+// The weights' 1/temperature: the configured one, or the one fit_temperature found.
+fn inv_temperature() -> f32 {
+    if (adaptive()) {
+        return 1.0 / work[W_STATUS + 6u];
+    }
+    return fin(CFG_INV_LAMBDA);
+}
+
+// The search's interval in u = ln(spread / tau), its tolerance and its step bound
+// (mppi_core::update::{U_MIN, U_MAX, ESS_TOLERANCE, MAX_SEARCH_STEPS}).
+const FIT_U_MIN: f32 = -17.0;
+const FIT_U_MAX: f32 = 42.0;
+const FIT_TOLERANCE: f32 = 1e-3;
+const FIT_STEPS: u32 = 64u;
+
+var<workgroup> fit_min: f32;
+var<workgroup> fit_max: f32;
+var<workgroup> fit_count: u32;
+var<workgroup> fit_ess: f32;
+
+// The ESS (sum w)^2 / sum w^2 of the totals at temperature tau; uniform across the workgroup.
+fn ess_at(l: u32, kk: u32, mn: f32, tau: f32) -> f32 {
+    let inv = 1.0 / tau;
+    var s1 = 0.0;
+    var s2 = 0.0;
+    for (var k = l; k < kk; k += RWG) {
+        let c = costs[k];
+        if (is_finite_f32(c)) {
+            let e = weight(c, mn, inv);
+            s1 += e;
+            s2 += e * e;
+        }
+    }
+    red_f[l] = s1;
+    red_g[l] = s2;
+    workgroupBarrier();
+    for (var s = RWG / 2u; s > 0u; s = s >> 1u) {
+        if (l < s) {
+            red_f[l] = red_f[l] + red_f[l + s];
+            red_g[l] = red_g[l] + red_g[l + s];
+        }
+        workgroupBarrier();
+    }
+    if (l == 0u) {
+        fit_ess = select(0.0, red_f[0] * red_f[0] / red_g[0], red_f[0] > 0.0);
+    }
+    return workgroupUniformLoad(&fit_ess);
+}
+
+fn tau_at(spread: f32, u: f32) -> f32 {
+    let t = spread * exp(-u);
+    return select(spread, t, is_finite_f32(t));
+}
+
+@compute @workgroup_size(RWG)
+fn fit_temperature(@builtin(local_invocation_id) lid: vec3<u32>) {
+    let l = lid.x;
+    let kk = inb[CFG_K];
+    var mn = BIG;
+    var mx = -BIG;
+    var nf = 0u;
+    for (var k = l; k < kk; k += RWG) {
+        let c = costs[k];
+        if (is_finite_f32(c)) {
+            mn = min(mn, c);
+            mx = max(mx, c);
+            nf += 1u;
+        }
+    }
+    red_f[l] = mn;
+    red_g[l] = mx;
+    red_u[l] = nf;
+    workgroupBarrier();
+    for (var s = RWG / 2u; s > 0u; s = s >> 1u) {
+        if (l < s) {
+            red_f[l] = min(red_f[l], red_f[l + s]);
+            red_g[l] = max(red_g[l], red_g[l + s]);
+            red_u[l] = red_u[l] + red_u[l + s];
+        }
+        workgroupBarrier();
+    }
+    if (l == 0u) {
+        fit_min = red_f[0];
+        fit_max = red_g[0];
+        fit_count = red_u[0];
+    }
+    let lo_cost = workgroupUniformLoad(&fit_min);
+    let hi_cost = workgroupUniformLoad(&fit_max);
+    let finite = f32(workgroupUniformLoad(&fit_count));
+    let goal = fin(CFG_ESS_TARGET);
+    // No finite cost: the update is degenerate; the configured temperature stands.
+    var tau = 1.0 / fin(CFG_INV_LAMBDA);
+    if (finite > 0.0) {
+        // Costs near the largest float can differ by more than it: halve both first.
+        var spread = hi_cost - lo_cost;
+        if (!is_finite_f32(spread)) {
+            spread = hi_cost * 0.5 - lo_cost * 0.5;
+        }
+        var lo = FIT_U_MIN;
+        var hi = FIT_U_MAX;
+        if (spread <= 0.0 || goal >= finite) {
+            // Equal costs, or a target no temperature exceeds: the flattest weights.
+            tau = select(1.0, tau_at(spread, lo), spread > 0.0);
+        } else {
+            let tol = FIT_TOLERANCE * goal;
+            tau = tau_at(spread, hi);
+            let e_sharpest = ess_at(l, kk, lo_cost, tau);
+            if (e_sharpest < goal - tol) {
+                for (var step = 1u; step < FIT_STEPS; step++) {
+                    let mid = (lo + hi) * 0.5;
+                    tau = tau_at(spread, mid);
+                    let e = ess_at(l, kk, lo_cost, tau);
+                    if (abs(e - goal) <= tol) {
+                        break;
+                    }
+                    // ESS falls as u grows: too many samples means too flat, so sharpen.
+                    if (e > goal) {
+                        lo = mid;
+                    } else {
+                        hi = mid;
+                    }
+                }
+            }
+        }
+    }
+    if (l == 0u) {
+        work[W_STATUS + 6u] = tau;
+    }
+}
+
 @compute @workgroup_size(RWG)
 fn reduce_slots(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let i = wid.x;
     let l = lid.x;
     let kk = inb[CFG_K];
-    let inv_lambda = fin(CFG_INV_LAMBDA);
+    let inv_lambda = inv_temperature();
     var m = BIG;
     var bad = 0u;
     for (var k = l; k < kk; k += RWG) {
@@ -96,7 +234,7 @@ fn reduce_mean(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_
     let j = wid.y;
     let l = lid.x;
     let kk = inb[CFG_K];
-    let inv_lambda = fin(CFG_INV_LAMBDA);
+    let inv_lambda = inv_temperature();
     let row = select(i, 0u, total_weighting());
     let mn = work[W_SLOTS + 4u * row];
     var a = 0.0;
