@@ -62,6 +62,9 @@ pub struct ForestExperiment {
     pub ddp_iterations: usize,
     /// Spacing whose paths are plotted (Fig. 7).
     pub path_spacing: f64,
+    /// The collective part of MPPI's rotor noise: `Sigma_u = sigma^2 (I + c 1 1^T)` (0: the
+    /// paper's independent rotors). DDP's `R` stays `lambda / sigma^2 I`.
+    pub collective: f64,
     /// MPPI's settings beyond the paper's (`[controller]`; absent: the paper's).
     pub controller: ControllerSettings,
 }
@@ -83,6 +86,7 @@ impl Default for ForestExperiment {
             rpm_max: 6000.0,
             ddp_iterations: 3,
             path_spacing: 4.0,
+            collective: 0.0,
             controller: ControllerSettings::default(),
         }
     }
@@ -195,7 +199,9 @@ pub fn fly_mppi(
         nu: exp.nu,
         dt: exp.dt,
         rollouts: exp.rollouts,
-        noise_cov: SMatrix::<f64, QUAD_NU, QUAD_NU>::identity() * exp.sigma_rpm.powi(2),
+        noise_cov: SMatrix::<f64, QUAD_NU, QUAD_NU>::from_fn(|r, c| {
+            (f64::from(u8::from(r == c)) + exp.collective) * exp.sigma_rpm.powi(2)
+        }),
         u_min: lo,
         u_max: hi,
         u_init: SVector::zeros(),
