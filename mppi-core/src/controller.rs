@@ -21,7 +21,9 @@
 use nalgebra::SVector;
 
 use crate::noise::{NoiseSource, PerturbationStream, SeededNoise};
-use crate::update::{Accumulator, TemperatureFit, effective_samples_at, fit_temperature};
+use crate::update::{
+    Accumulator, CostRange, TemperatureFit, effective_samples_at, fit_temperature,
+};
 use crate::{
     Config, FeedError, MppiParams, ParamError, Plan, Real, RolloutEngine, UpdateStatus, Weighting,
 };
@@ -223,13 +225,9 @@ impl<T: Real, const NX: usize, const NU: usize, const N: usize> Mppi<T, NX, NU, 
             Some(target) => fit_temperature(costs, target),
             None => {
                 let tau = self.config.weight_temperature();
-                let min = costs
-                    .iter()
-                    .filter(|c| c.is_finite())
-                    .fold(None, |m: Option<T>, &c| Some(m.map_or(c, |m| m.min(c))));
-                min.map(|min| TemperatureFit {
+                CostRange::of(costs).map(|range| TemperatureFit {
                     temperature: tau,
-                    effective_samples: effective_samples_at(costs.iter().copied(), min, tau),
+                    effective_samples: effective_samples_at(costs.iter().copied(), range.min, tau),
                     steps: 0,
                     converged: true,
                 })

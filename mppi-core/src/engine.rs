@@ -300,18 +300,7 @@ where
         };
         let mut acc = Accumulator::<T, NU, N>::new(config.params().weighting, temperature);
         for k in 0..config.rollouts() {
-            let total = simulate_with(
-                &self.dynamics,
-                &self.cost,
-                config,
-                &self.noise,
-                x0,
-                t0,
-                plan,
-                iteration,
-                k,
-                &mut self.buf,
-            )?;
+            let total = self.rollout(config, x0, t0, plan, iteration, k)?;
             let dus = self.buf.perturbations.iter().copied();
             match config.params().weighting {
                 Weighting::Total => acc.add_total(total, dus),
@@ -345,18 +334,7 @@ where
     {
         let mut failed = None;
         let mut totals = |engine: &mut Self, k: u32| {
-            let total = simulate_with(
-                &engine.dynamics,
-                &engine.cost,
-                config,
-                &engine.noise,
-                x0,
-                t0,
-                plan,
-                iteration,
-                k,
-                &mut engine.buf,
-            );
+            let total = engine.rollout(config, x0, t0, plan, iteration, k);
             // After an error the fit is discarded: any stand-in cost will do.
             total.unwrap_or_else(|e| {
                 failed.get_or_insert(e);
@@ -400,18 +378,7 @@ where
     ) -> Result<(), S::Error> {
         for (i, out) in costs.iter_mut().enumerate() {
             let k = first.wrapping_add(i as u32);
-            *out = simulate_with(
-                &self.dynamics,
-                &self.cost,
-                config,
-                &self.noise,
-                x0,
-                t0,
-                plan,
-                iteration,
-                k,
-                &mut self.buf,
-            )?;
+            *out = self.rollout(config, x0, t0, plan, iteration, k)?;
         }
         Ok(())
     }
@@ -428,20 +395,43 @@ where
     ) -> Result<(), S::Error> {
         for (i, out) in rows.iter_mut().enumerate() {
             let k = first.wrapping_add(i as u32);
-            simulate_with(
-                &self.dynamics,
-                &self.cost,
-                config,
-                &self.noise,
-                x0,
-                t0,
-                plan,
-                iteration,
-                k,
-                &mut self.buf,
-            )?;
+            self.rollout(config, x0, t0, plan, iteration, k)?;
             *out = self.buf.cost_to_go;
         }
         Ok(())
+    }
+}
+
+impl<D, C, T, S, const NU: usize, const N: usize> ReferenceEngine<D, C, T, NU, N, S>
+where
+    T: Real,
+    S: NoiseSource<T, NU>,
+{
+    /// Rollout `k` of `iteration` into the engine's buffers; returns its total cost.
+    fn rollout<const NX: usize>(
+        &mut self,
+        config: &Config<T, NU>,
+        x0: &SVector<T, NX>,
+        t0: T,
+        plan: &Plan<T, NU, N>,
+        iteration: u64,
+        k: u32,
+    ) -> Result<T, S::Error>
+    where
+        D: Dynamics<T, NX, NU>,
+        C: Cost<T, NX>,
+    {
+        simulate_with(
+            &self.dynamics,
+            &self.cost,
+            config,
+            &self.noise,
+            x0,
+            t0,
+            plan,
+            iteration,
+            k,
+            &mut self.buf,
+        )
     }
 }

@@ -150,7 +150,16 @@ where
     Ok(if ou.a() == T::zero() {
         rollout(dynamics, cost, config, normals, x0, t0, plan, buf)
     } else {
-        coloured(dynamics, cost, config, ou.colour(normals), x0, t0, plan, buf)
+        coloured(
+            dynamics,
+            cost,
+            config,
+            ou.colour(normals),
+            x0,
+            t0,
+            plan,
+            buf,
+        )
     })
 }
 

@@ -127,3 +127,25 @@ pub fn log_normal(z: &[f64], m: &[f64], c: &[f64], n: usize) -> f64 {
 pub fn softmin_ref(costs: &[f64], lambda: f64) -> Vec<f64> {
     crate::reference::weights(costs, lambda)
 }
+
+/// A one-state, two-control model: `dx = (-x/2 + u_0 - u_1/2) dt`, cost `(x - 1)^2`.
+pub struct Drift;
+
+impl mppi_core::Dynamics<f64, 1, 2> for Drift {
+    fn drift(&self, x: &nalgebra::SVector<f64, 1>, _t: f64) -> nalgebra::SVector<f64, 1> {
+        -0.5 * x
+    }
+    fn control_matrix(
+        &self,
+        _x: &nalgebra::SVector<f64, 1>,
+        _t: f64,
+    ) -> nalgebra::SMatrix<f64, 1, 2> {
+        nalgebra::SMatrix::<f64, 1, 2>::new(1.0, -0.5)
+    }
+}
+
+impl mppi_core::Cost<f64, 1> for Drift {
+    fn running(&self, x: &nalgebra::SVector<f64, 1>, _step: usize) -> f64 {
+        (x[0] - 1.0).powi(2)
+    }
+}

@@ -1,26 +1,10 @@
 //! The control-rate penalty of the rollout cost against a direct computation from the same
 //! rollout's sampled controls, and its validation.
 
+use crate::common::Drift;
 use mppi_core::rollout::{RolloutBuffers, simulate};
-use mppi_core::{Cost, Dynamics, MppiParams, ParamError, Plan};
-use nalgebra::{SMatrix, SVector};
-
-struct Drift;
-
-impl Dynamics<f64, 1, 2> for Drift {
-    fn drift(&self, x: &SVector<f64, 1>, _t: f64) -> SVector<f64, 1> {
-        -0.5 * x
-    }
-    fn control_matrix(&self, _x: &SVector<f64, 1>, _t: f64) -> SMatrix<f64, 1, 2> {
-        SMatrix::<f64, 1, 2>::new(1.0, -0.5)
-    }
-}
-
-impl Cost<f64, 1> for Drift {
-    fn running(&self, x: &SVector<f64, 1>, _step: usize) -> f64 {
-        (x[0] - 1.0).powi(2)
-    }
-}
+use mppi_core::{MppiParams, ParamError, Plan};
+use nalgebra::SVector;
 
 const H: usize = 6;
 

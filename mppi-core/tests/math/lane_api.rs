@@ -2,11 +2,12 @@
 //! cutoff, the caller's exponential), `LogSumExp`, the lane API `Accumulator::add_reduced`, and
 //! the reference engine's `Sampler`.
 
+use crate::common::Drift;
 use mppi_core::rollout::{RolloutBuffers, simulate};
 use mppi_core::update::{Accumulator, LogSumExp, Reduced, Weights, weight_cutoff};
-use mppi_core::{Cost, Dynamics, Mppi, MppiParams, Plan, ReferenceEngine, RolloutEngine, Sampler};
+use mppi_core::{Mppi, MppiParams, Plan, ReferenceEngine, RolloutEngine, Sampler};
 use mppi_core::{UpdateStatus, Weighting};
-use nalgebra::{SMatrix, SVector};
+use nalgebra::SVector;
 
 type V = SVector<f64, 2>;
 const N: usize = 3;
@@ -169,23 +170,6 @@ fn an_empty_reduced_block_only_adds_its_counts() {
         UpdateStatus::degenerate(4, 4),
         "nothing finite: degenerate"
     );
-}
-
-struct Drift;
-
-impl Dynamics<f64, 1, 2> for Drift {
-    fn drift(&self, x: &SVector<f64, 1>, _t: f64) -> SVector<f64, 1> {
-        -0.5 * x
-    }
-    fn control_matrix(&self, _x: &SVector<f64, 1>, _t: f64) -> SMatrix<f64, 1, 2> {
-        SMatrix::<f64, 1, 2>::new(1.0, -0.5)
-    }
-}
-
-impl Cost<f64, 1> for Drift {
-    fn running(&self, x: &SVector<f64, 1>, _step: usize) -> f64 {
-        (x[0] - 1.0).powi(2)
-    }
 }
 
 #[test]

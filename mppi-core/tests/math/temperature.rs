@@ -2,6 +2,7 @@
 //! its validation, and the adaptive iteration of the reference engine, the stored-costs path
 //! and the split API against the same update written out by hand.
 
+use crate::common::Drift;
 use mppi_core::engine::{StoredCosts, improve_from_stored, update_from_costs};
 use mppi_core::rollout::{RolloutBuffers, simulate};
 use mppi_core::update::{
@@ -9,10 +10,10 @@ use mppi_core::update::{
     fit_temperature, fit_temperature_with,
 };
 use mppi_core::{
-    Accumulator, Cost, Dynamics, FeedError, Mppi, MppiParams, ParamError, Plan, ReferenceEngine,
-    RolloutEngine, SeededNoise, Weighting,
+    Accumulator, FeedError, Mppi, MppiParams, ParamError, Plan, ReferenceEngine, RolloutEngine,
+    SeededNoise, Weighting,
 };
-use nalgebra::{SMatrix, SVector};
+use nalgebra::SVector;
 use proptest::prelude::*;
 
 use super::common::config;
@@ -295,23 +296,6 @@ fn the_config_says_which_temperature_weighs() {
     assert_eq!(adaptive.ess_target(), Some(5.0));
     let acc = Accumulator::<f64, 2, 4>::for_config(&fixed);
     assert_eq!(acc.weights().temperature(), 3.0);
-}
-
-struct Drift;
-
-impl Dynamics<f64, 1, 2> for Drift {
-    fn drift(&self, x: &SVector<f64, 1>, _t: f64) -> SVector<f64, 1> {
-        -0.5 * x
-    }
-    fn control_matrix(&self, _x: &SVector<f64, 1>, _t: f64) -> SMatrix<f64, 1, 2> {
-        SMatrix::<f64, 1, 2>::new(1.0, -0.5)
-    }
-}
-
-impl Cost<f64, 1> for Drift {
-    fn running(&self, x: &SVector<f64, 1>, _step: usize) -> f64 {
-        (x[0] - 1.0).powi(2)
-    }
 }
 
 const H: usize = 5;

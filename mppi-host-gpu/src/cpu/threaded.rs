@@ -141,19 +141,8 @@ where
         first: u32,
         costs: &mut [T],
     ) -> Result<(), Infallible> {
-        let (dynamics, cost) = (&self.dynamics, &self.cost);
-        self.workers.install(|| {
-            costs
-                .par_chunks_mut(CHUNK)
-                .enumerate()
-                .for_each(|(c, out)| {
-                    let mut buf = RolloutBuffers::<T, NU, N>::default();
-                    for (i, o) in out.iter_mut().enumerate() {
-                        let k = first.wrapping_add((c * CHUNK + i) as u32);
-                        *o = simulate(dynamics, cost, config, x0, t0, plan, iteration, k, &mut buf);
-                    }
-                });
-        });
+        let write = |o: &mut T, total: T, _: &RolloutBuffers<T, NU, N>| *o = total;
+        self.sample_into(config, x0, t0, plan, iteration, first, costs, write);
         Ok(())
     }
 
@@ -167,17 +156,44 @@ where
         first: u32,
         rows: &mut [[T; N]],
     ) -> Result<(), Infallible> {
+        let write = |o: &mut [T; N], _: T, buf: &RolloutBuffers<T, NU, N>| *o = buf.cost_to_go;
+        self.sample_into(config, x0, t0, plan, iteration, first, rows, write);
+        Ok(())
+    }
+}
+
+impl<D, C, T, const NU: usize, const N: usize> ThreadedEngine<D, C, T, NU, N>
+where
+    T: Real + Send + Sync,
+{
+    /// Rollouts `first ..` in chunks of [`CHUNK`] across the workers, each one's result written
+    /// into its entry of `out` by `write(entry, total, buffers)`.
+    #[allow(clippy::too_many_arguments)]
+    fn sample_into<R: Send, const NX: usize>(
+        &self,
+        config: &Config<T, NU>,
+        x0: &SVector<T, NX>,
+        t0: T,
+        plan: &Plan<T, NU, N>,
+        iteration: u64,
+        first: u32,
+        out: &mut [R],
+        write: impl Fn(&mut R, T, &RolloutBuffers<T, NU, N>) + Sync,
+    ) where
+        D: Dynamics<T, NX, NU> + Sync,
+        C: Cost<T, NX> + Sync,
+    {
         let (dynamics, cost) = (&self.dynamics, &self.cost);
         self.workers.install(|| {
-            rows.par_chunks_mut(CHUNK).enumerate().for_each(|(c, out)| {
+            out.par_chunks_mut(CHUNK).enumerate().for_each(|(c, out)| {
                 let mut buf = RolloutBuffers::<T, NU, N>::default();
                 for (i, o) in out.iter_mut().enumerate() {
                     let k = first.wrapping_add((c * CHUNK + i) as u32);
-                    simulate(dynamics, cost, config, x0, t0, plan, iteration, k, &mut buf);
-                    *o = buf.cost_to_go;
+                    let total =
+                        simulate(dynamics, cost, config, x0, t0, plan, iteration, k, &mut buf);
+                    write(o, total, &buf);
                 }
             });
         });
-        Ok(())
     }
 }

@@ -79,12 +79,7 @@ where
             return Ok(());
         }
         let end = first as usize + costs.len();
-        let mut params = *config.params();
-        params.rollouts = end;
-        let cfg = params
-            .validate(N)
-            .map_err(|e| GpuError::Config(format!("sampling rollouts 0..{end}: {e}")))?;
-        self.run(&cfg, x0, t0, plan, iteration)?;
+        self.run_first(config, x0, t0, plan, iteration, end)?;
         // Row 0 of the cost-to-go, `costs[0 * K + k]`, is each rollout's total.
         let bytes = self.ctx.read_buffer(
             &self.bufs.costs,
@@ -113,12 +108,7 @@ where
             return Ok(());
         }
         let end = first as usize + rows.len();
-        let mut params = *config.params();
-        params.rollouts = end;
-        let cfg = params
-            .validate(N)
-            .map_err(|e| GpuError::Config(format!("sampling rollouts 0..{end}: {e}")))?;
-        self.run(&cfg, x0, t0, plan, iteration)?;
+        self.run_first(config, x0, t0, plan, iteration, end)?;
         // Step-major on the device: `costs[i * K + k]`.
         let bytes = self
             .ctx
@@ -131,5 +121,29 @@ where
             }
         }
         Ok(())
+    }
+}
+
+impl<M, const NX: usize, const NU: usize, const N: usize> GpuEngine<M, NX, NU, N>
+where
+    M: GpuModel<NX, NU>,
+{
+    /// Runs the first `end` rollouts of `iteration` on the device (`config` with `end`
+    /// rollouts).
+    fn run_first(
+        &mut self,
+        config: &Config<f32, NU>,
+        x0: &SVector<f32, NX>,
+        t0: f32,
+        plan: &Plan<f32, NU, N>,
+        iteration: u64,
+        end: usize,
+    ) -> Result<(), GpuError> {
+        let mut params = *config.params();
+        params.rollouts = end;
+        let cfg = params
+            .validate(N)
+            .map_err(|e| GpuError::Config(format!("sampling rollouts 0..{end}: {e}")))?;
+        self.run(&cfg, x0, t0, plan, iteration)
     }
 }
