@@ -23,6 +23,7 @@ use nalgebra::SVector;
 use serde::Deserialize;
 
 use super::CompareError;
+use crate::engine::EngineKind;
 use crate::sim::{MAX_ITERATIONS, optimise};
 use crate::smoothing::PlanSmoother;
 
@@ -63,15 +64,6 @@ impl Default for ControllerSettings {
     }
 }
 
-/// The CPU engines a comparison can run on (both give the core's rollouts).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum CpuEngineKind {
-    /// The core's single-threaded [`ReferenceEngine`].
-    Reference,
-    /// The threaded [`ThreadedEngine`].
-    Threaded,
-}
-
 impl ControllerSettings {
     /// The weights' temperature these settings ask for.
     pub fn temperature(&self) -> Temperature<f64> {
@@ -89,13 +81,14 @@ impl ControllerSettings {
         params
     }
 
-    /// The engine named by `engine`.
-    pub fn engine_kind(&self) -> Result<CpuEngineKind, CompareError> {
-        match self.engine.as_str() {
-            "reference" => Ok(CpuEngineKind::Reference),
-            "cpu" => Ok(CpuEngineKind::Threaded),
-            other => Err(CompareError::Run(format!(
-                "controller.engine: `{other}`: expected reference or cpu"
+    /// The engine named by `engine`: [`EngineKind::Reference`] or [`EngineKind::Cpu`] (the
+    /// comparisons' models have no GPU twin here).
+    pub fn engine_kind(&self) -> Result<EngineKind, CompareError> {
+        match self.engine.parse::<EngineKind>() {
+            Ok(kind @ (EngineKind::Reference | EngineKind::Cpu)) => Ok(kind),
+            _ => Err(CompareError::Run(format!(
+                "controller.engine: `{}`: expected reference or cpu",
+                self.engine
             ))),
         }
     }
@@ -133,7 +126,7 @@ impl ControllerSettings {
 #[derive(Clone, Debug)]
 pub struct Controller<const NX: usize, const NU: usize, const N: usize> {
     mppi: Mppi<f64, NX, NU, N>,
-    engine: CpuEngineKind,
+    engine: EngineKind,
     iterations: usize,
     smoother: Option<PlanSmoother>,
 }
@@ -155,20 +148,75 @@ impl<const NX: usize, const NU: usize, const N: usize> Controller<NX, NU, N> {
     {
         // At most MAX_ITERATIONS passes (`build` checked it).
         let (mppi, n, smoother) = (&mut self.mppi, self.iterations, self.smoother.as_ref());
-        let status = match self.engine {
-            CpuEngineKind::Reference => {
-                let mut engine = ReferenceEngine::<_, _, f64, NU, N>::new(dynamics, cost);
-                optimise(mppi, &mut engine, x, t, n, smoother)
-            }
-            CpuEngineKind::Threaded => {
-                let mut engine = ThreadedEngine::<_, _, f64, NU, N>::new(dynamics, cost);
-                optimise(mppi, &mut engine, x, t, n, smoother)
-            }
+        let status = if self.engine == EngineKind::Reference {
+            let mut engine = ReferenceEngine::<_, _, f64, NU, N>::new(dynamics, cost);
+            optimise(mppi, &mut engine, x, t, n, smoother)
+        } else {
+            let mut engine = ThreadedEngine::<_, _, f64, NU, N>::new(dynamics, cost);
+            optimise(mppi, &mut engine, x, t, n, smoother)
         };
         let status = match status {
             Ok(s) => s,
             Err(never) => match never {},
         };
         (self.mppi.advance(), status)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::compare::racecar::RaceConfig;
+
+    fn race(controller: &str) -> Result<RaceConfig, toml::de::Error> {
+        toml::from_str(&format!("kind = \"fig3\"\n[controller]\n{controller}\n"))
+    }
+
+    #[test]
+    fn the_table_sets_the_controller_and_its_absence_is_the_papers() {
+        let paper: RaceConfig = toml::from_str("kind = \"fig3\"\n").unwrap();
+        assert_eq!(paper.controller, ControllerSettings::default());
+        assert_eq!(paper.controller.temperature(), Temperature::Coupled);
+        let c = race(
+            "ess_fraction = 0.02\nengine = \"cpu\"\niterations = 3\nsmoothing_window = 9\n\
+             noise_correlation = 0.5\ncontrol_rate_weight = 0.1",
+        )
+        .unwrap()
+        .controller;
+        assert_eq!(
+            c.temperature(),
+            Temperature::Adaptive(EssTarget::Fraction(0.02))
+        );
+        assert_eq!(c.engine_kind().unwrap(), EngineKind::Cpu);
+        let p = c.apply(MppiParams::<f64, 2>::isotropic(0.1, 1.0, 0.02, 100, 1.0));
+        assert_eq!(
+            (p.noise_correlation, p.control_rate_weight),
+            (0.5, 0.1),
+            "the settings reach the parameters"
+        );
+        assert!(c.build::<8, 2, 10>(p).is_ok());
+    }
+
+    #[test]
+    fn bad_settings_name_their_key() {
+        assert!(
+            race("ess_fractoin = 0.1").is_err(),
+            "unknown keys are refused"
+        );
+        let p = MppiParams::<f64, 2>::isotropic(0.1, 1.0, 0.02, 100, 1.0);
+        for (table, key) in [
+            ("engine = \"gpu\"", "controller.engine"),
+            ("iterations = 0", "controller.iterations"),
+            ("iterations = 65", "controller.iterations"),
+            ("smoothing_window = 4", "controller.smoothing_window"),
+            ("noise_correlation = 1.0", "noise_correlation"),
+            ("ess_fraction = 1.5", "ess_fraction"),
+        ] {
+            let c = race(table).unwrap().controller;
+            match c.build::<8, 2, 40>(p) {
+                Err(CompareError::Run(m)) => assert!(m.contains(key), "{table}: {m}"),
+                other => panic!("{table}: {other:?}"),
+            }
+        }
     }
 }
