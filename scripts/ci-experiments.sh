@@ -43,7 +43,7 @@ cut -d, -f1-3 "$out/smoke/results.csv" > "$out/whole.keys"
 cut -d, -f1-3 "$out/merged/results.csv" > "$out/merged.keys"
 cmp "$out/whole.keys" "$out/merged.keys" || { echo "the merged shards differ from the whole sweep" >&2; exit 1; }
 
-for f in fig3 fig4-5 fig7-8 fig9-10; do
+for f in fig3 fig3-averaging fig4-5 fig7-8 fig7-8-averaging fig9-10 fig9-10-averaging; do
   echo "reduced comparison: $f"
   cargo run --release -q -p mppi-sim --bin mppi-compare -- \
     "mppi-sim/experiments/compare/$f-ci.toml" "$out/$f" > "$out/$f.txt"
