@@ -527,6 +527,12 @@ proptest! {
             prop_assert!((got - full).abs() < 1e-9 * (1.0 + full.abs()), "{got} vs {full}");
         }
         prop_assert_eq!(terms.correction(&du, None, &r), 0.0);
+        // White noise charges nothing beyond the special case, whatever came before (even a
+        // non-finite previous perturbation).
+        let white_terms = ColoredTerms::new(Ou::new(0.0).unwrap(), nu).unwrap();
+        for p in [prev, SVector::<f64, 2>::new(f64::INFINITY, f64::NAN)] {
+            prop_assert_eq!(white_terms.correction(&du, Some(&p), &r), 0.0);
+        }
     }
 }
 

@@ -344,8 +344,17 @@ fn adaptive(weighting: Weighting, k: usize) -> mppi_core::Config<f64, 2> {
 fn every_adaptive_path_is_the_update_written_out() {
     let x0 = SVector::<f64, 1>::new(0.3);
     let start = P::filled(SVector::<f64, 2>::new(0.2, -0.1));
-    for weighting in [Weighting::Total, Weighting::CostToGo] {
-        let cfg = adaptive(weighting, 40);
+    // White noise, and time-correlated noise, whose perturbations every path regenerates
+    // coloured (the rollouts' stream and the updates' from the seed).
+    for (weighting, corr) in [
+        (Weighting::Total, 0.0),
+        (Weighting::CostToGo, 0.0),
+        (Weighting::Total, 0.7),
+        (Weighting::CostToGo, 0.7),
+    ] {
+        let mut p = *adaptive(weighting, 40).params();
+        p.noise_correlation = corr;
+        let cfg = p.validate(H).unwrap();
         let (want, tau) = by_hand(&cfg, &x0, &start, 3);
         // The reference engine, which recomputes its rollouts for the search.
         let mut engine = ReferenceEngine::<_, _, f64, 2, H>::new(Drift, Drift);
