@@ -1,0 +1,103 @@
+//! The cart-pole swing-up scenario (Sec. VI.A).
+
+use super::*;
+
+/// The pole angle's distance from upright, wrapped into `[0, pi]`.
+pub(super) fn from_upright(theta: f64) -> f64 {
+    let d = (theta - std::f64::consts::PI).rem_euclid(std::f64::consts::TAU);
+    d.min(std::f64::consts::TAU - d)
+}
+
+struct CartPoleMonitor(CartPoleCost<f64>);
+
+impl Monitor<4> for CartPoleMonitor {
+    fn cost(&self, x: &SVector<f64, 4>, _t: f64) -> f64 {
+        self.0.q(x.x, x.y, x.z, x.w)
+    }
+    /// Swung up: within 0.3 rad of upright and turning slower than 2 rad/s.
+    fn reached(&self, x: &SVector<f64, 4>, _t: f64) -> bool {
+        from_upright(x.y) < 0.3 && x.w.abs() < 2.0
+    }
+}
+
+pub(super) fn cartpole(
+    exp: &Experiment,
+    kind: EngineKind,
+    out: Option<&Path>,
+) -> Result<RunReport, Box<dyn Error>> {
+    let model = exp.cartpole.model();
+    let cost = CartPoleCost::<f64>::default();
+    let params = cartpole_params(exp)?;
+    let settings = exp.sim_settings::<4>()?;
+    let x0 = exp.initial_state(CartPoleVelocity::hanging())?;
+    let mut mppi = Mppi::<f64, 4, 1, CARTPOLE_N>::new(params)?;
+    let gpu = GpuSupport::Supported {
+        model: CartPole {
+            params: CartPoleParams {
+                gravity: model.gravity as f32,
+                length: model.pole_length as f32,
+                gain: model.velocity_gain as f32,
+                w_p: cost.position as f32,
+                w_theta: cost.angle as f32,
+                w_thetadot: cost.angular_velocity as f32,
+                w_pdot: cost.velocity as f32,
+                w_terminal: 0.0,
+            },
+        },
+        sync: |_, _| false,
+        launch: Launch::PerRollout,
+    };
+    let (mut engine, describe) =
+        build_engine::<_, _, _, 4, 1, CARTPOLE_N>(exp, kind, model, cost, &params, gpu)?;
+    let ep = run_episode(
+        &model,
+        &mut mppi,
+        &mut *engine,
+        &CartPoleMonitor(cost),
+        &x0,
+        &settings,
+        |_, _, _| {},
+    )?;
+
+    // Share of the second half of the episode spent within 0.3 rad of upright.
+    let half = ep.states.len() / 2;
+    let late = ep.states.get(half..).unwrap_or(&[]);
+    let upright =
+        late.iter().filter(|x| from_upright(x.y) < 0.3).count() as f64 / late.len().max(1) as f64;
+    let mut files = Vec::new();
+    if let Some(dir) = out {
+        files.extend(write_episode(
+            &ep,
+            dir,
+            &["p", "theta", "p_dot", "theta_dot"],
+            &["u"],
+            exp.output.plots,
+        )?);
+        if exp.output.plots {
+            let angles: Vec<f64> = ep.states.iter().map(|x| x.y).collect();
+            let controls: Vec<f64> = ep.controls.iter().map(|u| u[0]).collect();
+            let fig = CartPoleFigure {
+                times: ep.times.get(..controls.len()).unwrap_or(&[]),
+                angles: angles.get(..controls.len()).unwrap_or(&[]),
+                controls: &controls,
+                title: format!(
+                    "cart-pole swing-up, K = {}, nu = {}",
+                    params.rollouts, params.nu
+                ),
+            };
+            files.extend(draw(&fig, &dir.join("cartpole"))?);
+        }
+    }
+    Ok(RunReport {
+        scenario: Scenario::Cartpole,
+        engine: engine.name(),
+        engine_detail: detail(describe, &engine),
+        rollouts: params.rollouts,
+        nu: params.nu,
+        lambda: params.lambda,
+        dt: params.dt,
+        extra: vec![("upright share", upright)],
+        metrics: ep.metrics,
+        files,
+    })
+}
