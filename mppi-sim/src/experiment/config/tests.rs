@@ -1,4 +1,4 @@
-//! Experiment files: parsing, defaults and the errors that name their field and line.
+//! Tests of experiment files: parsing, defaults, and errors that name their field and line.
 
 use super::*;
 
