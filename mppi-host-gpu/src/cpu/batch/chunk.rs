@@ -20,6 +20,26 @@ pub(super) fn run_chunk<M, const NX: usize, const NU: usize, const N: usize, con
 ) where
     M: BatchModel<NX, NU, L>,
 {
+    // The colouring is a type chosen here, once per chunk, so that each instruction-set
+    // wrapper holds one copy of the rollout loop: with both copies in one wrapper the
+    // cart-pole's white rollouts ran 10% slower, even with the colouring out of line.
+    if ctx.prep.corr == 0.0 {
+        run_chunk_as::<M, White, NX, NU, N, L>(isa, ctx, job, chunk, scratch);
+    } else {
+        run_chunk_as::<M, Colour<NU, L>, NX, NU, N, L>(isa, ctx, job, chunk, scratch);
+    }
+}
+
+fn run_chunk_as<M, C, const NX: usize, const NU: usize, const N: usize, const L: usize>(
+    isa: Isa,
+    ctx: &Ctx<'_, M, NX, NU, N>,
+    job: Job<'_, NU, N, L>,
+    chunk: usize,
+    scratch: &mut Scratch<NU, N, L>,
+) where
+    M: BatchModel<NX, NU, L>,
+    C: Colouring<NU, L>,
+{
     match isa {
         #[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
         Isa::Avx2 => {
@@ -27,7 +47,7 @@ pub(super) fn run_chunk<M, const NX: usize, const NU: usize, const N: usize, con
             // AVX2 and FMA on this processor (`Isa::detect`, `BatchEngine::set_isa`).
             #[allow(unsafe_code)]
             unsafe {
-                run_chunk_avx2::<M, NX, NU, N, L>(ctx, job, chunk, scratch)
+                run_chunk_avx2::<M, C, NX, NU, N, L>(ctx, job, chunk, scratch)
             }
         }
         #[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
@@ -36,37 +56,39 @@ pub(super) fn run_chunk<M, const NX: usize, const NU: usize, const N: usize, con
             // FMA were detected.
             #[allow(unsafe_code)]
             unsafe {
-                run_chunk_avx512::<M, NX, NU, N, L>(ctx, job, chunk, scratch)
+                run_chunk_avx512::<M, C, NX, NU, N, L>(ctx, job, chunk, scratch)
             }
         }
-        _ => run_chunk_impl::<M, BaselineArith, NX, NU, N, L>(ctx, job, chunk, scratch),
+        _ => run_chunk_impl::<M, BaselineArith, C, NX, NU, N, L>(ctx, job, chunk, scratch),
     }
 }
 
 #[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
 #[target_feature(enable = "avx512f,avx512vl,avx512dq,avx512bw,avx2,fma")]
-fn run_chunk_avx512<M, const NX: usize, const NU: usize, const N: usize, const L: usize>(
+fn run_chunk_avx512<M, C, const NX: usize, const NU: usize, const N: usize, const L: usize>(
     ctx: &Ctx<'_, M, NX, NU, N>,
     job: Job<'_, NU, N, L>,
     chunk: usize,
     scratch: &mut Scratch<NU, N, L>,
 ) where
     M: BatchModel<NX, NU, L>,
+    C: Colouring<NU, L>,
 {
-    run_chunk_impl::<M, Fused, NX, NU, N, L>(ctx, job, chunk, scratch)
+    run_chunk_impl::<M, Fused, C, NX, NU, N, L>(ctx, job, chunk, scratch)
 }
 
 #[cfg(any(target_arch = "x86", target_arch = "x86_64"))]
 #[target_feature(enable = "avx2,fma")]
-fn run_chunk_avx2<M, const NX: usize, const NU: usize, const N: usize, const L: usize>(
+fn run_chunk_avx2<M, C, const NX: usize, const NU: usize, const N: usize, const L: usize>(
     ctx: &Ctx<'_, M, NX, NU, N>,
     job: Job<'_, NU, N, L>,
     chunk: usize,
     scratch: &mut Scratch<NU, N, L>,
 ) where
     M: BatchModel<NX, NU, L>,
+    C: Colouring<NU, L>,
 {
-    run_chunk_impl::<M, Fused, NX, NU, N, L>(ctx, job, chunk, scratch)
+    run_chunk_impl::<M, Fused, C, NX, NU, N, L>(ctx, job, chunk, scratch)
 }
 
 /// The multiply-add of the baseline path: fused where the build target itself has FMA
@@ -84,13 +106,15 @@ pub(crate) type BaselineArith = lanes::Unfused;
 /// the chunk's minimum, with lane-wise sums across blocks (so the reductions vectorise) and
 /// one fixed-order horizontal sum per slot.
 #[inline(always)]
-fn run_chunk_impl<M, A: Arith, const NX: usize, const NU: usize, const N: usize, const L: usize>(
+fn run_chunk_impl<M, A, C, const NX: usize, const NU: usize, const N: usize, const L: usize>(
     ctx: &Ctx<'_, M, NX, NU, N>,
     job: Job<'_, NU, N, L>,
     chunk: usize,
     scratch: &mut Scratch<NU, N, L>,
 ) where
     M: BatchModel<NX, NU, L>,
+    A: Arith,
+    C: Colouring<NU, L>,
 {
     let len = ctx.chunk as usize;
     let start = chunk * len;
@@ -111,7 +135,7 @@ fn run_chunk_impl<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
                 ctg: [[0.0; L]; N],
             });
             for (b, block) in kept.iter_mut().enumerate() {
-                simulate_block::<M, A, NX, NU, N, L>(ctx, (start + b * L) as u32, block);
+                simulate_block::<M, A, C, NX, NU, N, L>(ctx, (start + b * L) as u32, block);
             }
             return;
         }
@@ -123,7 +147,7 @@ fn run_chunk_impl<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
                 .enumerate()
             {
                 let k0 = ctx.first.wrapping_add((start + b * L) as u32);
-                simulate_block::<M, A, NX, NU, N, L>(ctx, k0, block);
+                simulate_block::<M, A, C, NX, NU, N, L>(ctx, k0, block);
                 if let Some(total) = block.ctg.first() {
                     for (o, c) in out.iter_mut().zip(total) {
                         *o = *c;
@@ -139,7 +163,7 @@ fn run_chunk_impl<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
                 .enumerate()
             {
                 let k0 = ctx.first.wrapping_add((start + b * L) as u32);
-                simulate_block::<M, A, NX, NU, N, L>(ctx, k0, block);
+                simulate_block::<M, A, C, NX, NU, N, L>(ctx, k0, block);
                 for (l, row) in out.iter_mut().enumerate() {
                     for (dst, step) in row.iter_mut().zip(&block.ctg) {
                         *dst = step[l];
@@ -171,7 +195,7 @@ fn run_chunk_impl<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
         let k0 = start + b * L;
         let valid = (end - k0).min(L);
         if simulate {
-            simulate_block::<M, A, NX, NU, N, L>(ctx, k0 as u32, block);
+            simulate_block::<M, A, C, NX, NU, N, L>(ctx, k0 as u32, block);
         }
         non_finite = non_finite.saturating_add(mask_block(block, valid, mins));
     }
@@ -188,6 +212,29 @@ fn run_chunk_impl<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
     acc.add_reduced(r);
 }
 
+/// What a block does to its normals before they are scaled: nothing ([`White`]), or the AR(1)
+/// colouring ([`Colour`]). A type, not a flag, so that the white rollout carries no state and
+/// no test.
+trait Colouring<const NU: usize, const L: usize> {
+    /// Whether the rollout is charged the likelihood ratio of time-correlated noise.
+    const CORRELATED: bool;
+    fn start() -> Self;
+    fn apply(&mut self, p: &Prepared<NU>, eps: &mut [[f32; L]; NU]);
+}
+
+/// White noise: the normals as they are.
+struct White;
+
+impl<const NU: usize, const L: usize> Colouring<NU, L> for White {
+    const CORRELATED: bool = false;
+    #[inline(always)]
+    fn start() -> Self {
+        White
+    }
+    #[inline(always)]
+    fn apply(&mut self, _: &Prepared<NU>, _: &mut [[f32; L]; NU]) {}
+}
+
 /// The AR(1) colouring of a block's normals (the core's `Ou::step`, unfused as there):
 /// `z_0 = eps_0`, `z_i = a z_{i-1} + b eps_i`.
 struct Colour<const NU: usize, const L: usize> {
@@ -195,8 +242,10 @@ struct Colour<const NU: usize, const L: usize> {
     started: bool,
 }
 
-impl<const NU: usize, const L: usize> Colour<NU, L> {
-    fn new() -> Self {
+impl<const NU: usize, const L: usize> Colouring<NU, L> for Colour<NU, L> {
+    const CORRELATED: bool = true;
+    #[inline(always)]
+    fn start() -> Self {
         Self {
             prev: [[0.0; L]; NU],
             started: false,
@@ -220,11 +269,11 @@ impl<const NU: usize, const L: usize> Colour<NU, L> {
 /// The perturbed, clamped controls of one step (Algorithm 1 line 11) for plan entry `u`,
 /// with `du = v - u` stored in `du_out`.
 #[inline(always)]
-fn sample<A: Arith, const NU: usize, const L: usize>(
+fn sample<A: Arith, C: Colouring<NU, L>, const NU: usize, const L: usize>(
     p: &Prepared<NU>,
     u: &[f32; NU],
     normals: &mut LaneNormals<L>,
-    colour: &mut Colour<NU, L>,
+    colour: &mut C,
     du_out: &mut [[f32; L]; NU],
 ) -> [[f32; L]; NU] {
     // A plain loop, not `array::from_fn`: its closure is not inlined into the
@@ -233,9 +282,7 @@ fn sample<A: Arith, const NU: usize, const L: usize>(
     for e in eps.iter_mut() {
         *e = normals.next_normal::<A>();
     }
-    if p.corr != 0.0 {
-        colour.apply(p, &mut eps);
-    }
+    colour.apply(p, &mut eps);
     let mut v = [[0.0f32; L]; NU];
     for (j, (vj, duj)) in v.iter_mut().zip(du_out.iter_mut()).enumerate() {
         for (l, (vl, dul)) in vj.iter_mut().zip(duj.iter_mut()).enumerate() {
@@ -283,9 +330,18 @@ fn charge<A: Arith, const NU: usize, const L: usize>(
     }
 }
 
-/// Simulates rollouts `k0 .. k0 + L` (Algorithm 1 lines 10-13, as the core's `simulate`).
+/// Simulates rollouts `k0 .. k0 + L` (Algorithm 1 lines 10-13, as the core's `simulate`), with
+/// the normals coloured by `C`.
 #[inline(always)]
-fn simulate_block<M, A: Arith, const NX: usize, const NU: usize, const N: usize, const L: usize>(
+fn simulate_block<
+    M,
+    A: Arith,
+    C: Colouring<NU, L>,
+    const NX: usize,
+    const NU: usize,
+    const N: usize,
+    const L: usize,
+>(
     ctx: &Ctx<'_, M, NX, NU, N>,
     k0: u32,
     out: &mut Block<NU, N, L>,
@@ -307,11 +363,12 @@ fn simulate_block<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
         }
     }
     let mut normals = LaneNormals::<L>::new(p.seed, ctx.iteration, k0);
-    let mut colour = Colour::<NU, L>::new();
+    let mut colour = C::start();
     let mut t = ctx.t0;
     if M::CAN_TERMINATE {
         for i in 0..N {
-            let v = sample::<A, NU, L>(p, &ctx.plan[i], &mut normals, &mut colour, &mut out.du[i]);
+            let v =
+                sample::<A, C, NU, L>(p, &ctx.plan[i], &mut normals, &mut colour, &mut out.du[i]);
             let prev = x;
             model.step::<A>(&mut x, &v, t, p.dt);
             for (xj, pj) in x.iter_mut().zip(prev.iter()) {
@@ -330,11 +387,11 @@ fn simulate_block<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
         // Step `i + 1`'s controls are drawn before step `i`'s cost, so the cost at `x_{i+1}`
         // and the step from it are one call: the same values in the same order as
         // `step` then `running` per step.
-        let v = sample::<A, NU, L>(p, &ctx.plan[0], &mut normals, &mut colour, &mut out.du[0]);
+        let v = sample::<A, C, NU, L>(p, &ctx.plan[0], &mut normals, &mut colour, &mut out.du[0]);
         model.step::<A>(&mut x, &v, t, p.dt);
         t += p.dt;
         for i in 0..N - 1 {
-            let v = sample::<A, NU, L>(
+            let v = sample::<A, C, NU, L>(
                 p,
                 &ctx.plan[i + 1],
                 &mut normals,
@@ -351,7 +408,7 @@ fn simulate_block<M, A: Arith, const NX: usize, const NU: usize, const N: usize,
     if p.rate != 0.0 {
         charge_rate::<NU, N, L>(p, &ctx.plan, out);
     }
-    if p.corr != 0.0 {
+    if C::CORRELATED {
         charge_correlation::<NU, N, L>(p, out);
     }
     // Cost-to-go, backwards, compensated (the core's KahanSum as selects).
