@@ -301,20 +301,10 @@ impl<T: Real, const NU: usize, const N: usize> NoiseSource<T, NU> for NoiseTenso
 /// and the update uses the clamped perturbation `v - u_i` (so every sampled control, and every
 /// convex combination of them, respects the bounds).
 ///
-/// `COLOUR` (the default) colours the normals when the configuration has a
-/// [`noise_correlation`](crate::MppiParams::noise_correlation); a stream with `COLOUR = false`
-/// takes its normals as they come (white, or coloured already by [`Ou::colour`]), with no
-/// test per step: the core's rollout picks one of the two once per rollout.
-///
-/// [`Ou::colour`]: crate::colored::Ou::colour
+/// The normals are coloured when the configuration has a
+/// [`noise_correlation`](crate::MppiParams::noise_correlation).
 #[derive(Clone, Debug)]
-pub struct PerturbationStream<
-    'a,
-    T: Real,
-    const NU: usize,
-    I = SeededNormals<T, NU>,
-    const COLOUR: bool = true,
-> {
+pub struct PerturbationStream<'a, T: Real, const NU: usize, I = SeededNormals<T, NU>> {
     config: &'a Config<T, NU>,
     normals: I,
     /// The previous coloured normal (time-correlated noise only).
@@ -345,29 +335,7 @@ where
             prev: None,
         }
     }
-}
 
-impl<'a, T, const NU: usize, I> PerturbationStream<'a, T, NU, I, false>
-where
-    T: Real,
-    I: Iterator<Item = SVector<T, NU>>,
-{
-    /// The perturbations made from `normals` as they are: no colouring, whatever the
-    /// configuration says.
-    pub fn from_normals_as_given(config: &'a Config<T, NU>, normals: I) -> Self {
-        Self {
-            config,
-            normals,
-            prev: None,
-        }
-    }
-}
-
-impl<'a, T, const NU: usize, I, const COLOUR: bool> PerturbationStream<'a, T, NU, I, COLOUR>
-where
-    T: Real,
-    I: Iterator<Item = SVector<T, NU>>,
-{
     /// The raw (unclamped) perturbation of the next step: `sqrt(nu/dt) L z` (NaN once the
     /// normals run out), where `z` is the normal `eps` itself for white noise and its
     /// colouring `a z_prev + sqrt(1 - a^2) eps` under
@@ -379,7 +347,7 @@ where
             .next()
             .unwrap_or_else(|| fixed::repeat(T::zero() / T::zero()));
         let ou = self.config.colored().ou();
-        if COLOUR && ou.a() != T::zero() {
+        if ou.a() != T::zero() {
             eps = ou.step(self.prev.as_ref(), &eps);
             self.prev = Some(eps);
         }

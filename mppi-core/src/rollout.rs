@@ -144,72 +144,11 @@ where
     C: Cost<T, NX>,
     S: NoiseSource<T, NU> + ?Sized,
 {
-    let normals = noise.normals(config.params().seed, iteration, k)?;
-    // The colouring is chosen once per rollout, not tested at every step of the loop.
-    let ou = *config.colored().ou();
-    Ok(if ou.a() == T::zero() {
-        rollout(dynamics, cost, config, normals, x0, t0, plan, buf)
-    } else {
-        coloured(
-            dynamics,
-            cost,
-            config,
-            ou.colour(normals),
-            x0,
-            t0,
-            plan,
-            buf,
-        )
-    })
-}
-
-/// The rollout of coloured normals, kept out of line so that the white loop is the one copy
-/// inlined into the engines.
-#[allow(clippy::too_many_arguments)]
-#[cold]
-#[inline(never)]
-fn coloured<T, D, C, I, const NX: usize, const NU: usize, const N: usize>(
-    dynamics: &D,
-    cost: &C,
-    config: &Config<T, NU>,
-    normals: I,
-    x0: &SVector<T, NX>,
-    t0: T,
-    plan: &Plan<T, NU, N>,
-    buf: &mut RolloutBuffers<T, NU, N>,
-) -> T
-where
-    T: Real,
-    D: Dynamics<T, NX, NU>,
-    C: Cost<T, NX>,
-    I: Iterator<Item = SVector<T, NU>>,
-{
-    rollout(dynamics, cost, config, normals, x0, t0, plan, buf)
-}
-
-/// The rollout of [`simulate_with`] from its perturbation stream.
-#[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn rollout<T, D, C, I, const NX: usize, const NU: usize, const N: usize>(
-    dynamics: &D,
-    cost: &C,
-    config: &Config<T, NU>,
-    normals: I,
-    x0: &SVector<T, NX>,
-    t0: T,
-    plan: &Plan<T, NU, N>,
-    buf: &mut RolloutBuffers<T, NU, N>,
-) -> T
-where
-    T: Real,
-    D: Dynamics<T, NX, NU>,
-    C: Cost<T, NX>,
-    I: Iterator<Item = SVector<T, NU>>,
-{
     let dt = config.params().dt;
     let r = config.control_weight();
     let coeff = config.exploration_coeff();
-    let mut noise = PerturbationStream::from_normals_as_given(config, normals);
+    let normals = noise.normals(config.params().seed, iteration, k)?;
+    let mut noise = PerturbationStream::from_normals(config, normals);
     let mut x = *x0;
     let mut frozen = cost.terminated(&x);
     let mut t = t0;
@@ -261,10 +200,11 @@ where
         acc.add(*c);
         *c = acc.value();
     }
-    buf.cost_to_go
+    Ok(buf
+        .cost_to_go
         .first()
         .copied()
-        .unwrap_or_else(|| acc.value())
+        .unwrap_or_else(|| acc.value()))
 }
 
 #[cfg(test)]
