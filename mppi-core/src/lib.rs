@@ -28,6 +28,7 @@ pub mod model;
 pub mod noise;
 pub mod params;
 pub mod plan;
+pub mod plant;
 pub mod rollout;
 pub mod scalar;
 pub mod smooth;

@@ -1,0 +1,400 @@
+//! A model and its cost written once, for every engine.
+//!
+//! A [`Plant`] is a control problem's dynamics ([`Plant`]), running and terminal cost and
+//! crash test ([`PlantCost`]) and constants ([`PlantParams`]), written as functions generic
+//! over a [`ModelScalar`]. The same source then runs
+//!
+//! - on one scalar (`f32`, `f64`, MPC-DDP's dual numbers): [`ScalarPlant`] makes it a
+//!   [`Dynamics`] + [`Cost`], for the reference engine, the firmware and the simulator;
+//! - on structure-of-arrays lanes (`mppi_host_gpu::cpu::Lanes`), for the SIMD CPU engine;
+//! - on a recording scalar that emits WGSL (`mppi_host_gpu::gpu::Wgsl`), for the GPU engine.
+//!
+//! Why a scalar trait of its own rather than [`Real`]: `Real` is nalgebra's `RealField`, whose
+//! comparisons return `bool` and whose hundred-odd methods assume one number. A lane of eight
+//! rollouts or a WGSL expression compares to a *mask*, and branches become selects. So
+//! `ModelScalar` holds the arithmetic a model needs, comparisons that return
+//! [`Mask`](ModelScalar::Mask)s and [`select`](ModelScalar::select); every [`Real`] is one
+//! (with `Mask = bool`).
+//!
+//! A model's constants live in one [`Parameters`] struct, declared with [`parameters!`]:
+//! the one place they are written, read by every engine (lifted to its scalar) and uploaded
+//! to the GPU as its parameter block.
+//!
+//! ```
+//! use mppi_core::plant::{ModelScalar, Of, Plant, PlantCost, PlantParams, ScalarPlant};
+//! use mppi_core::{Cost, Dynamics};
+//!
+//! mppi_core::parameters! {
+//!     /// A damped pendulum's constants.
+//!     pub struct PendulumParams {
+//!         /// Gravity over length [1/s^2].
+//!         pub g_over_l = 9.81,
+//!         /// Damping [1/s].
+//!         pub damping = 0.1,
+//!     }
+//! }
+//!
+//! #[derive(Default)]
+//! struct Pendulum(PendulumParams);
+//!
+//! impl PlantParams for Pendulum {
+//!     type Params = PendulumParams;
+//!     const NAME: &'static str = "pendulum";
+//!     fn params(&self) -> &PendulumParams {
+//!         &self.0
+//!     }
+//! }
+//!
+//! impl PlantCost<2> for Pendulum {
+//!     fn running<S: ModelScalar>(_p: &Of<Self, S>, x: &[S; 2], _step: S) -> S {
+//!         let up = S::constant(1.0) + x[0].sincos().1;
+//!         up * up + S::constant(0.1) * x[1] * x[1]
+//!     }
+//! }
+//!
+//! impl Plant<2, 1> for Pendulum {
+//!     const ACTUATED_START: usize = 1;
+//!     fn vector_field<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 2], u: &[S; 1], _t: S) -> [S; 2] {
+//!         let (sin, _) = x[0].sincos();
+//!         [x[1], u[0] - p.g_over_l * sin - p.damping * x[1]]
+//!     }
+//! }
+//!
+//! let model = ScalarPlant(Pendulum::default());
+//! let x = mppi_core::nalgebra::Vector2::new(0.5f64, 0.0);
+//! let f = model.drift(&x, 0.0);
+//! assert!((f[1] + 9.81 * 0.5f64.sin()).abs() < 1e-12);
+//! assert_eq!(model.control_matrix(&x, 0.0)[1], 1.0);
+//! assert!(model.running(&x, 0) > 0.0);
+//! ```
+
+use core::ops::{Add, BitAnd, BitOr, Div, Mul, Neg, Not, Sub};
+
+use nalgebra::{ComplexField, RealField, SMatrix, SVector};
+
+use crate::{Cost, Dynamics, Real};
+
+/// The arithmetic a [`Plant`] is written in: one number, a lane of numbers, or a WGSL
+/// expression.
+///
+/// Comparisons give a [`Mask`](ModelScalar::Mask) and branches are
+/// [`select`](ModelScalar::select)s, so the same code runs on SIMD lanes and on the GPU.
+/// The functions are the ones the engines evaluate the same way to within their stated
+/// tolerances: the rounding of `sincos` and `exp` differs between `f32` (the core's `fastmath`),
+/// the lanes (Cephes) and WGSL (the driver's).
+pub trait ModelScalar:
+    Copy
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+{
+    /// The result of a comparison: `bool` for one number, one flag per lane, or a WGSL
+    /// `bool` expression.
+    type Mask: Copy
+        + BitAnd<Output = Self::Mask>
+        + BitOr<Output = Self::Mask>
+        + Not<Output = Self::Mask>;
+
+    /// A constant (rounded to nearest where the scalar is `f32`).
+    fn constant(v: f64) -> Self;
+    /// `(sin x, cos x)`.
+    fn sincos(self) -> (Self, Self);
+    /// `sqrt x`.
+    fn sqrt(self) -> Self;
+    /// `|x|`.
+    fn abs(self) -> Self;
+    /// The smaller of two.
+    fn min(self, other: Self) -> Self;
+    /// The larger of two.
+    fn max(self, other: Self) -> Self;
+    /// `e^x`.
+    fn exp(self) -> Self;
+    /// `atan x`.
+    fn atan(self) -> Self;
+    /// `self < other`.
+    fn lt(self, other: Self) -> Self::Mask;
+    /// `self > other`.
+    fn gt(self, other: Self) -> Self::Mask;
+    /// A mask that holds nowhere.
+    fn never() -> Self::Mask;
+    /// `if mask { a } else { b }`, lane by lane.
+    fn select(mask: Self::Mask, a: Self, b: Self) -> Self;
+    /// `self * b + c`: fused where the engine fuses (the SIMD lanes with FMA), two roundings
+    /// elsewhere.
+    #[inline(always)]
+    fn mul_add(self, b: Self, c: Self) -> Self {
+        self * b + c
+    }
+    /// `self` clamped to `[lo, hi]` (`lo <= hi`).
+    #[inline(always)]
+    fn clamp_to(self, lo: Self, hi: Self) -> Self {
+        self.max(lo).min(hi)
+    }
+}
+
+impl<T: Real> ModelScalar for T {
+    type Mask = bool;
+    #[inline(always)]
+    fn constant(v: f64) -> Self {
+        T::c(v)
+    }
+    #[inline(always)]
+    fn sincos(self) -> (Self, Self) {
+        self.fast_sin_cos()
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        <T as ComplexField>::sqrt(self)
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        <T as ComplexField>::abs(self)
+    }
+    #[inline(always)]
+    fn min(self, other: Self) -> Self {
+        <T as RealField>::min(self, other)
+    }
+    #[inline(always)]
+    fn max(self, other: Self) -> Self {
+        <T as RealField>::max(self, other)
+    }
+    #[inline(always)]
+    fn exp(self) -> Self {
+        <T as ComplexField>::exp(self)
+    }
+    #[inline(always)]
+    fn atan(self) -> Self {
+        <T as ComplexField>::atan(self)
+    }
+    #[inline(always)]
+    fn lt(self, other: Self) -> bool {
+        self < other
+    }
+    #[inline(always)]
+    fn gt(self, other: Self) -> bool {
+        self > other
+    }
+    #[inline(always)]
+    fn never() -> bool {
+        false
+    }
+    #[inline(always)]
+    fn select(mask: bool, a: Self, b: Self) -> Self {
+        if mask { a } else { b }
+    }
+}
+
+/// A model's constants: one struct, declared with [`parameters!`], holding `f64` values.
+///
+/// Every engine reads it [lifted](Parameters::lift) to its own scalar: constants for one
+/// number (exact in `f64`, rounded once in `f32`), splats for the lanes, and `params.<name>`
+/// reads of the uploaded block for WGSL.
+pub trait Parameters: Copy {
+    /// The same struct with every field of type `S`.
+    type Of<S: ModelScalar>: Copy;
+    /// The field names, in declaration order (the WGSL `Params` struct's fields).
+    const NAMES: &'static [&'static str];
+    /// The struct with field `i` (declaration order) replaced by `f(i, value)`.
+    fn lift<S: ModelScalar>(&self, f: impl FnMut(usize, f64) -> S) -> Self::Of<S>;
+    /// Field `i`'s value, `None` past the last.
+    fn value(&self, i: usize) -> Option<f64>;
+}
+
+/// `P`'s parameters lifted to `S`: what a plant's functions read.
+pub type Of<P, S> = <<P as PlantParams>::Params as Parameters>::Of<S>;
+
+/// A plant's name and parameters, whatever its dimensions.
+pub trait PlantParams {
+    /// Its [`Parameters`].
+    type Params: Parameters;
+    /// A short name, for labels and error messages.
+    const NAME: &'static str;
+    /// The current parameters.
+    fn params(&self) -> &Self::Params;
+}
+
+/// Declares a model's [`Parameters`] struct: each field with its default, in `f64`.
+///
+/// It defines `pub struct Name<S = f64>` with the fields of type `S`, `Default` (the values
+/// given) and [`Parameters`] for `Name<f64>`. Attributes (docs, `derive`s) pass through.
+#[macro_export]
+macro_rules! parameters {
+    (
+        $(#[$meta:meta])*
+        $vis:vis struct $name:ident {
+            $( $(#[$fmeta:meta])* $fvis:vis $field:ident = $default:expr ),+ $(,)?
+        }
+    ) => {
+        $(#[$meta])*
+        #[derive(Clone, Copy, Debug, PartialEq)]
+        $vis struct $name<S = f64> {
+            $( $(#[$fmeta])* $fvis $field: S, )+
+        }
+
+        impl ::core::default::Default for $name<f64> {
+            fn default() -> Self {
+                Self { $( $field: $default, )+ }
+            }
+        }
+
+        impl $crate::plant::Parameters for $name<f64> {
+            type Of<S: $crate::plant::ModelScalar> = $name<S>;
+            const NAMES: &'static [&'static str] = &[$(stringify!($field)),+];
+            #[allow(unused_assignments)]
+            fn lift<S: $crate::plant::ModelScalar>(
+                &self,
+                mut f: impl FnMut(usize, f64) -> S,
+            ) -> $name<S> {
+                let mut i = 0usize;
+                $name {
+                    $( $field: {
+                        let v = f(i, self.$field);
+                        i += 1;
+                        v
+                    }, )+
+                }
+            }
+            fn value(&self, i: usize) -> ::core::option::Option<f64> {
+                let values = [$(self.$field),+];
+                values.get(i).copied()
+            }
+        }
+    };
+}
+
+/// A plant's cost and crash test on `NX` states, generic over the scalar (the cost half of a
+/// [`Plant`]; apart from the dynamics because the core's [`Cost`] has no control dimension).
+pub trait PlantCost<const NX: usize>: PlantParams {
+    /// Whether [`terminated`](PlantCost::terminated) can ever hold.
+    const CAN_TERMINATE: bool = false;
+
+    /// Running cost `q(x)` per unit time of the state reached at the end of step `step`.
+    fn running<S: ModelScalar>(p: &Of<Self, S>, x: &[S; NX], step: S) -> S;
+
+    /// Terminal cost `phi(x_N)`. Defaults to zero.
+    #[inline(always)]
+    fn terminal<S: ModelScalar>(p: &Of<Self, S>, x: &[S; NX]) -> S {
+        let _ = (p, x);
+        S::constant(0.0)
+    }
+
+    /// Whether a rollout ends at `x` (a crash; the engines then freeze the state). Defaults
+    /// to never.
+    #[inline(always)]
+    fn terminated<S: ModelScalar>(p: &Of<Self, S>, x: &[S; NX]) -> S::Mask {
+        let _ = (p, x);
+        S::never()
+    }
+}
+
+/// A control problem written once: its dynamics on `NX` states and `NU` controls, with the
+/// cost of [`PlantCost`], generic over the scalar.
+///
+/// The functions are associated functions that read only the lifted [`Parameters`] and their
+/// arguments, so an engine can evaluate them on any [`ModelScalar`] (see the
+/// [module docs](self) for an example and the engines that run it).
+pub trait Plant<const NX: usize, const NU: usize>: PlantCost<NX> {
+    /// Where the directly actuated states begin (Eq. 2, [`Dynamics::ACTUATED_START`]).
+    const ACTUATED_START: usize = 0;
+
+    /// `dx/dt = f(x, t) + G(x, t) u`. Written control-affine, as the paper's models are:
+    /// [`ScalarPlant`] reads `f` at `u = 0` and `G`'s columns as the differences at the unit
+    /// controls.
+    fn vector_field<S: ModelScalar>(p: &Of<Self, S>, x: &[S; NX], u: &[S; NU], t: S) -> [S; NX];
+
+    /// One step of length `dt` (Algorithm 1, line 12). Defaults to explicit Euler on
+    /// [`vector_field`](Plant::vector_field).
+    #[inline(always)]
+    fn step<S: ModelScalar>(p: &Of<Self, S>, x: &[S; NX], u: &[S; NU], t: S, dt: S) -> [S; NX] {
+        let f = Self::vector_field(p, x, u, t);
+        let mut next = *x;
+        for (n, d) in next.iter_mut().zip(f) {
+            *n = d.mul_add(dt, *n);
+        }
+        next
+    }
+}
+
+/// A [`Plant`] on one scalar: [`Dynamics`] + [`Cost`] for every [`Real`] (`f32`, `f64`, dual
+/// numbers), so the reference engine, the firmware and the simulator run it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ScalarPlant<P>(pub P);
+
+impl<P: PlantParams> ScalarPlant<P> {
+    /// The parameters as `T` constants.
+    #[inline(always)]
+    fn lifted<T: Real>(&self, params: &P::Params) -> Of<P, T> {
+        params.lift(|_, v| T::c(v))
+    }
+}
+
+#[inline(always)]
+fn column<T: Real, const N: usize>(v: &SVector<T, N>) -> [T; N] {
+    let [col] = v.data.0;
+    col
+}
+
+impl<T: Real, const NX: usize, const NU: usize, P: Plant<NX, NU>> Dynamics<T, NX, NU>
+    for ScalarPlant<P>
+{
+    const ACTUATED_START: usize = P::ACTUATED_START;
+
+    fn drift(&self, x: &SVector<T, NX>, t: T) -> SVector<T, NX> {
+        let p = self.lifted::<T>(self.0.params());
+        SVector::from(P::vector_field(&p, &column(x), &[T::zero(); NU], t))
+    }
+
+    fn control_matrix(&self, x: &SVector<T, NX>, t: T) -> SMatrix<T, NX, NU> {
+        let p = self.lifted::<T>(self.0.params());
+        let xa = column(x);
+        let f = P::vector_field(&p, &xa, &[T::zero(); NU], t);
+        let mut g = SMatrix::<T, NX, NU>::from_fn(|_, _| T::zero());
+        for (j, mut col) in g.column_iter_mut().enumerate() {
+            let mut e = [T::zero(); NU];
+            if let Some(ej) = e.get_mut(j) {
+                *ej = T::one();
+            }
+            let fe = P::vector_field(&p, &xa, &e, t);
+            for ((c, a), b) in col.iter_mut().zip(fe).zip(f) {
+                *c = a - b;
+            }
+        }
+        g
+    }
+
+    #[inline]
+    fn vector_field(&self, x: &SVector<T, NX>, u: &SVector<T, NU>, t: T) -> SVector<T, NX> {
+        let p = self.lifted::<T>(self.0.params());
+        SVector::from(P::vector_field(&p, &column(x), &column(u), t))
+    }
+
+    #[inline]
+    fn step(&self, x: &SVector<T, NX>, u: &SVector<T, NU>, t: T, dt: T) -> SVector<T, NX> {
+        let p = self.lifted::<T>(self.0.params());
+        SVector::from(P::step(&p, &column(x), &column(u), t, dt))
+    }
+}
+
+impl<T: Real, const NX: usize, P: PlantCost<NX>> Cost<T, NX> for ScalarPlant<P> {
+    #[inline]
+    fn running(&self, x: &SVector<T, NX>, step: usize) -> T {
+        let p = self.lifted::<T>(self.0.params());
+        P::running(&p, &column(x), T::of_usize(step))
+    }
+
+    #[inline]
+    fn terminal(&self, x: &SVector<T, NX>) -> T {
+        let p = self.lifted::<T>(self.0.params());
+        P::terminal(&p, &column(x))
+    }
+
+    #[inline]
+    fn terminated(&self, x: &SVector<T, NX>) -> bool {
+        P::CAN_TERMINATE && {
+            let p = self.lifted::<T>(self.0.params());
+            P::terminated::<T>(&p, &column(x))
+        }
+    }
+}
