@@ -4,10 +4,14 @@
 //! crash test ([`PlantCost`]) and constants ([`PlantParams`]), written as functions generic
 //! over a [`ModelScalar`]. The same source then runs
 //!
-//! - on one scalar (`f32`, `f64`, MPC-DDP's dual numbers): [`ScalarPlant`] makes it a
-//!   [`Dynamics`] + [`Cost`], for the reference engine, the firmware and the simulator;
-//! - on structure-of-arrays lanes (`mppi_host_gpu::cpu::Lanes`), for the SIMD CPU engine;
-//! - on a recording scalar that emits WGSL (`mppi_host_gpu::gpu::Wgsl`), for the GPU engine.
+//! wrapped in one [`PlantModel`]:
+//!
+//! - on one scalar (`f32`, `f64`, MPC-DDP's dual numbers): `PlantModel` is a [`Dynamics`] +
+//!   [`Cost`], for the reference and threaded engines, the firmware and the simulator;
+//! - on structure-of-arrays lanes (`mppi_host_gpu::cpu::Lanes`): `PlantModel` is a
+//!   `BatchModel` of the SIMD CPU engine;
+//! - on a recording scalar that emits WGSL (`mppi_host_gpu::gpu::Wgsl`): `PlantModel` is a
+//!   `GpuModel` of the GPU engine.
 //!
 //! Why a scalar trait of its own rather than [`Real`]: `Real` is nalgebra's `RealField`, whose
 //! comparisons return `bool` and whose hundred-odd methods assume one number. A lane of eight
@@ -21,12 +25,12 @@
 //! to the GPU as its parameter block.
 //!
 //! ```
-//! use mppi_core::plant::{ModelScalar, Of, Plant, PlantCost, PlantParams, ScalarPlant};
+//! use mppi_core::plant::{ModelScalar, Of, Plant, PlantCost, PlantModel, PlantParams};
 //! use mppi_core::{Cost, Dynamics};
 //!
 //! mppi_core::parameters! {
 //!     /// A damped pendulum's constants.
-//!     pub struct PendulumParams {
+//!     pub struct PendulumParams / PendulumParamsOf {
 //!         /// Gravity over length [1/s^2].
 //!         pub g_over_l = 9.81,
 //!         /// Damping [1/s].
@@ -60,7 +64,7 @@
 //!     }
 //! }
 //!
-//! let model = ScalarPlant(Pendulum::default());
+//! let model = PlantModel(Pendulum::default());
 //! let x = mppi_core::nalgebra::Vector2::new(0.5f64, 0.0);
 //! let f = model.drift(&x, 0.0);
 //! assert!((f[1] + 9.81 * 0.5f64.sin()).abs() < 1e-12);
@@ -186,7 +190,7 @@ impl<T: Real> ModelScalar for T {
     }
 }
 
-/// A model's constants: one struct, declared with [`parameters!`], holding `f64` values.
+/// A model's constants: one struct of `f64` values, declared with [`parameters!`].
 ///
 /// Every engine reads it [lifted](Parameters::lift) to its own scalar: constants for one
 /// number (exact in `f64`, rounded once in `f32`), splats for the lanes, and `params.<name>`
@@ -202,7 +206,8 @@ pub trait Parameters: Copy {
     fn value(&self, i: usize) -> Option<f64>;
 }
 
-/// `P`'s parameters lifted to `S`: what a plant's functions read.
+/// `P`'s parameters lifted to `S` (the `NameOf<S>` of [`parameters!`]): what a plant's
+/// functions read.
 pub type Of<P, S> = <<P as PlantParams>::Params as Parameters>::Of<S>;
 
 /// A plant's name and parameters, whatever its dimensions.
@@ -215,40 +220,49 @@ pub trait PlantParams {
     fn params(&self) -> &Self::Params;
 }
 
-/// Declares a model's [`Parameters`] struct: each field with its default, in `f64`.
+/// Declares a model's [`Parameters`]: the struct of `f64` values, each field with its
+/// default, and its twin lifted to any [`ModelScalar`].
 ///
-/// It defines `pub struct Name<S = f64>` with the fields of type `S`, `Default` (the values
-/// given) and [`Parameters`] for `Name<f64>`. Attributes (docs, `derive`s) pass through.
+/// `pub struct Name / NameOf { ... }` defines `Name` (the fields as `f64`; `Clone`, `Copy`,
+/// `Debug`, `PartialEq`, `Default` with the values given, and [`Parameters`]) and
+/// `NameOf<S>` (the same fields of type `S`, what the plant's functions read). Attributes
+/// before `pub struct` (docs, `serde` derives) go to `Name`; field docs go to both.
 #[macro_export]
 macro_rules! parameters {
     (
         $(#[$meta:meta])*
-        $vis:vis struct $name:ident {
+        $vis:vis struct $name:ident / $lifted:ident {
             $( $(#[$fmeta:meta])* $fvis:vis $field:ident = $default:expr ),+ $(,)?
         }
     ) => {
         $(#[$meta])*
         #[derive(Clone, Copy, Debug, PartialEq)]
-        $vis struct $name<S = f64> {
+        $vis struct $name {
+            $( $(#[$fmeta])* $fvis $field: f64, )+
+        }
+
+        #[doc = concat!("[`", stringify!($name), "`] lifted to the scalar `S` a plant is evaluated on.")]
+        #[derive(Clone, Copy, Debug, PartialEq)]
+        $vis struct $lifted<S> {
             $( $(#[$fmeta])* $fvis $field: S, )+
         }
 
-        impl ::core::default::Default for $name<f64> {
+        impl ::core::default::Default for $name {
             fn default() -> Self {
                 Self { $( $field: $default, )+ }
             }
         }
 
-        impl $crate::plant::Parameters for $name<f64> {
-            type Of<S: $crate::plant::ModelScalar> = $name<S>;
+        impl $crate::plant::Parameters for $name {
+            type Of<S: $crate::plant::ModelScalar> = $lifted<S>;
             const NAMES: &'static [&'static str] = &[$(stringify!($field)),+];
             #[allow(unused_assignments)]
             fn lift<S: $crate::plant::ModelScalar>(
                 &self,
                 mut f: impl FnMut(usize, f64) -> S,
-            ) -> $name<S> {
+            ) -> $lifted<S> {
                 let mut i = 0usize;
-                $name {
+                $lifted {
                     $( $field: {
                         let v = f(i, self.$field);
                         i += 1;
@@ -300,7 +314,7 @@ pub trait Plant<const NX: usize, const NU: usize>: PlantCost<NX> {
     const ACTUATED_START: usize = 0;
 
     /// `dx/dt = f(x, t) + G(x, t) u`. Written control-affine, as the paper's models are:
-    /// [`ScalarPlant`] reads `f` at `u = 0` and `G`'s columns as the differences at the unit
+    /// [`PlantModel`] reads `f` at `u = 0` and `G`'s columns as the differences at the unit
     /// controls.
     fn vector_field<S: ModelScalar>(p: &Of<Self, S>, x: &[S; NX], u: &[S; NU], t: S) -> [S; NX];
 
@@ -317,12 +331,13 @@ pub trait Plant<const NX: usize, const NU: usize>: PlantCost<NX> {
     }
 }
 
-/// A [`Plant`] on one scalar: [`Dynamics`] + [`Cost`] for every [`Real`] (`f32`, `f64`, dual
-/// numbers), so the reference engine, the firmware and the simulator run it.
+/// A [`Plant`] as the model of every engine: [`Dynamics`] + [`Cost`] for every [`Real`]
+/// (`f32`, `f64`, dual numbers) here, `BatchModel` (SIMD lanes) and `GpuModel` (generated
+/// WGSL) in `mppi-host-gpu`.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct ScalarPlant<P>(pub P);
+pub struct PlantModel<P>(pub P);
 
-impl<P: PlantParams> ScalarPlant<P> {
+impl<P: PlantParams> PlantModel<P> {
     /// The parameters as `T` constants.
     #[inline(always)]
     fn lifted<T: Real>(&self, params: &P::Params) -> Of<P, T> {
@@ -337,7 +352,7 @@ fn column<T: Real, const N: usize>(v: &SVector<T, N>) -> [T; N] {
 }
 
 impl<T: Real, const NX: usize, const NU: usize, P: Plant<NX, NU>> Dynamics<T, NX, NU>
-    for ScalarPlant<P>
+    for PlantModel<P>
 {
     const ACTUATED_START: usize = P::ACTUATED_START;
 
@@ -377,7 +392,7 @@ impl<T: Real, const NX: usize, const NU: usize, P: Plant<NX, NU>> Dynamics<T, NX
     }
 }
 
-impl<T: Real, const NX: usize, P: PlantCost<NX>> Cost<T, NX> for ScalarPlant<P> {
+impl<T: Real, const NX: usize, P: PlantCost<NX>> Cost<T, NX> for PlantModel<P> {
     #[inline]
     fn running(&self, x: &SVector<T, NX>, step: usize) -> T {
         let p = self.lifted::<T>(self.0.params());

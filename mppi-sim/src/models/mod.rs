@@ -4,4 +4,5 @@
 pub mod cartpole;
 pub mod quadrotor;
 pub mod racecar;
+pub mod swing_up;
 pub mod team;

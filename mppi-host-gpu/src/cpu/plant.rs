@@ -1,0 +1,376 @@
+//! A [`Plant`] on the SIMD CPU engine: [`Lane`], the [`ModelScalar`] of one rollout inside the
+//! engine's loop over the lanes, and the [`BatchModel`] of every [`PlantModel`].
+//!
+//! The engine holds `L` rollouts in structure-of-arrays blocks. A plant is evaluated lane by
+//! lane in one `for l in 0..L` loop whose body is the whole step (or cost), the shape of a
+//! hand-written batch model, so the compiler vectorises the loop across the lanes. `Lane`'s
+//! operations are the branch-free [`lanes`](super::lanes) kernels and selects, and its
+//! multiply-add is the engine path's [`Arith`].
+//!
+//! (Evaluating op by op on whole `[f32; L]` blocks instead keeps every intermediate block in
+//! memory and ran the cart-pole 1.6-2x slower.)
+
+use core::marker::PhantomData;
+use core::ops::{Add, Div, Mul, Neg, Sub};
+
+use mppi_core::plant::{ModelScalar, Of, Parameters, Plant, PlantCost, PlantModel, PlantParams};
+
+use super::BatchModel;
+use super::lanes::{self, Arith};
+
+/// One rollout's value in the engine's lane loop, with the path's multiply-add `A`.
+#[derive(Clone, Copy, Debug, PartialEq, PartialOrd)]
+pub struct Lane<A>(pub f32, PhantomData<A>);
+
+impl<A: Arith> Lane<A> {
+    /// The value `v`.
+    #[inline(always)]
+    pub fn new(v: f32) -> Self {
+        Self(v, PhantomData)
+    }
+}
+
+macro_rules! lane_binary {
+    ($($tr:ident $f:ident $op:tt),*) => {$(
+        impl<A: Arith> $tr for Lane<A> {
+            type Output = Self;
+            #[inline(always)]
+            fn $f(self, o: Self) -> Self {
+                Self::new(self.0 $op o.0)
+            }
+        }
+    )*};
+}
+lane_binary!(Add add +, Sub sub -, Mul mul *, Div div /);
+
+impl<A: Arith> Neg for Lane<A> {
+    type Output = Self;
+    #[inline(always)]
+    fn neg(self) -> Self {
+        Self::new(-self.0)
+    }
+}
+
+/// `atan x`, branch-free: Cephes' `atanf` (reduction to `|x| <= tan(pi/8)` at `tan(pi/8)` and
+/// `tan(3 pi/8)`, a degree-9 odd polynomial), within `2e-7` absolute.
+#[inline(always)]
+fn atan<A: Arith>(x: f32) -> f32 {
+    const TAN_3PI_8: f32 = 2.414_213_6;
+    const TAN_PI_8: f32 = 0.414_213_57;
+    let ax = x.abs();
+    let big = ax > TAN_3PI_8;
+    let mid = ax > TAN_PI_8;
+    // The divisions of the branches not taken may give infinities; a select never reads them.
+    let base = if big {
+        core::f32::consts::FRAC_PI_2
+    } else if mid {
+        core::f32::consts::FRAC_PI_4
+    } else {
+        0.0
+    };
+    let r = if big {
+        -1.0 / ax
+    } else if mid {
+        (ax - 1.0) / (ax + 1.0)
+    } else {
+        ax
+    };
+    let z = r * r;
+    let mut p = 8.053_744_5e-2_f32;
+    p = A::madd(p, z, -1.387_768_5e-1);
+    p = A::madd(p, z, 1.997_771_1e-1);
+    p = A::madd(p, z, -3.333_295e-1);
+    let y = base + A::madd(p * z, r, r);
+    if x < 0.0 { -y } else { y }
+}
+
+impl<A: Arith> ModelScalar for Lane<A> {
+    type Mask = bool;
+
+    #[inline(always)]
+    fn constant(v: f64) -> Self {
+        Self::new(v as f32)
+    }
+    #[inline(always)]
+    fn sincos(self) -> (Self, Self) {
+        let (s, c) = lanes::sin_cos::<A>(self.0);
+        (Self::new(s), Self::new(c))
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        Self::new(self.0.sqrt())
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        Self::new(self.0.abs())
+    }
+    #[inline(always)]
+    fn min(self, other: Self) -> Self {
+        if other.0 < self.0 { other } else { self }
+    }
+    #[inline(always)]
+    fn max(self, other: Self) -> Self {
+        if other.0 > self.0 { other } else { self }
+    }
+    #[inline(always)]
+    fn exp(self) -> Self {
+        Self::new(lanes::exp::<A>(self.0))
+    }
+    #[inline(always)]
+    fn atan(self) -> Self {
+        Self::new(atan::<A>(self.0))
+    }
+    #[inline(always)]
+    fn lt(self, other: Self) -> bool {
+        self.0 < other.0
+    }
+    #[inline(always)]
+    fn gt(self, other: Self) -> bool {
+        self.0 > other.0
+    }
+    #[inline(always)]
+    fn never() -> bool {
+        false
+    }
+    #[inline(always)]
+    fn select(mask: bool, a: Self, b: Self) -> Self {
+        if mask { a } else { b }
+    }
+    #[inline(always)]
+    fn mul_add(self, b: Self, c: Self) -> Self {
+        Self::new(A::madd(self.0, b.0, c.0))
+    }
+}
+
+/// Every [`PlantModel`] is a [`BatchModel`] of the SIMD CPU engine: the plant's own source,
+/// evaluated on [`Lanes`].
+///
+/// ```
+/// use mppi_core::nalgebra::SVector;
+/// use mppi_core::plant::{ModelScalar, Of, Plant, PlantCost, PlantModel, PlantParams};
+/// use mppi_core::{Mppi, MppiParams};
+/// use mppi_host_gpu::cpu::BatchEngine;
+///
+/// mppi_core::parameters! {
+///     /// A double integrator's one constant.
+///     pub struct Params / ParamsOf {
+///         /// Weight of the velocity.
+///         pub w = 0.1,
+///     }
+/// }
+///
+/// #[derive(Default)]
+/// struct DoubleIntegrator(Params);
+/// impl PlantParams for DoubleIntegrator {
+///     type Params = Params;
+///     const NAME: &'static str = "double integrator";
+///     fn params(&self) -> &Params {
+///         &self.0
+///     }
+/// }
+/// impl PlantCost<2> for DoubleIntegrator {
+///     fn running<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 2], _step: S) -> S {
+///         x[0] * x[0] + p.w * x[1] * x[1]
+///     }
+/// }
+/// impl Plant<2, 1> for DoubleIntegrator {
+///     fn vector_field<S: ModelScalar>(_p: &Of<Self, S>, x: &[S; 2], u: &[S; 1], _t: S) -> [S; 2] {
+///         [x[1], u[0]]
+///     }
+/// }
+///
+/// let params = MppiParams::<f32, 1>::isotropic(1.0, 10.0, 0.02, 1024, 1.0);
+/// let mut mppi = Mppi::<f32, 2, 1, 50>::new(params)?;
+/// let mut engine = BatchEngine::<_, 1, 50>::new(PlantModel(DoubleIntegrator::default()));
+/// let out = mppi.step(&mut engine, &SVector::<f32, 2>::new(1.0, 0.0), 0.0).unwrap();
+/// assert!(out.control[0] < 0.0);
+/// # Ok::<(), mppi_core::ParamError>(())
+/// ```
+impl<P, const NX: usize, const NU: usize, const L: usize> BatchModel<NX, NU, L> for PlantModel<P>
+where
+    P: Plant<NX, NU> + Sync,
+{
+    const CAN_TERMINATE: bool = <P as PlantCost<NX>>::CAN_TERMINATE;
+
+    #[inline(always)]
+    fn step<A: Arith>(&self, x: &mut [[f32; L]; NX], v: &[[f32; L]; NU], t: f32, dt: f32) {
+        let p = lifted::<P, A>(&self.0);
+        let (t, dt) = (Lane::new(t), Lane::new(dt));
+        for l in 0..L {
+            let next = P::step(&p, &column(x, l), &column(v, l), t, dt);
+            set_column(x, l, &next);
+        }
+    }
+
+    #[inline(always)]
+    fn running<A: Arith>(&self, x: &[[f32; L]; NX], step: usize) -> [f32; L] {
+        let p = lifted::<P, A>(&self.0);
+        let step = Lane::new(step as f32);
+        let mut q = [0.0; L];
+        for (l, q) in q.iter_mut().enumerate() {
+            *q = P::running(&p, &column(x, l), step).0;
+        }
+        q
+    }
+
+    #[inline(always)]
+    fn terminal<A: Arith>(&self, x: &[[f32; L]; NX]) -> [f32; L] {
+        let p = lifted::<P, A>(&self.0);
+        let mut q = [0.0; L];
+        for (l, q) in q.iter_mut().enumerate() {
+            *q = P::terminal(&p, &column(x, l)).0;
+        }
+        q
+    }
+
+    #[inline(always)]
+    fn terminated<A: Arith>(&self, x: &[[f32; L]; NX]) -> [bool; L] {
+        let p = lifted::<P, A>(&self.0);
+        let mut done = [false; L];
+        for (l, d) in done.iter_mut().enumerate() {
+            *d = P::terminated(&p, &column(x, l));
+        }
+        done
+    }
+
+    /// The cost and the step in one loop over the lanes, so work they share at `x` (the
+    /// cart-pole's sine and cosine) is computed once.
+    #[inline(always)]
+    fn running_then_step<A: Arith>(
+        &self,
+        x: &mut [[f32; L]; NX],
+        v: &[[f32; L]; NU],
+        step: usize,
+        t: f32,
+        dt: f32,
+    ) -> [f32; L] {
+        let p = lifted::<P, A>(&self.0);
+        let (step, t, dt) = (Lane::new(step as f32), Lane::new(t), Lane::new(dt));
+        let mut q = [0.0; L];
+        for (l, q) in q.iter_mut().enumerate() {
+            let xl = column(x, l);
+            *q = P::running(&p, &xl, step).0;
+            let next = P::step(&p, &xl, &column(v, l), t, dt);
+            set_column(x, l, &next);
+        }
+        q
+    }
+
+    #[inline(always)]
+    fn running_and_terminated<A: Arith>(
+        &self,
+        x: &[[f32; L]; NX],
+        step: usize,
+    ) -> ([f32; L], [bool; L]) {
+        let p = lifted::<P, A>(&self.0);
+        let step = Lane::new(step as f32);
+        let (mut q, mut done) = ([0.0; L], [false; L]);
+        for l in 0..L {
+            let xl = column(x, l);
+            q[l] = P::running(&p, &xl, step).0;
+            done[l] = P::terminated(&p, &xl);
+        }
+        (q, done)
+    }
+}
+
+/// The parameters as lane constants (rounded to `f32` once per call, outside the lane loop).
+#[inline(always)]
+fn lifted<P: PlantParams, A: Arith>(plant: &P) -> Of<P, Lane<A>> {
+    plant.params().lift(|_, v| Lane::new(v as f32))
+}
+
+/// Lane `l` of a structure-of-arrays block.
+#[inline(always)]
+fn column<A: Arith, const N: usize, const L: usize>(x: &[[f32; L]; N], l: usize) -> [Lane<A>; N] {
+    let mut out = [Lane::new(0.0); N];
+    for (o, r) in out.iter_mut().zip(x) {
+        *o = Lane::new(r[l]);
+    }
+    out
+}
+
+/// Writes lane `l` of a block.
+#[inline(always)]
+fn set_column<A: Arith, const N: usize, const L: usize>(
+    x: &mut [[f32; L]; N],
+    l: usize,
+    v: &[Lane<A>; N],
+) {
+    for (r, v) in x.iter_mut().zip(v) {
+        r[l] = v.0;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cpu::lanes::{Fused, Unfused};
+
+    fn check_atan<A: Arith>() {
+        let mut worst = 0.0f64;
+        for i in -4000..=4000 {
+            let x = i as f32 * 0.01 + (i as f32).powi(3) * 1e-7;
+            let got = f64::from(atan::<A>(x));
+            worst = worst.max((got - f64::from(x).atan()).abs());
+        }
+        for x in [
+            0.0f32,
+            -0.0,
+            1e-30,
+            1e30,
+            -1e30,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+        ] {
+            let got = f64::from(atan::<A>(x));
+            worst = worst.max((got - f64::from(x).atan()).abs());
+        }
+        assert!(worst < 2e-7, "atan error {worst}");
+    }
+
+    #[test]
+    fn atan_is_within_2e_7_of_f64() {
+        check_atan::<Fused>();
+        check_atan::<Unfused>();
+    }
+
+    #[test]
+    fn lane_operations_are_the_f32_operations() {
+        type X = Lane<Unfused>;
+        let values = [-2.0f32, -0.5, 0.25, 3.0, 0.0, 1e-3];
+        for &a in &values {
+            for &b in &values {
+                let (x, y) = (X::new(a), X::new(b));
+                assert_eq!((x + y).0, a + b);
+                assert_eq!((x - y).0, a - b);
+                assert_eq!((x * y).0, a * b);
+                if b != 0.0 {
+                    assert_eq!((x / y).0, a / b);
+                }
+                assert_eq!(x.min(y).0, a.min(b));
+                assert_eq!(x.max(y).0, a.max(b));
+                assert_eq!(x.lt(y), a < b);
+                assert_eq!(x.gt(y), a > b);
+                assert_eq!(X::select(x.lt(y), x, y).0, a.min(b));
+                assert_eq!(x.mul_add(y, X::new(1.0)).0, a * b + 1.0);
+                assert_eq!(
+                    Lane::<Fused>::new(a)
+                        .mul_add(Lane::new(b), Lane::new(1.0))
+                        .0,
+                    a.mul_add(b, 1.0)
+                );
+            }
+            let x = X::new(a);
+            assert_eq!((-x).0, -a);
+            assert_eq!(x.abs().0, a.abs());
+            assert_eq!(x.abs().sqrt().0, a.abs().sqrt());
+            assert_eq!(x.clamp_to(X::new(-1.0), X::new(1.0)).0, a.clamp(-1.0, 1.0));
+            let (s, c) = x.sincos();
+            assert!((s.0 - a.sin()).abs() < 2e-7);
+            assert!((c.0 - a.cos()).abs() < 2e-7);
+            assert!((x.exp().0 / a.exp() - 1.0).abs() < 3e-7);
+        }
+        assert!(!X::never());
+    }
+}

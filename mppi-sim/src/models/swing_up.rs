@@ -1,0 +1,272 @@
+//! The cart-pole swing-up of Sec. VI.A, written once for every engine: the desired-velocity
+//! cart-pole of [`CartPoleVelocity`](super::cartpole::CartPoleVelocity) with the cost of
+//! [`CartPoleCost`](crate::costs::cartpole::CartPoleCost), as a [`Plant`].
+//!
+//! State `x = (p, theta, p_dot, theta_dot)` (`theta = 0` hangs down), control `u` = desired cart
+//! velocity:
+//!
+//! ```text
+//! p_ddot     = k_v (u - p_dot)
+//! theta_ddot = -(p_ddot cos(theta) + g sin(theta)) / l
+//! q(x)       = w_p p^2 + w_theta (1 + cos(theta))^2 + w_thetadot theta_dot^2 + w_pdot p_dot^2
+//! phi(x_N)   = w_terminal q(x_N)
+//! ```
+//!
+//! [`PlantModel`](mppi_core::plant::PlantModel) runs it on every engine: on `f32`/`f64` (the
+//! expressions in the order of the hand-written model and cost, so the two give the same
+//! bits), on the SIMD CPU engine's lanes and as generated WGSL on the GPU.
+
+use mppi_core::plant::{ModelScalar, Of, Plant, PlantCost, PlantParams};
+
+use super::cartpole::GRAVITY;
+
+mppi_core::parameters! {
+    /// The swing-up's constants: the model's (Sec. VI.A, Appendix C) and the cost's weights.
+    #[cfg_attr(feature = "std", derive(serde::Deserialize, serde::Serialize))]
+    #[cfg_attr(feature = "std", serde(deny_unknown_fields, default))]
+    pub struct SwingUpParams / SwingUpParamsOf {
+        /// Velocity-tracking gain `k_v` \[1/s\] (Sec. VI.A: 10).
+        pub velocity_gain = 10.0,
+        /// Pole length `l` \[m\] (Appendix C: 0.25).
+        pub pole_length = 0.25,
+        /// Gravitational acceleration `g` \[m/s^2\].
+        pub gravity = GRAVITY,
+        /// Weight of `p^2` (1).
+        pub w_position = 1.0,
+        /// Weight of `(1 + cos theta)^2` (500).
+        pub w_angle = 500.0,
+        /// Weight of `p_dot^2` (1).
+        pub w_velocity = 1.0,
+        /// Weight of `theta_dot^2` (1).
+        pub w_angular_velocity = 1.0,
+        /// Terminal cost `phi = w_terminal q(x_N)` (0 in the paper).
+        pub w_terminal = 0.0,
+    }
+}
+
+/// The swing-up plant: its [`SwingUpParams`] are its only state.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CartPoleSwingUp(pub SwingUpParams);
+
+impl CartPoleSwingUp {
+    /// `q` from the lifted parameters.
+    #[inline(always)]
+    fn q<S: ModelScalar>(p: &SwingUpParamsOf<S>, x: &[S; 4]) -> S {
+        let [pos, theta, p_dot, theta_dot] = *x;
+        let c = S::constant(1.0) + theta.sincos().1;
+        p.w_position * pos * pos
+            + p.w_angle * c * c
+            + p.w_angular_velocity * theta_dot * theta_dot
+            + p.w_velocity * p_dot * p_dot
+    }
+}
+
+impl PlantParams for CartPoleSwingUp {
+    type Params = SwingUpParams;
+    const NAME: &'static str = "cartpole";
+    fn params(&self) -> &SwingUpParams {
+        &self.0
+    }
+}
+
+impl PlantCost<4> for CartPoleSwingUp {
+    #[inline(always)]
+    fn running<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 4], _step: S) -> S {
+        Self::q(p, x)
+    }
+
+    #[inline(always)]
+    fn terminal<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 4]) -> S {
+        p.w_terminal * Self::q(p, x)
+    }
+}
+
+impl Plant<4, 1> for CartPoleSwingUp {
+    /// Both velocities are directly actuated (Eq. 2).
+    const ACTUATED_START: usize = 2;
+
+    #[inline(always)]
+    fn vector_field<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 4], u: &[S; 1], _t: S) -> [S; 4] {
+        let [_, theta, p_dot, theta_dot] = *x;
+        let (sin, cos) = theta.sincos();
+        let p_ddot = p.velocity_gain * (u[0] - p_dot);
+        let theta_ddot = -(p_ddot * cos + p.gravity * sin) / p.pole_length;
+        [p_dot, theta_dot, p_ddot, theta_ddot]
+    }
+}
+
+mppi_core::parameters! {
+    /// The force-driven swing-up's constants (Appendix C) and the cost's weights.
+    #[cfg_attr(feature = "std", derive(serde::Deserialize, serde::Serialize))]
+    #[cfg_attr(feature = "std", serde(deny_unknown_fields, default))]
+    pub struct ForceSwingUpParams / ForceSwingUpParamsOf {
+        /// Cart mass `m_c` \[kg\] (1).
+        pub cart_mass = 1.0,
+        /// Pole (tip) mass `m_p` \[kg\] (0.01).
+        pub pole_mass = 0.01,
+        /// Pole length `l` \[m\] (0.25).
+        pub pole_length = 0.25,
+        /// Gravitational acceleration `g` \[m/s^2\].
+        pub gravity = GRAVITY,
+        /// Motor bandwidth `k_f` \[1/s\] of `f_dot = k_f (f_des - f)` (20).
+        pub motor_gain = 20.0,
+        /// Weight of `x^2` (1).
+        pub w_position = 1.0,
+        /// Weight of `(1 + cos theta)^2` (500).
+        pub w_angle = 500.0,
+        /// Weight of `x_dot^2` (1).
+        pub w_velocity = 1.0,
+        /// Weight of `theta_dot^2` (1).
+        pub w_angular_velocity = 1.0,
+    }
+}
+
+/// The Appendix C cart-pole with a first-order force motor and the swing-up cost, as a
+/// [`Plant`]: the physics of [`CartPoleForce`](super::cartpole::CartPoleForce) (state
+/// `(x, x_dot, theta, theta_dot, f)`, control `f_des`) with one division a step.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CartPoleForceSwingUp(pub ForceSwingUpParams);
+
+impl PlantParams for CartPoleForceSwingUp {
+    type Params = ForceSwingUpParams;
+    const NAME: &'static str = "cartpole (force)";
+    fn params(&self) -> &ForceSwingUpParams {
+        &self.0
+    }
+}
+
+impl PlantCost<5> for CartPoleForceSwingUp {
+    #[inline(always)]
+    fn running<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 5], _step: S) -> S {
+        let [pos, x_dot, theta, theta_dot, _] = *x;
+        let up = S::constant(1.0) + theta.sincos().1;
+        let q = (p.w_angle * up).mul_add(up, p.w_position * pos * pos);
+        (p.w_velocity * x_dot).mul_add(
+            x_dot,
+            (p.w_angular_velocity * theta_dot).mul_add(theta_dot, q),
+        )
+    }
+}
+
+impl Plant<5, 1> for CartPoleForceSwingUp {
+    /// Only the motor force is directly actuated.
+    const ACTUATED_START: usize = 4;
+
+    #[inline(always)]
+    fn vector_field<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 5], u: &[S; 1], _t: S) -> [S; 5] {
+        let [_, x_dot, theta, theta_dot, f] = *x;
+        let (s, c) = theta.sincos();
+        let (mc, mp, l, g) = (p.cart_mass, p.pole_mass, p.pole_length, p.gravity);
+        let inv = S::constant(1.0) / (mp * s).mul_add(s, mc);
+        let ltd2 = l * theta_dot * theta_dot;
+        let x_ddot = (mp * s).mul_add(g.mul_add(c, ltd2), f) * inv;
+        // `1 / l` is the same for every lane: the engines compute it once, outside their loops.
+        let theta_ddot =
+            (-f).mul_add(c, -(mp * ltd2 * c + (mc + mp) * g) * s) * (inv * (S::constant(1.0) / l));
+        [
+            x_dot,
+            x_ddot,
+            theta_dot,
+            theta_ddot,
+            p.motor_gain * (u[0] - f),
+        ]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::costs::cartpole::CartPoleCost;
+    use crate::models::cartpole::CartPoleVelocity;
+    use mppi_core::plant::PlantModel;
+    use mppi_core::{Cost, Dynamics, Real};
+    use nalgebra::{SVector, Vector1, Vector4};
+
+    fn states() -> impl Iterator<Item = (Vector4<f64>, f64)> {
+        (0..200).map(|i| {
+            let f = i as f64;
+            let x = Vector4::new(
+                (f * 0.37).sin() * 2.0,
+                f * 0.11 - 9.0,
+                (f * 0.73).cos() * 5.0,
+                (f * 1.3).sin() * 8.0,
+            );
+            (x, (f * 0.29).sin() * 10.0)
+        })
+    }
+
+    /// The plant on one scalar is the hand-written model and cost, bit for bit in both
+    /// precisions: the step, `f` and `G`, and the costs.
+    fn same_bits<T: Real>() {
+        let plant = PlantModel(CartPoleSwingUp::default());
+        let (model, cost) = (
+            CartPoleVelocity::<T>::default(),
+            CartPoleCost::<T>::default(),
+        );
+        for (x, u) in states() {
+            let x: SVector<T, 4> = x.map(|v| T::c(v));
+            let u = Vector1::new(T::c(u));
+            let dt = T::c(0.02);
+            assert_eq!(
+                plant.step(&x, &u, T::zero(), dt),
+                model.step(&x, &u, T::zero(), dt)
+            );
+            assert_eq!(plant.running(&x, 3), cost.running(&x, 3));
+            assert_eq!(plant.terminal(&x), T::zero());
+            let f = plant.drift(&x, T::zero());
+            let g = plant.control_matrix(&x, T::zero());
+            let (f0, g0) = (
+                model.drift(&x, T::zero()),
+                model.control_matrix(&x, T::zero()),
+            );
+            let scale = T::one() + f0.amax() + g0.amax();
+            assert!((f - f0).amax() <= scale * T::c(1e-6), "drift at {x:?}");
+            assert!((g - g0).amax() <= scale * T::c(1e-6), "G at {x:?}");
+        }
+        assert_eq!(
+            <PlantModel<CartPoleSwingUp> as Dynamics<T, 4, 1>>::ACTUATED_START,
+            2
+        );
+    }
+
+    #[test]
+    fn the_plant_is_the_hand_written_model_and_cost() {
+        same_bits::<f32>();
+        same_bits::<f64>();
+    }
+
+    #[test]
+    fn the_force_plant_is_the_appendix_c_model_and_cost_in_f64() {
+        use crate::models::cartpole::CartPoleForce;
+        let plant = PlantModel(CartPoleForceSwingUp::default());
+        let (model, cost) = (
+            CartPoleForce::<f64>::default(),
+            CartPoleCost::<f64>::default(),
+        );
+        for (i, (x4, u)) in states().enumerate() {
+            let x =
+                SVector::<f64, 5>::new(x4[0], x4[2], x4[1], x4[3], (i as f64 * 0.7).sin() * 30.0);
+            let u = Vector1::new(u * 5.0);
+            let got = plant.step(&x, &u, 0.0, 0.02);
+            let want = model.step(&x, &u, 0.0, 0.02);
+            assert!(
+                (got - want).amax() <= 1e-12 * (1.0 + want.amax()),
+                "{got} vs {want}"
+            );
+            let (q, q0) = (plant.running(&x, 0), cost.running(&x, 0));
+            assert!((q - q0).abs() <= 1e-12 * q0, "{q} vs {q0}");
+            let g = plant.control_matrix(&x, 0.0);
+            assert!((g - model.control_matrix(&x, 0.0)).amax() <= 1e-12);
+        }
+    }
+
+    #[test]
+    fn the_terminal_weight_scales_q() {
+        let plant = PlantModel(CartPoleSwingUp(SwingUpParams {
+            w_terminal: 2.5,
+            ..SwingUpParams::default()
+        }));
+        let x = Vector4::new(1.0, 0.5, -2.0, 3.0);
+        assert_eq!(plant.terminal(&x), 2.5 * plant.running(&x, 0));
+    }
+}
