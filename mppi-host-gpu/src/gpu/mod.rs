@@ -12,6 +12,8 @@ pub use error::GpuError;
 mod engine;
 mod model;
 pub mod models;
+pub mod plant;
 
 pub use engine::{GpuEngine, GpuEngineOptions, Launch, RolloutData};
 pub use model::{GpuModel, VehicleBlock};
+pub use plant::{Wgsl, WgslMask, WgslPlant};

@@ -1,0 +1,707 @@
+//! A [`Plant`] written once in Rust, run on the GPU engine: its WGSL generated from the Rust.
+//!
+//! [`Wgsl`] is a recording [`ModelScalar`]: evaluating a plant's functions on it builds their
+//! expression graph (one node per distinct operation, shared by hash-consing) instead of
+//! computing numbers. [`WgslPlant`] evaluates the plant's step, running and terminal cost and
+//! crash test once on inputs that stand for `(*x)[i]`, `v[i]`, `t`, `dt`, `f32(step)` and
+//! `params.<name>`, and writes each function's reachable nodes as WGSL `let`s, in order. Nothing
+//! is folded or reordered, so the device evaluates the same expression tree as the CPU engines
+//! (to the driver's rounding of `sin`, `cos`, `exp`, ...).
+//!
+//! ```
+//! use mppi_core::plant::{ModelScalar, Of, Plant, PlantCost, PlantParams};
+//! use mppi_host_gpu::gpu::WgslPlant;
+//!
+//! mppi_core::parameters! {
+//!     /// A spring's constants.
+//!     pub struct SpringParams {
+//!         /// Stiffness [1/s^2].
+//!         pub k = 4.0,
+//!     }
+//! }
+//!
+//! #[derive(Clone, Default)]
+//! struct Spring(SpringParams);
+//!
+//! impl PlantParams for Spring {
+//!     type Params = SpringParams;
+//!     const NAME: &'static str = "spring";
+//!     fn params(&self) -> &SpringParams {
+//!         &self.0
+//!     }
+//! }
+//!
+//! impl PlantCost<2> for Spring {
+//!     fn running<S: ModelScalar>(_p: &Of<Self, S>, x: &[S; 2], _step: S) -> S {
+//!         x[0] * x[0]
+//!     }
+//! }
+//!
+//! impl Plant<2, 1> for Spring {
+//!     fn vector_field<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 2], u: &[S; 1], _t: S) -> [S; 2] {
+//!         [x[1], u[0] - p.k * x[0]]
+//!     }
+//! }
+//!
+//! let model = WgslPlant::new(Spring::default()).unwrap();
+//! assert!(model.wgsl_source().contains("params.k"));
+//! ```
+
+use core::cell::RefCell;
+use core::ops::{Add, BitAnd, BitOr, Div, Mul, Neg, Not, Sub};
+use std::collections::HashMap;
+use std::fmt::Write as _;
+
+use mppi_core::plant::{ModelScalar, Parameters, Plant, PlantParams};
+
+use crate::gpu::{GpuError, GpuModel};
+
+/// Most parameters a [`WgslPlant`] uploads (its block is `[f32; MAX_PARAMS]`).
+pub const MAX_PARAMS: usize = 64;
+
+/// A WGSL `f32` expression being recorded: an index into this thread's expression arena.
+///
+/// Only meaningful while [`WgslPlant`] records a plant (the arena is reset for each plant);
+/// values kept from one recording and used in another refer to the wrong nodes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Wgsl(u32);
+
+/// A WGSL `bool` expression being recorded (a [`Wgsl`] comparison).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct WgslMask(u32);
+
+/// One operation. Operands are arena indices, always smaller than the node's own (a node is
+/// built after its operands), so the arena is in evaluation order.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+enum Node {
+    /// A read: `(*x)[0]`, `v[0]`, `t`, `dt`, `f32(step)`, `params.k`.
+    Input(String),
+    /// An `f32` constant, by its bits (so `0.0` and `-0.0` stay apart).
+    Const(u32),
+    /// The `bool` constant `false`.
+    False,
+    /// A one-argument builtin (`sin`, `cos`, `sqrt`, `abs`, `exp`, `atan`).
+    Call1(&'static str, u32),
+    /// A two-argument builtin (`min`, `max`).
+    Call2(&'static str, u32, u32),
+    /// `-a`.
+    Neg(u32),
+    /// `a op b` (`+ - * /` on `f32`, `< >` giving `bool`, `& |` on `bool`).
+    Bin(&'static str, u32, u32),
+    /// `!a` on `bool`.
+    Not(u32),
+    /// `if m { a } else { b }`: fields (m, a, b).
+    Select(u32, u32, u32),
+}
+
+impl Node {
+    fn operands(&self) -> impl Iterator<Item = u32> {
+        let (a, b, c) = match *self {
+            Node::Input(_) | Node::Const(_) | Node::False => (None, None, None),
+            Node::Call1(_, a) | Node::Neg(a) | Node::Not(a) => (Some(a), None, None),
+            Node::Call2(_, a, b) | Node::Bin(_, a, b) => (Some(a), Some(b), None),
+            Node::Select(m, a, b) => (Some(m), Some(a), Some(b)),
+        };
+        a.into_iter().chain(b).chain(c)
+    }
+}
+
+#[derive(Default)]
+struct Arena {
+    nodes: Vec<Node>,
+    ids: HashMap<Node, u32>,
+    /// The first reason the recording cannot become WGSL (a non-finite constant, ...).
+    error: Option<String>,
+}
+
+impl Arena {
+    fn fail(&mut self, why: String) {
+        self.error.get_or_insert(why);
+    }
+
+    fn intern(&mut self, node: Node) -> u32 {
+        if let Some(&id) = self.ids.get(&node) {
+            return id;
+        }
+        let Ok(id) = u32::try_from(self.nodes.len()) else {
+            self.fail("the plant's expression has more than 2^32 nodes".into());
+            return u32::MAX;
+        };
+        self.nodes.push(node.clone());
+        self.ids.insert(node, id);
+        id
+    }
+}
+
+thread_local! {
+    static ARENA: RefCell<Arena> = RefCell::new(Arena::default());
+}
+
+/// Adds `node` to this thread's arena (or finds its twin). Returns an out-of-range index, which
+/// the generator refuses, if the arena is unavailable (it is only borrowed inside this module,
+/// never across a call into the plant, so that does not happen).
+fn intern(node: Node) -> u32 {
+    ARENA
+        .try_with(|a| match a.try_borrow_mut() {
+            Ok(mut a) => a.intern(node),
+            Err(_) => u32::MAX,
+        })
+        .unwrap_or(u32::MAX)
+}
+
+fn fail(why: String) {
+    let _ = ARENA.try_with(|a| {
+        if let Ok(mut a) = a.try_borrow_mut() {
+            a.fail(why);
+        }
+    });
+}
+
+/// Runs `f` on a fresh arena and returns its result with the arena it recorded.
+fn record<R>(f: impl FnOnce() -> R) -> Result<(R, Arena), String> {
+    let reset = || {
+        ARENA
+            .try_with(|a| {
+                a.try_borrow_mut()
+                    .map(|mut a| core::mem::take(&mut *a))
+                    .ok()
+            })
+            .ok()
+            .flatten()
+            .ok_or_else(|| String::from("the WGSL recording arena is in use"))
+    };
+    reset()?;
+    let r = f();
+    Ok((r, reset()?))
+}
+
+impl Wgsl {
+    fn input(expr: String) -> Self {
+        Wgsl(intern(Node::Input(expr)))
+    }
+}
+
+macro_rules! binary {
+    ($tr:ident, $f:ident, $op:literal) => {
+        impl $tr for Wgsl {
+            type Output = Wgsl;
+            fn $f(self, rhs: Wgsl) -> Wgsl {
+                Wgsl(intern(Node::Bin($op, self.0, rhs.0)))
+            }
+        }
+    };
+}
+binary!(Add, add, "+");
+binary!(Sub, sub, "-");
+binary!(Mul, mul, "*");
+binary!(Div, div, "/");
+
+impl Neg for Wgsl {
+    type Output = Wgsl;
+    fn neg(self) -> Wgsl {
+        Wgsl(intern(Node::Neg(self.0)))
+    }
+}
+
+impl BitAnd for WgslMask {
+    type Output = WgslMask;
+    fn bitand(self, rhs: WgslMask) -> WgslMask {
+        // `&` rather than `&&`: both sides are evaluated anyway (they are `let`s).
+        WgslMask(intern(Node::Bin("&", self.0, rhs.0)))
+    }
+}
+
+impl BitOr for WgslMask {
+    type Output = WgslMask;
+    fn bitor(self, rhs: WgslMask) -> WgslMask {
+        WgslMask(intern(Node::Bin("|", self.0, rhs.0)))
+    }
+}
+
+impl Not for WgslMask {
+    type Output = WgslMask;
+    fn not(self) -> WgslMask {
+        WgslMask(intern(Node::Not(self.0)))
+    }
+}
+
+// `mul_add` and `clamp_to` keep the trait's defaults (`a * b + c`; `max` then `min`): that is
+// what the reference engine computes on `f32`/`f64` (two roundings), and WGSL's `fma` is not
+// guaranteed to be fused on every device anyway.
+impl ModelScalar for Wgsl {
+    type Mask = WgslMask;
+
+    /// Rounds `v` to the nearest `f32`; a value that is not a finite `f32` (NaN, infinite, or
+    /// beyond `f32::MAX`) marks the recording as failed (WGSL has no such literals).
+    fn constant(v: f64) -> Self {
+        let f = v as f32;
+        if !f.is_finite() {
+            fail(format!("the constant {v:e} is not a finite f32"));
+        }
+        Wgsl(intern(Node::Const(f.to_bits())))
+    }
+    fn sincos(self) -> (Self, Self) {
+        (
+            Wgsl(intern(Node::Call1("sin", self.0))),
+            Wgsl(intern(Node::Call1("cos", self.0))),
+        )
+    }
+    fn sqrt(self) -> Self {
+        Wgsl(intern(Node::Call1("sqrt", self.0)))
+    }
+    fn abs(self) -> Self {
+        Wgsl(intern(Node::Call1("abs", self.0)))
+    }
+    fn min(self, other: Self) -> Self {
+        Wgsl(intern(Node::Call2("min", self.0, other.0)))
+    }
+    fn max(self, other: Self) -> Self {
+        Wgsl(intern(Node::Call2("max", self.0, other.0)))
+    }
+    fn exp(self) -> Self {
+        Wgsl(intern(Node::Call1("exp", self.0)))
+    }
+    fn atan(self) -> Self {
+        Wgsl(intern(Node::Call1("atan", self.0)))
+    }
+    fn lt(self, other: Self) -> WgslMask {
+        WgslMask(intern(Node::Bin("<", self.0, other.0)))
+    }
+    fn gt(self, other: Self) -> WgslMask {
+        WgslMask(intern(Node::Bin(">", self.0, other.0)))
+    }
+    fn never() -> WgslMask {
+        WgslMask(intern(Node::False))
+    }
+    fn select(mask: WgslMask, a: Self, b: Self) -> Self {
+        Wgsl(intern(Node::Select(mask.0, a.0, b.0)))
+    }
+}
+
+/// `v` as a WGSL `f32` literal that parses back to exactly `v`: Rust's shortest round-trip
+/// digits (always with a `.` or an exponent) and the `f` suffix, so the compiler rounds the
+/// decimal once, to `f32` (an unsuffixed literal is an abstract float, rounded to `f64`
+/// first). Negative values are parenthesised (`a - -1.0` would read as a decrement).
+fn literal(v: f32) -> Option<String> {
+    if !v.is_finite() {
+        return None;
+    }
+    let mut s = format!("{:?}", v.abs());
+    if !s.contains(['.', 'e']) {
+        s.push_str(".0");
+    }
+    Some(if v.is_sign_negative() {
+        format!("(-{s}f)")
+    } else {
+        format!("{s}f")
+    })
+}
+
+/// Writes the nodes reachable from `outputs` as `let eN = ...;` lines of `body` (constants are
+/// written in place) and returns the outputs' WGSL expressions.
+fn emit(nodes: &[Node], outputs: &[u32], body: &mut String) -> Result<Vec<String>, String> {
+    let range = |id: u32| format!("expression node {id} is out of range (a broken recording)");
+    let mut live = vec![false; nodes.len()];
+    for &o in outputs {
+        *live.get_mut(o as usize).ok_or_else(|| range(o))? = true;
+    }
+    for id in (0..nodes.len()).rev() {
+        if live.get(id).copied().unwrap_or(false) {
+            for op in nodes.get(id).into_iter().flat_map(Node::operands) {
+                if op as usize >= id {
+                    return Err(range(op));
+                }
+                if let Some(l) = live.get_mut(op as usize) {
+                    *l = true;
+                }
+            }
+        }
+    }
+    let mut names: Vec<Option<String>> = vec![None; nodes.len()];
+    let mut count = 0usize;
+    for (id, node) in nodes.iter().enumerate() {
+        if !live.get(id).copied().unwrap_or(false) {
+            continue;
+        }
+        let name = |op: &u32| -> Result<&str, String> {
+            names
+                .get(*op as usize)
+                .and_then(|n| n.as_deref())
+                .ok_or_else(|| range(*op))
+        };
+        let expr = match node {
+            Node::Const(bits) => {
+                let v = f32::from_bits(*bits);
+                let lit = literal(v).ok_or_else(|| format!("the constant {v} is not finite"))?;
+                if let Some(n) = names.get_mut(id) {
+                    *n = Some(lit);
+                }
+                continue;
+            }
+            Node::False => {
+                if let Some(n) = names.get_mut(id) {
+                    *n = Some("false".into());
+                }
+                continue;
+            }
+            Node::Input(s) => s.clone(),
+            Node::Call1(f, a) => format!("{f}({})", name(a)?),
+            Node::Call2(f, a, b) => format!("{f}({}, {})", name(a)?, name(b)?),
+            Node::Neg(a) => format!("-{}", name(a)?),
+            Node::Bin(op, a, b) => format!("{} {op} {}", name(a)?, name(b)?),
+            Node::Not(a) => format!("!{}", name(a)?),
+            // WGSL's `select(f, t, cond)`.
+            Node::Select(m, a, b) => format!("select({}, {}, {})", name(b)?, name(a)?, name(m)?),
+        };
+        let var = format!("e{count}");
+        count += 1;
+        let _ = writeln!(body, "    let {var} = {expr};");
+        if let Some(n) = names.get_mut(id) {
+            *n = Some(var);
+        }
+    }
+    outputs
+        .iter()
+        .map(|o| name_of(&names, *o).ok_or_else(|| range(*o)))
+        .collect()
+}
+
+fn name_of(names: &[Option<String>], id: u32) -> Option<String> {
+    names.get(id as usize).cloned().flatten()
+}
+
+const SIG_STEP: &str =
+    "fn model_step(x: ptr<function, array<f32, NX>>, v: array<f32, NU>, t: f32, dt: f32)";
+const SIG_RUNNING: &str = "fn model_running(x: ptr<function, array<f32, NX>>, step: u32) -> f32";
+const SIG_TERMINAL: &str = "fn model_terminal(x: ptr<function, array<f32, NX>>) -> f32";
+const SIG_TERMINATED: &str = "fn model_terminated(x: ptr<function, array<f32, NX>>) -> bool";
+
+/// The WGSL of plant `P` (the [`GpuModel`] contract: `struct Params` and the four `model_`
+/// functions).
+fn generate<P: Plant<NX, NU>, const NX: usize, const NU: usize>(
+    params: &P::Params,
+) -> Result<String, String> {
+    let names = <P::Params as Parameters>::NAMES;
+    let recorded = record(|| {
+        let mut missing = None;
+        let p = params.lift(|i, _| match names.get(i) {
+            Some(n) => Wgsl::input(format!("params.{n}")),
+            None => {
+                missing.get_or_insert(i);
+                Wgsl::input("0.0f".into())
+            }
+        });
+        let x: [Wgsl; NX] = core::array::from_fn(|i| Wgsl::input(format!("(*x)[{i}]")));
+        let v: [Wgsl; NU] = core::array::from_fn(|i| Wgsl::input(format!("v[{i}]")));
+        let t = Wgsl::input("t".into());
+        let dt = Wgsl::input("dt".into());
+        let step = Wgsl::input("f32(step)".into());
+        let next = P::step(&p, &x, &v, t, dt);
+        let running = P::running(&p, &x, step);
+        let terminal = P::terminal(&p, &x);
+        let terminated = P::CAN_TERMINATE.then(|| P::terminated(&p, &x));
+        (missing, x, next, running, terminal, terminated)
+    });
+    let ((missing, x, next, running, terminal, terminated), arena) = recorded?;
+    if let Some(i) = missing {
+        return Err(format!("parameter {i} has no name in NAMES"));
+    }
+    if let Some(e) = arena.error {
+        return Err(e);
+    }
+    let nodes = &arena.nodes;
+    let mut src = format!(
+        "// Generated from the Rust plant `{}` (mppi_host_gpu::gpu::plant).\n\nstruct Params {{\n",
+        P::NAME
+    );
+    if names.is_empty() {
+        src.push_str("    unused: f32,\n");
+    }
+    for n in names {
+        let _ = writeln!(src, "    {n}: f32,");
+    }
+    src.push_str("}\n\n");
+
+    // The step: every new component first, then the writes (they read the old state).
+    let _ = writeln!(src, "{SIG_STEP} {{");
+    let outs = emit(nodes, &next.map(|w| w.0), &mut src)?;
+    for (i, (out, (old, new))) in outs.iter().zip(x.iter().zip(next)).enumerate() {
+        if *old != new {
+            let _ = writeln!(src, "    (*x)[{i}] = {out};");
+        }
+    }
+    src.push_str("}\n\n");
+
+    let mut function = |sig: &str, out: Option<u32>| -> Result<(), String> {
+        let _ = writeln!(src, "{sig} {{");
+        let ret = match out {
+            Some(o) => emit(nodes, &[o], &mut src)?.concat(),
+            None => "false".into(),
+        };
+        let _ = writeln!(src, "    return {ret};\n}}\n");
+        Ok(())
+    };
+    function(SIG_RUNNING, Some(running.0))?;
+    function(SIG_TERMINAL, Some(terminal.0))?;
+    function(SIG_TERMINATED, terminated.map(|m| m.0))?;
+    Ok(src)
+}
+
+/// A [`Plant`] as a [`GpuModel`]: its WGSL generated from the Rust (see the [module docs](self)),
+/// its parameters uploaded as `f32`s in [`Parameters::NAMES`] order.
+///
+/// The WGSL depends only on the plant's type (the parameters are read from the uploaded block),
+/// so new parameters go to a running engine by [`set_plant`](WgslPlant::set_plant) on a clone of
+/// [`GpuEngine::model`](crate::gpu::GpuEngine::model) and
+/// [`GpuEngine::set_model`](crate::gpu::GpuEngine::set_model).
+#[derive(Clone, Debug)]
+pub struct WgslPlant<P> {
+    plant: P,
+    wgsl: String,
+}
+
+impl<P: PlantParams> WgslPlant<P> {
+    /// Generates `plant`'s WGSL. Fails if the plant has more than [`MAX_PARAMS`] parameters or
+    /// one that is not a finite `f32`, or if its functions use a constant that is not one.
+    pub fn new<const NX: usize, const NU: usize>(plant: P) -> Result<Self, GpuError>
+    where
+        P: Plant<NX, NU>,
+    {
+        Self::check(&plant)?;
+        let wgsl = generate::<P, NX, NU>(plant.params())
+            .map_err(|e| GpuError::Shader(format!("plant {}: {e}", P::NAME)))?;
+        Ok(Self { plant, wgsl })
+    }
+
+    fn check(plant: &P) -> Result<(), GpuError> {
+        let names = <P::Params as Parameters>::NAMES;
+        if names.len() > MAX_PARAMS {
+            return Err(GpuError::Config(format!(
+                "plant {} has {} parameters; the GPU block holds at most {MAX_PARAMS}",
+                P::NAME,
+                names.len()
+            )));
+        }
+        for (i, name) in names.iter().enumerate() {
+            let v = plant.params().value(i);
+            if !v.is_some_and(|v| (v as f32).is_finite()) {
+                return Err(GpuError::Config(format!(
+                    "plant {}: parameter {name} = {v:?} is not a finite f32",
+                    P::NAME
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// The plant.
+    pub fn plant(&self) -> &P {
+        &self.plant
+    }
+
+    /// Replaces the plant (its parameters), with the checks of [`new`](WgslPlant::new); the
+    /// WGSL stays (it does not depend on the values).
+    pub fn set_plant(&mut self, plant: P) -> Result<(), GpuError> {
+        Self::check(&plant)?;
+        self.plant = plant;
+        Ok(())
+    }
+
+    /// The generated WGSL.
+    pub fn wgsl_source(&self) -> &str {
+        &self.wgsl
+    }
+}
+
+impl<P: Plant<NX, NU>, const NX: usize, const NU: usize> GpuModel<NX, NU> for WgslPlant<P> {
+    type Params = [f32; MAX_PARAMS];
+
+    fn name(&self) -> &str {
+        P::NAME
+    }
+
+    fn wgsl(&self) -> String {
+        self.wgsl.clone()
+    }
+
+    fn params(&self) -> [f32; MAX_PARAMS] {
+        let p = self.plant.params();
+        core::array::from_fn(|i| p.value(i).map_or(0.0, |v| v as f32))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mppi_core::plant::{Of, PlantCost};
+
+    mppi_core::parameters! {
+        /// A pendulum on a cart, reduced.
+        pub struct PendParams {
+            /// Gravity over length.
+            pub g_over_l = 9.81,
+            /// Damping.
+            pub damping = 0.1,
+        }
+    }
+
+    #[derive(Clone, Debug, Default)]
+    struct Pend(PendParams);
+
+    impl PlantParams for Pend {
+        type Params = PendParams;
+        const NAME: &'static str = "pend";
+        fn params(&self) -> &PendParams {
+            &self.0
+        }
+    }
+
+    impl PlantCost<2> for Pend {
+        const CAN_TERMINATE: bool = true;
+        fn running<S: ModelScalar>(_p: &Of<Self, S>, x: &[S; 2], step: S) -> S {
+            let up = S::constant(1.0) + x[0].sincos().1;
+            up * up + S::constant(-1e-30) * step + S::constant(3.4e38) * x[1]
+        }
+        fn terminated<S: ModelScalar>(_p: &Of<Self, S>, x: &[S; 2]) -> S::Mask {
+            let a = x[0].abs();
+            a.gt(S::constant(4.0)) | !(a.lt(S::constant(5.0)) & S::never())
+        }
+    }
+
+    impl Plant<2, 1> for Pend {
+        fn vector_field<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 2], u: &[S; 1], _t: S) -> [S; 2] {
+            // The second sincos of the same angle: one `sin` in the WGSL.
+            let (sin, _) = x[0].sincos();
+            let (_, cos) = x[0].sincos();
+            let sat = S::select(u[0].gt(cos), cos, u[0].clamp_to(-cos, cos));
+            [x[1], sat - p.g_over_l * sin - p.damping * x[1]]
+        }
+    }
+
+    /// A plant whose step leaves a state as it is and uses a non-finite constant if asked.
+    #[derive(Clone, Debug, Default)]
+    struct Odd<const BAD: bool>(PendParams);
+
+    impl<const BAD: bool> PlantParams for Odd<BAD> {
+        type Params = PendParams;
+        const NAME: &'static str = "odd";
+        fn params(&self) -> &PendParams {
+            &self.0
+        }
+    }
+
+    impl<const BAD: bool> PlantCost<2> for Odd<BAD> {
+        fn running<S: ModelScalar>(_p: &Of<Self, S>, x: &[S; 2], _step: S) -> S {
+            x[0] * S::constant(if BAD { f64::INFINITY } else { 2.0 })
+        }
+    }
+
+    impl<const BAD: bool> Plant<2, 1> for Odd<BAD> {
+        fn vector_field<S: ModelScalar>(_: &Of<Self, S>, x: &[S; 2], _: &[S; 1], _: S) -> [S; 2] {
+            [x[0], x[1]]
+        }
+        fn step<S: ModelScalar>(_: &Of<Self, S>, x: &[S; 2], _: &[S; 1], _: S, _: S) -> [S; 2] {
+            [x[0], x[0]]
+        }
+    }
+
+    fn naga_validate(model: &str) -> Result<(), String> {
+        use wgpu::naga;
+        let src = format!(
+            "const NX: u32 = 2u;\nconst NU: u32 = 1u;\n{model}\n\
+             @group(0) @binding(4) var<storage, read> params: Params;\n\
+             @group(0) @binding(1) var<storage, read_write> out: array<f32>;\n\
+             @compute @workgroup_size(1) fn main() {{\n\
+             var x = array<f32, NX>();\n\
+             model_step(&x, array<f32, NU>(), 0.0, 0.01);\n\
+             out[0] = model_running(&x, 3u) + model_terminal(&x) + select(0.0, 1.0, model_terminated(&x));\n\
+             }}\n"
+        );
+        let module = naga::front::wgsl::parse_str(&src).map_err(|e| e.emit_to_string(&src))?;
+        naga::valid::Validator::new(
+            naga::valid::ValidationFlags::all(),
+            naga::valid::Capabilities::all(),
+        )
+        .validate(&module)
+        .map_err(|e| e.emit_to_string(&src))?;
+        Ok(())
+    }
+
+    #[test]
+    fn one_sin_for_two_sincos_and_valid_wgsl() {
+        let m = WgslPlant::new(Pend::default()).unwrap();
+        let src = m.wgsl_source();
+        eprintln!("{src}");
+        let step = src.split("fn model_running").next().unwrap();
+        assert_eq!(step.matches("sin(").count(), 1, "{src}");
+        assert_eq!(step.matches("cos(").count(), 1, "{src}");
+        assert!(src.contains("struct Params {\n    g_over_l: f32,\n    damping: f32,\n}"));
+        assert!(src.contains("select("));
+        assert!(src.contains("(-1e-30f)"), "{src}");
+        naga_validate(src).unwrap();
+        let p = GpuModel::<2, 1>::params(&m);
+        assert_eq!(&p[..3], &[9.81f32, 0.1, 0.0]);
+    }
+
+    #[test]
+    fn an_unchanged_state_is_not_written_and_no_crash_test_is_false() {
+        let m = WgslPlant::new(Odd::<false>::default()).unwrap();
+        let src = m.wgsl_source();
+        assert!(!src.contains("(*x)[0] ="), "{src}");
+        assert!(src.contains("(*x)[1] = e0;"), "{src}");
+        assert!(src.contains("-> bool {\n    return false;\n}"), "{src}");
+        naga_validate(src).unwrap();
+    }
+
+    #[test]
+    fn literals_round_trip() {
+        for v in [
+            0.1f32,
+            -1e-30,
+            3.4e38,
+            -3.4e38,
+            1.0,
+            9.81,
+            0.0,
+            -0.0,
+            f32::MIN_POSITIVE,
+            1e-45,
+            16777217.0,
+            1e16,
+            f32::MAX,
+        ] {
+            let lit = literal(v).unwrap();
+            let body = lit.trim_start_matches("(-").trim_end_matches(')');
+            assert!(body.contains(['.', 'e']), "{lit}");
+            let body = body.strip_suffix('f').unwrap();
+            let back: f32 = body.parse().unwrap();
+            let back = if lit.starts_with("(-") { -back } else { back };
+            assert_eq!(back.to_bits(), v.to_bits(), "{v} -> {lit}");
+        }
+        assert_eq!(literal(f32::NAN), None);
+        assert_eq!(literal(f32::INFINITY), None);
+        assert_eq!(literal(f32::NEG_INFINITY), None);
+    }
+
+    #[test]
+    fn non_finite_constants_and_parameters_are_refused() {
+        let e = WgslPlant::new(Odd::<true>::default()).unwrap_err();
+        assert!(
+            matches!(&e, GpuError::Shader(s) if s.contains("odd") && s.contains("inf")),
+            "{e}"
+        );
+        // Beyond f32::MAX is infinite once rounded.
+        let mut bad = Pend::default();
+        bad.0.damping = 1e39;
+        let e = WgslPlant::new(bad.clone()).unwrap_err();
+        assert!(
+            matches!(&e, GpuError::Config(s) if s.contains("damping")),
+            "{e}"
+        );
+        bad.0.damping = f64::NAN;
+        let mut m = WgslPlant::new(Pend::default()).unwrap();
+        assert!(m.set_plant(bad).is_err());
+        // A failed recording leaves no trace in the next one.
+        assert!(WgslPlant::new(Odd::<false>::default()).is_ok());
+    }
+}
