@@ -362,12 +362,14 @@ fn emit(nodes: &[Node], outputs: &[u32], body: &mut String) -> Result<Vec<String
     }
     outputs
         .iter()
-        .map(|o| name_of(&names, *o).ok_or_else(|| range(*o)))
+        .map(|&o| {
+            names
+                .get(o as usize)
+                .cloned()
+                .flatten()
+                .ok_or_else(|| range(o))
+        })
         .collect()
-}
-
-fn name_of(names: &[Option<String>], id: u32) -> Option<String> {
-    names.get(id as usize).cloned().flatten()
 }
 
 const SIG_STEP: &str =
@@ -449,6 +451,9 @@ fn generate<P: Plant<NX, NU>, const NX: usize, const NU: usize>(
 
 /// A [`Plant`] as a [`GpuModel`]: its WGSL generated from the Rust (see the [module docs](self)),
 /// its parameters uploaded as `f32`s in [`Parameters::NAMES`] order.
+///
+/// The uploaded block is always `[f32; MAX_PARAMS]` (zeros past the last parameter); the
+/// generated `struct Params` declares only the plant's fields, which read its start.
 ///
 /// The WGSL depends only on the plant's type (the parameters are read from the uploaded block),
 /// so new parameters go to a running engine by [`set_plant`](WgslPlant::set_plant) on a clone of
