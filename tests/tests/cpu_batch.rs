@@ -2,9 +2,14 @@
 //! determinism across thread counts, and every instruction-set path.
 
 use mppi_core::nalgebra::SVector;
+use mppi_core::plant::PlantModel;
 use mppi_core::{Cost, Dynamics, MppiParams, Plan, ReferenceEngine, RolloutEngine, Weighting};
 use mppi_host_gpu::cpu::{BatchEngine, BatchModel, Isa, Workers, chunk_len};
 use mppi_sim::batch::{CartPole, DiffDrive, Quadrotor};
+use mppi_sim::models::swing_up::{CartPoleForceSwingUp, CartPoleSwingUp};
+use plants::Sled;
+
+mod plants;
 
 /// The plans after `iterations` improvements from `x0` (iteration numbers 0, 1, ...).
 fn improve<E, const NX: usize, const NU: usize, const N: usize>(
@@ -297,4 +302,72 @@ fn unavailable_instruction_sets_are_refused() {
     for isa in Isa::ALL {
         assert_eq!(e.set_isa(isa).is_ok(), isa.is_available());
     }
+}
+
+/// Plants written once (mppi_core::plant) run on the batched engine through `PlantModel`:
+/// the cart-pole swing-ups and the sled that uses every `ModelScalar` operation and crashes,
+/// as close to the f64 reference as the f32 reference engine is.
+#[test]
+fn plants_agree_with_the_reference() {
+    for w in [Weighting::CostToGo, Weighting::Total] {
+        let mut p = CartPole::benchmark_params(300);
+        p.weighting = w;
+        p.lambda = 1.0;
+        check_agreement::<_, 5, 1, 50>(
+            "force swing-up plant",
+            PlantModel(CartPoleForceSwingUp::default()),
+            p,
+            SVector::zeros(),
+            2,
+            4.0,
+            1e-3,
+        );
+    }
+    let mut p = MppiParams::<f32, 1>::isotropic(1.0, 10.0, 0.02, 300, 1.0);
+    p.u_min = SVector::<f32, 1>::new(-10.0);
+    p.u_max = SVector::<f32, 1>::new(10.0);
+    p.seed = 5;
+    check_agreement::<_, 4, 1, 50>(
+        "velocity swing-up plant",
+        PlantModel(CartPoleSwingUp::default()),
+        p,
+        SVector::<f32, 4>::new(0.1, -0.2, 0.3, 0.5),
+        2,
+        4.0,
+        1e-3,
+    );
+    let mut p = MppiParams::<f32, 1>::isotropic(0.5, 4.0, 0.05, 256, 1.0);
+    p.seed = 9;
+    // From 0.8 heading out at 0.3 (the speed limit allows 1.2 over the horizon): rollouts that
+    // cross |x0| = 1 freeze.
+    check_agreement::<_, 2, 1, 40>(
+        "sled plant",
+        PlantModel(Sled::default()),
+        p,
+        SVector::<f32, 2>::new(0.8, 0.3),
+        2,
+        4.0,
+        1e-3,
+    );
+}
+
+#[test]
+fn a_plant_gives_the_same_bits_on_every_path_with_the_same_arithmetic() {
+    let p = CartPole::benchmark_params(1100);
+    let x0 = SVector::<f32, 5>::new(0.1, 0.0, 0.3, 0.0, 0.0);
+    let mut all = Vec::new();
+    for threads in [1, 3] {
+        for isa in Isa::ALL.into_iter().filter(|i| i.is_available()) {
+            let mut e = BatchEngine::<_, 1, 50>::with_workers(
+                PlantModel(CartPoleForceSwingUp::default()),
+                Workers::with_threads(threads).unwrap(),
+            );
+            e.set_isa(isa).unwrap();
+            all.push((
+                (threads, isa),
+                bits(&improve::<_, 5, 1, 50>(&mut e, &p, &x0, 2)),
+            ));
+        }
+    }
+    check_paths(&all, 1e-3);
 }

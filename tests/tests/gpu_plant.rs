@@ -1,18 +1,21 @@
 //! Plants written once in Rust, run on the GPU through their generated WGSL (`WgslPlant`):
-//! rollouts and update agree with the reference engine on the same plant (`ScalarPlant`), and
+//! rollouts and update agree with the reference engine on the same plant (`PlantModel`), and
 //! the generated cart-pole gives the hand-written WGSL cart-pole's costs.
 
 mod gpu_common;
+mod plants;
 
 use std::cell::Cell;
 
 use gpu_common::agree::{Tolerances, check_rollouts, check_update};
 use mppi_core::nalgebra::SVector;
-use mppi_core::plant::{ModelScalar, Of, Plant, PlantCost, PlantParams, ScalarPlant};
+use mppi_core::plant::{PlantModel, PlantParams};
 use mppi_core::rollout::{RolloutBuffers, simulate};
 use mppi_core::{Config, Cost, MppiParams, Plan, RolloutEngine, Weighting};
 use mppi_host_gpu::gpu::models::CartPole;
 use mppi_host_gpu::gpu::{GpuEngine, GpuEngineOptions, GpuModel, WgslPlant};
+use mppi_sim::models::swing_up::CartPoleSwingUp;
+use plants::Sled;
 
 const N: usize = 50;
 
@@ -21,119 +24,6 @@ const TOL: Tolerances = Tolerances {
     du_rel: 2e-5,
     cost_rel: 2e-4,
 };
-
-mppi_core::parameters! {
-    /// mppi-sim's `CartPoleVelocity` and `CartPoleCost` defaults.
-    pub struct CartPoleParams {
-        /// Velocity-tracking gain `k` [1/s].
-        pub gain = 10.0,
-        /// Pole length `l` [m].
-        pub length = 0.25,
-        /// `g` [m/s^2].
-        pub gravity = 9.81,
-        /// Weight of `p^2`.
-        pub w_p = 1.0,
-        /// Weight of `(1 + cos theta)^2`.
-        pub w_theta = 500.0,
-        /// Weight of `theta_dot^2`.
-        pub w_thetadot = 1.0,
-        /// Weight of `p_dot^2`.
-        pub w_pdot = 1.0,
-    }
-}
-
-/// The cart-pole of Sec. VI.A, `x = (p, theta, p_dot, theta_dot)`, `u` = desired velocity.
-#[derive(Clone, Copy, Debug, Default)]
-struct CartPolePlant(CartPoleParams);
-
-impl PlantParams for CartPolePlant {
-    type Params = CartPoleParams;
-    const NAME: &'static str = "cartpole (plant)";
-    fn params(&self) -> &CartPoleParams {
-        &self.0
-    }
-}
-
-impl PlantCost<4> for CartPolePlant {
-    fn running<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 4], _step: S) -> S {
-        let up = S::constant(1.0) + x[1].sincos().1;
-        p.w_p * x[0] * x[0]
-            + p.w_theta * up * up
-            + p.w_thetadot * x[3] * x[3]
-            + p.w_pdot * x[2] * x[2]
-    }
-}
-
-impl Plant<4, 1> for CartPolePlant {
-    const ACTUATED_START: usize = 2;
-    fn vector_field<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 4], u: &[S; 1], _t: S) -> [S; 4] {
-        let (sin, cos) = x[1].sincos();
-        let p_ddot = p.gain * (u[0] - x[2]);
-        let theta_ddot = -(p_ddot * cos + p.gravity * sin) / p.length;
-        [x[2], x[3], p_ddot, theta_ddot]
-    }
-}
-
-mppi_core::parameters! {
-    /// A made-up sled's constants.
-    pub struct SledParams {
-        /// Thrust limit.
-        pub u_max = 1.5,
-        /// Speed limit.
-        pub v_max = 0.6,
-        /// Quadratic drag.
-        pub drag = 0.3,
-        /// Strength of the `atan` restoring force.
-        pub spring = 0.8,
-        /// Thrust gain when moving backwards.
-        pub reverse_gain = 0.5,
-        /// The crash bound on `|x0|`.
-        pub crash = 1.0,
-        /// Where the `exp` bump of the cost sits.
-        pub goal = 0.7,
-        /// Terminal weight.
-        pub w_terminal = 3.0,
-    }
-}
-
-/// A 2-state sled, `x = (position, velocity)`, with thrust saturation, a speed limit, a
-/// direction-dependent gain and a crash (frozen) beyond `|x0| > crash`: every `ModelScalar` op.
-#[derive(Clone, Copy, Debug, Default)]
-struct Sled(SledParams);
-
-impl PlantParams for Sled {
-    type Params = SledParams;
-    const NAME: &'static str = "sled";
-    fn params(&self) -> &SledParams {
-        &self.0
-    }
-}
-
-impl PlantCost<2> for Sled {
-    const CAN_TERMINATE: bool = true;
-    fn running<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 2], step: S) -> S {
-        let r = (x[0] * x[0] + x[1] * x[1] + S::constant(0.01)).sqrt();
-        let d = x[0] - p.goal;
-        let bump = (-(d * d) * S::constant(4.0)).exp();
-        r - bump + S::constant(0.01) * step
-    }
-    fn terminal<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 2]) -> S {
-        p.w_terminal * x[0].abs()
-    }
-    fn terminated<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 2]) -> S::Mask {
-        (x[0].gt(p.crash) | x[0].lt(-p.crash)) & !S::never()
-    }
-}
-
-impl Plant<2, 1> for Sled {
-    fn vector_field<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 2], u: &[S; 1], _t: S) -> [S; 2] {
-        let thrust = u[0].clamp_to(-p.u_max, p.u_max);
-        let gain = S::select(x[1].lt(S::constant(0.0)), p.reverse_gain, S::constant(1.0));
-        let a = gain * thrust - p.drag * x[1] * x[1].abs() - p.spring * x[0].atan();
-        let v = x[1].min(p.v_max).max(-p.v_max);
-        [v, a]
-    }
-}
 
 fn plan() -> Plan<f32, 1, N> {
     Plan::from_steps(std::array::from_fn(|i| {
@@ -156,10 +46,10 @@ fn the_generated_cartpole_matches_the_reference_engine_and_the_hand_written_wgsl
     let Some(ctx) = gpu_common::context("the_generated_cartpole_matches") else {
         return;
     };
-    let plant = CartPolePlant::default();
+    let plant = CartPoleSwingUp::default();
     let model = WgslPlant::new(plant).unwrap();
     eprintln!("{}", model.wgsl_source());
-    let reference = ScalarPlant(plant);
+    let reference = PlantModel(plant);
     let x0 = SVector::<f32, 4>::new(0.1, -0.2, 0.3, 0.5);
     for (weighting, rate, corr) in [
         (Weighting::CostToGo, 0.0, 0.0),
@@ -275,7 +165,7 @@ fn a_generated_plant_with_every_op_and_a_crash_matches_the_reference_engine() {
     ] {
         assert!(src.contains(op), "{op} missing from the generated WGSL");
     }
-    let reference = ScalarPlant(plant);
+    let reference = PlantModel(plant);
     let x0 = SVector::<f32, 2>::new(0.8, 0.3);
     for weighting in [Weighting::CostToGo, Weighting::Total] {
         let mut p = MppiParams::<f32, 1>::isotropic(0.5, 1.0, 0.05, 256, 1.0);

@@ -14,7 +14,7 @@
 //!
 //! mppi_core::parameters! {
 //!     /// A spring's constants.
-//!     pub struct SpringParams {
+//!     pub struct SpringParams / SpringParamsOf {
 //!         /// Stiffness [1/s^2].
 //!         pub k = 4.0,
 //!     }
@@ -542,7 +542,7 @@ mod tests {
 
     mppi_core::parameters! {
         /// A pendulum on a cart, reduced.
-        pub struct PendParams {
+        pub struct PendParams / PendParamsOf {
             /// Gravity over length.
             pub g_over_l = 9.81,
             /// Damping.

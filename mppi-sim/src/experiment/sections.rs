@@ -10,7 +10,6 @@ use super::config::{ConfigError, Experiment};
 use super::limits::MAX_TRUNKS;
 use crate::env::forest::ForestConfig;
 use crate::env::obstacles::Rect;
-use crate::models::cartpole::CartPoleVelocity;
 use crate::models::racecar::RaceCar;
 
 /// `[forest]`: the quadrotor scenarios' environment ([`ForestConfig`]).
@@ -153,40 +152,6 @@ impl Default for TeamToml {
     }
 }
 
-/// `[cartpole]`: the Sec. VI.A model's parameters (defaults: the paper's / Appendix C's).
-#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct CartPoleToml {
-    /// Pole length `l` \[m\].
-    pub pole_length: f64,
-    /// Velocity-tracking gain `k_v` \[1/s\].
-    pub velocity_gain: f64,
-    /// Gravity \[m/s^2\].
-    pub gravity: f64,
-}
-
-impl Default for CartPoleToml {
-    fn default() -> Self {
-        let m = CartPoleVelocity::<f64>::default();
-        Self {
-            pole_length: m.pole_length,
-            velocity_gain: m.velocity_gain,
-            gravity: m.gravity,
-        }
-    }
-}
-
-impl CartPoleToml {
-    /// The model.
-    pub fn model(&self) -> CartPoleVelocity<f64> {
-        CartPoleVelocity {
-            pole_length: self.pole_length,
-            velocity_gain: self.velocity_gain,
-            gravity: self.gravity,
-        }
-    }
-}
-
 /// `[racecar]`: the Appendix D model's parameters (defaults: [`RaceCar::default`]) and the
 /// steering limit.
 #[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
@@ -321,6 +286,11 @@ impl Experiment {
                 ("pole_length", &[c.pole_length], Positive),
                 ("velocity_gain", &[c.velocity_gain], Positive),
                 ("gravity", &[c.gravity], Positive),
+                ("w_position", &[c.w_position], NonNegative),
+                ("w_angle", &[c.w_angle], NonNegative),
+                ("w_velocity", &[c.w_velocity], NonNegative),
+                ("w_angular_velocity", &[c.w_angular_velocity], NonNegative),
+                ("w_terminal", &[c.w_terminal], NonNegative),
             ],
         )?;
         let r = &self.racecar;

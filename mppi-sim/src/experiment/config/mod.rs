@@ -18,7 +18,8 @@ use serde::{Deserialize, Serialize};
 
 use super::files::{FileError, TOML_LIMIT, read_text};
 use super::limits::{available_memory, check_rollouts, check_sample_scale};
-pub use super::sections::{CartPoleToml, ForestToml, OutputToml, RaceCarToml, TeamToml};
+pub use super::sections::{ForestToml, OutputToml, RaceCarToml, TeamToml};
+use crate::models::swing_up::SwingUpParams;
 use crate::engine::{EngineKind, ErrorPolicy};
 use crate::sim::{SimSettings, num};
 
@@ -254,7 +255,7 @@ pub struct Experiment {
     pub team: TeamToml,
     /// Cart-pole model (cartpole scenario).
     #[serde(default)]
-    pub cartpole: CartPoleToml,
+    pub cartpole: SwingUpParams,
     /// Race-car model (racecar scenario).
     #[serde(default)]
     pub racecar: RaceCarToml,

@@ -8,11 +8,11 @@ pub(super) fn from_upright(theta: f64) -> f64 {
     d.min(std::f64::consts::TAU - d)
 }
 
-struct CartPoleMonitor(CartPoleCost<f64>);
+struct CartPoleMonitor(PlantModel<CartPoleSwingUp>);
 
 impl Monitor<4> for CartPoleMonitor {
     fn cost(&self, x: &SVector<f64, 4>, _t: f64) -> f64 {
-        self.0.q(x.x, x.y, x.z, x.w)
+        Cost::<f64, 4>::running(&self.0, x, 0)
     }
     /// Swung up: within 0.3 rad of upright and turning slower than 2 rad/s.
     fn reached(&self, x: &SVector<f64, 4>, _t: f64) -> bool {
@@ -25,35 +25,25 @@ pub(super) fn cartpole(
     kind: EngineKind,
     out: Option<&Path>,
 ) -> Result<RunReport, Box<dyn Error>> {
-    let model = exp.cartpole.model();
-    let cost = CartPoleCost::<f64>::default();
+    // One definition for every engine: the plant on f64 (reference, threaded CPU, the true
+    // system) and its generated WGSL (GPU).
+    let plant = PlantModel(CartPoleSwingUp(exp.cartpole));
     let params = cartpole_params(exp)?;
     let settings = exp.sim_settings::<4>()?;
-    let x0 = exp.initial_state(CartPoleVelocity::hanging())?;
+    let x0 = exp.initial_state(SVector::zeros())?;
     let mut mppi = Mppi::<f64, 4, 1, CARTPOLE_N>::new(params)?;
     let gpu = GpuSupport::Supported {
-        model: CartPole {
-            params: CartPoleParams {
-                gravity: model.gravity as f32,
-                length: model.pole_length as f32,
-                gain: model.velocity_gain as f32,
-                w_p: cost.position as f32,
-                w_theta: cost.angle as f32,
-                w_thetadot: cost.angular_velocity as f32,
-                w_pdot: cost.velocity as f32,
-                w_terminal: 0.0,
-            },
-        },
+        model: WgslPlant::new(plant.0)?,
         sync: |_, _| false,
         launch: Launch::PerRollout,
     };
     let (mut engine, describe) =
-        build_engine::<_, _, _, 4, 1, CARTPOLE_N>(exp, kind, model, cost, &params, gpu)?;
+        build_engine::<_, _, _, 4, 1, CARTPOLE_N>(exp, kind, plant, plant, &params, gpu)?;
     let ep = run_episode(
-        &model,
+        &plant,
         &mut mppi,
         &mut *engine,
-        &CartPoleMonitor(cost),
+        &CartPoleMonitor(plant),
         &x0,
         &settings,
         |_, _, _| {},

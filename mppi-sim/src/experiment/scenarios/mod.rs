@@ -15,7 +15,6 @@ use nalgebra::{SVector, Vector3};
 
 use super::config::{ConfigError, Experiment, Scenario};
 use super::files::{create_dir, draw};
-use crate::costs::cartpole::CartPoleCost;
 use crate::costs::quadrotor::{ForestCost, ForestScene};
 use crate::costs::racecar::RaceTrackCost;
 use crate::costs::team::TeamForestCost;
@@ -24,7 +23,7 @@ use crate::engine::{
     BoxedEngine, EngineKind, ErrorPolicy, FallbackEngine, GpuSupport, cpu_engine, make_engine,
 };
 use crate::env::forest::{Forest, OwnedGrid};
-use crate::models::cartpole::CartPoleVelocity;
+use crate::models::swing_up::CartPoleSwingUp;
 use crate::models::quadrotor::{QUAD_NU, QUAD_NX, Quadrotor};
 use crate::models::team::{BODY_NX, Team};
 use crate::plot::{CartPoleFigure, ForestFigure, PathFigure, UpdateFigure};
@@ -32,7 +31,9 @@ use crate::sim::{Episode, Metrics, Monitor, run_episode};
 use mppi_core::{Dynamics, MppiParams};
 use mppi_host_gpu::gpu::GpuModel;
 use mppi_host_gpu::gpu::Launch;
-use mppi_host_gpu::gpu::models::{CartPole, CartPoleParams, RaceCar, RaceCarParams};
+use mppi_core::plant::PlantModel;
+use mppi_host_gpu::gpu::WgslPlant;
+use mppi_host_gpu::gpu::models::{RaceCar, RaceCarParams};
 
 mod cartpole;
 mod forest;
@@ -297,7 +298,7 @@ pub fn check(exp: &Experiment) -> Result<(), ConfigError> {
         Scenario::Cartpole => {
             cartpole_params(exp)?;
             exp.sim_settings::<4>()?;
-            exp.initial_state(CartPoleVelocity::hanging())?;
+            exp.initial_state(SVector::<f64, 4>::zeros())?;
         }
         Scenario::Racecar => {
             racecar_params(exp)?;
