@@ -319,7 +319,8 @@ mod tests {
     use super::*;
     use crate::costs::cartpole::CartPoleCost;
     use crate::models::cartpole::CartPoleVelocity;
-    use mppi_host_gpu::gpu::models::CartPole;
+    use mppi_host_gpu::gpu::WgslPlant;
+    type CartPole = WgslPlant<crate::models::swing_up::CartPoleSwingUp>;
 
     fn params() -> MppiParams<f64, 1> {
         MppiParams::<f64, 1>::isotropic(1e-4, 100.0, 0.02, 32, 0.01)

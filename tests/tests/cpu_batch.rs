@@ -5,8 +5,8 @@ use mppi_core::nalgebra::SVector;
 use mppi_core::plant::PlantModel;
 use mppi_core::{Cost, Dynamics, MppiParams, Plan, ReferenceEngine, RolloutEngine, Weighting};
 use mppi_host_gpu::cpu::{BatchEngine, BatchModel, Isa, Workers, chunk_len};
-use mppi_sim::batch::{CartPole, DiffDrive, Quadrotor};
-use mppi_sim::models::swing_up::{CartPoleForceSwingUp, CartPoleSwingUp};
+use mppi_sim::batch::{CartPole, CartPoleForceSwingUp, DiffDrive, Quadrotor};
+use mppi_sim::models::swing_up::CartPoleSwingUp;
 use plants::Sled;
 
 mod plants;
@@ -122,7 +122,7 @@ fn check_agreement<M, const NX: usize, const NU: usize, const N: usize>(
 #[test]
 fn cartpole_agrees_with_the_reference() {
     for w in [Weighting::CostToGo, Weighting::Total] {
-        let mut p = CartPole::benchmark_params(300);
+        let mut p = CartPoleForceSwingUp::benchmark_params(300);
         p.weighting = w;
         check_agreement::<_, 5, 1, 50>(
             "cart-pole",
@@ -136,7 +136,7 @@ fn cartpole_agrees_with_the_reference() {
     }
     // The paper's lambda = 1e-4 puts all weight on the best rollout; a warmer temperature
     // checks the weights themselves.
-    let mut p = CartPole::benchmark_params(300);
+    let mut p = CartPoleForceSwingUp::benchmark_params(300);
     p.lambda = 1.0;
     check_agreement::<_, 5, 1, 50>(
         "cart-pole lambda 1",
@@ -262,7 +262,7 @@ fn plans_are_bitwise_independent_of_threads_and_of_paths_with_the_same_arithmeti
     check_paths(&all, 1e-3);
     // Cart-pole at K = 4100: chunks of 256 rollouts (`chunk_len`), the last one partial, on a
     // thread count that does not divide the chunk count.
-    let p = CartPole::benchmark_params(4100);
+    let p = CartPoleForceSwingUp::benchmark_params(4100);
     assert_eq!(chunk_len(4100), 256);
     let x0 = SVector::<f32, 5>::new(0.1, 0.0, 0.3, 0.0, 0.0);
     let mut all = Vec::new();
@@ -304,25 +304,12 @@ fn unavailable_instruction_sets_are_refused() {
     }
 }
 
-/// Plants written once (mppi_core::plant) run on the batched engine through `PlantModel`:
-/// the cart-pole swing-ups and the sled that uses every `ModelScalar` operation and crashes,
-/// as close to the f64 reference as the f32 reference engine is.
+/// Plants written once (mppi_core::plant) run on the batched engine through `PlantModel`
+/// (the force swing-up is `CartPole` above): the velocity swing-up and the sled that uses
+/// every `ModelScalar` operation and crashes, as close to the f64 reference as the f32
+/// reference engine is.
 #[test]
 fn plants_agree_with_the_reference() {
-    for w in [Weighting::CostToGo, Weighting::Total] {
-        let mut p = CartPole::benchmark_params(300);
-        p.weighting = w;
-        p.lambda = 1.0;
-        check_agreement::<_, 5, 1, 50>(
-            "force swing-up plant",
-            PlantModel(CartPoleForceSwingUp::default()),
-            p,
-            SVector::zeros(),
-            2,
-            4.0,
-            1e-3,
-        );
-    }
     let mut p = MppiParams::<f32, 1>::isotropic(1.0, 10.0, 0.02, 300, 1.0);
     p.u_min = SVector::<f32, 1>::new(-10.0);
     p.u_max = SVector::<f32, 1>::new(10.0);
@@ -349,25 +336,4 @@ fn plants_agree_with_the_reference() {
         4.0,
         1e-3,
     );
-}
-
-#[test]
-fn a_plant_gives_the_same_bits_on_every_path_with_the_same_arithmetic() {
-    let p = CartPole::benchmark_params(1100);
-    let x0 = SVector::<f32, 5>::new(0.1, 0.0, 0.3, 0.0, 0.0);
-    let mut all = Vec::new();
-    for threads in [1, 3] {
-        for isa in Isa::ALL.into_iter().filter(|i| i.is_available()) {
-            let mut e = BatchEngine::<_, 1, 50>::with_workers(
-                PlantModel(CartPoleForceSwingUp::default()),
-                Workers::with_threads(threads).unwrap(),
-            );
-            e.set_isa(isa).unwrap();
-            all.push((
-                (threads, isa),
-                bits(&improve::<_, 5, 1, 50>(&mut e, &p, &x0, 2)),
-            ));
-        }
-    }
-    check_paths(&all, 1e-3);
 }

@@ -9,13 +9,20 @@ use gpu_common::agree::{Tolerances, check_rollouts, check_update};
 use mppi_core::link::{Request, ResponseMode};
 use mppi_core::nalgebra::SVector;
 use mppi_core::{Dynamics, Mppi, MppiParams, Plan, ReferenceEngine, Sampler, Weighting};
-use mppi_host_gpu::gpu::models::{CartPole, CartPoleForce};
-use mppi_host_gpu::gpu::{GpuEngine, GpuEngineOptions};
+use mppi_host_gpu::gpu::{GpuEngine, GpuEngineOptions, WgslPlant};
 use mppi_host_gpu::offload::OffloadServer;
 use mppi_sim::costs::cartpole::CartPoleCost;
 use mppi_sim::models::cartpole::{CartPoleForce as SimCartPoleForce, CartPoleVelocity};
+use mppi_sim::models::swing_up::{CartPoleForceSwingUp, CartPoleSwingUp};
 
 const N: usize = 50;
+
+/// The swing-up plant on the GPU: its WGSL generated from the Rust definition.
+type CartPole = WgslPlant<CartPoleSwingUp>;
+
+fn gpu_cartpole() -> CartPole {
+    WgslPlant::new(CartPoleSwingUp::default()).unwrap()
+}
 
 /// The paper's swing-up parameters (Sec. VI.A): 1/sqrt(rho) = 0.01, R = 1 => lambda = 1e-4.
 fn params(k: usize, weighting: Weighting) -> MppiParams<f32, 1> {
@@ -43,7 +50,7 @@ fn cartpole_rollouts_and_update_match_the_core() {
     let Some(ctx) = gpu_common::context("cartpole_rollouts_and_update_match_the_core") else {
         return;
     };
-    let model = CartPole::default();
+    let model = gpu_cartpole();
     let (dynamics, cost) = (
         CartPoleVelocity::<f32>::default(),
         CartPoleCost::<f32>::default(),
@@ -62,7 +69,7 @@ fn cartpole_rollouts_and_update_match_the_core() {
         let cfg = p.validate(N).unwrap();
         let (worst, mut engine) = check_rollouts(
             &ctx,
-            model,
+            model.clone(),
             &dynamics,
             &cost,
             &cfg,
@@ -90,40 +97,50 @@ fn cartpole_rollouts_and_update_match_the_core() {
 
 #[test]
 fn cartpole_swings_up_in_closed_loop_on_the_gpu_engine() {
+    use mppi_core::update::{EssTarget, Temperature};
     let Some(ctx) = gpu_common::context("cartpole_swings_up_in_closed_loop") else {
         return;
     };
-    let model = CartPole::default();
     let plant = CartPoleVelocity::<f32>::default();
-    // The criterion below is met at about half the seeds (upright steps of the last 100 for seeds
-    // 11, 1..7 with the plant's f32-only sin/cos: 86 84 89 83 90 93 97 92; with libm's, before
-    // the model adopted `fast_sin_cos`: 98 83 87 91 79 90 75 88), so the seed decides; 5 passes
-    // with either.
-    let mut p = params(256, Weighting::CostToGo);
-    p.seed = 5;
-    let cfg = p.validate(N).unwrap();
-    let mut engine =
-        GpuEngine::<CartPole, 4, 1, N>::new(&ctx, model, &cfg, GpuEngineOptions::default())
-            .unwrap();
-    let mut mppi = Mppi::<f32, 4, 1, N>::new(p).unwrap();
-    let mut x = SVector::<f32, 4>::zeros();
-    let dt = 0.02f32;
-    let mut up_steps = 0;
-    // 8 s at 50 Hz; the plant is the Rust twin, integrated with 10 Euler substeps.
-    for step in 0..400 {
-        let out = mppi.step(&mut engine, &x, step as f32 * dt).unwrap();
-        assert!(!out.status.degenerate);
-        for _ in 0..10 {
-            x = Dynamics::<f32, 4, 1>::step(&plant, &x, &out.control, 0.0, dt / 10.0);
+    // The main job's temperature (ESS 1% of K). Upright steps of the last 100 on lavapipe with
+    // the generated WGSL, seeds 1..8: 94 100 99 88 93 100 97 100; with the paper's coupled
+    // temperature the seed decides (91 95 93 88 71 73 97 94), which no single-seed criterion
+    // survives. Seeds 1..4, each at least 85 and 90 on average.
+    let mut counts = Vec::new();
+    for seed in 1..=4u64 {
+        let mut p = params(256, Weighting::CostToGo);
+        p.seed = seed;
+        p.temperature = Temperature::Adaptive(EssTarget::Fraction(0.01));
+        let cfg = p.validate(N).unwrap();
+        let mut engine = GpuEngine::<CartPole, 4, 1, N>::new(
+            &ctx,
+            gpu_cartpole(),
+            &cfg,
+            GpuEngineOptions::default(),
+        )
+        .unwrap();
+        let mut mppi = Mppi::<f32, 4, 1, N>::new(p).unwrap();
+        let mut x = SVector::<f32, 4>::zeros();
+        let dt = 0.02f32;
+        let mut up_steps = 0;
+        // 8 s at 50 Hz; the plant is the Rust twin, integrated with 10 Euler substeps.
+        for step in 0..400 {
+            let out = mppi.step(&mut engine, &x, step as f32 * dt).unwrap();
+            assert!(!out.status.degenerate);
+            for _ in 0..10 {
+                x = Dynamics::<f32, 4, 1>::step(&plant, &x, &out.control, 0.0, dt / 10.0);
+            }
+            if step >= 300 && 1.0 + x[1].cos() < 0.05 {
+                up_steps += 1;
+            }
         }
-        if step >= 300 && 1.0 + x[1].cos() < 0.05 {
-            up_steps += 1;
-        }
+        eprintln!("seed {seed}: final state {x:?}, upright in {up_steps} of the last 100 steps");
+        counts.push(up_steps);
     }
-    eprintln!("final state {x:?}, upright in {up_steps} of the last 100 steps");
+    let mean = counts.iter().sum::<i32>() as f64 / counts.len() as f64;
     assert!(
-        up_steps >= 90,
-        "the pole was upright in only {up_steps} of the last 100 steps"
+        counts.iter().all(|&c| c >= 85) && mean >= 90.0,
+        "upright steps of the last 100, seeds 1..4: {counts:?}"
     );
 }
 
@@ -144,7 +161,7 @@ fn force_controlled_cartpole_matches_mppi_sim() {
         let cfg = p.validate(N).unwrap();
         let (worst, mut engine) = check_rollouts(
             &ctx,
-            CartPoleForce::default(),
+            WgslPlant::new(CartPoleForceSwingUp::default()).unwrap(),
             &dynamics,
             &cost,
             &cfg,
@@ -182,7 +199,7 @@ fn the_gpu_sampler_gives_the_reference_totals_and_serves_the_offload_host() {
             .is_ok()
     );
     let mut engine =
-        GpuEngine::<CartPole, 4, 1, N>::new(&ctx, CartPole::default(), &cfg, Default::default())
+        GpuEngine::<CartPole, 4, 1, N>::new(&ctx, gpu_cartpole(), &cfg, Default::default())
             .unwrap();
     // A range that does not start at 0, then the whole iteration.
     let mut part = vec![0.0f32; 100];
@@ -239,13 +256,9 @@ fn the_gpu_engine_fits_the_temperature_to_its_own_costs() {
         let mut p = params(400, weighting);
         p.temperature = Temperature::Adaptive(EssTarget::Fraction(0.05));
         let cfg = p.validate(N).unwrap();
-        let mut engine = GpuEngine::<CartPole, 4, 1, N>::new(
-            &ctx,
-            CartPole::default(),
-            &cfg,
-            Default::default(),
-        )
-        .unwrap();
+        let mut engine =
+            GpuEngine::<CartPole, 4, 1, N>::new(&ctx, gpu_cartpole(), &cfg, Default::default())
+                .unwrap();
         let mut got = plan();
         let status = engine.improve(&cfg, &x0, 0.0, &mut got, 3).unwrap();
         let mut rows = vec![[0.0f32; N]; 400];
@@ -321,7 +334,7 @@ fn the_gpu_engine_fits_the_temperature_to_its_own_costs() {
     p.temperature = Temperature::Adaptive(EssTarget::Fraction(1.0));
     let cfg = p.validate(N).unwrap();
     let mut engine =
-        GpuEngine::<CartPole, 4, 1, N>::new(&ctx, CartPole::default(), &cfg, Default::default())
+        GpuEngine::<CartPole, 4, 1, N>::new(&ctx, gpu_cartpole(), &cfg, Default::default())
             .unwrap();
     let mut got = plan();
     let status = engine.improve(&cfg, &x0, 0.0, &mut got, 4).unwrap();

@@ -6,7 +6,15 @@ mod gpu_common;
 
 use mppi_core::nalgebra::SVector;
 use mppi_core::{MppiParams, Plan, RolloutEngine};
-use mppi_host_gpu::gpu::models::CartPole;
+use mppi_host_gpu::gpu::WgslPlant;
+use mppi_sim::models::swing_up::CartPoleSwingUp;
+
+/// The swing-up plant on the GPU (generated WGSL).
+type CartPole = WgslPlant<CartPoleSwingUp>;
+
+fn gpu_cartpole() -> CartPole {
+    WgslPlant::new(CartPoleSwingUp::default()).unwrap()
+}
 use mppi_host_gpu::gpu::{GpuEngine, GpuEngineOptions, GpuError, GpuModel, Launch};
 
 #[derive(Clone)]
@@ -61,7 +69,7 @@ fn sizes_beyond_the_adapter_limits_are_refused_with_the_numbers() {
         .unwrap();
     let err = GpuEngine::<CartPole, 4, 1, 64>::new(
         &ctx,
-        CartPole::default(),
+        gpu_cartpole(),
         &cfg,
         GpuEngineOptions::default(),
     )
@@ -77,8 +85,7 @@ fn sizes_beyond_the_adapter_limits_are_refused_with_the_numbers() {
     let small = MppiParams::<f32, 1>::isotropic(1.0, 1.0, 0.02, 8, 1.0)
         .validate(64)
         .unwrap();
-    let err =
-        GpuEngine::<CartPole, 4, 1, 64>::new(&ctx, CartPole::default(), &small, wg).unwrap_err();
+    let err = GpuEngine::<CartPole, 4, 1, 64>::new(&ctx, gpu_cartpole(), &small, wg).unwrap_err();
     assert!(matches!(err, GpuError::TooLarge { .. }), "{err}");
 }
 
@@ -92,7 +99,7 @@ fn mismatched_horizon_and_missing_vehicle_layout_are_config_errors() {
         .unwrap();
     let err = GpuEngine::<CartPole, 4, 1, 64>::new(
         &ctx,
-        CartPole::default(),
+        gpu_cartpole(),
         &cfg,
         GpuEngineOptions::default(),
     )
@@ -105,13 +112,12 @@ fn mismatched_horizon_and_missing_vehicle_layout_are_config_errors() {
     let cfg = MppiParams::<f32, 1>::isotropic(1.0, 1.0, 0.02, 8, 1.0)
         .validate(64)
         .unwrap();
-    let err =
-        GpuEngine::<CartPole, 4, 1, 64>::new(&ctx, CartPole::default(), &cfg, block).unwrap_err();
+    let err = GpuEngine::<CartPole, 4, 1, 64>::new(&ctx, gpu_cartpole(), &cfg, block).unwrap_err();
     assert!(err.to_string().contains("per-vehicle"), "{err}");
     // A configuration for another horizon at run time.
     let mut engine = GpuEngine::<CartPole, 4, 1, 64>::new(
         &ctx,
-        CartPole::default(),
+        gpu_cartpole(),
         &cfg,
         GpuEngineOptions::default(),
     )
@@ -139,7 +145,7 @@ fn growing_the_rollout_count_reallocates_and_keeps_working() {
         .unwrap();
     let mut engine = GpuEngine::<CartPole, 4, 1, 16>::new(
         &ctx,
-        CartPole::default(),
+        gpu_cartpole(),
         &small,
         GpuEngineOptions::default(),
     )
@@ -164,7 +170,7 @@ fn a_lost_device_is_an_error_not_a_panic() {
         .unwrap();
     let mut engine = GpuEngine::<CartPole, 4, 1, 16>::new(
         &ctx,
-        CartPole::default(),
+        gpu_cartpole(),
         &cfg,
         GpuEngineOptions::default(),
     )

@@ -1,6 +1,7 @@
-//! Plants written once in Rust, run on the GPU through their generated WGSL (`WgslPlant`):
-//! rollouts and update agree with the reference engine on the same plant (`PlantModel`), and
-//! the generated cart-pole gives the hand-written WGSL cart-pole's costs.
+//! A plant written once in Rust that uses every `ModelScalar` operation and crashes, run on the
+//! GPU through its generated WGSL (`WgslPlant`): rollouts and update agree with the reference
+//! engine on the same plant (`PlantModel`). (The cart-pole swing-ups, the main job's plants,
+//! are checked the same way in gpu_cartpole.rs.)
 
 mod gpu_common;
 mod plants;
@@ -12,9 +13,7 @@ use mppi_core::nalgebra::SVector;
 use mppi_core::plant::{PlantModel, PlantParams};
 use mppi_core::rollout::{RolloutBuffers, simulate};
 use mppi_core::{Config, Cost, MppiParams, Plan, RolloutEngine, Weighting};
-use mppi_host_gpu::gpu::models::CartPole;
 use mppi_host_gpu::gpu::{GpuEngine, GpuEngineOptions, GpuModel, WgslPlant};
-use mppi_sim::models::swing_up::CartPoleSwingUp;
 use plants::Sled;
 
 const N: usize = 50;
@@ -29,84 +28,6 @@ fn plan() -> Plan<f32, 1, N> {
     Plan::from_steps(std::array::from_fn(|i| {
         SVector::<f32, 1>::new((i as f32 * 0.3).sin())
     }))
-}
-
-/// gpu_cartpole.rs's swing-up parameters.
-fn cartpole_params(weighting: Weighting) -> MppiParams<f32, 1> {
-    let mut p = MppiParams::<f32, 1>::isotropic(1e-4, 1000.0, 0.02, 200, 0.01);
-    p.weighting = weighting;
-    p.u_min = SVector::<f32, 1>::new(-10.0);
-    p.u_max = SVector::<f32, 1>::new(10.0);
-    p.seed = 11;
-    p
-}
-
-#[test]
-fn the_generated_cartpole_matches_the_reference_engine_and_the_hand_written_wgsl() {
-    let Some(ctx) = gpu_common::context("the_generated_cartpole_matches") else {
-        return;
-    };
-    let plant = CartPoleSwingUp::default();
-    let model = WgslPlant::new(plant).unwrap();
-    eprintln!("{}", model.wgsl_source());
-    let reference = PlantModel(plant);
-    let x0 = SVector::<f32, 4>::new(0.1, -0.2, 0.3, 0.5);
-    for (weighting, rate, corr) in [
-        (Weighting::CostToGo, 0.0, 0.0),
-        (Weighting::Total, 0.0, 0.0),
-        (Weighting::CostToGo, 0.05, 0.0),
-        (Weighting::CostToGo, 0.0, 0.8),
-    ] {
-        let mut p = cartpole_params(weighting);
-        p.control_rate_weight = rate;
-        p.noise_correlation = corr;
-        let cfg = p.validate(N).unwrap();
-        let (worst, mut engine) = check_rollouts(
-            &ctx,
-            model.clone(),
-            &reference,
-            &reference,
-            &cfg,
-            GpuEngineOptions::default(),
-            x0,
-            plan(),
-            TOL,
-        );
-        eprintln!(
-            "plant cartpole {weighting:?} rate {rate} a {corr}: worst du {:e}, worst cost {:e}",
-            worst.du, worst.cost
-        );
-        let err = check_update(&mut engine, &cfg, x0, plan(), 1e-4);
-        eprintln!("plant cartpole {weighting:?}: worst update error {err:e}");
-
-        // The hand-written model, same seed and iteration: the same noise, the same costs to
-        // the device's rounding of two ways of writing the same field.
-        let generated = device_rollouts(&mut engine, &cfg, x0);
-        let mut hand = GpuEngine::<CartPole, 4, 1, N>::new(
-            &ctx,
-            CartPole::default(),
-            &cfg,
-            Default::default(),
-        )
-        .unwrap();
-        let written = device_rollouts(&mut hand, &cfg, x0);
-        assert_eq!(generated.perturbations, written.perturbations);
-        let mut worst = 0.0f32;
-        for (i, (g, w)) in generated
-            .cost_to_go
-            .iter()
-            .zip(&written.cost_to_go)
-            .enumerate()
-        {
-            let err = (g - w).abs() / (1.0 + w.abs());
-            worst = worst.max(err);
-            assert!(
-                err <= TOL.cost_rel,
-                "entry {i}: generated {g}, hand-written {w}"
-            );
-        }
-        eprintln!("plant cartpole {weighting:?}: worst cost vs hand-written WGSL {worst:e}");
-    }
 }
 
 fn device_rollouts<M: GpuModel<NX, 1>, const NX: usize>(

@@ -162,7 +162,9 @@ fn auto_never_takes_a_software_adapter() {
 fn the_adapter_revalidates_its_f32_config_when_the_f64_parameters_change() {
     use mppi_core::{MppiParams, Plan, RolloutEngine};
     use mppi_host_gpu::gpu::Launch;
-    use mppi_host_gpu::gpu::models::CartPole;
+    use mppi_host_gpu::gpu::WgslPlant;
+    use mppi_sim::models::swing_up::CartPoleSwingUp;
+    type CartPole = WgslPlant<CartPoleSwingUp>;
     use mppi_sim::costs::cartpole::CartPoleCost;
     use mppi_sim::engine::GpuAdapter;
     use nalgebra::SVector;
@@ -180,7 +182,7 @@ fn the_adapter_revalidates_its_f32_config_when_the_f64_parameters_change() {
     let build = || {
         GpuAdapter::<CartPole, CartPoleCost<f64>, 4, 1, N>::new(
             &ctx,
-            CartPole::default(),
+            WgslPlant::new(CartPoleSwingUp::default()).unwrap(),
             CartPoleCost::default(),
             |_, _| false,
             Launch::PerRollout,

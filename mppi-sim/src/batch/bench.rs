@@ -16,14 +16,12 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use mppi_core::nalgebra::SVector;
-use mppi_core::plant::PlantModel;
 use mppi_core::update::Temperature;
 use mppi_core::{Dynamics, Mppi, MppiParams, ParamError, ReferenceEngine, RolloutEngine};
 use mppi_host_gpu::cpu::{BatchEngine, BatchModel, Isa, ThreadedEngine, Workers};
 use plotters::prelude::*;
 
-use super::{CartPole, DiffDrive, Quadrotor};
-use crate::models::swing_up::CartPoleForceSwingUp;
+use super::{CartPole, CartPoleForceSwingUp, DiffDrive, Quadrotor};
 
 /// Lanes per block of the batched engine in the suite (the engine default: two AVX-512
 /// registers per value, which gives the polynomial chains two independent streams).
@@ -444,7 +442,6 @@ pub fn run_suite(
     }
     if opts.wants("cartpole") {
         let c = CartPole::default();
-        let plant = PlantModel(CartPoleForceSwingUp::default());
         let ks: &[usize] = if opts.quick {
             &[64]
         } else {
@@ -455,18 +452,7 @@ pub fn run_suite(
                 suite: "cartpole",
                 name: "cartpole",
                 model: &c,
-                params: CartPole::benchmark_params(k),
-                x0: SVector::zeros(),
-            };
-            for &kind in &all {
-                push(run_case::<_, 5, 1, 50>(&case, kind, None, opts)?, &mut out);
-            }
-            // The same cart-pole written once as a plant, on the same engines.
-            let case = Case {
-                suite: "cartpole",
-                name: "cartpole-plant",
-                model: &plant,
-                params: CartPole::benchmark_params(k),
+                params: CartPoleForceSwingUp::benchmark_params(k),
                 x0: SVector::zeros(),
             };
             for &kind in &all {

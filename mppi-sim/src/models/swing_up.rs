@@ -110,22 +110,29 @@ mppi_core::parameters! {
         pub gravity = GRAVITY,
         /// Motor bandwidth `k_f` \[1/s\] of `f_dot = k_f (f_des - f)` (20).
         pub motor_gain = 20.0,
-        /// Weight of `x^2` (1).
-        pub w_position = 1.0,
-        /// Weight of `(1 + cos theta)^2` (500).
+        /// Weight of `(1 + cos theta)^2` (500; the other terms of Sec. VI.A's `q` weigh 1).
         pub w_angle = 500.0,
-        /// Weight of `x_dot^2` (1).
-        pub w_velocity = 1.0,
-        /// Weight of `theta_dot^2` (1).
-        pub w_angular_velocity = 1.0,
     }
 }
 
-/// The Appendix C cart-pole with a first-order force motor and the swing-up cost, as a
-/// [`Plant`]: the physics of [`CartPoleForce`](super::cartpole::CartPoleForce) (state
-/// `(x, x_dot, theta, theta_dot, f)`, control `f_des`) with one division a step.
+/// The Appendix C cart-pole with a first-order force motor and the swing-up cost
+/// `q = x^2 + w_angle (1 + cos theta)^2 + theta_dot^2 + x_dot^2`, as a [`Plant`]: the physics of
+/// [`CartPoleForce`](super::cartpole::CartPoleForce) (state `(x, x_dot, theta, theta_dot, f)`,
+/// control `f_des`) with one division a step. The CPU benchmark's cart-pole (`mppi-bench
+/// --suite cartpole`): unit weights on the other terms keep its step as short as the
+/// hand-written batch model it replaced.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct CartPoleForceSwingUp(pub ForceSwingUpParams);
+
+impl CartPoleForceSwingUp {
+    /// The benchmark's controller parameters: `dt = 0.02`, the paper's `lambda = 1e-4` and
+    /// `1/sqrt(rho) = 0.01` (so `R = 1`), exploration `nu = 1000`, `K` rollouts.
+    pub fn benchmark_params(rollouts: usize) -> mppi_core::MppiParams<f32, 1> {
+        let mut p = mppi_core::MppiParams::isotropic(1e-4, 1000.0, 0.02, rollouts, 0.01);
+        p.seed = 1;
+        p
+    }
+}
 
 impl PlantParams for CartPoleForceSwingUp {
     type Params = ForceSwingUpParams;
@@ -140,11 +147,8 @@ impl PlantCost<5> for CartPoleForceSwingUp {
     fn running<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 5], _step: S) -> S {
         let [pos, x_dot, theta, theta_dot, _] = *x;
         let up = S::constant(1.0) + theta.sincos().1;
-        let q = (p.w_angle * up).mul_add(up, p.w_position * pos * pos);
-        (p.w_velocity * x_dot).mul_add(
-            x_dot,
-            (p.w_angular_velocity * theta_dot).mul_add(theta_dot, q),
-        )
+        let q = (p.w_angle * up).mul_add(up, pos * pos);
+        x_dot.mul_add(x_dot, theta_dot.mul_add(theta_dot, q))
     }
 }
 

@@ -19,8 +19,8 @@ use serde::{Deserialize, Serialize};
 use super::files::{FileError, TOML_LIMIT, read_text};
 use super::limits::{available_memory, check_rollouts, check_sample_scale};
 pub use super::sections::{ForestToml, OutputToml, RaceCarToml, TeamToml};
-use crate::models::swing_up::SwingUpParams;
 use crate::engine::{EngineKind, ErrorPolicy};
+use crate::models::swing_up::SwingUpParams;
 use crate::sim::{SimSettings, num};
 
 /// A problem with an experiment file.

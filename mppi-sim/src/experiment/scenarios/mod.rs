@@ -23,15 +23,15 @@ use crate::engine::{
     BoxedEngine, EngineKind, ErrorPolicy, FallbackEngine, GpuSupport, cpu_engine, make_engine,
 };
 use crate::env::forest::{Forest, OwnedGrid};
-use crate::models::swing_up::CartPoleSwingUp;
 use crate::models::quadrotor::{QUAD_NU, QUAD_NX, Quadrotor};
+use crate::models::swing_up::CartPoleSwingUp;
 use crate::models::team::{BODY_NX, Team};
 use crate::plot::{CartPoleFigure, ForestFigure, PathFigure, UpdateFigure};
 use crate::sim::{Episode, Metrics, Monitor, run_episode};
+use mppi_core::plant::PlantModel;
 use mppi_core::{Dynamics, MppiParams};
 use mppi_host_gpu::gpu::GpuModel;
 use mppi_host_gpu::gpu::Launch;
-use mppi_core::plant::PlantModel;
 use mppi_host_gpu::gpu::WgslPlant;
 use mppi_host_gpu::gpu::models::{RaceCar, RaceCarParams};
 
