@@ -8,7 +8,7 @@
 //!
 //! - on one scalar (`f32`, `f64`, MPC-DDP's dual numbers): `PlantModel` is a [`Dynamics`] +
 //!   [`Cost`], for the reference and threaded engines, the firmware and the simulator;
-//! - on structure-of-arrays lanes (`mppi_host_gpu::cpu::Lanes`): `PlantModel` is a
+//! - on structure-of-arrays lanes (`mppi_host_gpu::cpu::Lane`, one rollout in the engine's vectorised loop): `PlantModel` is a
 //!   `BatchModel` of the SIMD CPU engine;
 //! - on a recording scalar that emits WGSL (`mppi_host_gpu::gpu::Wgsl`): `PlantModel` is a
 //!   `GpuModel` of the GPU engine.
@@ -20,7 +20,7 @@
 //! [`Mask`](ModelScalar::Mask)s and [`select`](ModelScalar::select); every [`Real`] is one
 //! (with `Mask = bool`).
 //!
-//! A model's constants live in one [`Parameters`] struct, declared with [`parameters!`]:
+//! A model's constants live in one [`Parameters`] struct, declared with [`parameters!`](crate::parameters!):
 //! the one place they are written, read by every engine (lifted to its scalar) and uploaded
 //! to the GPU as its parameter block.
 //!
@@ -190,7 +190,7 @@ impl<T: Real> ModelScalar for T {
     }
 }
 
-/// A model's constants: one struct of `f64` values, declared with [`parameters!`].
+/// A model's constants: one struct of `f64` values, declared with [`parameters!`](crate::parameters!).
 ///
 /// Every engine reads it [lifted](Parameters::lift) to its own scalar: constants for one
 /// number (exact in `f64`, rounded once in `f32`), splats for the lanes, and `params.<name>`
@@ -206,7 +206,7 @@ pub trait Parameters: Copy {
     fn value(&self, i: usize) -> Option<f64>;
 }
 
-/// `P`'s parameters lifted to `S` (the `NameOf<S>` of [`parameters!`]): what a plant's
+/// `P`'s parameters lifted to `S` (the `NameOf<S>` of [`parameters!`](crate::parameters!)): what a plant's
 /// functions read.
 pub type Of<P, S> = <<P as PlantParams>::Params as Parameters>::Of<S>;
 

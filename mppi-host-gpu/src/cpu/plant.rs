@@ -143,7 +143,7 @@ impl<A: Arith> ModelScalar for Lane<A> {
 }
 
 /// Every [`PlantModel`] is a [`BatchModel`] of the SIMD CPU engine: the plant's own source,
-/// evaluated on [`Lanes`].
+/// evaluated on [`Lane`]s, one rollout per iteration of the engine's lane loop.
 ///
 /// ```
 /// use mppi_core::nalgebra::SVector;
