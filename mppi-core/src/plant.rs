@@ -8,8 +8,8 @@
 //!
 //! - on one scalar (`f32`, `f64`, MPC-DDP's dual numbers): `PlantModel` is a [`Dynamics`] +
 //!   [`Cost`], for the reference and threaded engines, the firmware and the simulator;
-//! - on structure-of-arrays lanes (`mppi_host_gpu::cpu::Lane`, one rollout in the engine's vectorised loop): `PlantModel` is a
-//!   `BatchModel` of the SIMD CPU engine;
+//! - on structure-of-arrays lanes (`mppi_host_gpu::cpu::Lane`, one rollout in the engine's
+//!   vectorised loop): `PlantModel` is a `BatchModel` of the SIMD CPU engine;
 //! - on a recording scalar that emits WGSL (`mppi_host_gpu::gpu::Wgsl`): `PlantModel` is a
 //!   `GpuModel` of the GPU engine.
 //!
