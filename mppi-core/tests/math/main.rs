@@ -21,6 +21,7 @@ mod feed_once;
 mod lane_api;
 mod noise_quality;
 mod numerics;
+mod plant;
 mod reference;
 mod regressions;
 mod smoothing;
