@@ -117,6 +117,8 @@ pub trait ModelScalar:
     fn exp(self) -> Self;
     /// `atan x`.
     fn atan(self) -> Self;
+    /// `tan x`.
+    fn tan(self) -> Self;
     /// `self < other`.
     fn lt(self, other: Self) -> Self::Mask;
     /// `self > other`.
@@ -171,6 +173,10 @@ impl<T: Real> ModelScalar for T {
     #[inline(always)]
     fn atan(self) -> Self {
         <T as ComplexField>::atan(self)
+    }
+    #[inline(always)]
+    fn tan(self) -> Self {
+        <T as ComplexField>::tan(self)
     }
     #[inline(always)]
     fn lt(self, other: Self) -> bool {

@@ -1,4 +1,5 @@
-//! The race car on the GPU against mppi-sim's `RaceCar` and `RaceTrackCost`.
+//! The race car on the GPU (the `RaceCarLap` plant's generated WGSL) against mppi-sim's
+//! `RaceCar` and `RaceTrackCost` on the reference engine.
 
 mod gpu_common;
 
@@ -6,8 +7,9 @@ use gpu_common::agree::{Tolerances, check_rollouts, check_update};
 use mppi_core::nalgebra::{SMatrix, SVector};
 use mppi_core::{MppiParams, Plan, Weighting};
 use mppi_host_gpu::gpu::GpuEngineOptions;
-use mppi_host_gpu::gpu::models::RaceCar;
+use mppi_host_gpu::gpu::WgslPlant;
 use mppi_sim::costs::racecar::RaceTrackCost;
+use mppi_sim::models::race_lap::RaceCarLap;
 use mppi_sim::models::racecar::RaceCar as SimRaceCar;
 
 const N: usize = 50;
@@ -47,7 +49,7 @@ fn racecar_on_the_track_matches_mppi_sim() {
         };
         let (worst, mut engine) = check_rollouts(
             &ctx,
-            RaceCar::default(),
+            WgslPlant::new(RaceCarLap::default()).unwrap(),
             &car,
             &cost,
             &cfg,

@@ -156,6 +156,9 @@ fn check_ops<S: ModelScalar<Mask = bool> + Into<f64> + Copy>(a: S, b: S) {
     close(a.min(b), x.min(y), 0.0);
     close(a.max(b), x.max(y), 0.0);
     close(a.atan(), x.atan(), 1e-6);
+    let small = a * S::constant(0.02);
+    let xs: f64 = small.into();
+    close(small.tan(), xs.tan(), 1e-6);
     let k: f64 = S::constant(0.01).into();
     close((a * S::constant(0.01)).exp(), (k * x).exp(), 1e-6);
     let (s, c) = a.sincos();
@@ -163,6 +166,8 @@ fn check_ops<S: ModelScalar<Mask = bool> + Into<f64> + Copy>(a: S, b: S) {
     close(c, x.cos(), 1e-6);
     assert_eq!(a.lt(b), x < y);
     assert_eq!(a.gt(b), x > y);
+    // Strict at equality.
+    assert!(!a.lt(a) && !a.gt(a));
     assert!(!S::never());
     close(S::select(a.lt(b), a, b), x.min(y), 0.0);
     close(S::select(a.gt(b), a, b), x.max(y), 0.0);

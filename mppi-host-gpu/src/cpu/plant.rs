@@ -120,6 +120,12 @@ impl<A: Arith> ModelScalar for Lane<A> {
     fn atan(self) -> Self {
         Self::new(atan::<A>(self.0))
     }
+    /// `sin x / cos x` of the lane kernels (within a few ulp of `tan` away from its poles).
+    #[inline(always)]
+    fn tan(self) -> Self {
+        let (s, c) = lanes::sin_cos::<A>(self.0);
+        Self::new(s / c)
+    }
     #[inline(always)]
     fn lt(self, other: Self) -> bool {
         self.0 < other.0
@@ -370,6 +376,12 @@ mod tests {
             assert!((s.0 - a.sin()).abs() < 2e-7);
             assert!((c.0 - a.cos()).abs() < 2e-7);
             assert!((x.exp().0 / a.exp() - 1.0).abs() < 3e-7);
+            let t = f64::from(x.tan().0);
+            let want = f64::from(a).tan();
+            assert!(
+                (t - want).abs() <= 1e-6 * (1.0 + want.abs()),
+                "tan({a}): {t} vs {want}"
+            );
         }
         assert!(!X::never());
     }

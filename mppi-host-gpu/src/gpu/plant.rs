@@ -80,7 +80,7 @@ enum Node {
     Const(u32),
     /// The `bool` constant `false`.
     False,
-    /// A one-argument builtin (`sin`, `cos`, `sqrt`, `abs`, `exp`, `atan`).
+    /// A one-argument builtin (`sin`, `cos`, `sqrt`, `abs`, `exp`, `atan`, `tan`).
     Call1(&'static str, u32),
     /// A two-argument builtin (`min`, `max`).
     Call2(&'static str, u32, u32),
@@ -263,6 +263,9 @@ impl ModelScalar for Wgsl {
     }
     fn atan(self) -> Self {
         Wgsl(intern(Node::Call1("atan", self.0)))
+    }
+    fn tan(self) -> Self {
+        Wgsl(intern(Node::Call1("tan", self.0)))
     }
     fn lt(self, other: Self) -> WgslMask {
         WgslMask(intern(Node::Bin("<", self.0, other.0)))

@@ -1,6 +1,9 @@
 //! The elliptical-track cost of Sec. VI.B.
 
+use mppi_core::plant::Parameters;
 use mppi_core::{Cost, Real};
+
+use crate::models::race_lap::{self, RaceLapParams, RaceLapParamsOf};
 use nalgebra::SVector;
 
 /// `q(x) = 100 d^2 + (v_x - 7)^2` with `d = |(x / 13)^2 + (y / 6)^2 - 1|` (Sec. VI.B), per unit
@@ -24,30 +27,46 @@ pub struct RaceTrackCost<T> {
 }
 
 impl<T: Real> Default for RaceTrackCost<T> {
+    /// [`RaceLapParams`]'s defaults, their one source.
     fn default() -> Self {
-        Self {
-            semi_axis_x: T::c(13.0),
-            semi_axis_y: T::c(6.0),
-            track: T::c(100.0),
-            target_speed: T::c(7.0),
-            speed: T::one(),
-        }
+        Self::from_params(&RaceLapParams::default())
     }
 }
 
 impl<T: Real> RaceTrackCost<T> {
+    /// The track part of `p`.
+    pub fn from_params(p: &RaceLapParams) -> Self {
+        Self {
+            semi_axis_x: T::c(p.semi_axis_x),
+            semi_axis_y: T::c(p.semi_axis_y),
+            track: T::c(p.w_track),
+            target_speed: T::c(p.target_speed),
+            speed: T::c(p.w_speed),
+        }
+    }
+
+    /// The plant's parameters with this cost's values (the model's are the defaults; the cost
+    /// does not read them).
+    fn lifted(&self) -> RaceLapParamsOf<T> {
+        let mut p = RaceLapParams::default().lift(|_, v| T::c(v));
+        p.semi_axis_x = self.semi_axis_x;
+        p.semi_axis_y = self.semi_axis_y;
+        p.w_track = self.track;
+        p.target_speed = self.target_speed;
+        p.w_speed = self.speed;
+        p
+    }
+
     /// The track error `d = |(x / a)^2 + (y / b)^2 - 1|`.
     pub fn track_error(&self, x: T, y: T) -> T {
-        let (u, v) = (x / self.semi_axis_x, y / self.semi_axis_y);
-        (u * u + v * v - T::one()).abs()
+        race_lap::track_error(&self.lifted(), x, y)
     }
 }
 
 impl<T: Real> Cost<T, 8> for RaceTrackCost<T> {
     fn running(&self, x: &SVector<T, 8>, _step: usize) -> T {
-        let d = self.track_error(x[0], x[1]);
-        let e = x[3] - self.target_speed;
-        self.track * d * d + self.speed * e * e
+        let [c] = x.data.0;
+        race_lap::track_cost(&self.lifted(), &c)
     }
 }
 

@@ -10,7 +10,6 @@ use super::config::{ConfigError, Experiment};
 use super::limits::MAX_TRUNKS;
 use crate::env::forest::ForestConfig;
 use crate::env::obstacles::Rect;
-use crate::models::racecar::RaceCar;
 
 /// `[forest]`: the quadrotor scenarios' environment ([`ForestConfig`]).
 #[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
@@ -152,61 +151,6 @@ impl Default for TeamToml {
     }
 }
 
-/// `[racecar]`: the Appendix D model's parameters (defaults: [`RaceCar::default`]) and the
-/// steering limit.
-#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct RaceCarToml {
-    /// Mass \[kg\].
-    pub mass: f64,
-    /// Yaw inertia \[kg m^2\].
-    pub yaw_inertia: f64,
-    /// Centre of mass to front axle \[m\].
-    pub front_axle: f64,
-    /// Centre of mass to rear axle \[m\].
-    pub rear_axle: f64,
-    /// Cornering stiffness per axle \[N/rad\].
-    pub cornering_stiffness: f64,
-    /// Friction coefficient.
-    pub friction: f64,
-    /// `v_x` floor of the slip angles \[m/s\].
-    pub min_speed: f64,
-    /// Steering command limit \[rad\] (the default control bounds).
-    pub steer_limit: f64,
-}
-
-impl Default for RaceCarToml {
-    fn default() -> Self {
-        let m = RaceCar::<f64>::default();
-        Self {
-            mass: m.mass,
-            yaw_inertia: m.yaw_inertia,
-            front_axle: m.front_axle,
-            rear_axle: m.rear_axle,
-            cornering_stiffness: m.cornering_stiffness,
-            friction: m.friction,
-            min_speed: m.min_speed,
-            steer_limit: 0.6,
-        }
-    }
-}
-
-impl RaceCarToml {
-    /// The model.
-    pub fn model(&self) -> RaceCar<f64> {
-        RaceCar {
-            mass: self.mass,
-            yaw_inertia: self.yaw_inertia,
-            front_axle: self.front_axle,
-            rear_axle: self.rear_axle,
-            cornering_stiffness: self.cornering_stiffness,
-            friction: self.friction,
-            min_speed: self.min_speed,
-            ..RaceCar::default()
-        }
-    }
-}
-
 /// `[output]`.
 #[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
@@ -305,6 +249,14 @@ impl Experiment {
                 ("friction", &[r.friction], Positive),
                 ("min_speed", &[r.min_speed], Positive),
                 ("steer_limit", &[r.steer_limit], Positive),
+                ("steer_gain", &[r.steer_gain], Positive),
+                ("force_gain", &[r.force_gain], Positive),
+                ("gravity", &[r.gravity], Positive),
+                ("semi_axis_x", &[r.semi_axis_x], Positive),
+                ("semi_axis_y", &[r.semi_axis_y], Positive),
+                ("w_track", &[r.w_track], NonNegative),
+                ("target_speed", &[r.target_speed], Finite),
+                ("w_speed", &[r.w_speed], NonNegative),
             ],
         )?;
         let f = &self.forest;

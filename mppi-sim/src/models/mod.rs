@@ -3,6 +3,7 @@
 
 pub mod cartpole;
 pub mod quadrotor;
+pub mod race_lap;
 pub mod racecar;
 pub mod swing_up;
 pub mod team;

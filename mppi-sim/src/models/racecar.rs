@@ -34,12 +34,10 @@
 //! - Slip angles and `beta` divide by `max(v_x, min_speed)` (default 0.5 m/s) so that standing
 //!   still or reversing gives finite forces; the model is meant for forward driving.
 
-use core::cmp::Ordering;
-
 use mppi_core::{Dynamics, Real};
 use nalgebra::{SMatrix, SVector};
 
-use super::cartpole::GRAVITY;
+use super::race_lap::{self, RaceLapParams, RaceLapParamsOf};
 
 /// Fiala brush-model lateral force of one (lumped) axle, Hindiyeh (2013), Eq. 2.5-2.7 \[N\].
 ///
@@ -62,21 +60,7 @@ pub fn fiala_lateral_force<T: Real>(
     normal_load: T,
     derating: T,
 ) -> T {
-    let f_max = derating * friction * normal_load;
-    if f_max.partial_cmp(&T::zero()) != Some(Ordering::Greater) {
-        return T::zero();
-    }
-    let c = cornering_stiffness;
-    let t = alpha.tan();
-    let t_slide = T::c(3.0) * f_max / c;
-    if t.abs() < t_slide {
-        -c * t + c * c / (T::c(3.0) * f_max) * t.abs() * t
-            - c * c * c / (T::c(27.0) * f_max * f_max) * t * t * t
-    } else if alpha > T::zero() {
-        -f_max
-    } else {
-        f_max
-    }
+    race_lap::fiala(alpha, cornering_stiffness, friction, normal_load, derating)
 }
 
 /// The Appendix D bicycle model with a 1:5-scale rally car's parameters (see [`Default`]).
@@ -109,24 +93,54 @@ impl<T: Real> Default for RaceCar<T> {
     /// wheelbase `0.6 m` with the centre of mass midway (`a = b = 0.3 m`), so the static load is
     /// `F_z = M g b / (a + b) = 106.4 N` per axle, and `I_z = 1.1 kg m^2` (radius of gyration
     /// 0.225 m, between a uniform 0.6 m x 0.3 m chassis plate, 0.81 kg m^2, and a uniform
-    /// 0.9 m x 0.4 m body, 1.75 kg m^2). `C = 1200 N/rad`, `mu = 0.55` are Appendix D's.
+    /// 0.9 m x 0.4 m body, 1.75 kg m^2). `C = 1200 N/rad`, `mu = 0.55` are Appendix D's. The
+    /// values are [`RaceLapParams`]'s defaults, their one source.
     fn default() -> Self {
-        Self {
-            mass: T::c(21.7),
-            yaw_inertia: T::c(1.1),
-            front_axle: T::c(0.3),
-            rear_axle: T::c(0.3),
-            cornering_stiffness: T::c(1200.0),
-            friction: T::c(0.55),
-            steer_gain: T::c(10.0),
-            force_gain: T::c(10.0),
-            min_speed: T::c(0.5),
-            gravity: T::c(GRAVITY),
-        }
+        Self::from_params(&RaceLapParams::default())
     }
 }
 
 impl<T: Real> RaceCar<T> {
+    /// The model part of `p`.
+    pub fn from_params(p: &RaceLapParams) -> Self {
+        Self {
+            mass: T::c(p.mass),
+            yaw_inertia: T::c(p.yaw_inertia),
+            front_axle: T::c(p.front_axle),
+            rear_axle: T::c(p.rear_axle),
+            cornering_stiffness: T::c(p.cornering_stiffness),
+            friction: T::c(p.friction),
+            steer_gain: T::c(p.steer_gain),
+            force_gain: T::c(p.force_gain),
+            min_speed: T::c(p.min_speed),
+            gravity: T::c(p.gravity),
+        }
+    }
+
+    /// The plant's parameters with this model's values (the track's and the steering limit's
+    /// are the defaults; the dynamics do not read them).
+    fn lifted(&self) -> RaceLapParamsOf<T> {
+        let d = RaceLapParams::default();
+        RaceLapParamsOf {
+            mass: self.mass,
+            yaw_inertia: self.yaw_inertia,
+            front_axle: self.front_axle,
+            rear_axle: self.rear_axle,
+            cornering_stiffness: self.cornering_stiffness,
+            friction: self.friction,
+            steer_gain: self.steer_gain,
+            force_gain: self.force_gain,
+            min_speed: self.min_speed,
+            gravity: self.gravity,
+            semi_axis_x: T::c(d.semi_axis_x),
+            semi_axis_y: T::c(d.semi_axis_y),
+            w_track: T::c(d.w_track),
+            target_speed: T::c(d.target_speed),
+            w_speed: T::c(d.w_speed),
+            steer_limit: T::c(d.steer_limit),
+        }
+    }
+
     /// Static normal load on the front axle `F_zF = M g b / (a + b)` \[N\].
     pub fn front_load(&self) -> T {
         self.mass * self.gravity * self.rear_axle / (self.front_axle + self.rear_axle)
@@ -139,56 +153,25 @@ impl<T: Real> RaceCar<T> {
 
     /// Front and rear slip angles `(alpha_F, alpha_R)` \[rad\] at state `x`.
     pub fn slip_angles(&self, x: &SVector<T, 8>) -> (T, T) {
-        let (v_x, v_y, r, delta) = (x[3], x[4], x[5], x[6]);
-        let v = v_x.max(self.min_speed);
-        let beta = v_y / v;
-        let alpha_f = (beta + self.front_axle * r / v).atan() - delta;
-        let alpha_r = (beta - self.rear_axle * r / v).atan();
-        (alpha_f, alpha_r)
+        race_lap::slip_angles(&self.lifted(), &column(x))
     }
 
     /// Lateral tire forces `(F_yF, F_yR)` and the transmitted drive force \[N\] at state `x`.
     pub fn tire_forces(&self, x: &SVector<T, 8>) -> (T, T, T) {
-        let (alpha_f, alpha_r) = self.slip_angles(x);
-        let (fz_f, fz_r) = (self.front_load(), self.rear_load());
-        let mu = self.friction;
-        let limit = mu * fz_r;
-        let f_x = x[7].max(-limit).min(limit);
-        // Share of the rear friction circle left for lateral force; floored so the Fiala
-        // coefficients stay finite at full drive force.
-        let ratio = if limit > T::zero() {
-            f_x / limit
-        } else {
-            T::zero()
-        };
-        let xi = (T::one() - ratio * ratio).max(T::c(1e-4)).sqrt();
-        let c = self.cornering_stiffness;
-        let f_yf = fiala_lateral_force(alpha_f, c, mu, fz_f, T::one());
-        let f_yr = fiala_lateral_force(alpha_r, c, mu, fz_r, xi);
-        (f_yf, f_yr, f_x)
+        race_lap::tire_forces(&self.lifted(), &column(x))
     }
+}
+
+fn column<T: Real>(x: &SVector<T, 8>) -> [T; 8] {
+    let [c] = x.data.0;
+    c
 }
 
 impl<T: Real> Dynamics<T, 8, 2> for RaceCar<T> {
     const ACTUATED_START: usize = 6;
 
     fn drift(&self, x: &SVector<T, 8>, _t: T) -> SVector<T, 8> {
-        let (psi, v_x, v_y, r, delta, f_x_state) = (x[2], x[3], x[4], x[5], x[6], x[7]);
-        let (f_yf, f_yr, f_x) = self.tire_forces(x);
-        // `f32`-only in `f32` (absolute error below 5e-7; both only scale forces and velocities).
-        let (sin_psi, cos_psi) = psi.fast_sin_cos();
-        let (sin_d, cos_d) = delta.fast_sin_cos();
-        let m = self.mass;
-        SVector::<T, 8>::from([
-            v_x * cos_psi - v_y * sin_psi,
-            v_x * sin_psi + v_y * cos_psi,
-            r,
-            (f_x - f_yf * sin_d) / m + r * v_y,
-            (f_yf * cos_d + f_yr) / m - r * v_x,
-            (self.front_axle * f_yf * cos_d - self.rear_axle * f_yr) / self.yaw_inertia,
-            -self.steer_gain * delta,
-            -self.force_gain * f_x_state,
-        ])
+        SVector::<T, 8>::from(race_lap::drift(&self.lifted(), &column(x)))
     }
 
     fn control_matrix(&self, _x: &SVector<T, 8>, _t: T) -> SMatrix<T, 8, 2> {
@@ -214,6 +197,7 @@ impl<T: Real> Dynamics<T, 8, 2> for RaceCar<T> {
 mod tests {
     use super::*;
     use crate::integrate::rk4;
+    use crate::models::cartpole::GRAVITY;
 
     fn straight(v: f64) -> SVector<f64, 8> {
         SVector::<f64, 8>::from([1.0, 2.0, 0.4, v, 0.0, 0.0, 0.0, 0.0])

@@ -27,7 +27,8 @@ mppi_core::parameters! {
 }
 
 /// A 2-state sled, `x = (position, velocity)`, with thrust saturation, a speed limit, a
-/// direction-dependent gain and a crash (frozen) beyond `|x0| > crash`: every `ModelScalar` op.
+/// direction-dependent gain, a `tan` in the cost and a crash (frozen) beyond `|x0| > crash`:
+/// every `ModelScalar` op.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Sled(pub SledParams);
 
@@ -45,7 +46,7 @@ impl PlantCost<2> for Sled {
         let r = (x[0] * x[0] + x[1] * x[1] + S::constant(0.01)).sqrt();
         let d = x[0] - p.goal;
         let bump = (-(d * d) * S::constant(4.0)).exp();
-        r - bump + S::constant(0.01) * step
+        r - bump + S::constant(0.01) * step + S::constant(0.05) * (S::constant(0.5) * x[0]).tan()
     }
     fn terminal<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 2]) -> S {
         p.w_terminal * x[0].abs()

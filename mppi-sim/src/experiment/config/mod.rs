@@ -18,8 +18,9 @@ use serde::{Deserialize, Serialize};
 
 use super::files::{FileError, TOML_LIMIT, read_text};
 use super::limits::{available_memory, check_rollouts, check_sample_scale};
-pub use super::sections::{ForestToml, OutputToml, RaceCarToml, TeamToml};
+pub use super::sections::{ForestToml, OutputToml, TeamToml};
 use crate::engine::{EngineKind, ErrorPolicy};
+use crate::models::race_lap::RaceLapParams;
 use crate::models::swing_up::SwingUpParams;
 use crate::sim::{SimSettings, num};
 
@@ -258,7 +259,7 @@ pub struct Experiment {
     pub cartpole: SwingUpParams,
     /// Race-car model (racecar scenario).
     #[serde(default)]
-    pub racecar: RaceCarToml,
+    pub racecar: RaceLapParams,
     /// Output (not part of the experiment's hash: it changes no result).
     #[serde(default, skip_serializing)]
     pub output: OutputToml,

@@ -24,6 +24,8 @@ use crate::engine::{
 };
 use crate::env::forest::{Forest, OwnedGrid};
 use crate::models::quadrotor::{QUAD_NU, QUAD_NX, Quadrotor};
+use crate::models::race_lap::RaceCarLap;
+use crate::models::racecar::RaceCar;
 use crate::models::swing_up::CartPoleSwingUp;
 use crate::models::team::{BODY_NX, Team};
 use crate::plot::{CartPoleFigure, ForestFigure, PathFigure, UpdateFigure};
@@ -33,7 +35,6 @@ use mppi_core::{Dynamics, MppiParams};
 use mppi_host_gpu::gpu::GpuModel;
 use mppi_host_gpu::gpu::Launch;
 use mppi_host_gpu::gpu::WgslPlant;
-use mppi_host_gpu::gpu::models::{RaceCar, RaceCarParams};
 
 mod cartpole;
 mod forest;
@@ -352,7 +353,7 @@ fn cartpole_params(exp: &Experiment) -> Result<MppiParams<f64, 1>, ConfigError> 
 
 /// Steering within the limit, drive force within +-mu F_zR (what the rear tire transmits).
 fn racecar_params(exp: &Experiment) -> Result<MppiParams<f64, 2>, ConfigError> {
-    let model = exp.racecar.model();
+    let model = RaceCar::<f64>::from_params(&exp.racecar);
     let f_max = model.friction * model.rear_load();
     let steer = exp.racecar.steer_limit;
     exp.mppi_params::<2>(

@@ -2,11 +2,11 @@
 
 use super::*;
 
-struct RaceMonitor(RaceTrackCost<f64>);
+struct RaceMonitor(PlantModel<RaceCarLap>);
 
 impl Monitor<8> for RaceMonitor {
     fn cost(&self, x: &SVector<f64, 8>, _t: f64) -> f64 {
-        self.0.running(x, 0)
+        Cost::<f64, 8>::running(&self.0, x, 0)
     }
 }
 
@@ -15,8 +15,9 @@ pub(super) fn racecar(
     kind: EngineKind,
     out: Option<&Path>,
 ) -> Result<RunReport, Box<dyn Error>> {
-    let model = exp.racecar.model();
-    let cost = RaceTrackCost::<f64>::default();
+    // One definition for every engine: the plant on f64 (CPU engines, the true system) and
+    // its generated WGSL (GPU).
+    let plant = PlantModel(RaceCarLap(exp.racecar));
     let params = racecar_params(exp)?;
     let settings = exp.sim_settings::<8>()?;
     // On the track at its bottom, heading +x (counter-clockwise), at 3 m/s.
@@ -25,36 +26,17 @@ pub(super) fn racecar(
     ]))?;
     let mut mppi = Mppi::<f64, 8, 2, RACECAR_N>::new(params)?;
     let gpu = GpuSupport::Supported {
-        model: RaceCar {
-            params: RaceCarParams {
-                mass: model.mass as f32,
-                yaw_inertia: model.yaw_inertia as f32,
-                front_axle: model.front_axle as f32,
-                rear_axle: model.rear_axle as f32,
-                cornering_stiffness: model.cornering_stiffness as f32,
-                friction: model.friction as f32,
-                steer_gain: model.steer_gain as f32,
-                force_gain: model.force_gain as f32,
-                min_speed: model.min_speed as f32,
-                gravity: model.gravity as f32,
-                semi_axis_x: cost.semi_axis_x as f32,
-                semi_axis_y: cost.semi_axis_y as f32,
-                w_track: cost.track as f32,
-                target_speed: cost.target_speed as f32,
-                w_speed: cost.speed as f32,
-                pad: 0.0,
-            },
-        },
+        model: WgslPlant::new(plant.0)?,
         sync: |_, _| false,
         launch: Launch::PerRollout,
     };
     let (mut engine, describe) =
-        build_engine::<_, _, _, 8, 2, RACECAR_N>(exp, kind, model, cost, &params, gpu)?;
+        build_engine::<_, _, _, 8, 2, RACECAR_N>(exp, kind, plant, plant, &params, gpu)?;
     let ep = run_episode(
-        &model,
+        &plant,
         &mut mppi,
         &mut *engine,
-        &RaceMonitor(cost),
+        &RaceMonitor(plant),
         &x0,
         &settings,
         |_, _, _| {},
@@ -74,10 +56,11 @@ pub(super) fn racecar(
     }
     let speeds: Vec<f64> = ep.states.iter().map(|x| x[3]).collect();
     let mean_speed = speeds.iter().sum::<f64>() / speeds.len().max(1) as f64;
+    let track = RaceTrackCost::<f64>::from_params(&exp.racecar);
     let max_d = ep
         .states
         .iter()
-        .map(|x| cost.track_error(x[0], x[1]))
+        .map(|x| track.track_error(x[0], x[1]))
         .fold(0.0, f64::max);
     let mut files = Vec::new();
     if let Some(dir) = out {
