@@ -311,3 +311,57 @@ fn quadrotor_teams_in_a_moving_forest_run_on_the_gpu_engine() {
         let _ = std::fs::remove_dir_all(&cdir);
     }
 }
+
+/// Bounds that `f32` cannot hold (the race car's steering limit 0.6 rounds up to 0.600000024):
+/// the device clamps to the rounded bound, and the adapter clamps again in `f64`, so a plan
+/// saturated at the bound is admissible and the controller keeps the update. Before, every
+/// update of the race car on the GPU was dropped as degenerate (498 of 500 ticks).
+#[test]
+fn a_plan_saturated_at_a_bound_f32_cannot_hold_is_kept() {
+    use mppi_core::Mppi;
+    use mppi_core::plant::PlantModel;
+    use mppi_host_gpu::gpu::{Launch, WgslPlant};
+    use mppi_sim::engine::GpuAdapter;
+    use mppi_sim::models::race_lap::RaceCarLap;
+    use nalgebra::SVector;
+    let Some(ctx) = gpu_common::context("a_plan_saturated_at_a_bound_f32_cannot_hold_is_kept")
+    else {
+        return;
+    };
+    let (name, text) = builtin(Scenario::Racecar);
+    let exp = Experiment::parse(text, Path::new(name)).unwrap();
+    let (lo, hi) = (
+        SVector::<f64, 2>::new(-0.6, -58.5),
+        SVector::<f64, 2>::new(0.6, 58.5),
+    );
+    assert!(f64::from(0.6f32) > 0.6);
+    let params = exp.mppi_params::<2>(100, lo, hi, SVector::zeros()).unwrap();
+    let mut engine = GpuAdapter::<_, _, 8, 2, 100>::new(
+        &ctx,
+        WgslPlant::new(RaceCarLap::default()).unwrap(),
+        PlantModel(RaceCarLap::default()),
+        |_, _| false,
+        Launch::PerRollout,
+        &params,
+    )
+    .unwrap();
+    let mut mppi = Mppi::<f64, 8, 2, 100>::new(params).unwrap();
+    let x0 = SVector::<f64, 8>::from([0.0, -6.0, 0.0, 3.0, 0.0, 0.0, 0.0, 0.0]);
+    let mut saturated = 0;
+    for tick in 0..5 {
+        let out = mppi.step(&mut engine, &x0, 0.02 * f64::from(tick)).unwrap();
+        assert!(!out.status.degenerate, "tick {tick}: {:?}", out.status);
+        for u in mppi.plan().iter() {
+            assert!(
+                u.x.abs() <= 0.6 && u.y.abs() <= 58.5,
+                "{u:?} outside the bounds"
+            );
+            saturated += usize::from(u.x.abs() == 0.6);
+        }
+    }
+    eprintln!("{saturated} plan steps at the steering bound");
+    assert!(
+        saturated > 0,
+        "no step reached the bound: the test checks nothing"
+    );
+}

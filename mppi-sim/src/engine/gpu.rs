@@ -149,9 +149,23 @@ where
             .engine
             .improve(&self.cached.1, &x, t0 as f32, &mut self.plan, iteration)
             .map_err(|e| EngineError(e.to_string()))?;
-        // Only a successful iteration touches the caller's plan.
+        // Only a successful iteration touches the caller's plan. The device clamped to the
+        // bounds rounded to f32, which can lie an f32 ulp outside the f64 ones (0.6 rounds up to
+        // 0.600000024): clamp again in f64, or a saturated plan is inadmissible to the
+        // controller and every update is dropped as degenerate.
+        let p = config.params();
         for (d, s) in plan.iter_mut().zip(self.plan.iter()) {
             *d = s.cast::<f64>();
+            for ((v, lo), hi) in d.iter_mut().zip(p.u_min.iter()).zip(p.u_max.iter()) {
+                // Comparisons, not `max`/`min`, so a non-finite entry stays visible.
+                *v = if *v > *hi {
+                    *hi
+                } else if *v < *lo {
+                    *lo
+                } else {
+                    *v
+                };
+            }
         }
         Ok(widen(status))
     }
