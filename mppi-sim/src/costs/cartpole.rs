@@ -1,6 +1,9 @@
 //! The cart-pole swing-up cost of Sec. VI.A.
 
+use mppi_core::plant::Parameters;
 use mppi_core::{Cost, Real};
+
+use crate::models::swing_up::{CartPoleSwingUp, SwingUpParams};
 use nalgebra::SVector;
 
 /// `q(x) = p^2 + 500 (1 + cos(theta))^2 + theta_dot^2 + p_dot^2` (Sec. VI.A), per unit time.
@@ -24,25 +27,28 @@ pub struct CartPoleCost<T> {
 }
 
 impl<T: Real> Default for CartPoleCost<T> {
+    /// [`SwingUpParams`]'s weights, their one source.
     fn default() -> Self {
+        let p = SwingUpParams::default();
         Self {
-            position: T::one(),
-            angle: T::c(500.0),
-            velocity: T::one(),
-            angular_velocity: T::one(),
+            position: T::c(p.w_position),
+            angle: T::c(p.w_angle),
+            velocity: T::c(p.w_velocity),
+            angular_velocity: T::c(p.w_angular_velocity),
         }
     }
 }
 
 impl<T: Real> CartPoleCost<T> {
-    /// `q` from the four physical quantities (the cosine through [`Real::fast_sin_cos`]:
-    /// `f32`-only in `f32`).
+    /// `q` from the four physical quantities: the swing-up plant's
+    /// ([`CartPoleSwingUp::q`]) with these weights.
     pub fn q(&self, p: T, theta: T, p_dot: T, theta_dot: T) -> T {
-        let c = T::one() + theta.fast_sin_cos().1;
-        self.position * p * p
-            + self.angle * c * c
-            + self.angular_velocity * theta_dot * theta_dot
-            + self.velocity * p_dot * p_dot
+        let mut w = SwingUpParams::default().lift(|_, v| T::c(v));
+        w.w_position = self.position;
+        w.w_angle = self.angle;
+        w.w_velocity = self.velocity;
+        w.w_angular_velocity = self.angular_velocity;
+        CartPoleSwingUp::q(&w, &[p, theta, p_dot, theta_dot])
     }
 }
 

@@ -21,7 +21,10 @@
 //! computes it; `libm`'s `f32` functions evaluate in `f64`, thousands of soft-float instructions
 //! a call), nalgebra's `sin_cos` in `f64` and for MPC-DDP's dual numbers.
 
+use mppi_core::plant::PlantModel;
 use mppi_core::{Dynamics, Real};
+
+use super::swing_up::{CartPoleSwingUp, SwingUpParams};
 use nalgebra::{SMatrix, SVector, Vector4, Vector5};
 
 /// Standard gravity used throughout the paper \[m/s^2\].
@@ -56,11 +59,13 @@ pub struct CartPoleVelocity<T> {
 }
 
 impl<T: Real> Default for CartPoleVelocity<T> {
+    /// [`SwingUpParams`]'s defaults, their one source.
     fn default() -> Self {
+        let p = SwingUpParams::default();
         Self {
-            velocity_gain: T::c(10.0),
-            pole_length: T::c(0.25),
-            gravity: T::c(GRAVITY),
+            velocity_gain: T::c(p.velocity_gain),
+            pole_length: T::c(p.pole_length),
+            gravity: T::c(p.gravity),
         }
     }
 }
@@ -80,58 +85,39 @@ impl<T: Real> CartPoleVelocity<T> {
     }
 }
 
-impl<T: Real> Dynamics<T, 4, 1> for CartPoleVelocity<T> {
-    const ACTUATED_START: usize = 2;
-
-    fn drift(&self, x: &SVector<T, 4>, _t: T) -> SVector<T, 4> {
-        let (p_dot, theta_dot) = (x.z, x.w);
-        let (sin, cos) = x.y.fast_sin_cos();
-        let k = self.velocity_gain;
-        let l = self.pole_length;
-        Vector4::new(
-            p_dot,
-            theta_dot,
-            -k * p_dot,
-            (k * p_dot * cos - self.gravity * sin) / l,
-        )
-    }
-
-    fn control_matrix(&self, x: &SVector<T, 4>, _t: T) -> SMatrix<T, 4, 1> {
-        let k = self.velocity_gain;
-        let cos = x.y.fast_sin_cos().1;
-        SMatrix::<T, 4, 1>::new(T::zero(), T::zero(), k, -k * cos / self.pole_length)
-    }
-
-    /// `f + G u` with one sine and cosine (the defaults evaluate them in both `f` and `G`).
-    #[inline]
-    fn vector_field(&self, x: &SVector<T, 4>, u: &SVector<T, 1>, _t: T) -> SVector<T, 4> {
-        let (p_dot, theta_dot) = (x.z, x.w);
-        let (p_ddot, theta_ddot) = self.accelerations(x, u[0]);
-        Vector4::new(p_dot, theta_dot, p_ddot, theta_ddot)
-    }
-
-    /// The Euler step written directly, with one sine and cosine: the rollout's inner loop.
-    #[inline]
-    fn step(&self, x: &SVector<T, 4>, u: &SVector<T, 1>, _t: T, dt: T) -> SVector<T, 4> {
-        let (p_ddot, theta_ddot) = self.accelerations(x, u[0]);
-        Vector4::new(
-            x.x + x.z * dt,
-            x.y + x.w * dt,
-            x.z + p_ddot * dt,
-            x.w + theta_ddot * dt,
-        )
+impl<T: Real> CartPoleVelocity<T> {
+    /// The swing-up plant with this model's constants (the cost weights are the defaults; the
+    /// dynamics do not read them): the one definition of the equations above.
+    pub fn plant(&self) -> PlantModel<CartPoleSwingUp> {
+        PlantModel(CartPoleSwingUp(SwingUpParams {
+            velocity_gain: self.velocity_gain.to_f64(),
+            pole_length: self.pole_length.to_f64(),
+            gravity: self.gravity.to_f64(),
+            ..SwingUpParams::default()
+        }))
     }
 }
 
-impl<T: Real> CartPoleVelocity<T> {
-    /// `(p_ddot, theta_ddot)` under the desired velocity `u`: `p_ddot = k_v (u - p_dot)`,
-    /// `theta_ddot = -(p_ddot cos(theta) + g sin(theta)) / l` (the same field as `f + G u`).
+/// The swing-up plant's dynamics ([`CartPoleSwingUp`]), evaluated on `T`.
+impl<T: Real> Dynamics<T, 4, 1> for CartPoleVelocity<T> {
+    const ACTUATED_START: usize = 2;
+
+    fn drift(&self, x: &SVector<T, 4>, t: T) -> SVector<T, 4> {
+        self.plant().drift(x, t)
+    }
+
+    fn control_matrix(&self, x: &SVector<T, 4>, t: T) -> SMatrix<T, 4, 1> {
+        self.plant().control_matrix(x, t)
+    }
+
     #[inline]
-    fn accelerations(&self, x: &SVector<T, 4>, u: T) -> (T, T) {
-        let (sin, cos) = x.y.fast_sin_cos();
-        let p_ddot = self.velocity_gain * (u - x.z);
-        let theta_ddot = -(p_ddot * cos + self.gravity * sin) / self.pole_length;
-        (p_ddot, theta_ddot)
+    fn vector_field(&self, x: &SVector<T, 4>, u: &SVector<T, 1>, t: T) -> SVector<T, 4> {
+        Dynamics::<T, 4, 1>::vector_field(&self.plant(), x, u, t)
+    }
+
+    #[inline]
+    fn step(&self, x: &SVector<T, 4>, u: &SVector<T, 1>, t: T, dt: T) -> SVector<T, 4> {
+        Dynamics::<T, 4, 1>::step(&self.plant(), x, u, t, dt)
     }
 }
 

@@ -49,9 +49,9 @@ mppi_core::parameters! {
 pub struct CartPoleSwingUp(pub SwingUpParams);
 
 impl CartPoleSwingUp {
-    /// `q` from the lifted parameters.
+    /// `q` from the lifted parameters, at `x = (p, theta, p_dot, theta_dot)`.
     #[inline(always)]
-    fn q<S: ModelScalar>(p: &SwingUpParamsOf<S>, x: &[S; 4]) -> S {
+    pub fn q<S: ModelScalar>(p: &SwingUpParamsOf<S>, x: &[S; 4]) -> S {
         let [pos, theta, p_dot, theta_dot] = *x;
         let c = S::constant(1.0) + theta.sincos().1;
         p.w_position * pos * pos
@@ -199,33 +199,40 @@ mod tests {
         })
     }
 
-    /// The plant on one scalar is the hand-written model and cost, bit for bit in both
-    /// precisions: the step, `f` and `G`, and the costs.
-    fn same_bits<T: Real>() {
+    /// The plant on one scalar against Sec. VI.A's equations written out here in `f64`
+    /// (`CartPoleVelocity` and `CartPoleCost` are the plant itself): the step, `f` and `G`, and
+    /// the cost, in both precisions.
+    fn written_out<T: Real>(tol: f64) {
         let plant = PlantModel(CartPoleSwingUp::default());
-        let (model, cost) = (
-            CartPoleVelocity::<T>::default(),
-            CartPoleCost::<T>::default(),
-        );
+        let (k, l, g) = (10.0, 0.25, crate::models::cartpole::GRAVITY);
         for (x, u) in states() {
-            let x: SVector<T, 4> = x.map(|v| T::c(v));
-            let u = Vector1::new(T::c(u));
-            let dt = T::c(0.02);
-            assert_eq!(
-                plant.step(&x, &u, T::zero(), dt),
-                model.step(&x, &u, T::zero(), dt)
+            let xt: SVector<T, 4> = x.map(|v| T::c(v));
+            let x = xt.map(|v| v.to_f64());
+            let ut = Vector1::new(T::c(u));
+            let u = ut[0].to_f64();
+            let dt = 0.02;
+            let (s, c) = x[1].sin_cos();
+            let p_ddot = k * (u - x[2]);
+            let theta_ddot = -(p_ddot * c + g * s) / l;
+            let want = x + Vector4::new(x[2], x[3], p_ddot, theta_ddot) * dt;
+            let got = plant
+                .step(&xt, &ut, T::zero(), T::c(dt))
+                .map(|v| v.to_f64());
+            assert!(
+                (got - want).amax() <= tol * (1.0 + want.amax()),
+                "step at {x:?}"
             );
-            assert_eq!(plant.running(&x, 3), cost.running(&x, 3));
-            assert_eq!(plant.terminal(&x), T::zero());
-            let f = plant.drift(&x, T::zero());
-            let g = plant.control_matrix(&x, T::zero());
-            let (f0, g0) = (
-                model.drift(&x, T::zero()),
-                model.control_matrix(&x, T::zero()),
-            );
-            let scale = T::one() + f0.amax() + g0.amax();
-            assert!((f - f0).amax() <= scale * T::c(1e-6), "drift at {x:?}");
-            assert!((g - g0).amax() <= scale * T::c(1e-6), "G at {x:?}");
+            let f = plant.drift(&xt, T::zero()).map(|v| v.to_f64());
+            let f0 = Vector4::new(x[2], x[3], -k * x[2], (k * x[2] * c - g * s) / l);
+            let gm = plant.control_matrix(&xt, T::zero()).map(|v| v.to_f64());
+            let g0 = Vector4::new(0.0, 0.0, k, -k * c / l);
+            let scale = 1.0 + f0.amax() + g0.amax();
+            assert!((f - f0).amax() <= tol * scale, "drift at {x:?}");
+            assert!((gm.column(0) - g0).amax() <= tol * scale, "G at {x:?}");
+            let q0 = x[0] * x[0] + 500.0 * (1.0 + c).powi(2) + x[3] * x[3] + x[2] * x[2];
+            let q = plant.running(&xt, 3).to_f64();
+            assert!((q - q0).abs() <= tol * (1.0 + q0), "q at {x:?}");
+            assert_eq!(plant.terminal(&xt), T::zero());
         }
         assert_eq!(
             <PlantModel<CartPoleSwingUp> as Dynamics<T, 4, 1>>::ACTUATED_START,
@@ -234,9 +241,24 @@ mod tests {
     }
 
     #[test]
-    fn the_plant_is_the_hand_written_model_and_cost() {
-        same_bits::<f32>();
-        same_bits::<f64>();
+    fn the_plant_is_sec_vi_a_written_out() {
+        written_out::<f32>(2e-5);
+        written_out::<f64>(1e-12);
+    }
+
+    /// `CartPoleVelocity` and `CartPoleCost` are the plant, bit for bit.
+    #[test]
+    fn the_model_and_cost_types_are_the_plant() {
+        let plant = PlantModel(CartPoleSwingUp::default());
+        let (model, cost) = (
+            CartPoleVelocity::<f64>::default(),
+            CartPoleCost::<f64>::default(),
+        );
+        for (x, u) in states() {
+            let u = Vector1::new(u);
+            assert_eq!(plant.step(&x, &u, 0.0, 0.02), model.step(&x, &u, 0.0, 0.02));
+            assert_eq!(plant.running(&x, 0), cost.running(&x, 0));
+        }
     }
 
     #[test]
