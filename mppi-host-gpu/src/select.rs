@@ -12,7 +12,7 @@ use crate::gpu::{AdapterPolicy, GpuContext, GpuError};
 
 /// What the user asked for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum EngineKind {
+pub enum DeviceChoice {
     /// The wgpu engine on any adapter (software ones included); fails without one.
     Gpu,
     /// The native threaded CPU engine.
@@ -22,7 +22,7 @@ pub enum EngineKind {
     Auto,
 }
 
-impl FromStr for EngineKind {
+impl FromStr for DeviceChoice {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
         match s.to_ascii_lowercase().as_str() {
@@ -36,7 +36,7 @@ impl FromStr for EngineKind {
     }
 }
 
-impl fmt::Display for EngineKind {
+impl fmt::Display for DeviceChoice {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(match self {
             Self::Gpu => "gpu",
@@ -77,13 +77,13 @@ impl Selection {
 
 /// Applies the policy. Only `gpu` can fail (no adapter at all, or a device error); `auto`
 /// falls back to the CPU and says why.
-pub fn select_engine(kind: EngineKind) -> Result<Selection, GpuError> {
+pub fn select_engine(kind: DeviceChoice) -> Result<Selection, GpuError> {
     match kind {
-        EngineKind::Cpu => Ok(Selection::Cpu {
+        DeviceChoice::Cpu => Ok(Selection::Cpu {
             reason: "asked for with --engine cpu".into(),
         }),
-        EngineKind::Gpu => GpuContext::new(AdapterPolicy::Any).map(Selection::Gpu),
-        EngineKind::Auto => match GpuContext::new(AdapterPolicy::HardwareOnly) {
+        DeviceChoice::Gpu => GpuContext::new(AdapterPolicy::Any).map(Selection::Gpu),
+        DeviceChoice::Auto => match GpuContext::new(AdapterPolicy::HardwareOnly) {
             Ok(ctx) => Ok(Selection::Gpu(ctx)),
             Err(e) => Ok(Selection::Cpu {
                 reason: format!("auto: no hardware GPU ({e})"),
@@ -98,13 +98,13 @@ mod tests {
 
     #[test]
     fn engine_kinds_parse_and_print() {
-        for k in [EngineKind::Gpu, EngineKind::Cpu, EngineKind::Auto] {
-            assert_eq!(k.to_string().parse::<EngineKind>(), Ok(k));
+        for k in [DeviceChoice::Gpu, DeviceChoice::Cpu, DeviceChoice::Auto] {
+            assert_eq!(k.to_string().parse::<DeviceChoice>(), Ok(k));
         }
-        assert_eq!("GPU".parse::<EngineKind>(), Ok(EngineKind::Gpu));
+        assert_eq!("GPU".parse::<DeviceChoice>(), Ok(DeviceChoice::Gpu));
         assert!(
             "tpu"
-                .parse::<EngineKind>()
+                .parse::<DeviceChoice>()
                 .unwrap_err()
                 .contains("gpu, cpu or auto")
         );
@@ -112,9 +112,9 @@ mod tests {
 
     #[test]
     fn cpu_is_taken_when_asked_and_auto_never_takes_a_software_adapter() {
-        let s = select_engine(EngineKind::Cpu).unwrap();
+        let s = select_engine(DeviceChoice::Cpu).unwrap();
         assert!(matches!(s, Selection::Cpu { .. }));
-        if let Selection::Gpu(ctx) = select_engine(EngineKind::Auto).unwrap() {
+        if let Selection::Gpu(ctx) = select_engine(DeviceChoice::Auto).unwrap() {
             assert!(
                 !ctx.is_software(),
                 "auto took {}",

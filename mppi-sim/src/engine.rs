@@ -252,7 +252,7 @@ where
                     launch,
                 } => (model, sync, launch),
             };
-            let selection = select_engine(select::EngineKind::Gpu)
+            let selection = select_engine(select::DeviceChoice::Gpu)
                 .map_err(|e| EngineError(format!("--engine gpu: {e}")))?;
             let Selection::Gpu(ctx) = &selection else {
                 return Err(EngineError("--engine gpu: no GPU was selected".into()));
@@ -280,7 +280,7 @@ where
                 } => (model, sync, launch),
             };
             // `auto` never errs: only a hardware adapter is tried, and any failure is the CPU.
-            let selection = match select_engine(select::EngineKind::Auto) {
+            let selection = match select_engine(select::DeviceChoice::Auto) {
                 Ok(s) => s,
                 Err(e) => return Ok(cpu(dynamics, cost, format!("auto: {e}"))),
             };

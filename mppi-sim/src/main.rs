@@ -151,7 +151,7 @@ fn bench(
     opts.engines = engines
         .iter()
         .map(|e| {
-            bench::EngineKind::from_name(e).ok_or_else(|| {
+            bench::BenchEngine::from_name(e).ok_or_else(|| {
                 format!(
                     "bench: unknown engine `{e}` (expected batch, batch-baseline, \
                      threaded-scalar or reference-1-thread)"

@@ -3,7 +3,7 @@
 //! the process environment.)
 
 use mppi_host_gpu::gpu::{AdapterPolicy, GpuContext, GpuError};
-use mppi_host_gpu::select::{EngineKind, Selection, select_engine};
+use mppi_host_gpu::select::{DeviceChoice, Selection, select_engine};
 
 #[test]
 #[allow(unsafe_code)]
@@ -18,10 +18,10 @@ fn no_matching_adapter_is_an_error_that_says_what_was_tried() {
     assert!(hint.contains("mesa-vulkan-drivers"), "{err}");
     let text = err.to_string();
     assert!(text.contains("tried"), "{text}");
-    match select_engine(EngineKind::Auto).unwrap() {
+    match select_engine(DeviceChoice::Auto).unwrap() {
         Selection::Cpu { reason } => assert!(reason.contains("no hardware GPU"), "{reason}"),
         Selection::Gpu(ctx) => panic!("auto took {}", ctx.adapter_description()),
     }
-    assert!(select_engine(EngineKind::Gpu).is_err());
+    assert!(select_engine(DeviceChoice::Gpu).is_err());
     eprintln!("{text}");
 }

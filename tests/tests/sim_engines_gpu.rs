@@ -152,7 +152,7 @@ fn auto_never_takes_a_software_adapter() {
     }
     // The policy itself, without the scenario: a GPU selection is never a software adapter.
     if let mppi_host_gpu::select::Selection::Gpu(ctx) =
-        mppi_host_gpu::select::select_engine(mppi_host_gpu::select::EngineKind::Auto).unwrap()
+        mppi_host_gpu::select::select_engine(mppi_host_gpu::select::DeviceChoice::Auto).unwrap()
     {
         assert!(!ctx.is_software(), "{}", ctx.adapter_description());
     }

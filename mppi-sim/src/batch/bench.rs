@@ -41,7 +41,7 @@ pub const TARGETS_MS: [(&str, u32, f64); 4] = [
 
 /// The engines a case can run on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum EngineKind {
+pub enum BenchEngine {
     /// [`BatchEngine`] with the widest instruction set available.
     Batch,
     /// [`BatchEngine`] forced to the baseline instruction set.
@@ -52,16 +52,16 @@ pub enum EngineKind {
     Reference,
 }
 
-impl EngineKind {
+impl BenchEngine {
     /// Every engine, fastest first.
-    pub const ALL: [EngineKind; 4] = [
-        EngineKind::Batch,
-        EngineKind::BatchBaseline,
-        EngineKind::Threaded,
-        EngineKind::Reference,
+    pub const ALL: [BenchEngine; 4] = [
+        BenchEngine::Batch,
+        BenchEngine::BatchBaseline,
+        BenchEngine::Threaded,
+        BenchEngine::Reference,
     ];
 
-    /// The engine of a name ([`EngineKind::name`]).
+    /// The engine of a name ([`BenchEngine::name`]).
     pub fn from_name(name: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|e| e.name() == name)
     }
@@ -94,7 +94,7 @@ pub struct BenchOptions {
     /// empty means all.
     pub suites: Vec<String>,
     /// Engines to compare in the model suites; empty means all.
-    pub engines: Vec<EngineKind>,
+    pub engines: Vec<BenchEngine>,
     /// The weights' temperature of every case (default: the paper's, coupled to `lambda`); an
     /// adaptive one measures what its fit and stored-cost update cost.
     pub temperature: Temperature<f32>,
@@ -142,7 +142,7 @@ pub struct BenchRecord {
     pub suite: &'static str,
     /// Model name.
     pub model: &'static str,
-    /// Engine name ([`EngineKind::name`]).
+    /// Engine name ([`BenchEngine::name`]).
     pub engine: &'static str,
     /// Instruction set of the hot loop (`scalar` for the non-batched engines).
     pub isa: &'static str,
@@ -306,7 +306,7 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
 /// Runs one case on one engine and summarises it.
 fn run_case<M, const NX: usize, const NU: usize, const N: usize>(
     case: &Case<'_, M, NX, NU>,
-    kind: EngineKind,
+    kind: BenchEngine,
     threads: Option<usize>,
     opts: &BenchOptions,
 ) -> Result<BenchRecord, BenchError>
@@ -319,9 +319,9 @@ where
     };
     let used_threads = workers.threads();
     let (samples, isa, threads) = match kind {
-        EngineKind::Batch | EngineKind::BatchBaseline => {
+        BenchEngine::Batch | BenchEngine::BatchBaseline => {
             let mut e = BatchEngine::<M, NU, N, LANES>::with_workers(case.model.clone(), workers);
-            if kind == EngineKind::BatchBaseline {
+            if kind == BenchEngine::BatchBaseline {
                 e.set_isa(Isa::Baseline)?;
             }
             let isa = e.isa().name();
@@ -331,7 +331,7 @@ where
                 used_threads,
             )
         }
-        EngineKind::Threaded => {
+        BenchEngine::Threaded => {
             let mut e =
                 ThreadedEngine::<_, _, f32, NU, N>::with_workers(case.model, case.model, workers);
             (
@@ -340,7 +340,7 @@ where
                 used_threads,
             )
         }
-        EngineKind::Reference => {
+        BenchEngine::Reference => {
             let mut e = ReferenceEngine::<_, _, f32, NU, N>::new(case.model, case.model);
             (
                 time_steps::<_, _, NX, NU, N>(&mut e, case, opts)?,
@@ -396,7 +396,7 @@ pub fn run_suite(
         progress(&r);
         out.push(r);
     };
-    let all: Vec<EngineKind> = EngineKind::ALL
+    let all: Vec<BenchEngine> = BenchEngine::ALL
         .into_iter()
         .filter(|e| opts.engines.is_empty() || opts.engines.contains(e))
         .collect();
@@ -463,7 +463,7 @@ pub fn run_suite(
     if opts.wants("scaling-n") {
         let k = if opts.quick { 64 } else { 2048 };
         let case = dd_case("scaling-n", k);
-        let b = EngineKind::Batch;
+        let b = BenchEngine::Batch;
         push(run_case::<_, 3, 2, 25>(&case, b, None, opts)?, &mut out);
         push(run_case::<_, 3, 2, 50>(&case, b, None, opts)?, &mut out);
         push(run_case::<_, 3, 2, 100>(&case, b, None, opts)?, &mut out);
@@ -484,7 +484,7 @@ pub fn run_suite(
             for &n in &counts {
                 let case = dd_case("scaling-threads", k);
                 push(
-                    run_case::<_, 3, 2, 100>(&case, EngineKind::Batch, Some(n), opts)?,
+                    run_case::<_, 3, 2, 100>(&case, BenchEngine::Batch, Some(n), opts)?,
                     &mut out,
                 );
             }

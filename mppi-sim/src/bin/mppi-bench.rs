@@ -11,7 +11,7 @@ use mppi_core::update::{EssTarget, Temperature};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use mppi_sim::batch::bench::{BenchOptions, EngineKind, format_record, run_and_write};
+use mppi_sim::batch::bench::{BenchEngine, BenchOptions, format_record, run_and_write};
 
 fn main() -> ExitCode {
     let mut out = PathBuf::from("target/mppi-bench");
@@ -30,7 +30,7 @@ fn main() -> ExitCode {
                 Some(s) => suites.push(s),
                 None => return usage("--suite needs a name"),
             },
-            "--engine" => match args.next().as_deref().map(EngineKind::from_name) {
+            "--engine" => match args.next().as_deref().map(BenchEngine::from_name) {
                 Some(Some(e)) => engines.push(e),
                 _ => {
                     return usage(
