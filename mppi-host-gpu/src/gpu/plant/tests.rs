@@ -1,0 +1,173 @@
+//! The generator's unit tests: no GPU needed (naga validates the generated module).
+use super::*;
+use mppi_core::plant::{Of, PlantCost};
+
+mppi_core::parameters! {
+    /// A pendulum on a cart, reduced.
+    pub struct PendParams / PendParamsOf {
+        /// Gravity over length.
+        pub g_over_l = 9.81,
+        /// Damping.
+        pub damping = 0.1,
+    }
+}
+
+#[derive(Clone, Debug, Default)]
+struct Pend(PendParams);
+
+impl PlantParams for Pend {
+    type Params = PendParams;
+    const NAME: &'static str = "pend";
+    fn params(&self) -> &PendParams {
+        &self.0
+    }
+}
+
+impl PlantCost<2> for Pend {
+    const CAN_TERMINATE: bool = true;
+    fn running<S: ModelScalar>(_p: &Of<Self, S>, x: &[S; 2], step: S) -> S {
+        let up = S::constant(1.0) + x[0].sincos().1;
+        up * up + S::constant(-1e-30) * step + S::constant(3.4e38) * x[1]
+    }
+    fn terminated<S: ModelScalar>(_p: &Of<Self, S>, x: &[S; 2]) -> S::Mask {
+        let a = x[0].abs();
+        a.gt(S::constant(4.0)) | !(a.lt(S::constant(5.0)) & S::never())
+    }
+}
+
+impl Plant<2, 1> for Pend {
+    fn vector_field<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 2], u: &[S; 1], _t: S) -> [S; 2] {
+        // The second sincos of the same angle: one `sin` in the WGSL.
+        let (sin, _) = x[0].sincos();
+        let (_, cos) = x[0].sincos();
+        let sat = S::select(u[0].gt(cos), cos, u[0].clamp_to(-cos, cos));
+        [x[1], sat - p.g_over_l * sin - p.damping * x[1]]
+    }
+}
+
+/// A plant whose step leaves a state as it is and uses a non-finite constant if asked.
+#[derive(Clone, Debug, Default)]
+struct Odd<const BAD: bool>(PendParams);
+
+impl<const BAD: bool> PlantParams for Odd<BAD> {
+    type Params = PendParams;
+    const NAME: &'static str = "odd";
+    fn params(&self) -> &PendParams {
+        &self.0
+    }
+}
+
+impl<const BAD: bool> PlantCost<2> for Odd<BAD> {
+    fn running<S: ModelScalar>(_p: &Of<Self, S>, x: &[S; 2], _step: S) -> S {
+        x[0] * S::constant(if BAD { f64::INFINITY } else { 2.0 })
+    }
+}
+
+impl<const BAD: bool> Plant<2, 1> for Odd<BAD> {
+    fn vector_field<S: ModelScalar>(_: &Of<Self, S>, x: &[S; 2], _: &[S; 1], _: S) -> [S; 2] {
+        [x[0], x[1]]
+    }
+    fn step<S: ModelScalar>(_: &Of<Self, S>, x: &[S; 2], _: &[S; 1], _: S, _: S) -> [S; 2] {
+        [x[0], x[0]]
+    }
+}
+
+fn naga_validate(model: &str) -> Result<(), String> {
+    use wgpu::naga;
+    let src = format!(
+        "const NX: u32 = 2u;\nconst NU: u32 = 1u;\n{model}\n\
+         @group(0) @binding(4) var<storage, read> params: Params;\n\
+         @group(0) @binding(1) var<storage, read_write> out: array<f32>;\n\
+         @compute @workgroup_size(1) fn main() {{\n\
+         var x = array<f32, NX>();\n\
+         model_step(&x, array<f32, NU>(), 0.0, 0.01);\n\
+         out[0] = model_running(&x, 3u) + model_terminal(&x) + select(0.0, 1.0, model_terminated(&x));\n\
+         }}\n"
+    );
+    let module = naga::front::wgsl::parse_str(&src).map_err(|e| e.emit_to_string(&src))?;
+    naga::valid::Validator::new(
+        naga::valid::ValidationFlags::all(),
+        naga::valid::Capabilities::all(),
+    )
+    .validate(&module)
+    .map_err(|e| e.emit_to_string(&src))?;
+    Ok(())
+}
+
+#[test]
+fn one_sin_for_two_sincos_and_valid_wgsl() {
+    let m = WgslPlant::new(Pend::default()).unwrap();
+    let src = m.wgsl_source();
+    eprintln!("{src}");
+    let step = src.split("fn model_running").next().unwrap();
+    assert_eq!(step.matches("sin(").count(), 1, "{src}");
+    assert_eq!(step.matches("cos(").count(), 1, "{src}");
+    assert!(src.contains("struct Params {\n    g_over_l: f32,\n    damping: f32,\n}"));
+    assert!(src.contains("select("));
+    assert!(src.contains("(-1e-30f)"), "{src}");
+    naga_validate(src).unwrap();
+    let p = GpuModel::<2, 1>::params(&m);
+    assert_eq!(&p[..3], &[9.81f32, 0.1, 0.0]);
+}
+
+#[test]
+fn an_unchanged_state_is_not_written_and_no_crash_test_is_false() {
+    let m = WgslPlant::new(Odd::<false>::default()).unwrap();
+    let src = m.wgsl_source();
+    assert!(!src.contains("(*x)[0] ="), "{src}");
+    assert!(src.contains("(*x)[1] = e0;"), "{src}");
+    assert!(src.contains("-> bool {\n    return false;\n}"), "{src}");
+    naga_validate(src).unwrap();
+}
+
+#[test]
+fn literals_round_trip() {
+    for v in [
+        0.1f32,
+        -1e-30,
+        3.4e38,
+        -3.4e38,
+        1.0,
+        9.81,
+        0.0,
+        -0.0,
+        f32::MIN_POSITIVE,
+        1e-45,
+        16777217.0,
+        1e16,
+        f32::MAX,
+    ] {
+        let lit = literal(v).unwrap();
+        let body = lit.trim_start_matches("(-").trim_end_matches(')');
+        assert!(body.contains(['.', 'e']), "{lit}");
+        let body = body.strip_suffix('f').unwrap();
+        let back: f32 = body.parse().unwrap();
+        let back = if lit.starts_with("(-") { -back } else { back };
+        assert_eq!(back.to_bits(), v.to_bits(), "{v} -> {lit}");
+    }
+    assert_eq!(literal(f32::NAN), None);
+    assert_eq!(literal(f32::INFINITY), None);
+    assert_eq!(literal(f32::NEG_INFINITY), None);
+}
+
+#[test]
+fn non_finite_constants_and_parameters_are_refused() {
+    let e = WgslPlant::new(Odd::<true>::default()).unwrap_err();
+    assert!(
+        matches!(&e, GpuError::Shader(s) if s.contains("odd") && s.contains("inf")),
+        "{e}"
+    );
+    // Beyond f32::MAX is infinite once rounded.
+    let mut bad = Pend::default();
+    bad.0.damping = 1e39;
+    let e = WgslPlant::new(bad.clone()).unwrap_err();
+    assert!(
+        matches!(&e, GpuError::Config(s) if s.contains("damping")),
+        "{e}"
+    );
+    bad.0.damping = f64::NAN;
+    let mut m = WgslPlant::new(Pend::default()).unwrap();
+    assert!(m.set_plant(bad).is_err());
+    // A failed recording leaves no trace in the next one.
+    assert!(WgslPlant::new(Odd::<false>::default()).is_ok());
+}
