@@ -1,9 +1,8 @@
 //! The cart-pole swing-up cost of Sec. VI.A.
 
-use mppi_core::plant::Parameters;
 use mppi_core::{Cost, Real};
 
-use crate::models::swing_up::{CartPoleSwingUp, SwingUpParams};
+use crate::models::swing_up::{CartPoleSwingUp, SwingUpParams, SwingUpParamsOf};
 use nalgebra::SVector;
 
 /// `q(x) = p^2 + 500 (1 + cos(theta))^2 + theta_dot^2 + p_dot^2` (Sec. VI.A), per unit time.
@@ -42,12 +41,19 @@ impl<T: Real> Default for CartPoleCost<T> {
 impl<T: Real> CartPoleCost<T> {
     /// `q` from the four physical quantities: the swing-up plant's
     /// ([`CartPoleSwingUp::q`]) with these weights.
+    #[inline]
     pub fn q(&self, p: T, theta: T, p_dot: T, theta_dot: T) -> T {
-        let mut w = SwingUpParams::default().lift(|_, v| T::c(v));
-        w.w_position = self.position;
-        w.w_angle = self.angle;
-        w.w_velocity = self.velocity;
-        w.w_angular_velocity = self.angular_velocity;
+        // In `T` (no `f64` round trip on the firmware); the model constants are not read.
+        let w = SwingUpParamsOf {
+            velocity_gain: T::zero(),
+            pole_length: T::zero(),
+            gravity: T::zero(),
+            w_position: self.position,
+            w_angle: self.angle,
+            w_velocity: self.velocity,
+            w_angular_velocity: self.angular_velocity,
+            w_terminal: T::zero(),
+        };
         CartPoleSwingUp::q(&w, &[p, theta, p_dot, theta_dot])
     }
 }

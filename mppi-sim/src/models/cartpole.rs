@@ -21,10 +21,10 @@
 //! computes it; `libm`'s `f32` functions evaluate in `f64`, thousands of soft-float instructions
 //! a call), nalgebra's `sin_cos` in `f64` and for MPC-DDP's dual numbers.
 
-use mppi_core::plant::PlantModel;
+use mppi_core::plant::Plant;
 use mppi_core::{Dynamics, Real};
 
-use super::swing_up::{CartPoleSwingUp, SwingUpParams};
+use super::swing_up::{CartPoleSwingUp, SwingUpParams, SwingUpParamsOf};
 use nalgebra::{SMatrix, SVector, Vector4, Vector5};
 
 /// Standard gravity used throughout the paper \[m/s^2\].
@@ -86,16 +86,28 @@ impl<T: Real> CartPoleVelocity<T> {
 }
 
 impl<T: Real> CartPoleVelocity<T> {
-    /// The swing-up plant with this model's constants (the cost weights are the defaults; the
-    /// dynamics do not read them): the one definition of the equations above.
-    pub fn plant(&self) -> PlantModel<CartPoleSwingUp> {
-        PlantModel(CartPoleSwingUp(SwingUpParams {
-            velocity_gain: self.velocity_gain.to_f64(),
-            pole_length: self.pole_length.to_f64(),
-            gravity: self.gravity.to_f64(),
-            ..SwingUpParams::default()
-        }))
+    /// The swing-up plant's parameters with this model's constants, in `T` (no `f64` round
+    /// trip: the firmware's `f32` has no double-precision hardware). The cost weights are zero:
+    /// the dynamics do not read them.
+    #[inline(always)]
+    fn lifted(&self) -> SwingUpParamsOf<T> {
+        SwingUpParamsOf {
+            velocity_gain: self.velocity_gain,
+            pole_length: self.pole_length,
+            gravity: self.gravity,
+            w_position: T::zero(),
+            w_angle: T::zero(),
+            w_velocity: T::zero(),
+            w_angular_velocity: T::zero(),
+            w_terminal: T::zero(),
+        }
     }
+}
+
+#[inline(always)]
+fn column<T: Real>(x: &SVector<T, 4>) -> [T; 4] {
+    let [c] = x.data.0;
+    c
 }
 
 /// The swing-up plant's dynamics ([`CartPoleSwingUp`]), evaluated on `T`.
@@ -103,21 +115,37 @@ impl<T: Real> Dynamics<T, 4, 1> for CartPoleVelocity<T> {
     const ACTUATED_START: usize = 2;
 
     fn drift(&self, x: &SVector<T, 4>, t: T) -> SVector<T, 4> {
-        self.plant().drift(x, t)
+        let f = CartPoleSwingUp::vector_field(&self.lifted(), &column(x), &[T::zero()], t);
+        SVector::from(f)
     }
 
+    /// `G` as the field's response to a unit control (it is control-affine).
     fn control_matrix(&self, x: &SVector<T, 4>, t: T) -> SMatrix<T, 4, 1> {
-        self.plant().control_matrix(x, t)
+        let (p, xa) = (self.lifted(), column(x));
+        let one = CartPoleSwingUp::vector_field(&p, &xa, &[T::one()], t);
+        let zero = CartPoleSwingUp::vector_field(&p, &xa, &[T::zero()], t);
+        SMatrix::<T, 4, 1>::from_fn(|r, _| match (one.get(r), zero.get(r)) {
+            (Some(a), Some(b)) => *a - *b,
+            _ => T::zero(),
+        })
     }
 
     #[inline]
     fn vector_field(&self, x: &SVector<T, 4>, u: &SVector<T, 1>, t: T) -> SVector<T, 4> {
-        Dynamics::<T, 4, 1>::vector_field(&self.plant(), x, u, t)
+        let [u] = u.data.0;
+        SVector::from(CartPoleSwingUp::vector_field(
+            &self.lifted(),
+            &column(x),
+            &u,
+            t,
+        ))
     }
 
+    /// The Euler step with one sine and cosine: the rollout's inner loop.
     #[inline]
     fn step(&self, x: &SVector<T, 4>, u: &SVector<T, 1>, t: T, dt: T) -> SVector<T, 4> {
-        Dynamics::<T, 4, 1>::step(&self.plant(), x, u, t, dt)
+        let [u] = u.data.0;
+        SVector::from(CartPoleSwingUp::step(&self.lifted(), &column(x), &u, t, dt))
     }
 }
 
