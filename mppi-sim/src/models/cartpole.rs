@@ -24,11 +24,13 @@
 use mppi_core::plant::Plant;
 use mppi_core::{Dynamics, Real};
 
-use super::swing_up::{CartPoleSwingUp, SwingUpParams, SwingUpParamsOf};
+use super::swing_up::{
+    CartPoleForceSwingUp, CartPoleSwingUp, ForceSwingUpParams, ForceSwingUpParamsOf, SwingUpParams,
+    SwingUpParamsOf,
+};
 use nalgebra::{SMatrix, SVector, Vector4, Vector5};
 
-/// Standard gravity used throughout the paper \[m/s^2\].
-pub const GRAVITY: f64 = 9.81;
+pub use super::GRAVITY;
 
 /// The Sec. VI.A cart-pole: the cart follows a commanded velocity through the first-order law
 /// `p_ddot = k_v (u - p_dot)` with `k_v = 10 1/s`, and the pole is driven by that prescribed cart
@@ -180,13 +182,15 @@ pub struct CartPoleForce<T> {
 }
 
 impl<T: Real> Default for CartPoleForce<T> {
+    /// [`ForceSwingUpParams`]'s defaults, their one source.
     fn default() -> Self {
+        let p = ForceSwingUpParams::default();
         Self {
-            cart_mass: T::c(1.0),
-            pole_mass: T::c(0.01),
-            pole_length: T::c(0.25),
-            gravity: T::c(GRAVITY),
-            motor_gain: T::c(20.0),
+            cart_mass: T::c(p.cart_mass),
+            pole_mass: T::c(p.pole_mass),
+            pole_length: T::c(p.pole_length),
+            gravity: T::c(p.gravity),
+            motor_gain: T::c(p.motor_gain),
         }
     }
 }
@@ -216,22 +220,21 @@ impl<T: Real> CartPoleForce<T> {
 impl<T: Real> Dynamics<T, 5, 1> for CartPoleForce<T> {
     const ACTUATED_START: usize = 4;
 
-    fn drift(&self, s: &SVector<T, 5>, _t: T) -> SVector<T, 5> {
-        let (x_dot, theta, theta_dot, f) = (s[1], s[2], s[3], s[4]);
-        let (mc, mp, l, g) = (
-            self.cart_mass,
-            self.pole_mass,
-            self.pole_length,
-            self.gravity,
-        );
-        let (sin, cos) = theta.fast_sin_cos();
-        let d = mc + mp * sin * sin;
-        let x_ddot = (f + mp * sin * (l * theta_dot * theta_dot + g * cos)) / d;
-        let theta_ddot =
-            (-f * cos - mp * l * theta_dot * theta_dot * cos * sin - (mc + mp) * g * sin) / (l * d);
-        Vector5::new(x_dot, x_ddot, theta_dot, theta_ddot, -self.motor_gain * f)
+    /// The force swing-up plant's field ([`CartPoleForceSwingUp`]) at `f_des = 0`.
+    fn drift(&self, s: &SVector<T, 5>, t: T) -> SVector<T, 5> {
+        let p = ForceSwingUpParamsOf {
+            cart_mass: self.cart_mass,
+            pole_mass: self.pole_mass,
+            pole_length: self.pole_length,
+            gravity: self.gravity,
+            motor_gain: self.motor_gain,
+            w_angle: T::zero(),
+        };
+        let [x] = s.data.0;
+        SVector::from(CartPoleForceSwingUp::vector_field(&p, &x, &[T::zero()], t))
     }
 
+    /// The motor lag `f_dot = k_f (f_des - f)`: `G = k_f e_5`.
     fn control_matrix(&self, _s: &SVector<T, 5>, _t: T) -> SMatrix<T, 5, 1> {
         SMatrix::<T, 5, 1>::new(T::zero(), T::zero(), T::zero(), T::zero(), self.motor_gain)
     }

@@ -36,7 +36,7 @@
 use mppi_core::{Dynamics, Real};
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
-use super::cartpole::GRAVITY;
+use super::GRAVITY;
 
 /// Number of states of one quadrotor.
 pub const QUAD_NX: usize = 16;

@@ -10,7 +10,7 @@
 
 use mppi_core::plant::{ModelScalar, Of, Plant, PlantCost, PlantParams};
 
-use super::cartpole::GRAVITY;
+use super::GRAVITY;
 
 mppi_core::parameters! {
     /// The race car's and the track's constants (Appendix D; the defaults are a 1:5-scale rally

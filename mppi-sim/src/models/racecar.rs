@@ -197,7 +197,7 @@ impl<T: Real> Dynamics<T, 8, 2> for RaceCar<T> {
 mod tests {
     use super::*;
     use crate::integrate::rk4;
-    use crate::models::cartpole::GRAVITY;
+    use crate::models::GRAVITY;
 
     fn straight(v: f64) -> SVector<f64, 8> {
         SVector::<f64, 8>::from([1.0, 2.0, 0.4, v, 0.0, 0.0, 0.0, 0.0])

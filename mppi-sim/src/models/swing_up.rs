@@ -18,7 +18,7 @@
 
 use mppi_core::plant::{ModelScalar, Of, Plant, PlantCost, PlantParams};
 
-use super::cartpole::GRAVITY;
+use super::GRAVITY;
 
 mppi_core::parameters! {
     /// The swing-up's constants: the model's (Sec. VI.A, Appendix C) and the cost's weights.
@@ -204,7 +204,7 @@ mod tests {
     /// the cost, in both precisions.
     fn written_out<T: Real>(tol: f64) {
         let plant = PlantModel(CartPoleSwingUp::default());
-        let (k, l, g) = (10.0, 0.25, crate::models::cartpole::GRAVITY);
+        let (k, l, g) = (10.0, 0.25, crate::models::GRAVITY);
         for (x, u) in states() {
             let xt: SVector<T, 4> = x.map(|v| T::c(v));
             let x = xt.map(|v| v.to_f64());
@@ -262,27 +262,34 @@ mod tests {
     }
 
     #[test]
-    fn the_force_plant_is_the_appendix_c_model_and_cost_in_f64() {
-        use crate::models::cartpole::CartPoleForce;
+    fn the_force_plant_is_appendix_c_written_out_in_f64() {
         let plant = PlantModel(CartPoleForceSwingUp::default());
-        let (model, cost) = (
-            CartPoleForce::<f64>::default(),
-            CartPoleCost::<f64>::default(),
-        );
+        let cost = CartPoleCost::<f64>::default();
+        let (mc, mp, l, g, k) = (1.0, 0.01, 0.25, crate::models::GRAVITY, 20.0);
         for (i, (x4, u)) in states().enumerate() {
             let x =
                 SVector::<f64, 5>::new(x4[0], x4[2], x4[1], x4[3], (i as f64 * 0.7).sin() * 30.0);
-            let u = Vector1::new(u * 5.0);
-            let got = plant.step(&x, &u, 0.0, 0.02);
-            let want = model.step(&x, &u, 0.0, 0.02);
+            let u = u * 5.0;
+            // Appendix C with the pole length restored (models::cartpole's module docs).
+            let (theta_dot, f) = (x[3], x[4]);
+            let (sin, cos) = x[2].sin_cos();
+            let d = mc + mp * sin * sin;
+            let x_ddot = (f + mp * sin * (l * theta_dot * theta_dot + g * cos)) / d;
+            let theta_ddot =
+                (-f * cos - mp * l * theta_dot * theta_dot * cos * sin - (mc + mp) * g * sin)
+                    / (l * d);
+            let field = SVector::<f64, 5>::new(x[1], x_ddot, theta_dot, theta_ddot, k * (u - f));
+            let want = x + field * 0.02;
+            let got = plant.step(&x, &Vector1::new(u), 0.0, 0.02);
             assert!(
                 (got - want).amax() <= 1e-12 * (1.0 + want.amax()),
                 "{got} vs {want}"
             );
             let (q, q0) = (plant.running(&x, 0), cost.running(&x, 0));
             assert!((q - q0).abs() <= 1e-12 * q0, "{q} vs {q0}");
-            let g = plant.control_matrix(&x, 0.0);
-            assert!((g - model.control_matrix(&x, 0.0)).amax() <= 1e-12);
+            let gm = plant.control_matrix(&x, 0.0);
+            let g0 = SVector::<f64, 5>::new(0.0, 0.0, 0.0, 0.0, k);
+            assert!((gm.column(0) - g0).amax() <= 1e-12 * (1.0 + k * f.abs()));
         }
     }
 
