@@ -340,6 +340,12 @@ pub trait Plant<const NX: usize, const NU: usize>: PlantCost<NX> {
 /// A [`Plant`] as the model of every engine: [`Dynamics`] + [`Cost`] for every [`Real`]
 /// (`f32`, `f64`, dual numbers) here, `BatchModel` (SIMD lanes) and `GpuModel` (generated
 /// WGSL) in `mppi-host-gpu`.
+///
+/// Each call lifts the `f64` parameters to `T`: one conversion instruction a parameter on a
+/// host, but a soft-float call on a Cortex-M4F, whose FPU is single precision. There, keep the
+/// parameters as `f32` fields of a model type and build the lifted struct from them directly
+/// (`mppi_sim::models::cartpole::CartPoleVelocity` does, at no cost against the hand-written
+/// model).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct PlantModel<P>(pub P);
 
