@@ -21,7 +21,7 @@
 //! computes it; `libm`'s `f32` functions evaluate in `f64`, thousands of soft-float instructions
 //! a call), nalgebra's `sin_cos` in `f64` and for MPC-DDP's dual numbers.
 
-use mppi_core::plant::Plant;
+use mppi_core::plant::{Plant, PlantModel};
 use mppi_core::{Dynamics, Real};
 
 use super::swing_up::{
@@ -121,15 +121,16 @@ impl<T: Real> Dynamics<T, 4, 1> for CartPoleVelocity<T> {
         SVector::from(f)
     }
 
-    /// `G` as the field's response to a unit control (it is control-affine).
+    /// `PlantModel`'s `G` (the field's response to a unit control). Not on the rollout's path,
+    /// so the parameters may go through the plant's `f64` struct.
     fn control_matrix(&self, x: &SVector<T, 4>, t: T) -> SMatrix<T, 4, 1> {
-        let (p, xa) = (self.lifted(), column(x));
-        let one = CartPoleSwingUp::vector_field(&p, &xa, &[T::one()], t);
-        let zero = CartPoleSwingUp::vector_field(&p, &xa, &[T::zero()], t);
-        SMatrix::<T, 4, 1>::from_fn(|r, _| match (one.get(r), zero.get(r)) {
-            (Some(a), Some(b)) => *a - *b,
-            _ => T::zero(),
-        })
+        let plant = PlantModel(CartPoleSwingUp(SwingUpParams {
+            velocity_gain: self.velocity_gain.to_f64(),
+            pole_length: self.pole_length.to_f64(),
+            gravity: self.gravity.to_f64(),
+            ..SwingUpParams::default()
+        }));
+        plant.control_matrix(x, t)
     }
 
     #[inline]

@@ -81,13 +81,21 @@ pub fn slip_angles<S: ModelScalar>(p: &RaceLapParamsOf<S>, x: &[S; 8]) -> (S, S)
     (alpha_f, alpha_r)
 }
 
+/// The static normal loads `(F_zF, F_zR) = M g (b, a) / (a + b)` \[N\].
+#[inline(always)]
+pub fn axle_loads<S: ModelScalar>(p: &RaceLapParamsOf<S>) -> (S, S) {
+    let wheelbase = p.front_axle + p.rear_axle;
+    (
+        p.mass * p.gravity * p.rear_axle / wheelbase,
+        p.mass * p.gravity * p.front_axle / wheelbase,
+    )
+}
+
 /// `(F_yF, F_yR, F_x)`: the lateral tire forces and the transmitted drive force at `x`.
 #[inline(always)]
 pub fn tire_forces<S: ModelScalar>(p: &RaceLapParamsOf<S>, x: &[S; 8]) -> (S, S, S) {
     let (alpha_f, alpha_r) = slip_angles(p, x);
-    let wheelbase = p.front_axle + p.rear_axle;
-    let fz_f = p.mass * p.gravity * p.rear_axle / wheelbase;
-    let fz_r = p.mass * p.gravity * p.front_axle / wheelbase;
+    let (fz_f, fz_r) = axle_loads(p);
     let mu = p.friction;
     let limit = mu * fz_r;
     let f_x = x[7].max(-limit).min(limit);

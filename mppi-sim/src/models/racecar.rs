@@ -143,12 +143,12 @@ impl<T: Real> RaceCar<T> {
 
     /// Static normal load on the front axle `F_zF = M g b / (a + b)` \[N\].
     pub fn front_load(&self) -> T {
-        self.mass * self.gravity * self.rear_axle / (self.front_axle + self.rear_axle)
+        race_lap::axle_loads(&self.lifted()).0
     }
 
     /// Static normal load on the rear axle `F_zR = M g a / (a + b)` \[N\].
     pub fn rear_load(&self) -> T {
-        self.mass * self.gravity * self.front_axle / (self.front_axle + self.rear_axle)
+        race_lap::axle_loads(&self.lifted()).1
     }
 
     /// Front and rear slip angles `(alpha_F, alpha_R)` \[rad\] at state `x`.
