@@ -45,11 +45,11 @@ cmp "$out/whole.keys" "$out/merged.keys" || { echo "the merged shards differ fro
 
 for f in fig3 fig3-averaging fig4-5 fig7-8 fig7-8-averaging fig9-10 fig9-10-averaging; do
   echo "reduced comparison: $f"
-  cargo run --release -q -p mppi-sim --bin mppi-compare -- \
-    "mppi-sim/experiments/compare/$f-ci.toml" "$out/$f" > "$out/$f.txt"
+  cargo run --release -q -p mppi-sim -- compare \
+    "mppi-sim/experiments/compare/$f-ci.toml" --out "$out/$f" > "$out/$f.txt"
   tail -3 "$out/$f.txt"
 done
 
 echo "Fig. 11 harness (functional on a software adapter)"
-cargo run --release -q -p mppi-host-gpu --bin gpu-bench -- --quick --out "$out/gpu-bench"
+cargo run --release -q -p mppi-sim -- gpu-bench --quick --out "$out/gpu-bench"
 ls "$out/gpu-bench"

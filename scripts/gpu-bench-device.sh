@@ -12,10 +12,10 @@ cd "$(dirname "$0")/.."
 
 case "${1:-}" in
 prepare)
-    cargo build --release -p mppi-host-gpu --bin gpu-bench
+    cargo build --release -p mppi-sim --bin mppi-sim
     mkdir -p .gpubench
-    cp target/release/gpu-bench .gpubench/gpu-bench
-    strip .gpubench/gpu-bench 2>/dev/null || true
+    cp target/release/mppi-sim .gpubench/mppi-sim
+    strip .gpubench/mppi-sim 2>/dev/null || true
     for p in /.gpubench/ /.gl/; do
         grep -qxF "$p" .git/info/exclude 2>/dev/null || echo "$p" >>"$(git rev-parse --git-path info/exclude)"
     done
@@ -40,13 +40,13 @@ run)
     out="${OUT:-gpu-bench-out}"
     nvidia-smi --query-gpu=name,driver_version,clocks.max.sm --format=csv >"$out/nvidia-smi.csv" 2>/dev/null || true
     set -o pipefail
-    ./.gpubench/gpu-bench --out "$out" --iters "${ITERS:-50}" --warmup 5 2>&1 | tee "$out/gpu-bench.log"
+    ./.gpubench/mppi-sim gpu-bench --out "$out" --iters "${ITERS:-50}" --warmup 5 2>&1 | tee "$out/gpu-bench.log"
     ;;
 local)
-    cargo run --release -p mppi-host-gpu --bin gpu-bench -- --out gpu-bench-out "${@:2}"
+    cargo run --release -p mppi-sim -- gpu-bench --out gpu-bench-out "${@:2}"
     ;;
 *)
-    echo "usage: $0 prepare|run|local [gpu-bench args]" >&2
+    echo "usage: $0 prepare|run|local [mppi-sim gpu-bench args]" >&2
     exit 2
     ;;
 esac

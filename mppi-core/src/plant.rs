@@ -1,10 +1,8 @@
 //! A model and its cost written once, for every engine.
 //!
 //! A [`Plant`] is a control problem's dynamics ([`Plant`]), running and terminal cost and
-//! crash test ([`PlantCost`]) and constants ([`PlantParams`]), written as functions generic
-//! over a [`ModelScalar`]. The same source then runs
-//!
-//! wrapped in one [`PlantModel`]:
+//! crash test ([`PlantCost`]) and constants and data ([`PlantParams`]), written as functions
+//! generic over a [`ModelScalar`]. The same source then runs, wrapped in one [`PlantModel`]:
 //!
 //! - on one scalar (`f32`, `f64`, MPC-DDP's dual numbers): `PlantModel` is a [`Dynamics`] +
 //!   [`Cost`], for the reference and threaded engines, the firmware and the simulator;
@@ -22,10 +20,12 @@
 //!
 //! A model's constants live in one [`Parameters`] struct, declared with [`parameters!`](crate::parameters!):
 //! the one place they are written, read by every engine (lifted to its scalar) and uploaded
-//! to the GPU as its parameter block.
+//! to the GPU as its parameter block. Data too large for that (a costmap, an obstacle index) is
+//! the plant's [`Environment`]: its cost looks it up through [`Query`]s, each written once in
+//! Rust and once in WGSL, the only WGSL a model may bring.
 //!
 //! ```
-//! use mppi_core::plant::{ModelScalar, Of, Plant, PlantCost, PlantModel, PlantParams};
+//! use mppi_core::plant::{ModelScalar, NoEnvironment, Of, Plant, PlantCost, PlantModel, PlantParams};
 //! use mppi_core::{Cost, Dynamics};
 //!
 //! mppi_core::parameters! {
@@ -43,14 +43,18 @@
 //!
 //! impl PlantParams for Pendulum {
 //!     type Params = PendulumParams;
+//!     type Env = NoEnvironment;
 //!     const NAME: &'static str = "pendulum";
 //!     fn params(&self) -> &PendulumParams {
 //!         &self.0
 //!     }
+//!     fn env(&self) -> &NoEnvironment {
+//!         &NoEnvironment
+//!     }
 //! }
 //!
 //! impl PlantCost<2> for Pendulum {
-//!     fn running<S: ModelScalar>(_p: &Of<Self, S>, x: &[S; 2], _step: S) -> S {
+//!     fn running<S: ModelScalar>(_p: &Of<Self, S>, _env: &NoEnvironment, x: &[S; 2], _step: S) -> S {
 //!         let up = S::constant(1.0) + x[0].sincos().1;
 //!         up * up + S::constant(0.1) * x[1] * x[1]
 //!     }
@@ -127,6 +131,10 @@ pub trait ModelScalar:
     fn never() -> Self::Mask;
     /// `if mask { a } else { b }`, lane by lane.
     fn select(mask: Self::Mask, a: Self, b: Self) -> Self;
+    /// `env`'s [`Query`] at `args`: its `f32` value for one number or a lane, a call of its
+    /// WGSL function for the GPU. A query is data, not arithmetic: for dual numbers the value
+    /// carries no derivative.
+    fn query<E: Query<N>, const N: usize>(env: &E, args: [Self; N]) -> Self;
     /// `self * b + c`: fused where the engine fuses (the SIMD lanes with FMA), two roundings
     /// elsewhere.
     #[inline(always)]
@@ -194,6 +202,11 @@ impl<T: Real> ModelScalar for T {
     fn select(mask: bool, a: Self, b: Self) -> Self {
         if mask { a } else { b }
     }
+    #[inline(always)]
+    fn query<E: Query<N>, const N: usize>(env: &E, args: [Self; N]) -> Self {
+        // `to_f64` is exact and the cast rounds once, so `f32` arguments arrive unchanged.
+        T::c(f64::from(env.query(args.map(|a| a.to_f64() as f32))))
+    }
 }
 
 /// A model's constants: one struct of `f64` values, declared with [`parameters!`](crate::parameters!).
@@ -216,14 +229,55 @@ pub trait Parameters: Copy {
 /// functions read.
 pub type Of<P, S> = <<P as PlantParams>::Params as Parameters>::Of<S>;
 
-/// A plant's name and parameters, whatever its dimensions.
+/// The data a plant's cost looks up (a costmap, an obstacle index), too large for
+/// [`Parameters`]: a block of `f32`s and the WGSL that reads it.
+///
+/// Its lookups are [`Query`]s. Each has one host implementation in Rust and one WGSL function,
+/// written beside each other; every engine calls one of the two through
+/// [`ModelScalar::query`].
+pub trait Environment {
+    /// WGSL defining the queries' functions, which read `grid: array<f32>`: the values that
+    /// [`grid`](Environment::grid) writes, from index 0. Empty for no queries.
+    const WGSL: &'static str;
+    /// Whether a cost may look anything up here (`false` only for [`NoEnvironment`]). An engine
+    /// may keep the lookups, which are gathers, out of its vectorised loops.
+    const LOOKS_UP: bool = true;
+    /// Writes the data the WGSL reads, in its layout, one value per call of `push`.
+    fn grid(&self, push: &mut dyn FnMut(f32));
+}
+
+/// A lookup of `N` arguments in an [`Environment`]: the same function in Rust (the host
+/// engines, a lane at a time on the SIMD engine) and in WGSL (the GPU engine).
+pub trait Query<const N: usize>: Environment {
+    /// The WGSL function, `fn NAME(a0: f32, .., a{N-1}: f32) -> f32`, that [`Environment::WGSL`]
+    /// defines.
+    const WGSL_NAME: &'static str;
+    /// The lookup, as the WGSL function computes it.
+    fn query(&self, args: [f32; N]) -> f32;
+}
+
+/// The environment of a plant whose cost looks nothing up.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct NoEnvironment;
+
+impl Environment for NoEnvironment {
+    const WGSL: &'static str = "";
+    const LOOKS_UP: bool = false;
+    fn grid(&self, _push: &mut dyn FnMut(f32)) {}
+}
+
+/// A plant's name, parameters and environment, whatever its dimensions.
 pub trait PlantParams {
     /// Its [`Parameters`].
     type Params: Parameters;
+    /// The data its cost queries ([`NoEnvironment`] for none).
+    type Env: Environment;
     /// A short name, for labels and error messages.
     const NAME: &'static str;
     /// The current parameters.
     fn params(&self) -> &Self::Params;
+    /// Its environment.
+    fn env(&self) -> &Self::Env;
 }
 
 /// Declares a model's [`Parameters`]: the struct of `f64` values, each field with its
@@ -291,20 +345,20 @@ pub trait PlantCost<const NX: usize>: PlantParams {
     const CAN_TERMINATE: bool = false;
 
     /// Running cost `q(x)` per unit time of the state reached at the end of step `step`.
-    fn running<S: ModelScalar>(p: &Of<Self, S>, x: &[S; NX], step: S) -> S;
+    fn running<S: ModelScalar>(p: &Of<Self, S>, env: &Self::Env, x: &[S; NX], step: S) -> S;
 
     /// Terminal cost `phi(x_N)`. Defaults to zero.
     #[inline(always)]
-    fn terminal<S: ModelScalar>(p: &Of<Self, S>, x: &[S; NX]) -> S {
-        let _ = (p, x);
+    fn terminal<S: ModelScalar>(p: &Of<Self, S>, env: &Self::Env, x: &[S; NX]) -> S {
+        let _ = (p, env, x);
         S::constant(0.0)
     }
 
     /// Whether a rollout ends at `x` (a crash; the engines then freeze the state). Defaults
     /// to never.
     #[inline(always)]
-    fn terminated<S: ModelScalar>(p: &Of<Self, S>, x: &[S; NX]) -> S::Mask {
-        let _ = (p, x);
+    fn terminated<S: ModelScalar>(p: &Of<Self, S>, env: &Self::Env, x: &[S; NX]) -> S::Mask {
+        let _ = (p, env, x);
         S::never()
     }
 }
@@ -408,20 +462,20 @@ impl<T: Real, const NX: usize, P: PlantCost<NX>> Cost<T, NX> for PlantModel<P> {
     #[inline]
     fn running(&self, x: &SVector<T, NX>, step: usize) -> T {
         let p = self.lifted::<T>(self.0.params());
-        P::running(&p, &column(x), T::of_usize(step))
+        P::running(&p, self.0.env(), &column(x), T::of_usize(step))
     }
 
     #[inline]
     fn terminal(&self, x: &SVector<T, NX>) -> T {
         let p = self.lifted::<T>(self.0.params());
-        P::terminal(&p, &column(x))
+        P::terminal(&p, self.0.env(), &column(x))
     }
 
     #[inline]
     fn terminated(&self, x: &SVector<T, NX>) -> bool {
         P::CAN_TERMINATE && {
             let p = self.lifted::<T>(self.0.params());
-            P::terminated::<T>(&p, &column(x))
+            P::terminated::<T>(&p, self.0.env(), &column(x))
         }
     }
 }

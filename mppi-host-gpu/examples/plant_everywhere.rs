@@ -13,7 +13,7 @@
 use std::error::Error;
 
 use mppi_core::nalgebra::SVector;
-use mppi_core::plant::{ModelScalar, Of, Plant, PlantCost, PlantModel, PlantParams};
+use mppi_core::plant::{ModelScalar, NoEnvironment, Of, Plant, PlantCost, PlantModel, PlantParams};
 use mppi_core::{MppiParams, Plan, ReferenceEngine, RolloutEngine};
 use mppi_host_gpu::cpu::BatchEngine;
 use mppi_host_gpu::gpu::{AdapterPolicy, GpuContext, GpuEngine, WgslPlant};
@@ -38,20 +38,24 @@ struct Pendulum(PendulumParams);
 
 impl PlantParams for Pendulum {
     type Params = PendulumParams;
+    type Env = NoEnvironment;
     const NAME: &'static str = "pendulum";
     fn params(&self) -> &PendulumParams {
         &self.0
+    }
+    fn env(&self) -> &NoEnvironment {
+        &NoEnvironment
     }
 }
 
 impl PlantCost<2> for Pendulum {
     const CAN_TERMINATE: bool = true;
-    fn running<S: ModelScalar>(_p: &Of<Self, S>, x: &[S; 2], _step: S) -> S {
+    fn running<S: ModelScalar>(_p: &Of<Self, S>, _env: &NoEnvironment, x: &[S; 2], _step: S) -> S {
         // Swing up: (1 + cos theta)^2 is 4 hanging and 0 upright.
         let up = S::constant(1.0) + x[0].sincos().1;
         S::constant(10.0) * up * up + S::constant(0.1) * x[1] * x[1]
     }
-    fn terminated<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 2]) -> S::Mask {
+    fn terminated<S: ModelScalar>(p: &Of<Self, S>, _env: &NoEnvironment, x: &[S; 2]) -> S::Mask {
         x[1].abs().gt(p.crash_speed)
     }
 }

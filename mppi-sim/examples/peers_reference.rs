@@ -1,5 +1,5 @@
 //! Closed loop of this project's controller (`mppi_core::Mppi` on the single-threaded
-//! `ReferenceEngine`) on the diff-drive protocol of `mppi_sim::batch::DiffDrive`, for
+//! `ReferenceEngine`) on the diff-drive protocol of `mppi_sim::models::diff_drive`, for
 //! comparison with the peer libraries' closed loops (`bench/peers/README.md`).
 //!
 //! `cargo run --release -p mppi-sim --example peers_reference -- map` prints the costmap's
@@ -8,8 +8,10 @@
 //! `K,steps,weighting,final_goal_distance,final_heading,first_step_within_0.2m,max_map_value,distance_at_200`.
 
 use mppi_core::nalgebra::SVector;
+use mppi_core::plant::PlantModel;
 use mppi_core::{Dynamics, Mppi, ReferenceEngine, Weighting};
-use mppi_sim::batch::{Costmap, DiffDrive};
+use mppi_sim::env::costmap::Costmap;
+use mppi_sim::models::diff_drive::DiffDriveToGoal;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -17,9 +19,9 @@ fn main() {
         // Cross-check of bench/peers/protocol.py's map: the f64 sum of the cell values and the
         // lookups at fixed points (`check_models.py` prints the same).
         let m = Costmap::benchmark();
-        let sum: f64 = m.values.iter().map(|&v| f64::from(v)).sum();
+        let sum: f64 = m.values().iter().map(|&v| f64::from(v)).sum();
         let weighted: f64 = m
-            .values
+            .values()
             .iter()
             .enumerate()
             .map(|(i, &v)| f64::from(v) * (i + 1) as f64)
@@ -35,7 +37,7 @@ fn main() {
             (2.9, 2.31),
             (-6.0, 7.0),
         ] {
-            println!("lookup {x} {y} {:.9}", m.lookup(x, y));
+            println!("lookup {x} {y} {:.9}", m.at(x, y));
         }
         return;
     }
@@ -45,8 +47,9 @@ fn main() {
         Some("total") => Weighting::Total,
         _ => Weighting::CostToGo,
     };
-    let model = DiffDrive::benchmark();
-    let mut params = DiffDrive::benchmark_params(k);
+    let task = DiffDriveToGoal::benchmark();
+    let model = PlantModel(task.clone());
+    let mut params = DiffDriveToGoal::benchmark_params(k);
     params.weighting = weighting;
     let mut mppi = match Mppi::<f32, 3, 2, 100>::new(params) {
         Ok(m) => m,
@@ -56,10 +59,10 @@ fn main() {
         }
     };
     let mut engine = ReferenceEngine::<_, _, f32, 2, 100>::new(&model, &model);
-    let mut x = DiffDrive::benchmark_start();
+    let mut x = DiffDriveToGoal::benchmark_start();
     let mut t = 0.0f32;
     let dist = |x: &SVector<f32, 3>| ((x[0] - 4.0).powi(2) + (x[1] - 4.0).powi(2)).sqrt();
-    let mut worst = model.map.lookup(x[0], x[1]);
+    let mut worst = task.map.at(x[0], x[1]);
     let mut reached = None;
     let mut at200 = f32::NAN;
     for i in 0..steps {
@@ -72,7 +75,7 @@ fn main() {
         };
         x = model.step(&x, &out.control, t, 0.02);
         t += 0.02;
-        worst = worst.max(model.map.lookup(x[0], x[1]));
+        worst = worst.max(task.map.at(x[0], x[1]));
         if reached.is_none() && dist(&x) < 0.2 {
             reached = Some(i + 1);
         }

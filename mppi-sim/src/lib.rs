@@ -29,6 +29,8 @@ pub mod engine;
 pub mod env;
 #[cfg(feature = "std")]
 pub mod experiment;
+#[cfg(feature = "std")]
+pub mod gpu_bench;
 pub mod integrate;
 pub mod models;
 #[cfg(feature = "std")]

@@ -7,7 +7,9 @@
 //! mppi-sim sweep experiments/fig2.toml   # a sweep: CSV, table, plot; resumable
 //! mppi-sim sweep x.toml --shard 2/8      # one machine's share of it (1-based i/n)
 //! mppi-sim merge x.toml out/shard-*      # the shards' CSVs as one sweep's
-//! mppi-sim bench --quick                 # the CPU engines' benchmark suite (= mppi-bench)
+//! mppi-sim compare experiments/compare/fig3.toml   # MPPI against MPC-DDP, team success rates
+//! mppi-sim bench --quick                 # the CPU engines' benchmark suite
+//! mppi-sim gpu-bench --quick             # the GPU engine's (Fig. 11, diff-drive)
 //! ```
 //!
 //! `--engine cpu|gpu|auto|reference` (default `auto`: a hardware GPU if present, else the
@@ -107,9 +109,9 @@ enum Command {
         #[arg(long)]
         complete: bool,
     },
-    /// The CPU engines' whole-control-step benchmark (the options of `mppi-bench`; the
-    /// engines by `--engine batch|batch-baseline|threaded-scalar|reference-1-thread`; output in
-    /// `--out`, default `target/mppi-bench`).
+    /// The CPU engines' whole-control-step benchmark (the engines by
+    /// `--engine batch|batch-baseline|threaded-scalar|reference-1-thread`; output in `--out`,
+    /// default `target/mppi-bench`).
     Bench {
         /// A smoke run: the smallest sizes only.
         #[arg(long)]
@@ -121,6 +123,33 @@ enum Command {
         /// Exactly this many timed control steps per case.
         #[arg(long)]
         samples: Option<usize>,
+        /// Weight with the adaptive temperature at this effective-sample-size fraction of K,
+        /// in (0, 1] (default: the paper's coupled temperature).
+        #[arg(long)]
+        ess_fraction: Option<f32>,
+    },
+    /// The GPU engine's benchmark on whatever adapter is present: Fig. 11 (1, 3 and 9
+    /// quadrotors) and the diff-drive protocol; CSV and PNG in `--out` (default
+    /// `gpu-bench-out`).
+    GpuBench {
+        /// The smallest sizes only, at most 3 timed iterations.
+        #[arg(long)]
+        quick: bool,
+        /// Timed control steps per size.
+        #[arg(long, default_value_t = 50)]
+        iters: usize,
+        /// Untimed control steps before them.
+        #[arg(long, default_value_t = 5)]
+        warmup: usize,
+        /// One suite only: fig11 or diffdrive.
+        #[arg(long)]
+        only: Option<String>,
+        /// The per-rollout kernel's workgroup size.
+        #[arg(long, default_value_t = 64)]
+        workgroup: u32,
+        /// The teams' launch: per-vehicle (the default) or per-rollout.
+        #[arg(long, default_value = "per-vehicle")]
+        team_launch: String,
     },
 }
 
@@ -139,8 +168,10 @@ fn bench(
     suites: &[String],
     engines: &[String],
     samples: Option<usize>,
+    ess_fraction: Option<f32>,
     out: &Path,
 ) -> Result<(), Box<dyn std::error::Error>> {
+    use mppi_core::update::{EssTarget, Temperature};
     use mppi_sim::batch::bench::{self, BenchOptions};
     let mut opts = if quick {
         BenchOptions::quick()
@@ -166,6 +197,13 @@ fn bench(
             opts.max_samples = n;
             opts.budget = std::time::Duration::ZERO;
         }
+        None => {}
+    }
+    match ess_fraction {
+        Some(f) if f > 0.0 && f <= 1.0 => {
+            opts.temperature = Temperature::Adaptive(EssTarget::Fraction(f));
+        }
+        Some(f) => return Err(format!("--ess-fraction {f}: must be in (0, 1]").into()),
         None => {}
     }
     let machine = bench::Machine::detect();
@@ -207,17 +245,55 @@ fn single(
 
 fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     let cli = Cli::parse();
-    if let Command::Bench {
-        quick,
-        suite,
-        samples,
-    } = &cli.command
-    {
-        let out = cli
-            .out
-            .clone()
-            .unwrap_or_else(|| PathBuf::from("target/mppi-bench"));
-        return bench(*quick, suite, &cli.engine, *samples, &out);
+    match &cli.command {
+        Command::Bench {
+            quick,
+            suite,
+            samples,
+            ess_fraction,
+        } => {
+            let out = cli
+                .out
+                .clone()
+                .unwrap_or_else(|| PathBuf::from("target/mppi-bench"));
+            return bench(*quick, suite, &cli.engine, *samples, *ess_fraction, &out);
+        }
+        Command::GpuBench {
+            quick,
+            iters,
+            warmup,
+            only,
+            workgroup,
+            team_launch,
+        } => {
+            use mppi_host_gpu::gpu::Launch;
+            use mppi_sim::gpu_bench::{GpuBenchError, GpuBenchOptions};
+            let team_launch = match team_launch.as_str() {
+                "per-vehicle" => Launch::PerVehicle,
+                "per-rollout" => Launch::PerRollout,
+                other => {
+                    eprintln!("--team-launch {other}: must be per-vehicle or per-rollout");
+                    std::process::exit(2);
+                }
+            };
+            let opts = GpuBenchOptions {
+                out: cli.out.clone().unwrap_or_else(|| "gpu-bench-out".into()),
+                quick: *quick,
+                iters: *iters,
+                warmup: *warmup,
+                only: only.clone(),
+                workgroup: *workgroup,
+                team_launch,
+            };
+            return match mppi_sim::gpu_bench::run(&opts) {
+                Err(GpuBenchError::Options(e)) => {
+                    eprintln!("{e}");
+                    std::process::exit(2);
+                }
+                other => Ok(other?),
+            };
+        }
+        _ => {}
     }
     let engine: Option<EngineKind> = match cli.engine.as_slice() {
         [] => None,
@@ -346,6 +422,6 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
             }
             Ok(())
         }
-        Command::Bench { .. } => Ok(()),
+        Command::Bench { .. } | Command::GpuBench { .. } => Ok(()),
     }
 }

@@ -4,9 +4,10 @@
 //! with a non-diagonal covariance within a step.
 
 use mppi_core::nalgebra::SVector;
+use mppi_core::plant::PlantModel;
 use mppi_core::{MppiParams, Plan, ReferenceEngine, RolloutEngine, Sampler, Weighting};
 use mppi_host_gpu::cpu::{BatchEngine, ThreadedEngine};
-use mppi_sim::batch::{CartPole, DiffDrive};
+use mppi_sim::batch::{CartPole, DiffDriveToGoal};
 
 const N: usize = 40;
 const K: usize = 200;
@@ -95,14 +96,14 @@ fn every_cpu_engine_samples_and_charges_the_cores_correlated_noise() {
 /// the diff-drive's lanes against the core's rollouts.
 #[test]
 fn the_simd_lanes_colour_a_non_diagonal_covariance_like_the_core() {
-    let mut p = DiffDrive::benchmark_params(96);
+    let mut p = DiffDriveToGoal::benchmark_params(96);
     let (s0, s1) = (p.noise_cov[(0, 0)], p.noise_cov[(1, 1)]);
     p.noise_cov[(0, 1)] = 0.6 * (s0 * s1).sqrt();
     p.noise_cov[(1, 0)] = p.noise_cov[(0, 1)];
     p.weighting = Weighting::Total;
-    let x0 = DiffDrive::benchmark_start();
+    let x0 = DiffDriveToGoal::benchmark_start();
     let plan = Plan::<f32, 2, N>::filled(p.u_init);
-    let model = DiffDrive::benchmark();
+    let model = PlantModel(DiffDriveToGoal::benchmark());
     let mut reference = ReferenceEngine::<_, _, f32, 2, N>::new(model.clone(), model.clone());
     let mut batch = BatchEngine::<_, 2, N>::new(model.clone());
     let white = totals(&mut reference, &p, &x0, &plan);

@@ -5,7 +5,7 @@ use mppi_core::nalgebra::SVector;
 use mppi_core::plant::PlantModel;
 use mppi_core::{Cost, Dynamics, MppiParams, Plan, ReferenceEngine, RolloutEngine, Weighting};
 use mppi_host_gpu::cpu::{BatchEngine, BatchModel, Isa, Workers, chunk_len};
-use mppi_sim::batch::{CartPole, CartPoleForceSwingUp, DiffDrive, Quadrotor};
+use mppi_sim::batch::{CartPole, CartPoleForceSwingUp, DiffDriveToGoal, Quadrotor};
 use mppi_sim::models::swing_up::CartPoleSwingUp;
 use plants::Sled;
 
@@ -152,13 +152,13 @@ fn cartpole_agrees_with_the_reference() {
 #[test]
 fn diffdrive_agrees_with_the_reference() {
     for w in [Weighting::CostToGo, Weighting::Total] {
-        let mut p = DiffDrive::benchmark_params(300);
+        let mut p = DiffDriveToGoal::benchmark_params(300);
         p.weighting = w;
         check_agreement::<_, 3, 2, 100>(
             "diff-drive",
-            DiffDrive::benchmark(),
+            PlantModel(DiffDriveToGoal::benchmark()),
             p,
-            DiffDrive::benchmark_start(),
+            DiffDriveToGoal::benchmark_start(),
             2,
             4.0,
             1e-4,
@@ -242,14 +242,14 @@ fn plans_are_bitwise_independent_of_threads_and_of_paths_with_the_same_arithmeti
     check_paths(&all, 1e-3);
     // Diff-drive (cost-to-go weighting, bounds active) and a rollout count that is not a
     // multiple of the lane width nor of the chunk size.
-    let p = DiffDrive::benchmark_params(1001);
-    let x0 = DiffDrive::benchmark_start();
+    let p = DiffDriveToGoal::benchmark_params(1001);
+    let x0 = DiffDriveToGoal::benchmark_start();
     let mut all = Vec::new();
     for threads in [1, 2, 4] {
         for isa in Isa::ALL.into_iter().filter(|i| i.is_available()) {
             // The default lane width (32).
             let mut e = BatchEngine::<_, 2, 100>::with_workers(
-                DiffDrive::benchmark(),
+                PlantModel(DiffDriveToGoal::benchmark()),
                 Workers::with_threads(threads).unwrap(),
             );
             e.set_isa(isa).unwrap();
@@ -285,10 +285,10 @@ fn plans_are_bitwise_independent_of_threads_and_of_paths_with_the_same_arithmeti
 #[test]
 fn lane_width_does_not_change_the_update_beyond_rounding() {
     // L = 4 and L = 8 reduce the weights in different orders; the plans agree to rounding.
-    let p = DiffDrive::benchmark_params(500);
-    let x0 = DiffDrive::benchmark_start();
-    let mut e4 = BatchEngine::<_, 2, 100, 4>::new(DiffDrive::benchmark());
-    let mut e8 = BatchEngine::<_, 2, 100, 8>::new(DiffDrive::benchmark());
+    let p = DiffDriveToGoal::benchmark_params(500);
+    let x0 = DiffDriveToGoal::benchmark_start();
+    let mut e4 = BatchEngine::<_, 2, 100, 4>::new(PlantModel(DiffDriveToGoal::benchmark()));
+    let mut e8 = BatchEngine::<_, 2, 100, 8>::new(PlantModel(DiffDriveToGoal::benchmark()));
     let a = improve::<_, 3, 2, 100>(&mut e4, &p, &x0, 1);
     let b = improve::<_, 3, 2, 100>(&mut e8, &p, &x0, 1);
     for (x, y) in a.iter().zip(b.iter()) {

@@ -1,17 +1,20 @@
-//! The diff-drive benchmark robot on the GPU against a Rust twin written from the same
-//! equations (mppi-sim has no diff-drive), both weightings.
+//! The diff-drive benchmark robot on the GPU (WGSL generated from the plant
+//! `mppi_sim::models::diff_drive::DiffDriveToGoal`, the costmap's query in its WGSL) against a
+//! Rust twin written from the protocol's equations, both weightings, and against the plant on
+//! the CPU engines.
 
 mod gpu_common;
 
 use gpu_common::agree::{Tolerances, check_rollouts, check_update};
 use mppi_core::nalgebra::{SMatrix, SVector};
+use mppi_core::plant::PlantModel;
 use mppi_core::{Cost, Dynamics, MppiParams, Plan, Weighting};
-use mppi_host_gpu::gpu::GpuEngineOptions;
-use mppi_host_gpu::gpu::models::DiffDrive;
+use mppi_host_gpu::gpu::{GpuEngineOptions, GpuModel, WgslPlant};
+use mppi_sim::models::diff_drive::DiffDriveToGoal;
 
 const N: usize = 40;
 
-struct DiffDriveRef(DiffDrive);
+struct DiffDriveRef(DiffDriveToGoal);
 
 impl Dynamics<f32, 3, 2> for DiffDriveRef {
     fn drift(&self, _x: &SVector<f32, 3>, _t: f32) -> SVector<f32, 3> {
@@ -25,10 +28,14 @@ impl Dynamics<f32, 3, 2> for DiffDriveRef {
 impl Cost<f32, 3> for DiffDriveRef {
     fn running(&self, x: &SVector<f32, 3>, _step: usize) -> f32 {
         let p = &self.0.params;
-        let (ex, ey, ea) = (x[0] - p.goal_x, x[1] - p.goal_y, x[2] - p.goal_yaw);
-        p.w_pos * (ex * ex + ey * ey)
-            + p.w_yaw * ea * ea
-            + p.w_obstacle * self.0.costmap.at(x[0], x[1])
+        let (ex, ey, ea) = (
+            x[0] - p.goal_x as f32,
+            x[1] - p.goal_y as f32,
+            x[2] - p.goal_yaw as f32,
+        );
+        p.w_position as f32 * (ex * ex + ey * ey)
+            + p.w_yaw as f32 * ea * ea
+            + p.w_obstacle as f32 * self.0.map.at(x[0], x[1])
     }
 }
 
@@ -37,8 +44,13 @@ fn diffdrive_with_costmap_matches_the_rust_twin() {
     let Some(ctx) = gpu_common::context("diffdrive_with_costmap_matches_the_rust_twin") else {
         return;
     };
-    let model = DiffDrive::default();
-    let reference = DiffDriveRef(model.clone());
+    let model = WgslPlant::new(DiffDriveToGoal::benchmark()).unwrap();
+    // The map is read through the query's one WGSL function, called on the state's position.
+    let src = model.wgsl_source();
+    assert!(src.contains("fn costmap_at(x: f32, y: f32) -> f32"));
+    assert!(src.contains("let e6 = (*x)[0];") && src.contains("costmap_at(e6, e7)"));
+    assert_eq!(GpuModel::<3, 2>::grid(&model).len(), 8 + 110 * 110);
+    let reference = DiffDriveRef(DiffDriveToGoal::benchmark());
     for weighting in [Weighting::CostToGo, Weighting::Total] {
         let mut p = MppiParams::<f32, 2>::isotropic(1.0, 1.0, 0.02, 256, 0.2);
         p.u_min = SVector::<f32, 2>::new(-0.35, -0.5);
@@ -73,28 +85,15 @@ fn diffdrive_with_costmap_matches_the_rust_twin() {
 }
 
 #[test]
-fn diffdrive_matches_the_cpu_engines_benchmark_robot() {
-    // The CPU engine's diff-drive (mppi-sim `batch::diffdrive`) is the same robot, map and
-    // lookup, so the two engines' benchmark figures describe the same problem.
-    let cpu = mppi_sim::batch::DiffDrive::benchmark();
-    let gpu = DiffDrive::default();
-    assert_eq!(gpu.costmap.values, cpu.map.values);
-    assert_eq!(gpu.costmap.origin, cpu.map.origin);
-    assert_eq!(gpu.costmap.cells, [cpu.map.cells as u32; 2]);
-    assert_eq!(
-        [gpu.params.goal_x, gpu.params.goal_y, gpu.params.goal_yaw],
-        cpu.goal
-    );
-    for i in 0..400 {
-        let (x, y) = (-6.0 + 0.031 * i as f32, 5.8 - 0.029 * i as f32);
-        assert_eq!(gpu.costmap.at(x, y), cpu.map.lookup(x, y), "at ({x}, {y})");
-    }
-    let Some(ctx) = gpu_common::context("diffdrive_matches_the_cpu_engines_benchmark_robot") else {
+fn diffdrive_matches_the_plant_on_the_cpu_engines() {
+    let Some(ctx) = gpu_common::context("diffdrive_matches_the_plant_on_the_cpu_engines") else {
         return;
     };
-    let p = mppi_sim::batch::DiffDrive::benchmark_params(128);
+    let task = DiffDriveToGoal::benchmark();
+    let cpu = PlantModel(task.clone());
+    let p = DiffDriveToGoal::benchmark_params(128);
     let cfg = p.validate(N).unwrap();
-    let x0 = mppi_sim::batch::DiffDrive::benchmark_start();
+    let x0 = DiffDriveToGoal::benchmark_start();
     let plan = Plan::<f32, 2, N>::filled(SVector::<f32, 2>::new(0.3, 0.1));
     let tol = Tolerances {
         du_rel: 2e-5,
@@ -102,7 +101,7 @@ fn diffdrive_matches_the_cpu_engines_benchmark_robot() {
     };
     let (worst, _) = check_rollouts(
         &ctx,
-        gpu,
+        WgslPlant::new(task).unwrap(),
         &cpu,
         &cpu,
         &cfg,
@@ -112,7 +111,7 @@ fn diffdrive_matches_the_cpu_engines_benchmark_robot() {
         tol,
     );
     eprintln!(
-        "diff-drive vs the CPU engine's robot: worst du {:e}, cost {:e}",
+        "diff-drive vs the plant on the CPU: worst du {:e}, cost {:e}",
         worst.du, worst.cost
     );
 }

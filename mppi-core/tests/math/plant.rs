@@ -3,7 +3,10 @@
 //! against the plant's functions written out by hand.
 
 use mppi_core::nalgebra::{SMatrix, SVector, Vector2};
-use mppi_core::plant::{ModelScalar, Of, Parameters, Plant, PlantCost, PlantModel, PlantParams};
+use mppi_core::plant::{
+    Environment, ModelScalar, NoEnvironment, Of, Parameters, Plant, PlantCost, PlantModel,
+    PlantParams, Query,
+};
 use mppi_core::{Cost, Dynamics};
 use proptest::prelude::*;
 
@@ -19,29 +22,67 @@ mppi_core::parameters! {
     }
 }
 
+/// An environment with two queries: `slope a0 + a1^2` and `a0 - slope` (both in `f32`).
+#[derive(Clone, Copy, Debug)]
+struct Ramp {
+    slope: f32,
+}
+
+impl Environment for Ramp {
+    const WGSL: &'static str = "fn ramp(a: f32, b: f32) -> f32 { return grid[0] * a + b * b; }";
+    fn grid(&self, push: &mut dyn FnMut(f32)) {
+        push(self.slope);
+    }
+}
+
+impl Query<2> for Ramp {
+    const WGSL_NAME: &'static str = "ramp";
+    fn query(&self, [a, b]: [f32; 2]) -> f32 {
+        self.slope * a + b * b
+    }
+}
+
+impl Query<1> for Ramp {
+    const WGSL_NAME: &'static str = "ramp_one";
+    fn query(&self, [a]: [f32; 1]) -> f32 {
+        a - self.slope
+    }
+}
+
 /// `x = (x0, x1)`, two controls: `f = (x1, -a sin x0 + b x0 x1)`,
-/// `G = [[0, c], [c, x0]]`, so both columns and both rows of `G` matter.
-#[derive(Clone, Copy, Debug, Default)]
-struct Affine<const CRASH: bool>(TestParams);
+/// `G = [[0, c], [c, x0]]`, so both columns and both rows of `G` matter. The cost reads the
+/// [`Ramp`] at `(x0, x1)` and the terminal cost at `x1`.
+#[derive(Clone, Copy, Debug)]
+struct Affine<const CRASH: bool>(TestParams, Ramp);
+
+impl<const CRASH: bool> Default for Affine<CRASH> {
+    fn default() -> Self {
+        Self(TestParams::default(), Ramp { slope: 0.5 })
+    }
+}
 
 impl<const CRASH: bool> PlantParams for Affine<CRASH> {
     type Params = TestParams;
+    type Env = Ramp;
     const NAME: &'static str = "affine";
     fn params(&self) -> &TestParams {
         &self.0
+    }
+    fn env(&self) -> &Ramp {
+        &self.1
     }
 }
 
 impl<const CRASH: bool> PlantCost<2> for Affine<CRASH> {
     const CAN_TERMINATE: bool = CRASH;
-    fn running<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 2], step: S) -> S {
-        p.a * x[0] * x[0] + p.c * step + x[1]
+    fn running<S: ModelScalar>(p: &Of<Self, S>, env: &Ramp, x: &[S; 2], step: S) -> S {
+        p.a * x[0] * x[0] + p.c * step + x[1] + S::query(env, [x[0], x[1]])
     }
-    fn terminal<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 2]) -> S {
-        p.b * x[1]
+    fn terminal<S: ModelScalar>(p: &Of<Self, S>, env: &Ramp, x: &[S; 2]) -> S {
+        p.b * x[1] * S::query(env, [x[1]])
     }
     /// Holds for `x0 > 1` (and, were it asked, regardless of `CAN_TERMINATE`).
-    fn terminated<S: ModelScalar>(_p: &Of<Self, S>, x: &[S; 2]) -> S::Mask {
+    fn terminated<S: ModelScalar>(_p: &Of<Self, S>, _env: &Ramp, x: &[S; 2]) -> S::Mask {
         x[0].gt(S::constant(1.0))
     }
 }
@@ -89,7 +130,8 @@ fn the_plant_model_is_the_plants_field_cost_and_crash_test() {
         b: 0.75,
         c: -3.0,
     };
-    let model = PlantModel(Affine::<true>(p));
+    let ramp = Ramp { slope: -1.25 };
+    let model = PlantModel(Affine::<true>(p, ramp));
     assert_eq!(
         <PlantModel<Affine<true>> as Dynamics<f64, 2, 2>>::ACTUATED_START,
         1
@@ -108,12 +150,15 @@ fn the_plant_model_is_the_plants_field_cost_and_crash_test() {
         let next = model.step(&x, &u, 0.0, dt);
         assert!((next - (x + field * dt)).amax() <= 1e-14 * (scale + x.amax()));
         let step = i as usize;
-        let q = p.a * x[0] * x[0] + p.c * s + x[1];
+        // The query runs in f32 on the arguments rounded once.
+        let (x0, x1) = (x[0] as f32, x[1] as f32);
+        let looked_up = f64::from(-1.25 * x0 + x1 * x1);
+        let q = p.a * x[0] * x[0] + p.c * s + x[1] + looked_up;
         assert!((model.running(&x, step) - q).abs() <= 1e-14 * (1.0 + q.abs()));
-        assert_eq!(model.terminal(&x), p.b * x[1]);
+        assert_eq!(model.terminal(&x), p.b * x[1] * f64::from(x1 + 1.25));
         assert_eq!(model.terminated(&x), x[0] > 1.0);
         // A plant that says it cannot terminate is never terminated, whatever its test says.
-        assert!(!PlantModel(Affine::<false>(p)).terminated(&x));
+        assert!(!PlantModel(Affine::<false>(p, ramp)).terminated(&x));
     }
     // The same in f32 (the parameters rounded once).
     let x = SVector::<f32, 2>::new(0.4, -1.2);
@@ -124,7 +169,7 @@ fn the_plant_model_is_the_plants_field_cost_and_crash_test() {
 
 #[test]
 fn the_default_step_is_explicit_euler_on_the_field_in_every_precision() {
-    let model = PlantModel(Affine::<false>(TestParams::default()));
+    let model = PlantModel(Affine::<false>::default());
     let x = SVector::<f32, 2>::new(0.3, 0.9);
     let u = SVector::<f32, 2>::new(-1.0, 0.5);
     let field = model.vector_field(&x, &u, 0.0);
@@ -177,6 +222,27 @@ fn check_ops<S: ModelScalar<Mask = bool> + Into<f64> + Copy>(a: S, b: S) {
         x.clamp(-1.0, 2.0),
         0.0,
     );
+}
+
+#[test]
+fn a_query_gets_its_arguments_unchanged_in_f32_and_rounded_once_in_f64() {
+    let ramp = Ramp { slope: 3.0 };
+    // f32: exactly the f32 computation.
+    let (a, b) = (0.1f32, -0.7f32);
+    assert_eq!(f32::query(&ramp, [a, b]), 3.0 * a + b * b);
+    assert_eq!(f32::query(&ramp, [a]), a - 3.0);
+    // f64: the arguments rounded to f32, the value widened exactly.
+    let (a, b) = (0.1f64, 1.0f64 + 1e-12);
+    let want = 3.0 * (a as f32) + (b as f32) * (b as f32);
+    assert_eq!(f64::query(&ramp, [a, b]), f64::from(want));
+    assert_ne!(f64::query(&ramp, [a, b]), 3.0 * a + b * b);
+    // The environment's data is what its WGSL reads.
+    let mut grid = Vec::new();
+    ramp.grid(&mut |v| grid.push(v));
+    assert_eq!(grid, [3.0]);
+    let mut none = Vec::new();
+    NoEnvironment.grid(&mut |v| none.push(v));
+    assert!(none.is_empty() && NoEnvironment::WGSL.is_empty());
 }
 
 proptest! {

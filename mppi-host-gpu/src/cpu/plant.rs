@@ -13,7 +13,9 @@
 use core::marker::PhantomData;
 use core::ops::{Add, Div, Mul, Neg, Sub};
 
-use mppi_core::plant::{ModelScalar, Of, Parameters, Plant, PlantCost, PlantModel, PlantParams};
+use mppi_core::plant::{
+    Environment, ModelScalar, Of, Parameters, Plant, PlantCost, PlantModel, PlantParams, Query,
+};
 
 use super::BatchModel;
 use super::lanes::{self, Arith};
@@ -142,6 +144,12 @@ impl<A: Arith> ModelScalar for Lane<A> {
     fn select(mask: bool, a: Self, b: Self) -> Self {
         if mask { a } else { b }
     }
+    /// The environment's Rust lookup for this lane (a gather: it stays scalar in the
+    /// vectorised loop).
+    #[inline(always)]
+    fn query<E: Query<N>, const N: usize>(env: &E, args: [Self; N]) -> Self {
+        Self::new(env.query(args.map(|a| a.0)))
+    }
     #[inline(always)]
     fn mul_add(self, b: Self, c: Self) -> Self {
         Self::new(A::madd(self.0, b.0, c.0))
@@ -153,7 +161,7 @@ impl<A: Arith> ModelScalar for Lane<A> {
 ///
 /// ```
 /// use mppi_core::nalgebra::SVector;
-/// use mppi_core::plant::{ModelScalar, Of, Plant, PlantCost, PlantModel, PlantParams};
+/// use mppi_core::plant::{ModelScalar, NoEnvironment, Of, Plant, PlantCost, PlantModel, PlantParams};
 /// use mppi_core::{Mppi, MppiParams};
 /// use mppi_host_gpu::cpu::BatchEngine;
 ///
@@ -169,13 +177,17 @@ impl<A: Arith> ModelScalar for Lane<A> {
 /// struct DoubleIntegrator(Params);
 /// impl PlantParams for DoubleIntegrator {
 ///     type Params = Params;
+///     type Env = NoEnvironment;
 ///     const NAME: &'static str = "double integrator";
 ///     fn params(&self) -> &Params {
 ///         &self.0
 ///     }
+///     fn env(&self) -> &NoEnvironment {
+///         &NoEnvironment
+///     }
 /// }
 /// impl PlantCost<2> for DoubleIntegrator {
-///     fn running<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 2], _step: S) -> S {
+///     fn running<S: ModelScalar>(p: &Of<Self, S>, _env: &NoEnvironment, x: &[S; 2], _step: S) -> S {
 ///         x[0] * x[0] + p.w * x[1] * x[1]
 ///     }
 /// }
@@ -211,10 +223,11 @@ where
     #[inline(always)]
     fn running<A: Arith>(&self, x: &[[f32; L]; NX], step: usize) -> [f32; L] {
         let p = lifted::<P, A>(&self.0);
+        let env = self.0.env();
         let step = Lane::new(step as f32);
         let mut q = [0.0; L];
         for (l, q) in q.iter_mut().enumerate() {
-            *q = P::running(&p, &column(x, l), step).0;
+            *q = P::running(&p, env, &column(x, l), step).0;
         }
         q
     }
@@ -222,9 +235,10 @@ where
     #[inline(always)]
     fn terminal<A: Arith>(&self, x: &[[f32; L]; NX]) -> [f32; L] {
         let p = lifted::<P, A>(&self.0);
+        let env = self.0.env();
         let mut q = [0.0; L];
         for (l, q) in q.iter_mut().enumerate() {
-            *q = P::terminal(&p, &column(x, l)).0;
+            *q = P::terminal(&p, env, &column(x, l)).0;
         }
         q
     }
@@ -232,15 +246,18 @@ where
     #[inline(always)]
     fn terminated<A: Arith>(&self, x: &[[f32; L]; NX]) -> [bool; L] {
         let p = lifted::<P, A>(&self.0);
+        let env = self.0.env();
         let mut done = [false; L];
         for (l, d) in done.iter_mut().enumerate() {
-            *d = P::terminated(&p, &column(x, l));
+            *d = P::terminated(&p, env, &column(x, l));
         }
         done
     }
 
     /// The cost and the step in one loop over the lanes, so work they share at `x` (the
-    /// cart-pole's sine and cosine) is computed once.
+    /// cart-pole's sine and cosine) is computed once. A cost that looks up its environment gets
+    /// a loop of its own: the lookups' gathers stay scalar, and in the shared loop they would
+    /// keep the step from being vectorised (2-2.7x slower for the diff-drive on its costmap).
     #[inline(always)]
     fn running_then_step<A: Arith>(
         &self,
@@ -250,12 +267,18 @@ where
         t: f32,
         dt: f32,
     ) -> [f32; L] {
+        if <P::Env as Environment>::LOOKS_UP {
+            let q = BatchModel::<NX, NU, L>::running::<A>(self, x, step);
+            BatchModel::<NX, NU, L>::step::<A>(self, x, v, t, dt);
+            return q;
+        }
         let p = lifted::<P, A>(&self.0);
+        let env = self.0.env();
         let (step, t, dt) = (Lane::new(step as f32), Lane::new(t), Lane::new(dt));
         let mut q = [0.0; L];
         for (l, q) in q.iter_mut().enumerate() {
             let xl = column(x, l);
-            *q = P::running(&p, &xl, step).0;
+            *q = P::running(&p, env, &xl, step).0;
             let next = P::step(&p, &xl, &column(v, l), t, dt);
             set_column(x, l, &next);
         }
@@ -269,12 +292,13 @@ where
         step: usize,
     ) -> ([f32; L], [bool; L]) {
         let p = lifted::<P, A>(&self.0);
+        let env = self.0.env();
         let step = Lane::new(step as f32);
         let (mut q, mut done) = ([0.0; L], [false; L]);
         for l in 0..L {
             let xl = column(x, l);
-            q[l] = P::running(&p, &xl, step).0;
-            done[l] = P::terminated(&p, &xl);
+            q[l] = P::running(&p, env, &xl, step).0;
+            done[l] = P::terminated(&p, env, &xl);
         }
         (q, done)
     }

@@ -6,17 +6,20 @@
 //! - [`CartPole`]: Appendix C's cart-pole with the swing-up cost of Sec. VI.A, the plant
 //!   [`CartPoleForceSwingUp`] written once for every engine.
 //! - [`quadrotor`]: Appendix E's quadrotor in a forest (Sec. VI.C).
-//! - [`diffdrive`]: the differential-drive robot on a costmap of MPPI-Generic's CPU
-//!   comparison protocol.
+//! - [`DiffDrive`]: the differential-drive robot on a costmap of MPPI-Generic's CPU
+//!   comparison protocol, the plant [`DiffDriveToGoal`] written once for every engine.
 //! - [`bench`](mod@bench): the whole-control-step benchmark suite (CSV and plots).
 
 pub mod bench;
-pub mod diffdrive;
 pub mod quadrotor;
 
 pub use crate::models::swing_up::CartPoleForceSwingUp;
 
 /// The benchmark's cart-pole: [`CartPoleForceSwingUp`] as the model of every engine.
 pub type CartPole = mppi_core::plant::PlantModel<CartPoleForceSwingUp>;
-pub use diffdrive::{Costmap, DiffDrive};
+pub use crate::env::costmap::Costmap;
+pub use crate::models::diff_drive::DiffDriveToGoal;
+
+/// The benchmark's diff-drive robot: [`DiffDriveToGoal`] as the model of every engine.
+pub type DiffDrive = mppi_core::plant::PlantModel<DiffDriveToGoal>;
 pub use quadrotor::Quadrotor;

@@ -2,6 +2,8 @@
 //! scalar type.
 
 pub mod cartpole;
+#[cfg(feature = "std")]
+pub mod diff_drive;
 pub mod quadrotor;
 pub mod race_lap;
 pub mod racecar;

@@ -8,7 +8,7 @@
 //! numbers, the SIMD lanes and the GPU's generated WGSL all run this one source. The branches of
 //! the tire model (friction limit, full slide, the drive-force derating) are selects.
 
-use mppi_core::plant::{ModelScalar, Of, Plant, PlantCost, PlantParams};
+use mppi_core::plant::{ModelScalar, NoEnvironment, Of, Plant, PlantCost, PlantParams};
 
 use super::GRAVITY;
 
@@ -156,15 +156,19 @@ pub struct RaceCarLap(pub RaceLapParams);
 
 impl PlantParams for RaceCarLap {
     type Params = RaceLapParams;
+    type Env = NoEnvironment;
     const NAME: &'static str = "racecar";
     fn params(&self) -> &RaceLapParams {
         &self.0
+    }
+    fn env(&self) -> &NoEnvironment {
+        &NoEnvironment
     }
 }
 
 impl PlantCost<8> for RaceCarLap {
     #[inline(always)]
-    fn running<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 8], _step: S) -> S {
+    fn running<S: ModelScalar>(p: &Of<Self, S>, _env: &NoEnvironment, x: &[S; 8], _step: S) -> S {
         track_cost(p, x)
     }
 }

@@ -16,7 +16,7 @@
 //! expressions in the order of the hand-written model and cost, so the two give the same
 //! bits), on the SIMD CPU engine's lanes and as generated WGSL on the GPU.
 
-use mppi_core::plant::{ModelScalar, Of, Plant, PlantCost, PlantParams};
+use mppi_core::plant::{ModelScalar, NoEnvironment, Of, Plant, PlantCost, PlantParams};
 
 use super::GRAVITY;
 
@@ -63,20 +63,24 @@ impl CartPoleSwingUp {
 
 impl PlantParams for CartPoleSwingUp {
     type Params = SwingUpParams;
+    type Env = NoEnvironment;
     const NAME: &'static str = "cartpole";
     fn params(&self) -> &SwingUpParams {
         &self.0
+    }
+    fn env(&self) -> &NoEnvironment {
+        &NoEnvironment
     }
 }
 
 impl PlantCost<4> for CartPoleSwingUp {
     #[inline(always)]
-    fn running<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 4], _step: S) -> S {
+    fn running<S: ModelScalar>(p: &Of<Self, S>, _env: &NoEnvironment, x: &[S; 4], _step: S) -> S {
         Self::q(p, x)
     }
 
     #[inline(always)]
-    fn terminal<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 4]) -> S {
+    fn terminal<S: ModelScalar>(p: &Of<Self, S>, _env: &NoEnvironment, x: &[S; 4]) -> S {
         p.w_terminal * Self::q(p, x)
     }
 }
@@ -136,15 +140,19 @@ impl CartPoleForceSwingUp {
 
 impl PlantParams for CartPoleForceSwingUp {
     type Params = ForceSwingUpParams;
+    type Env = NoEnvironment;
     const NAME: &'static str = "cartpole (force)";
     fn params(&self) -> &ForceSwingUpParams {
         &self.0
+    }
+    fn env(&self) -> &NoEnvironment {
+        &NoEnvironment
     }
 }
 
 impl PlantCost<5> for CartPoleForceSwingUp {
     #[inline(always)]
-    fn running<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 5], _step: S) -> S {
+    fn running<S: ModelScalar>(p: &Of<Self, S>, _env: &NoEnvironment, x: &[S; 5], _step: S) -> S {
         let [pos, x_dot, theta, theta_dot, _] = *x;
         let up = S::constant(1.0) + theta.sincos().1;
         let q = (p.w_angle * up).mul_add(up, pos * pos);

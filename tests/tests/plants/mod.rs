@@ -2,7 +2,7 @@
 
 #![allow(dead_code)]
 
-use mppi_core::plant::{ModelScalar, Of, Plant, PlantCost, PlantParams};
+use mppi_core::plant::{ModelScalar, NoEnvironment, Of, Plant, PlantCost, PlantParams};
 
 mppi_core::parameters! {
     /// A made-up sled's constants.
@@ -34,24 +34,28 @@ pub struct Sled(pub SledParams);
 
 impl PlantParams for Sled {
     type Params = SledParams;
+    type Env = NoEnvironment;
     const NAME: &'static str = "sled";
     fn params(&self) -> &SledParams {
         &self.0
+    }
+    fn env(&self) -> &NoEnvironment {
+        &NoEnvironment
     }
 }
 
 impl PlantCost<2> for Sled {
     const CAN_TERMINATE: bool = true;
-    fn running<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 2], step: S) -> S {
+    fn running<S: ModelScalar>(p: &Of<Self, S>, _env: &NoEnvironment, x: &[S; 2], step: S) -> S {
         let r = (x[0] * x[0] + x[1] * x[1] + S::constant(0.01)).sqrt();
         let d = x[0] - p.goal;
         let bump = (-(d * d) * S::constant(4.0)).exp();
         r - bump + S::constant(0.01) * step + S::constant(0.05) * (S::constant(0.5) * x[0]).tan()
     }
-    fn terminal<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 2]) -> S {
+    fn terminal<S: ModelScalar>(p: &Of<Self, S>, _env: &NoEnvironment, x: &[S; 2]) -> S {
         p.w_terminal * x[0].abs()
     }
-    fn terminated<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 2]) -> S::Mask {
+    fn terminated<S: ModelScalar>(p: &Of<Self, S>, _env: &NoEnvironment, x: &[S; 2]) -> S::Mask {
         (x[0].gt(p.crash) | x[0].lt(-p.crash)) & !S::never()
     }
 }

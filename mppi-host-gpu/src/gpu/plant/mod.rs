@@ -4,12 +4,14 @@
 //! expression graph (one node per distinct operation, shared by hash-consing) instead of
 //! computing numbers. [`WgslPlant`] evaluates the plant's step, running and terminal cost and
 //! crash test once on inputs that stand for `(*x)[i]`, `v[i]`, `t`, `dt`, `f32(step)` and
-//! `params.<name>`, and writes each function's reachable nodes as WGSL `let`s, in order. Nothing
+//! `params.<name>`, and writes each function's reachable nodes as WGSL `let`s, in order. A
+//! query of the plant's [`Environment`] becomes a call of its WGSL function, whose source (the
+//! environment's `WGSL`) is copied in, and the environment's data is the model's `grid`. Nothing
 //! is folded or reordered, so the device evaluates the same expression tree as the CPU engines
 //! (to the driver's rounding of `sin`, `cos`, `exp`, ...).
 //!
 //! ```
-//! use mppi_core::plant::{ModelScalar, Of, Plant, PlantCost, PlantParams};
+//! use mppi_core::plant::{ModelScalar, NoEnvironment, Of, Plant, PlantCost, PlantParams};
 //! use mppi_host_gpu::gpu::WgslPlant;
 //!
 //! mppi_core::parameters! {
@@ -25,14 +27,18 @@
 //!
 //! impl PlantParams for Spring {
 //!     type Params = SpringParams;
+//!     type Env = NoEnvironment;
 //!     const NAME: &'static str = "spring";
 //!     fn params(&self) -> &SpringParams {
 //!         &self.0
 //!     }
+//!     fn env(&self) -> &NoEnvironment {
+//!         &NoEnvironment
+//!     }
 //! }
 //!
 //! impl PlantCost<2> for Spring {
-//!     fn running<S: ModelScalar>(_p: &Of<Self, S>, x: &[S; 2], _step: S) -> S {
+//!     fn running<S: ModelScalar>(_p: &Of<Self, S>, _env: &NoEnvironment, x: &[S; 2], _step: S) -> S {
 //!         x[0] * x[0]
 //!     }
 //! }
@@ -52,7 +58,7 @@ use core::ops::{Add, BitAnd, BitOr, Div, Mul, Neg, Not, Sub};
 use std::collections::HashMap;
 use std::fmt::Write as _;
 
-use mppi_core::plant::{ModelScalar, Parameters, Plant, PlantParams};
+use mppi_core::plant::{Environment, ModelScalar, Parameters, Plant, PlantParams, Query};
 
 use crate::gpu::{GpuError, GpuModel};
 
@@ -92,17 +98,19 @@ enum Node {
     Not(u32),
     /// `if m { a } else { b }`: fields (m, a, b).
     Select(u32, u32, u32),
+    /// A call of an environment's query function.
+    Query(&'static str, Vec<u32>),
 }
 
 impl Node {
-    fn operands(&self) -> impl Iterator<Item = u32> {
-        let (a, b, c) = match *self {
-            Node::Input(_) | Node::Const(_) | Node::False => (None, None, None),
-            Node::Call1(_, a) | Node::Neg(a) | Node::Not(a) => (Some(a), None, None),
-            Node::Call2(_, a, b) | Node::Bin(_, a, b) => (Some(a), Some(b), None),
-            Node::Select(m, a, b) => (Some(m), Some(a), Some(b)),
-        };
-        a.into_iter().chain(b).chain(c)
+    fn operands(&self) -> Vec<u32> {
+        match self {
+            Node::Input(_) | Node::Const(_) | Node::False => Vec::new(),
+            Node::Call1(_, a) | Node::Neg(a) | Node::Not(a) => vec![*a],
+            Node::Call2(_, a, b) | Node::Bin(_, a, b) => vec![*a, *b],
+            Node::Select(m, a, b) => vec![*m, *a, *b],
+            Node::Query(_, args) => args.clone(),
+        }
     }
 }
 
@@ -279,6 +287,13 @@ impl ModelScalar for Wgsl {
     fn select(mask: WgslMask, a: Self, b: Self) -> Self {
         Wgsl(intern(Node::Select(mask.0, a.0, b.0)))
     }
+    /// A call of the query's WGSL function (which the environment's WGSL defines).
+    fn query<E: Query<N>, const N: usize>(_env: &E, args: [Self; N]) -> Self {
+        Wgsl(intern(Node::Query(
+            E::WGSL_NAME,
+            args.map(|a| a.0).to_vec(),
+        )))
+    }
 }
 
 /// `v` as a WGSL `f32` literal that parses back to exactly `v`: Rust's shortest round-trip
@@ -310,7 +325,7 @@ fn emit(nodes: &[Node], outputs: &[u32], body: &mut String) -> Result<Vec<String
     }
     for id in (0..nodes.len()).rev() {
         if live.get(id).copied().unwrap_or(false) {
-            for op in nodes.get(id).into_iter().flat_map(Node::operands) {
+            for op in nodes.get(id).map(Node::operands).unwrap_or_default() {
                 if op as usize >= id {
                     return Err(range(op));
                 }
@@ -355,6 +370,10 @@ fn emit(nodes: &[Node], outputs: &[u32], body: &mut String) -> Result<Vec<String
             Node::Not(a) => format!("!{}", name(a)?),
             // WGSL's `select(f, t, cond)`.
             Node::Select(m, a, b) => format!("select({}, {}, {})", name(b)?, name(a)?, name(m)?),
+            Node::Query(f, args) => {
+                let args: Result<Vec<&str>, String> = args.iter().map(name).collect();
+                format!("{f}({})", args?.join(", "))
+            }
         };
         let var = format!("e{count}");
         count += 1;
@@ -385,6 +404,7 @@ const SIG_TERMINATED: &str = "fn model_terminated(x: ptr<function, array<f32, NX
 /// functions).
 fn generate<P: Plant<NX, NU>, const NX: usize, const NU: usize>(
     params: &P::Params,
+    env: &P::Env,
 ) -> Result<String, String> {
     let names = <P::Params as Parameters>::NAMES;
     let recorded = record(|| {
@@ -402,9 +422,9 @@ fn generate<P: Plant<NX, NU>, const NX: usize, const NU: usize>(
         let dt = Wgsl::input("dt".into());
         let step = Wgsl::input("f32(step)".into());
         let next = P::step(&p, &x, &v, t, dt);
-        let running = P::running(&p, &x, step);
-        let terminal = P::terminal(&p, &x);
-        let terminated = P::CAN_TERMINATE.then(|| P::terminated(&p, &x));
+        let running = P::running(&p, env, &x, step);
+        let terminal = P::terminal(&p, env, &x);
+        let terminated = P::CAN_TERMINATE.then(|| P::terminated(&p, env, &x));
         (missing, x, next, running, terminal, terminated)
     });
     let ((missing, x, next, running, terminal, terminated), arena) = recorded?;
@@ -426,6 +446,14 @@ fn generate<P: Plant<NX, NU>, const NX: usize, const NU: usize>(
         let _ = writeln!(src, "    {n}: f32,");
     }
     src.push_str("}\n\n");
+    let queries = <P::Env as Environment>::WGSL;
+    if !queries.is_empty() {
+        let _ = writeln!(
+            src,
+            "// The environment's queries.\n{}\n",
+            queries.trim_end()
+        );
+    }
 
     // The step: every new component first, then the writes (they read the old state).
     let _ = writeln!(src, "{SIG_STEP} {{");
@@ -476,7 +504,7 @@ impl<P: PlantParams> WgslPlant<P> {
         P: Plant<NX, NU>,
     {
         Self::check(&plant)?;
-        let wgsl = generate::<P, NX, NU>(plant.params())
+        let wgsl = generate::<P, NX, NU>(plant.params(), plant.env())
             .map_err(|e| GpuError::Shader(format!("plant {}: {e}", P::NAME)))?;
         Ok(Self { plant, wgsl })
     }
@@ -535,6 +563,13 @@ impl<P: Plant<NX, NU>, const NX: usize, const NU: usize> GpuModel<NX, NU> for Wg
     fn params(&self) -> [f32; MAX_PARAMS] {
         let p = self.plant.params();
         core::array::from_fn(|i| p.value(i).map_or(0.0, |v| v as f32))
+    }
+
+    /// The environment's data, which its queries' WGSL reads.
+    fn grid(&self) -> Vec<f32> {
+        let mut grid = Vec::new();
+        self.plant.env().grid(&mut |v| grid.push(v));
+        grid
     }
 }
 

@@ -1,6 +1,6 @@
 //! The generator's unit tests: no GPU needed (naga validates the generated module).
 use super::*;
-use mppi_core::plant::{Of, PlantCost};
+use mppi_core::plant::{Environment, NoEnvironment, Of, PlantCost, Query};
 
 mppi_core::parameters! {
     /// A pendulum on a cart, reduced.
@@ -17,19 +17,23 @@ struct Pend(PendParams);
 
 impl PlantParams for Pend {
     type Params = PendParams;
+    type Env = NoEnvironment;
     const NAME: &'static str = "pend";
     fn params(&self) -> &PendParams {
         &self.0
+    }
+    fn env(&self) -> &NoEnvironment {
+        &NoEnvironment
     }
 }
 
 impl PlantCost<2> for Pend {
     const CAN_TERMINATE: bool = true;
-    fn running<S: ModelScalar>(_p: &Of<Self, S>, x: &[S; 2], step: S) -> S {
+    fn running<S: ModelScalar>(_p: &Of<Self, S>, _env: &NoEnvironment, x: &[S; 2], step: S) -> S {
         let up = S::constant(1.0) + x[0].sincos().1;
         up * up + S::constant(-1e-30) * step + S::constant(3.4e38) * x[1]
     }
-    fn terminated<S: ModelScalar>(_p: &Of<Self, S>, x: &[S; 2]) -> S::Mask {
+    fn terminated<S: ModelScalar>(_p: &Of<Self, S>, _env: &NoEnvironment, x: &[S; 2]) -> S::Mask {
         let a = x[0].abs();
         a.gt(S::constant(4.0)) | !(a.lt(S::constant(5.0)) & S::never())
     }
@@ -51,14 +55,18 @@ struct Odd<const BAD: bool>(PendParams);
 
 impl<const BAD: bool> PlantParams for Odd<BAD> {
     type Params = PendParams;
+    type Env = NoEnvironment;
     const NAME: &'static str = "odd";
     fn params(&self) -> &PendParams {
         &self.0
     }
+    fn env(&self) -> &NoEnvironment {
+        &NoEnvironment
+    }
 }
 
 impl<const BAD: bool> PlantCost<2> for Odd<BAD> {
-    fn running<S: ModelScalar>(_p: &Of<Self, S>, x: &[S; 2], _step: S) -> S {
+    fn running<S: ModelScalar>(_p: &Of<Self, S>, _env: &NoEnvironment, x: &[S; 2], _step: S) -> S {
         x[0] * S::constant(if BAD { f64::INFINITY } else { 2.0 })
     }
 }
@@ -72,11 +80,70 @@ impl<const BAD: bool> Plant<2, 1> for Odd<BAD> {
     }
 }
 
+/// Two lookups in a table of `f32`s: `grid[0] * a + b` and `grid[1] - a`.
+#[derive(Clone)]
+struct Table([f32; 2]);
+
+impl Environment for Table {
+    const WGSL: &'static str = "fn table_two(a: f32, b: f32) -> f32 { return grid[0] * a + b; }
+fn table_one(a: f32) -> f32 { return grid[1] - a; }";
+    fn grid(&self, push: &mut dyn FnMut(f32)) {
+        self.0.iter().for_each(|&v| push(v));
+    }
+}
+
+impl Query<2> for Table {
+    const WGSL_NAME: &'static str = "table_two";
+    fn query(&self, [a, b]: [f32; 2]) -> f32 {
+        self.0[0] * a + b
+    }
+}
+
+impl Query<1> for Table {
+    const WGSL_NAME: &'static str = "table_one";
+    fn query(&self, [a]: [f32; 1]) -> f32 {
+        self.0[1] - a
+    }
+}
+
+/// A plant whose cost and crash test look up its [`Table`].
+#[derive(Clone)]
+struct Looks(PendParams, Table);
+
+impl PlantParams for Looks {
+    type Params = PendParams;
+    type Env = Table;
+    const NAME: &'static str = "looks";
+    fn params(&self) -> &PendParams {
+        &self.0
+    }
+    fn env(&self) -> &Table {
+        &self.1
+    }
+}
+
+impl PlantCost<2> for Looks {
+    const CAN_TERMINATE: bool = true;
+    fn running<S: ModelScalar>(_p: &Of<Self, S>, env: &Table, x: &[S; 2], _step: S) -> S {
+        S::query(env, [x[0], x[1]]) + S::query(env, [x[0], x[1]])
+    }
+    fn terminated<S: ModelScalar>(_p: &Of<Self, S>, env: &Table, x: &[S; 2]) -> S::Mask {
+        S::query(env, [x[1]]).lt(S::constant(0.0))
+    }
+}
+
+impl Plant<2, 1> for Looks {
+    fn vector_field<S: ModelScalar>(_: &Of<Self, S>, x: &[S; 2], u: &[S; 1], _: S) -> [S; 2] {
+        [x[1], u[0]]
+    }
+}
+
 fn naga_validate(model: &str) -> Result<(), String> {
     use wgpu::naga;
     let src = format!(
         "const NX: u32 = 2u;\nconst NU: u32 = 1u;\n{model}\n\
          @group(0) @binding(4) var<storage, read> params: Params;\n\
+         @group(0) @binding(5) var<storage, read> grid: array<f32>;\n\
          @group(0) @binding(1) var<storage, read_write> out: array<f32>;\n\
          @compute @workgroup_size(1) fn main() {{\n\
          var x = array<f32, NX>();\n\
@@ -118,6 +185,27 @@ fn an_unchanged_state_is_not_written_and_no_crash_test_is_false() {
     assert!(src.contains("(*x)[1] = e0;"), "{src}");
     assert!(src.contains("-> bool {\n    return false;\n}"), "{src}");
     naga_validate(src).unwrap();
+}
+
+#[test]
+fn a_query_is_a_call_of_the_environments_wgsl_which_reads_its_grid() {
+    let m = WgslPlant::new(Looks(PendParams::default(), Table([2.0, -3.0]))).unwrap();
+    let src = m.wgsl_source();
+    // The environment's source once, before the model's functions.
+    assert_eq!(src.matches("fn table_two(").count(), 1, "{src}");
+    assert!(src.find("fn table_one(").unwrap() < src.find("fn model_step").unwrap());
+    // Two identical queries are one call; the crash test calls the other query.
+    let running = src.split("fn model_running").nth(1).unwrap();
+    let running = running.split("fn model_terminal").next().unwrap();
+    assert_eq!(running.matches("table_two(e0, e1)").count(), 1, "{src}");
+    let crash = src.split("fn model_terminated").nth(1).unwrap();
+    assert!(crash.contains("table_one(e0)"), "{src}");
+    naga_validate(src).unwrap();
+    assert_eq!(GpuModel::<2, 1>::grid(&m), vec![2.0, -3.0]);
+    // Without an environment: no grid, no query source.
+    let plain = WgslPlant::new(Pend::default()).unwrap();
+    assert!(GpuModel::<2, 1>::grid(&plain).is_empty());
+    assert!(!plain.wgsl_source().contains("environment"));
 }
 
 #[test]

@@ -16,11 +16,12 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use mppi_core::nalgebra::SVector;
+use mppi_core::plant::PlantModel;
 use mppi_core::update::Temperature;
 use mppi_core::{Dynamics, Mppi, MppiParams, ParamError, ReferenceEngine, RolloutEngine};
 use mppi_host_gpu::cpu::{BatchEngine, BatchModel, Isa, ThreadedEngine, Workers};
 
-use super::{CartPole, CartPoleForceSwingUp, DiffDrive, Quadrotor};
+use super::{CartPole, CartPoleForceSwingUp, DiffDrive, DiffDriveToGoal, Quadrotor};
 
 mod plot;
 
@@ -403,13 +404,13 @@ pub fn run_suite(
         .into_iter()
         .filter(|e| opts.engines.is_empty() || opts.engines.contains(e))
         .collect();
-    let dd = DiffDrive::benchmark();
+    let dd: DiffDrive = PlantModel(DiffDriveToGoal::benchmark());
     let dd_case = |suite, k| Case {
         suite,
         name: "diffdrive",
         model: &dd,
-        params: DiffDrive::benchmark_params(k),
-        x0: DiffDrive::benchmark_start(),
+        params: DiffDriveToGoal::benchmark_params(k),
+        x0: DiffDriveToGoal::benchmark_start(),
     };
     if opts.wants("diffdrive") {
         let ks: &[usize] = if opts.quick {

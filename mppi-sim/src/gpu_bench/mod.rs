@@ -1,11 +1,11 @@
-//! Reproduces Fig. 11 (time per MPPI iteration against the number of rollouts for 1, 3 and 9
-//! quadrotors, N = 100 at 50 Hz) and runs MPPI-Generic's diff-drive benchmark on whatever
-//! adapter is present. Writes CSV files and PNG plots into the output folder; the adapter's
-//! name is in every row and in the plot titles.
+//! The GPU engine's benchmark (`mppi-sim gpu-bench`): Fig. 11 (time per MPPI iteration
+//! against the number of rollouts for 1, 3 and 9 quadrotors, N = 100 at 50 Hz) and
+//! MPPI-Generic's diff-drive benchmark, on whatever adapter is present. Writes CSV files and
+//! PNG plots into the output folder; the adapter's name is in every row and in the plot titles.
 //!
 //! ```text
-//! gpu-bench [--out DIR] [--quick] [--iters N] [--warmup N] [--only fig11|diffdrive]
-//!           [--workgroup N] [--team-launch per-vehicle|per-rollout]
+//! mppi-sim gpu-bench [--out DIR] [--quick] [--iters N] [--warmup N] [--only fig11|diffdrive]
+//!                    [--workgroup N] [--team-launch per-vehicle|per-rollout]
 //! ```
 //!
 //! `--workgroup` sets the per-rollout kernel's workgroup size (default 64); `--team-launch`
@@ -20,81 +20,70 @@ use std::time::Instant;
 
 use mppi_core::nalgebra::SVector;
 use mppi_core::{Mppi, MppiParams, Weighting};
-use mppi_host_gpu::gpu::models::{DiffDrive, MAX_TEAM, QuadParams, QuadTeam, Quadrotor};
+use mppi_host_gpu::gpu::models::{MAX_TEAM, QuadParams, QuadTeam, Quadrotor};
 use mppi_host_gpu::gpu::{
-    AdapterPolicy, GpuContext, GpuEngine, GpuEngineOptions, GpuError, GpuModel, Launch,
+    AdapterPolicy, GpuContext, GpuEngine, GpuEngineOptions, GpuError, GpuModel, Launch, WgslPlant,
 };
-use plotters::prelude::*;
+
+use crate::models::diff_drive::DiffDriveToGoal;
+
+mod plot;
+use plot::plot;
 
 const N: usize = 100;
 
-struct Args {
-    out: PathBuf,
-    quick: bool,
-    iters: usize,
-    warmup: usize,
-    only: Option<String>,
-    workgroup: u32,
-    team_launch: Launch,
+/// What `mppi-sim gpu-bench` runs.
+#[derive(Clone, Debug)]
+pub struct GpuBenchOptions {
+    /// Output folder (CSV, PNG, `adapter.txt`).
+    pub out: PathBuf,
+    /// The smallest sizes only, at most 3 timed iterations after 1 warm-up.
+    pub quick: bool,
+    /// Timed control steps per size (at least 1).
+    pub iters: usize,
+    /// Untimed control steps before them.
+    pub warmup: usize,
+    /// One suite only: `fig11` or `diffdrive`.
+    pub only: Option<String>,
+    /// The per-rollout kernel's workgroup size.
+    pub workgroup: u32,
+    /// How the 3- and 9-quadrotor teams are launched.
+    pub team_launch: Launch,
 }
 
-fn parse() -> Result<Args, String> {
-    let mut a = Args {
-        out: PathBuf::from("gpu-bench-out"),
-        quick: false,
-        iters: 50,
-        warmup: 5,
-        only: None,
-        workgroup: 64,
-        team_launch: Launch::PerVehicle,
-    };
-    let mut it = std::env::args().skip(1);
-    while let Some(flag) = it.next() {
-        let mut value = |name: &str| it.next().ok_or(format!("{name} needs a value"));
-        match flag.as_str() {
-            "--out" => a.out = PathBuf::from(value("--out")?),
-            "--quick" => a.quick = true,
-            "--iters" => {
-                a.iters = value("--iters")?
-                    .parse()
-                    .map_err(|e| format!("--iters: {e}"))?
-            }
-            "--warmup" => {
-                a.warmup = value("--warmup")?
-                    .parse()
-                    .map_err(|e| format!("--warmup: {e}"))?
-            }
-            "--only" => a.only = Some(value("--only")?),
-            "--workgroup" => {
-                a.workgroup = value("--workgroup")?
-                    .parse()
-                    .map_err(|e| format!("--workgroup: {e}"))?
-            }
-            "--team-launch" => {
-                a.team_launch = match value("--team-launch")?.as_str() {
-                    "per-vehicle" => Launch::PerVehicle,
-                    "per-rollout" => Launch::PerRollout,
-                    other => return Err(format!("--team-launch: unknown {other}")),
-                }
-            }
-            "-h" | "--help" => {
-                return Err(
-                    "usage: gpu-bench [--out DIR] [--quick] [--iters N] [--warmup N] \
-                            [--only fig11|diffdrive]"
-                        .into(),
-                );
-            }
-            other => return Err(format!("unknown argument {other}")),
+impl Default for GpuBenchOptions {
+    fn default() -> Self {
+        Self {
+            out: PathBuf::from("gpu-bench-out"),
+            quick: false,
+            iters: 50,
+            warmup: 5,
+            only: None,
+            workgroup: 64,
+            team_launch: Launch::PerVehicle,
         }
     }
-    if a.quick {
-        a.iters = a.iters.min(3);
-        a.warmup = a.warmup.min(1);
+}
+
+impl GpuBenchOptions {
+    /// The options as run: `quick` caps the iterations. Fails on zero iterations or an
+    /// unknown suite, naming the option.
+    fn resolved(&self) -> Result<Self, String> {
+        let mut a = self.clone();
+        if a.quick {
+            a.iters = a.iters.min(3);
+            a.warmup = a.warmup.min(1);
+        }
+        if a.iters == 0 {
+            return Err("--iters must be at least 1".into());
+        }
+        if let Some(o) = a.only.as_deref()
+            && !matches!(o, "fig11" | "diffdrive")
+        {
+            return Err(format!("--only {o}: must be fig11 or diffdrive"));
+        }
+        Ok(a)
     }
-    if a.iters == 0 {
-        return Err("--iters must be at least 1".into());
-    }
-    Ok(a)
 }
 
 /// One measured configuration.
@@ -182,7 +171,7 @@ fn team(m: usize) -> QuadTeam {
     }
 }
 
-fn fig11(ctx: &GpuContext, a: &Args, rows: &mut Vec<Row>) -> Result<(), GpuError> {
+fn fig11(ctx: &GpuContext, a: &GpuBenchOptions, rows: &mut Vec<Row>) -> Result<(), GpuError> {
     let ks: &[usize] = if a.quick {
         &[64, 256]
     } else {
@@ -231,7 +220,7 @@ fn fig11(ctx: &GpuContext, a: &Args, rows: &mut Vec<Row>) -> Result<(), GpuError
     Ok(())
 }
 
-fn diffdrive(ctx: &GpuContext, a: &Args, rows: &mut Vec<Row>) -> Result<(), GpuError> {
+fn diffdrive(ctx: &GpuContext, a: &GpuBenchOptions, rows: &mut Vec<Row>) -> Result<(), GpuError> {
     let ks: &[usize] = if a.quick {
         &[128, 256]
     } else {
@@ -239,14 +228,12 @@ fn diffdrive(ctx: &GpuContext, a: &Args, rows: &mut Vec<Row>) -> Result<(), GpuE
     };
     for &k in ks {
         // MPPI-Generic's protocol: lambda 1, control std 0.2, dt 0.02, 100 steps.
-        let mut p = MppiParams::<f32, 2>::isotropic(1.0, 1.0, 0.02, k, 0.2);
-        p.u_min = SVector::<f32, 2>::new(-0.35, -0.5);
-        p.u_max = SVector::<f32, 2>::new(0.5, 0.5);
+        let mut p = DiffDriveToGoal::benchmark_params(k);
         p.weighting = Weighting::Total;
-        let x0 = SVector::<f32, 3>::new(-3.0, -3.0, 0.7);
+        let x0 = DiffDriveToGoal::benchmark_start();
         let (mean, med, p90) = time_model::<_, 3, 2>(
             ctx,
-            DiffDrive::default(),
+            WgslPlant::new(DiffDriveToGoal::benchmark())?,
             p,
             Launch::PerRollout,
             x0,
@@ -294,102 +281,32 @@ fn write_csv(path: &Path, rows: &[&Row], adapter: &str) -> std::io::Result<()> {
     std::fs::write(path, s)
 }
 
-type PlotResult = Result<(), Box<dyn std::error::Error>>;
-
-fn plot(
-    path: &Path,
-    title: &str,
-    series: &[(String, Vec<(f64, f64)>)],
-    references: &[(String, Vec<(f64, f64)>)],
-    realtime_ms: Option<f64>,
-) -> PlotResult {
-    let all = series.iter().chain(references).flat_map(|(_, p)| p.iter());
-    let (mut x_lo, mut x_hi, mut y_lo, mut y_hi) = (f64::MAX, 0.0f64, f64::MAX, 0.0f64);
-    for &(x, y) in all {
-        x_lo = x_lo.min(x);
-        x_hi = x_hi.max(x);
-        y_lo = y_lo.min(y);
-        y_hi = y_hi.max(y);
-    }
-    if let Some(rt) = realtime_ms {
-        y_hi = y_hi.max(rt);
-        y_lo = y_lo.min(rt);
-    }
-    if x_hi <= 0.0 {
-        return Ok(());
-    }
-    let root = BitMapBackend::new(path, (1000, 700)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 20))
-        .margin(15)
-        .x_label_area_size(45)
-        .y_label_area_size(70)
-        .build_cartesian_2d(
-            ((x_lo * 0.8)..(x_hi * 1.25)).log_scale(),
-            ((y_lo * 0.5).max(1e-4)..(y_hi * 2.0)).log_scale(),
-        )?;
-    chart
-        .configure_mesh()
-        .x_desc("rollouts K")
-        .y_desc("time per iteration [ms]")
-        .draw()?;
-    let colors = [RED, BLUE, GREEN, MAGENTA, CYAN];
-    for (i, (name, pts)) in series.iter().enumerate() {
-        let c = colors[i % colors.len()];
-        chart
-            .draw_series(LineSeries::new(pts.iter().copied(), c.stroke_width(2)))?
-            .label(name.as_str())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
-        chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))?;
-    }
-    for (name, pts) in references {
-        chart
-            .draw_series(
-                pts.iter()
-                    .map(|&p| TriangleMarker::new(p, 7, BLACK.filled())),
-            )?
-            .label(name.as_str())
-            .legend(|(x, y)| TriangleMarker::new((x + 10, y), 6, BLACK.filled()));
-    }
-    if let Some(rt) = realtime_ms {
-        let dashes = (0..40).map(|i| {
-            let f = |t: f64| x_lo * 0.8 * ((x_hi * 1.25) / (x_lo * 0.8)).powf(t);
-            PathElement::new(
-                vec![(f(i as f64 / 40.0), rt), (f((i as f64 + 0.5) / 40.0), rt)],
-                BLACK,
-            )
-        });
-        chart
-            .draw_series(dashes)?
-            .label(format!("real time ({rt} ms)"))
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
-    }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .position(SeriesLabelPosition::UpperLeft)
-        .draw()?;
-    root.present()?;
-    Ok(())
+/// How a benchmark run ended.
+#[derive(Debug)]
+pub enum GpuBenchError {
+    /// An option is out of range (exit status 2).
+    Options(String),
+    /// No adapter, or a suite or an output file failed (exit status 1); what failed was
+    /// printed.
+    Failed(String),
 }
 
-fn main() {
-    let args = match parse() {
-        Ok(a) => a,
-        Err(e) => {
-            eprintln!("{e}");
-            std::process::exit(2);
+impl std::fmt::Display for GpuBenchError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Options(e) | Self::Failed(e) => f.write_str(e),
         }
-    };
-    let ctx = match GpuContext::new(AdapterPolicy::Any) {
-        Ok(c) => c,
-        Err(e) => {
-            eprintln!("gpu-bench: {e}");
-            std::process::exit(1);
-        }
-    };
+    }
+}
+
+impl std::error::Error for GpuBenchError {}
+
+/// Runs the benchmark: prints a line per size and writes `fig11.csv`, `diffdrive.csv`, their
+/// plots and `adapter.txt` into `opts.out`.
+pub fn run(opts: &GpuBenchOptions) -> Result<(), GpuBenchError> {
+    let args = opts.resolved().map_err(GpuBenchError::Options)?;
+    let ctx = GpuContext::new(AdapterPolicy::Any)
+        .map_err(|e| GpuBenchError::Failed(format!("gpu-bench: {e}")))?;
     let adapter = ctx.adapter_description();
     let note = if ctx.is_software() {
         " (software adapter: a functional run, not a speed figure)"
@@ -397,10 +314,12 @@ fn main() {
         ""
     };
     println!("adapter: {adapter}{note}");
-    if let Err(e) = std::fs::create_dir_all(&args.out) {
-        eprintln!("gpu-bench: cannot create {}: {e}", args.out.display());
-        std::process::exit(1);
-    }
+    std::fs::create_dir_all(&args.out).map_err(|e| {
+        GpuBenchError::Failed(format!(
+            "gpu-bench: cannot create {}: {e}",
+            args.out.display()
+        ))
+    })?;
     let _ = std::fs::write(args.out.join("adapter.txt"), format!("{adapter}{note}\n"));
     let mut rows = Vec::new();
     let want = |name: &str| args.only.as_deref().is_none_or(|o| o == name);
@@ -487,6 +406,9 @@ fn main() {
     }
     println!("wrote {}", args.out.display());
     if failed {
-        std::process::exit(1);
+        return Err(GpuBenchError::Failed(
+            "gpu-bench: a suite or a file failed".into(),
+        ));
     }
+    Ok(())
 }
