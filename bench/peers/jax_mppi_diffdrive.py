@@ -1,4 +1,4 @@
-"""jax_mppi (PyPI `jax-mppi`) on the diff-drive protocol of `mppi-sim/src/batch/diffdrive.rs`.
+"""jax_mppi (PyPI `jax-mppi`) on the diff-drive protocol of `mppi-sim/src/models/diff_drive.rs` (map: `mppi-sim/src/env/costmap.rs`).
 
 Times whole jitted `jax_mppi.mppi.command` calls (noise sampling, vmapped scan rollouts of
 N = 100 steps, cost, weights, update, shift) on the CPU backend, float32, XLA's default CPU

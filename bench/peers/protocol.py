@@ -1,4 +1,4 @@
-"""The diff-drive protocol of `mppi-sim/src/batch/diffdrive.rs`, shared by the peer scripts.
+"""The diff-drive protocol of `mppi-sim/src/models/diff_drive.rs` (map: `mppi-sim/src/env/costmap.rs`), shared by the peer scripts.
 
 Everything here is plain numpy (float32) so that each peer script only has to express the
 same model in its own tensor/array API. The costmap is built with the same float32 operations

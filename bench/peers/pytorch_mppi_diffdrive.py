@@ -1,4 +1,4 @@
-"""pytorch_mppi (PyPI `pytorch-mppi`) on the diff-drive protocol of `mppi-sim/src/batch/diffdrive.rs`.
+"""pytorch_mppi (PyPI `pytorch-mppi`) on the diff-drive protocol of `mppi-sim/src/models/diff_drive.rs` (map: `mppi-sim/src/env/costmap.rs`).
 
 Times whole `MPPI.command(state)` calls (noise sampling, K rollouts of N = 100 steps, cost,
 weights, update, shift) on the CPU, float32, 2 intra-op threads (`--threads`), in a closed loop from the

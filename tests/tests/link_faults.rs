@@ -61,6 +61,41 @@ fn offloaded_update_equals_the_reference_engine() {
 }
 
 #[test]
+fn an_adaptive_temperature_is_fitted_to_the_offloaded_costs_like_the_reference_engine() {
+    // The MCU has all K costs in all-costs mode, so it fits the iteration's temperature to them
+    // (`temper`) before it feeds any: the same update as the core's reference engine, which
+    // fits it to the same costs. The host needs no change (the temperature is not in the
+    // configuration hash: the costs do not depend on it).
+    use mppi_core::update::{EssTarget, Temperature};
+    let k = 128;
+    let mut params = scenario::params(k, 4);
+    params.temperature = Temperature::Adaptive(EssTarget::Fraction(0.1));
+    let mut mppi = CartPoleMppi::new(params).unwrap();
+    let mut reference = CartPoleMppi::new(params).unwrap();
+    let mut link = SimLink::new(server(k, 4), |_| Fault::None, |_| true);
+    let config = mppi_firmware::client::ClientConfig {
+        mass_budget: 0.0,
+        ..link_sim::client_config(ResponseMode::AllCosts, 1000, None)
+    };
+    let mut client = OffloadClient::<1024>::new(config, &mppi).unwrap();
+    let mut engine = mppi_core::ReferenceEngine::<_, _, f32, 1, HORIZON>::new(
+        scenario::model(),
+        scenario::cost(),
+    );
+    let x = nalgebra::SVector::<f32, 4>::new(0.0, 0.3, 0.1, 0.0);
+    for _ in 0..3 {
+        let out = client
+            .iterate(&mut mppi, &x, 0.0, &mut link, &mut Ticks(0))
+            .unwrap();
+        assert!(updated(&out));
+        let Ok(_) = reference.improve(&mut engine, &x, 0.0);
+        assert_eq!(mppi.plan(), reference.plan(), "the same temperature fit");
+        mppi.advance();
+        reference.advance();
+    }
+}
+
+#[test]
 fn a_bad_crc_is_dropped_and_counted() {
     let every_third = |n| {
         if n % 3 == 0 {

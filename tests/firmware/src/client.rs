@@ -375,6 +375,20 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
     }
 }
 
+/// The iteration's temperature fitted to its costs (`Mppi::temper`), or the configured one if
+/// none is finite. Kept out of line: inlined, it made the all-costs update's loop spill
+/// (5,996 instead of 5,682 instructions per update at `K = 1024`, fixed temperature).
+#[inline(never)]
+fn fitted_temperature<const NX: usize, const NU: usize, const N: usize>(
+    mppi: &mut Mppi<f32, NX, NU, N>,
+    costs: &[f32],
+) -> f32 {
+    match mppi.temper(costs) {
+        Ok(Some(fit)) => fit.temperature,
+        _ => mppi.config().weight_temperature(),
+    }
+}
+
 impl<const KMAX: usize> Session<KMAX> {
     /// Handles one decoded frame or error; returns the outcome when the answer is complete.
     fn handle<const NX: usize, const NU: usize, const N: usize>(
@@ -468,18 +482,24 @@ impl<const KMAX: usize> Session<KMAX> {
         (self.received == all).then(|| self.apply_all(mppi))
     }
 
-    /// The update from all `K` costs: the weights first, then the noise of the rollouts that
-    /// carry weight.
+    /// The update from all `K` costs at the iteration's temperature: the weights first, then
+    /// the noise of the rollouts that carry weight.
     fn apply_all<const NX: usize, const NU: usize, const N: usize>(
         &mut self,
         mppi: &mut Mppi<f32, NX, NU, N>,
     ) -> Outcome {
         let iteration = mppi.iteration();
         let k = mppi.config().rollouts() as usize;
-        // The core's weights (formula and cutoff): past the cutoff a weight is exactly 0 and
-        // costs no exponential.
-        let weights = Weights::new(mppi.config().params().lambda);
         let costs = self.costs.get(..k).unwrap_or(&[]);
+        // This iteration's temperature: fitted to its K costs under an adaptive temperature
+        // (`temper`, before the first feed), else the configured one (without `temper`, whose
+        // effective sample size would cost K exponentials). The core's weights at it (formula
+        // and cutoff): past the cutoff a weight is exactly 0 and costs no exponential.
+        let tau = match mppi.config().ess_target() {
+            Some(_) => fitted_temperature(mppi, costs),
+            None => mppi.config().weight_temperature(),
+        };
+        let weights = Weights::new(tau);
         let min = costs
             .iter()
             .filter(|c| weights.accepts(**c))
