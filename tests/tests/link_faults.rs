@@ -25,54 +25,12 @@ fn clean_link_updates_every_period_in_both_modes() {
     }
 }
 
-#[test]
-fn offloaded_update_equals_the_reference_engine() {
-    // All costs with no skipping budget: the same update as the core's reference engine.
-    let k = 128;
-    let params = scenario::params(k, 4);
+/// Three all-costs iterations with no skipping budget against the core's reference engine on
+/// `params`: the plans must be identical.
+fn offloaded_plans_equal_the_reference_engine(params: mppi_core::MppiParams<f32, 1>, why: &str) {
     let mut mppi = CartPoleMppi::new(params).unwrap();
     let mut reference = CartPoleMppi::new(params).unwrap();
-    let mut link = SimLink::new(server(k, 4), |_| Fault::None, |_| true);
-    let config = link_sim::client_config(ResponseMode::AllCosts, 1000, None);
-    let config = mppi_firmware::client::ClientConfig {
-        mass_budget: 0.0,
-        ..config
-    };
-    let mut client = OffloadClient::<1024>::new(config, &mppi).unwrap();
-    let mut engine = mppi_core::ReferenceEngine::<_, _, f32, 1, HORIZON>::new(
-        scenario::model(),
-        scenario::cost(),
-    );
-    let x = nalgebra::SVector::<f32, 4>::new(0.0, 0.3, 0.1, 0.0);
-    for _ in 0..3 {
-        let out = client
-            .iterate(&mut mppi, &x, 0.0, &mut link, &mut Ticks(0))
-            .unwrap();
-        assert!(updated(&out));
-        let Ok(_) = reference.improve(&mut engine, &x, 0.0);
-        assert_eq!(
-            mppi.plan(),
-            reference.plan(),
-            "the same costs, noise and order"
-        );
-        mppi.advance();
-        reference.advance();
-    }
-}
-
-#[test]
-fn an_adaptive_temperature_is_fitted_to_the_offloaded_costs_like_the_reference_engine() {
-    // The MCU has all K costs in all-costs mode, so it fits the iteration's temperature to them
-    // (`temper`) before it feeds any: the same update as the core's reference engine, which
-    // fits it to the same costs. The host needs no change (the temperature is not in the
-    // configuration hash: the costs do not depend on it).
-    use mppi_core::update::{EssTarget, Temperature};
-    let k = 128;
-    let mut params = scenario::params(k, 4);
-    params.temperature = Temperature::Adaptive(EssTarget::Fraction(0.1));
-    let mut mppi = CartPoleMppi::new(params).unwrap();
-    let mut reference = CartPoleMppi::new(params).unwrap();
-    let mut link = SimLink::new(server(k, 4), |_| Fault::None, |_| true);
+    let mut link = SimLink::new(link_sim::server_for(params), |_| Fault::None, |_| true);
     let config = mppi_firmware::client::ClientConfig {
         mass_budget: 0.0,
         ..link_sim::client_config(ResponseMode::AllCosts, 1000, None)
@@ -89,10 +47,48 @@ fn an_adaptive_temperature_is_fitted_to_the_offloaded_costs_like_the_reference_e
             .unwrap();
         assert!(updated(&out));
         let Ok(_) = reference.improve(&mut engine, &x, 0.0);
-        assert_eq!(mppi.plan(), reference.plan(), "the same temperature fit");
+        assert_eq!(mppi.plan(), reference.plan(), "{why}");
         mppi.advance();
         reference.advance();
     }
+}
+
+/// The scenario's parameters with 100x the control noise, so that the rollouts' costs spread
+/// well beyond `40 lambda` (with its tiny noise they lie within it).
+fn spread(mut params: mppi_core::MppiParams<f32, 1>) -> mppi_core::MppiParams<f32, 1> {
+    params.noise_cov *= 1e4;
+    params
+}
+
+#[test]
+fn offloaded_update_equals_the_reference_engine() {
+    // All costs with no skipping budget: the same update as the core's reference engine.
+    offloaded_plans_equal_the_reference_engine(
+        scenario::params(128, 4),
+        "the same costs, noise and order",
+    );
+}
+
+#[test]
+fn an_adaptive_temperature_is_fitted_to_the_offloaded_costs_like_the_reference_engine() {
+    // The MCU has all K costs in all-costs mode, so it fits the iteration's temperature to them
+    // (`temper`) before it feeds any: the same update as the core's reference engine, which
+    // fits it to the same costs. The host needs no change (the temperature is not in the
+    // configuration hash: the costs do not depend on it).
+    use mppi_core::update::{EssTarget, Temperature};
+    let mut params = spread(scenario::params(128, 4));
+    params.temperature = Temperature::Adaptive(EssTarget::Fraction(0.1));
+    offloaded_plans_equal_the_reference_engine(params, "the same temperature fit");
+}
+
+#[test]
+fn a_fixed_temperature_apart_from_lambda_weighs_the_offloaded_costs_at_it() {
+    use mppi_core::update::Temperature;
+    // A temperature that averages (the scenario's lambda = 1e-4 picks one rollout): at lambda's
+    // cutoff the client would feed only the best rollouts.
+    let mut params = spread(scenario::params(128, 4));
+    params.temperature = Temperature::Fixed(1.0);
+    offloaded_plans_equal_the_reference_engine(params, "the configured temperature");
 }
 
 #[test]

@@ -86,14 +86,20 @@ impl GpuBenchOptions {
     }
 }
 
+/// One configuration's times per control step.
+#[derive(Clone, Copy)]
+struct Timing {
+    mean_ms: f64,
+    median_ms: f64,
+    p90_ms: f64,
+}
+
 /// One measured configuration.
 struct Row {
     bench: &'static str,
     vehicles: usize,
     rollouts: usize,
-    mean_ms: f64,
-    median_ms: f64,
-    p90_ms: f64,
+    timing: Timing,
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -106,7 +112,7 @@ fn time_model<M, const NX: usize, const NU: usize>(
     iters: usize,
     warmup: usize,
     workgroup: u32,
-) -> Result<(f64, f64, f64), GpuError>
+) -> Result<Timing, GpuError>
 where
     M: GpuModel<NX, NU>,
 {
@@ -132,7 +138,11 @@ where
     ms.sort_by(f64::total_cmp);
     let mean = ms.iter().sum::<f64>() / ms.len() as f64;
     let pick = |q: f64| ms[((ms.len() - 1) as f64 * q).round() as usize];
-    Ok((mean, pick(0.5), pick(0.9)))
+    Ok(Timing {
+        mean_ms: mean,
+        median_ms: pick(0.5),
+        p90_ms: pick(0.9),
+    })
 }
 
 fn quad_params<const NU: usize>(k: usize) -> MppiParams<f32, NU> {
@@ -180,7 +190,7 @@ fn fig11(ctx: &GpuContext, a: &GpuBenchOptions, rows: &mut Vec<Row>) -> Result<(
     for &k in ks {
         let x = quad_state(1);
         let x1 = SVector::<f32, 16>::from_fn(|i, _| x[i]);
-        let (mean, med, p90) = time_model::<_, 16, 4>(
+        let timing = time_model::<_, 16, 4>(
             ctx,
             Quadrotor::default(),
             quad_params(k),
@@ -190,10 +200,10 @@ fn fig11(ctx: &GpuContext, a: &GpuBenchOptions, rows: &mut Vec<Row>) -> Result<(
             a.warmup,
             a.workgroup,
         )?;
-        report(rows, "fig11", 1, k, mean, med, p90);
+        report(rows, "fig11", 1, k, timing);
         let x = quad_state(3);
         let x3 = SVector::<f32, 48>::from_fn(|i, _| x[i]);
-        let (mean, med, p90) = time_model::<_, 48, 12>(
+        let timing = time_model::<_, 48, 12>(
             ctx,
             team(3),
             quad_params(k),
@@ -203,9 +213,9 @@ fn fig11(ctx: &GpuContext, a: &GpuBenchOptions, rows: &mut Vec<Row>) -> Result<(
             a.warmup,
             a.workgroup,
         )?;
-        report(rows, "fig11", 3, k, mean, med, p90);
+        report(rows, "fig11", 3, k, timing);
         let x9 = quad_state(9);
-        let (mean, med, p90) = time_model::<_, 144, 36>(
+        let timing = time_model::<_, 144, 36>(
             ctx,
             team(9),
             quad_params(k),
@@ -215,7 +225,7 @@ fn fig11(ctx: &GpuContext, a: &GpuBenchOptions, rows: &mut Vec<Row>) -> Result<(
             a.warmup,
             a.workgroup,
         )?;
-        report(rows, "fig11", 9, k, mean, med, p90);
+        report(rows, "fig11", 9, k, timing);
     }
     Ok(())
 }
@@ -231,7 +241,7 @@ fn diffdrive(ctx: &GpuContext, a: &GpuBenchOptions, rows: &mut Vec<Row>) -> Resu
         let mut p = DiffDriveToGoal::benchmark_params(k);
         p.weighting = Weighting::Total;
         let x0 = DiffDriveToGoal::benchmark_start();
-        let (mean, med, p90) = time_model::<_, 3, 2>(
+        let timing = time_model::<_, 3, 2>(
             ctx,
             WgslPlant::new(DiffDriveToGoal::benchmark())?,
             p,
@@ -241,31 +251,22 @@ fn diffdrive(ctx: &GpuContext, a: &GpuBenchOptions, rows: &mut Vec<Row>) -> Resu
             a.warmup,
             a.workgroup,
         )?;
-        report(rows, "diffdrive", 1, k, mean, med, p90);
+        report(rows, "diffdrive", 1, k, timing);
     }
     Ok(())
 }
 
-fn report(
-    rows: &mut Vec<Row>,
-    bench: &'static str,
-    vehicles: usize,
-    rollouts: usize,
-    mean_ms: f64,
-    median_ms: f64,
-    p90_ms: f64,
-) {
+fn report(rows: &mut Vec<Row>, bench: &'static str, vehicles: usize, rollouts: usize, t: Timing) {
     println!(
-        "{bench:9} vehicles {vehicles} rollouts {rollouts:6}: median {median_ms:9.3} ms, \
-         mean {mean_ms:9.3} ms, p90 {p90_ms:9.3} ms"
+        "{bench:9} vehicles {vehicles} rollouts {rollouts:6}: median {:9.3} ms, mean {:9.3} ms, \
+         p90 {:9.3} ms",
+        t.median_ms, t.mean_ms, t.p90_ms
     );
     rows.push(Row {
         bench,
         vehicles,
         rollouts,
-        mean_ms,
-        median_ms,
-        p90_ms,
+        timing: t,
     });
 }
 
@@ -275,7 +276,13 @@ fn write_csv(path: &Path, rows: &[&Row], adapter: &str) -> std::io::Result<()> {
         let _ = writeln!(
             s,
             "{},{},{},{N},{:.4},{:.4},{:.4},\"{}\"",
-            r.bench, r.vehicles, r.rollouts, r.mean_ms, r.median_ms, r.p90_ms, adapter
+            r.bench,
+            r.vehicles,
+            r.rollouts,
+            r.timing.mean_ms,
+            r.timing.median_ms,
+            r.timing.p90_ms,
+            adapter
         );
     }
     std::fs::write(path, s)
@@ -353,7 +360,7 @@ pub fn run(opts: &GpuBenchOptions) -> Result<(), GpuBenchError> {
                 let pts = fig
                     .iter()
                     .filter(|r| r.vehicles == m)
-                    .map(|r| (r.rollouts as f64, r.median_ms))
+                    .map(|r| (r.rollouts as f64, r.timing.median_ms))
                     .collect();
                 (format!("{m} quadrotor(s), {} states", 16 * m), pts)
             })
@@ -385,7 +392,7 @@ pub fn run(opts: &GpuBenchOptions) -> Result<(), GpuBenchError> {
         let ours = vec![(
             "diff-drive, this engine".to_string(),
             dd.iter()
-                .map(|r| (r.rollouts as f64, r.median_ms))
+                .map(|r| (r.rollouts as f64, r.timing.median_ms))
                 .collect(),
         )];
         let theirs = vec![(

@@ -175,9 +175,14 @@ pub const K: usize = 256;
 pub const SESSION: u32 = 0x5E55_1011;
 
 pub fn server(k: usize, seed: u64) -> Server {
+    server_for(scenario::params(k, seed))
+}
+
+/// A host for the controller parameters `params` (which must hash like the client's).
+pub fn server_for(params: mppi_core::MppiParams<f32, 1>) -> Server {
     Server::new(
         ReferenceEngine::new(scenario::model(), scenario::cost()),
-        scenario::params(k, seed),
+        params,
     )
     .unwrap()
     .with_model_id(scenario::model_id())

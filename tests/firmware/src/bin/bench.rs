@@ -3,7 +3,8 @@
 //! loop of exactly `2 n` instructions checks that).
 //!
 //! Cases: the local step (K = 64 and 256, N = 50), and the offloaded update for K = 1024, N = 50,
-//! all costs and top-32: the answer frames are built here (unmeasured, as a host would), then the
+//! all costs (at the fixed temperature, and with an adaptive one that the firmware fits to the
+//! K costs) and top-32: the answer frames are built here (unmeasured, as a host would), then the
 //! measured part is what the firmware does with them: decode with CRC, weights, noise
 //! regeneration, update. The request (encode, CRC) is measured apart.
 #![cfg_attr(target_os = "none", no_std, no_main)]
@@ -16,6 +17,7 @@ mod mcu {
     use mppi_core::link::{self, CHUNK_COSTS, CostChunk, MAX_FRAME, Message, ResponseMode, TopN};
     use mppi_core::nalgebra::SVector;
     use mppi_core::rollout::{RolloutBuffers, simulate};
+    use mppi_core::update::{EssTarget, Temperature};
     use mppi_firmware::board;
     use mppi_firmware::client::{ClientConfig, Link, OffloadClient, Outcome};
     use mppi_firmware::scenario::{self, CartPoleMppi, DT, HORIZON};
@@ -74,12 +76,18 @@ mod mcu {
 
     fn offload(
         mode: ResponseMode,
+        adaptive: bool,
         iters: u32,
         client: &mut OffloadClient<KMAX>,
         frames: &mut [u8; 8 * MAX_FRAME],
     ) {
         let k = 1024;
-        let Ok(mut mppi) = CartPoleMppi::new(scenario::params(k, 3)) else {
+        let mut params = scenario::params(k, 3);
+        if adaptive {
+            // The main job's temperature: an effective sample size of 1% of K.
+            params.temperature = Temperature::Adaptive(EssTarget::Fraction(0.01));
+        }
+        let Ok(mut mppi) = CartPoleMppi::new(params) else {
             board::exit(false)
         };
         let config = ClientConfig {
@@ -168,10 +176,11 @@ mod mcu {
         }
         defmt::info!(
             "BENCH offload mode={=str} K={=usize} N={=usize} iters={=u32} request ticks mean={=u64} update ticks mean={=u64} max={=u64} fed mean={=u32} missing_mass_max={=f32}",
-            if matches!(mode, ResponseMode::AllCosts) {
-                "all"
-            } else {
-                "top32"
+            match (mode, adaptive) {
+                (ResponseMode::AllCosts, false) => "all",
+                (ResponseMode::AllCosts, true) => "all-adaptive",
+                (_, false) => "top32",
+                (_, true) => "top32-adaptive",
             },
             k,
             HORIZON,
@@ -402,8 +411,9 @@ mod mcu {
         mac();
         local(64, iters);
         local(256, iters);
-        offload(ResponseMode::AllCosts, iters, CLIENT, FRAMES);
-        offload(ResponseMode::TopN(TOP as u16), iters, CLIENT, FRAMES);
+        offload(ResponseMode::AllCosts, false, iters, CLIENT, FRAMES);
+        offload(ResponseMode::AllCosts, true, iters, CLIENT, FRAMES);
+        offload(ResponseMode::TopN(TOP as u16), false, iters, CLIENT, FRAMES);
         defmt::info!("BENCH stack_peak={=usize} B", board::stack_peak());
         board::exit(true)
     }
