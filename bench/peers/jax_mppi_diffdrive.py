@@ -37,8 +37,8 @@ def dynamics(x, u, t):
 
 def map_lookup(px, py):
     """Costmap::lookup: bilinear between cell centres, clamped to the border."""
-    gx = jnp.clip((px - float(P.ORIGIN)) / float(P.RES), 0.0, TOP)
-    gy = jnp.clip((py - float(P.ORIGIN)) / float(P.RES), 0.0, TOP)
+    gx = jnp.clip((px - float(P.ORIGIN)) * float(P.INV_RES), 0.0, TOP)
+    gy = jnp.clip((py - float(P.ORIGIN)) * float(P.INV_RES), 0.0, TOP)
     ix, iy = gx.astype(jnp.int32), gy.astype(jnp.int32)  # gx, gy >= 0: truncation is floor
     fx, fy = gx - ix, gy - iy
     jx, jy = jnp.minimum(ix + 1, P.CELLS - 1), jnp.minimum(iy + 1, P.CELLS - 1)

@@ -41,6 +41,8 @@ CROSS_WEIGHT = LAMBDA / SAMPLE_VAR  # 0.5
 # Costmap (Costmap::benchmark): 110 x 110 cells of 0.1 m, centre of cell (0, 0) at -5.45.
 CELLS = 110
 RES = np.float32(0.1)
+# The lookup multiplies by the inverse, as the Rust `Costmap::at` and its WGSL do.
+INV_RES = np.float32(1.0) / RES
 ORIGIN = np.float32(-5.5) + np.float32(0.05)
 OBSTACLES = ((0.0, 0.0, 1.0), (-1.5, 1.8, 0.6), (1.8, -1.2, 0.7), (2.5, 2.0, 0.5))
 
@@ -64,10 +66,10 @@ MAP = costmap()
 
 
 def lookup(x: float, y: float) -> float:
-    """`Costmap::lookup`: bilinear between cell centres, clamped to the border (scalar)."""
+    """`Costmap::at`: bilinear between cell centres, clamped to the border (scalar)."""
     top = CELLS - 1
-    gx = min(max((np.float32(x) - ORIGIN) / RES, 0.0), top)
-    gy = min(max((np.float32(y) - ORIGIN) / RES, 0.0), top)
+    gx = min(max((np.float32(x) - ORIGIN) * INV_RES, 0.0), top)
+    gy = min(max((np.float32(y) - ORIGIN) * INV_RES, 0.0), top)
     ix, iy = int(gx), int(gy)
     fx, fy = gx - ix, gy - iy
     jx, jy = min(ix + 1, top), min(iy + 1, top)

@@ -35,8 +35,8 @@ def dynamics(x, u):
 
 def map_lookup(px, py):
     """Costmap::lookup on a batch: bilinear between cell centres, clamped to the border."""
-    gx = ((px - float(P.ORIGIN)) / float(P.RES)).clamp(0.0, TOP)
-    gy = ((py - float(P.ORIGIN)) / float(P.RES)).clamp(0.0, TOP)
+    gx = ((px - float(P.ORIGIN)) * float(P.INV_RES)).clamp(0.0, TOP)
+    gy = ((py - float(P.ORIGIN)) * float(P.INV_RES)).clamp(0.0, TOP)
     ix, iy = gx.long(), gy.long()  # gx, gy >= 0: truncation is floor
     fx, fy = gx - ix, gy - iy
     jx, jy = (ix + 1).clamp(max=P.CELLS - 1), (iy + 1).clamp(max=P.CELLS - 1)

@@ -6,13 +6,13 @@ use core::fmt;
 
 use mppi_core::plant::{Environment, Query};
 
-/// The WGSL of [`Costmap`]'s query. `grid` holds `[x0, y0, resolution, nx, ny, 0, 0, 0]` (`nx`
-/// and `ny` as `u32` bits) and then the `nx * ny` values, row-major in `y`.
+/// The WGSL of [`Costmap`]'s query. `grid` holds `[x0, y0, resolution, nx, ny, 1 / resolution,
+/// 0, 0]` (`nx` and `ny` as `u32` bits) and then the `nx * ny` values, row-major in `y`.
 const WGSL: &str = "fn costmap_at(x: f32, y: f32) -> f32 {
     let nx = bitcast<u32>(grid[3]);
     let ny = bitcast<u32>(grid[4]);
-    let gx = clamp((x - grid[0]) / grid[2], 0.0, f32(nx - 1u));
-    let gy = clamp((y - grid[1]) / grid[2], 0.0, f32(ny - 1u));
+    let gx = clamp((x - grid[0]) * grid[5], 0.0, f32(nx - 1u));
+    let gy = clamp((y - grid[1]) * grid[5], 0.0, f32(ny - 1u));
     let ix = u32(gx);
     let iy = u32(gy);
     let fx = gx - f32(ix);
@@ -31,7 +31,7 @@ const WGSL: &str = "fn costmap_at(x: f32, y: f32) -> f32 {
 /// Why a costmap cannot be built.
 #[derive(Clone, Debug, PartialEq)]
 pub enum CostmapError {
-    /// `resolution` is not finite and positive.
+    /// `resolution` is not finite and positive, or so small that its inverse is not finite.
     Resolution(f32),
     /// `origin` is not finite.
     Origin([f32; 2]),
@@ -54,7 +54,10 @@ pub enum CostmapError {
 impl fmt::Display for CostmapError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Self::Resolution(r) => write!(f, "costmap resolution = {r}: must be finite and > 0"),
+            Self::Resolution(r) => write!(
+                f,
+                "costmap resolution = {r}: must be finite and > 0, with a finite 1 / resolution"
+            ),
             Self::Origin(o) => write!(f, "costmap origin = {o:?}: must be finite"),
             Self::Cells(c) => write!(
                 f,
@@ -76,6 +79,9 @@ impl std::error::Error for CostmapError {}
 pub struct Costmap {
     origin: [f32; 2],
     resolution: f32,
+    /// `1 / resolution`: the lookup multiplies (a division per axis cost the SIMD engine's
+    /// scalar lookup loop about 5%).
+    inv_resolution: f32,
     cells: [u32; 2],
     values: Vec<f32>,
 }
@@ -89,7 +95,7 @@ impl Costmap {
         cells: [u32; 2],
         values: Vec<f32>,
     ) -> Result<Self, CostmapError> {
-        if !(resolution.is_finite() && resolution > 0.0) {
+        if !(resolution.is_finite() && resolution > 0.0 && (1.0 / resolution).is_finite()) {
             return Err(CostmapError::Resolution(resolution));
         }
         if !origin.iter().all(|o| o.is_finite()) {
@@ -114,6 +120,7 @@ impl Costmap {
         Ok(Self {
             origin,
             resolution,
+            inv_resolution: 1.0 / resolution,
             cells,
             values,
         })
@@ -151,6 +158,7 @@ impl Costmap {
         Self {
             origin,
             resolution,
+            inv_resolution: 1.0 / resolution,
             cells: [n, n],
             values,
         }
@@ -187,8 +195,8 @@ impl Costmap {
     #[inline(always)]
     pub fn at(&self, x: f32, y: f32) -> f32 {
         let [nx, ny] = self.cells;
-        let gx = ((x - self.origin[0]) / self.resolution).clamp(0.0, (nx - 1) as f32);
-        let gy = ((y - self.origin[1]) / self.resolution).clamp(0.0, (ny - 1) as f32);
+        let gx = ((x - self.origin[0]) * self.inv_resolution).clamp(0.0, (nx - 1) as f32);
+        let gy = ((y - self.origin[1]) * self.inv_resolution).clamp(0.0, (ny - 1) as f32);
         // gx, gy >= 0 (or NaN, which casts to 0): truncation is floor.
         let (ix, iy) = (gx as u32, gy as u32);
         let (fx, fy) = (gx - ix as f32, gy - iy as f32);
@@ -209,7 +217,7 @@ impl Environment for Costmap {
             self.resolution,
             f32::from_bits(self.cells[0]),
             f32::from_bits(self.cells[1]),
-            0.0,
+            self.inv_resolution,
             0.0,
             0.0,
         ];
@@ -284,7 +292,7 @@ mod tests {
         two_by_two().grid(&mut |v| grid.push(v));
         assert_eq!(grid.len(), 12);
         assert_eq!(&grid[..3], &[0.0, 0.0, 0.5]);
-        assert_eq!((grid[3].to_bits(), grid[4].to_bits()), (2, 2));
+        assert_eq!((grid[3].to_bits(), grid[4].to_bits(), grid[5]), (2, 2, 2.0));
         assert_eq!(&grid[8..], &[0.0, 1.0, 2.0, 3.0]);
     }
 
@@ -294,6 +302,10 @@ mod tests {
         assert_eq!(
             new([0.0; 2], 0.0, [1, 1], vec![0.0]),
             Err(CostmapError::Resolution(0.0))
+        );
+        assert_eq!(
+            new([0.0; 2], 1e-39, [1, 1], vec![0.0]),
+            Err(CostmapError::Resolution(1e-39))
         );
         assert!(matches!(
             new([f32::NAN, 0.0], 1.0, [1, 1], vec![0.0]),
