@@ -269,23 +269,24 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
             use mppi_host_gpu::gpu::Launch;
             use mppi_sim::gpu_bench::{GpuBenchError, GpuBenchOptions};
             let team_launch = match team_launch.as_str() {
-                "per-vehicle" => Launch::PerVehicle,
-                "per-rollout" => Launch::PerRollout,
-                other => {
-                    eprintln!("--team-launch {other}: must be per-vehicle or per-rollout");
-                    std::process::exit(2);
-                }
+                "per-vehicle" => Ok(Launch::PerVehicle),
+                "per-rollout" => Ok(Launch::PerRollout),
+                other => Err(GpuBenchError::Options(format!(
+                    "--team-launch {other}: must be per-vehicle or per-rollout"
+                ))),
             };
-            let opts = GpuBenchOptions {
-                out: cli.out.clone().unwrap_or_else(|| "gpu-bench-out".into()),
-                quick: *quick,
-                iters: *iters,
-                warmup: *warmup,
-                only: only.clone(),
-                workgroup: *workgroup,
-                team_launch,
-            };
-            return match mppi_sim::gpu_bench::run(&opts) {
+            let result = team_launch.and_then(|team_launch| {
+                mppi_sim::gpu_bench::run(&GpuBenchOptions {
+                    out: cli.out.clone().unwrap_or_else(|| "gpu-bench-out".into()),
+                    quick: *quick,
+                    iters: *iters,
+                    warmup: *warmup,
+                    only: only.clone(),
+                    workgroup: *workgroup,
+                    team_launch,
+                })
+            });
+            return match result {
                 Err(GpuBenchError::Options(e)) => {
                     eprintln!("{e}");
                     std::process::exit(2);

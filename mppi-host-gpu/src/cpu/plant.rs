@@ -257,7 +257,7 @@ where
     /// The cost and the step in one loop over the lanes, so work they share at `x` (the
     /// cart-pole's sine and cosine) is computed once. A cost that looks up its environment gets
     /// a loop of its own: the lookups' gathers stay scalar, and in the shared loop they would
-    /// keep the step from being vectorised (2-2.7x slower for the diff-drive on its costmap).
+    /// keep the step from being vectorised (1.9-2.7x slower for the diff-drive on its costmap).
     #[inline(always)]
     fn running_then_step<A: Arith>(
         &self,

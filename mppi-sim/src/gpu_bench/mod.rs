@@ -102,16 +102,14 @@ struct Row {
     timing: Timing,
 }
 
-#[allow(clippy::too_many_arguments)]
+/// `a.iters` control steps of `model` from `x0` after `a.warmup` untimed ones.
 fn time_model<M, const NX: usize, const NU: usize>(
     ctx: &GpuContext,
     model: M,
     params: MppiParams<f32, NU>,
     launch: Launch,
     x0: SVector<f32, NX>,
-    iters: usize,
-    warmup: usize,
-    workgroup: u32,
+    a: &GpuBenchOptions,
 ) -> Result<Timing, GpuError>
 where
     M: GpuModel<NX, NU>,
@@ -121,16 +119,16 @@ where
         .map_err(|e| GpuError::Config(e.to_string()))?;
     let opts = GpuEngineOptions {
         launch,
-        workgroup_size: workgroup,
+        workgroup_size: a.workgroup,
     };
     let mut engine = GpuEngine::<M, NX, NU, N>::new(ctx, model, &cfg, opts)?;
     let mut mppi =
         Mppi::<f32, NX, NU, N>::new(params).map_err(|e| GpuError::Config(e.to_string()))?;
-    for _ in 0..warmup {
+    for _ in 0..a.warmup {
         mppi.step(&mut engine, &x0, 0.0)?;
     }
-    let mut ms = Vec::with_capacity(iters);
-    for _ in 0..iters {
+    let mut ms = Vec::with_capacity(a.iters);
+    for _ in 0..a.iters {
         let t = Instant::now();
         mppi.step(&mut engine, &x0, 0.0)?;
         ms.push(t.elapsed().as_secs_f64() * 1e3);
@@ -196,35 +194,15 @@ fn fig11(ctx: &GpuContext, a: &GpuBenchOptions, rows: &mut Vec<Row>) -> Result<(
             quad_params(k),
             Launch::PerRollout,
             x1,
-            a.iters,
-            a.warmup,
-            a.workgroup,
+            a,
         )?;
         report(rows, "fig11", 1, k, timing);
         let x = quad_state(3);
         let x3 = SVector::<f32, 48>::from_fn(|i, _| x[i]);
-        let timing = time_model::<_, 48, 12>(
-            ctx,
-            team(3),
-            quad_params(k),
-            a.team_launch,
-            x3,
-            a.iters,
-            a.warmup,
-            a.workgroup,
-        )?;
+        let timing = time_model::<_, 48, 12>(ctx, team(3), quad_params(k), a.team_launch, x3, a)?;
         report(rows, "fig11", 3, k, timing);
         let x9 = quad_state(9);
-        let timing = time_model::<_, 144, 36>(
-            ctx,
-            team(9),
-            quad_params(k),
-            a.team_launch,
-            x9,
-            a.iters,
-            a.warmup,
-            a.workgroup,
-        )?;
+        let timing = time_model::<_, 144, 36>(ctx, team(9), quad_params(k), a.team_launch, x9, a)?;
         report(rows, "fig11", 9, k, timing);
     }
     Ok(())
@@ -247,9 +225,7 @@ fn diffdrive(ctx: &GpuContext, a: &GpuBenchOptions, rows: &mut Vec<Row>) -> Resu
             p,
             Launch::PerRollout,
             x0,
-            a.iters,
-            a.warmup,
-            a.workgroup,
+            a,
         )?;
         report(rows, "diffdrive", 1, k, timing);
     }

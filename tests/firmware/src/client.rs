@@ -376,8 +376,8 @@ impl<const KMAX: usize> OffloadClient<KMAX> {
 }
 
 /// The iteration's temperature fitted to its costs (`Mppi::temper`), or the configured one if
-/// none is finite. Kept out of line: inlined, it made the all-costs update's loop spill
-/// (5,996 instead of 5,682 instructions per update at `K = 1024`, fixed temperature).
+/// none is finite. Out of line: only an adaptive temperature runs it, and the fixed-temperature
+/// update's code stays apart from it.
 #[inline(never)]
 fn fitted_temperature<const NX: usize, const NU: usize, const N: usize>(
     mppi: &mut Mppi<f32, NX, NU, N>,
