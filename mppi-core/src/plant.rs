@@ -354,11 +354,17 @@ pub trait PlantCost<const NX: usize>: PlantParams {
         S::constant(0.0)
     }
 
-    /// Whether a rollout ends at `x` (a crash; the engines then freeze the state). Defaults
-    /// to never.
+    /// Whether a rollout ends at `x`, the state reached after `steps` steps (0: the initial
+    /// state), so a scene that moves can be checked at that state's time (a crash; the engines
+    /// then freeze the state). Defaults to never.
     #[inline(always)]
-    fn terminated<S: ModelScalar>(p: &Of<Self, S>, env: &Self::Env, x: &[S; NX]) -> S::Mask {
-        let _ = (p, env, x);
+    fn terminated<S: ModelScalar>(
+        p: &Of<Self, S>,
+        env: &Self::Env,
+        x: &[S; NX],
+        steps: S,
+    ) -> S::Mask {
+        let _ = (p, env, x, steps);
         S::never()
     }
 }
@@ -475,7 +481,16 @@ impl<T: Real, const NX: usize, P: PlantCost<NX>> Cost<T, NX> for PlantModel<P> {
     fn terminated(&self, x: &SVector<T, NX>) -> bool {
         P::CAN_TERMINATE && {
             let p = self.lifted::<T>(self.0.params());
-            P::terminated::<T>(&p, self.0.env(), &column(x))
+            P::terminated::<T>(&p, self.0.env(), &column(x), T::zero())
+        }
+    }
+
+    #[inline]
+    fn terminated_at(&self, x: &SVector<T, NX>, step: usize) -> bool {
+        P::CAN_TERMINATE && {
+            let p = self.lifted::<T>(self.0.params());
+            let steps = T::of_usize(step) + T::one();
+            P::terminated::<T>(&p, self.0.env(), &column(x), steps)
         }
     }
 }

@@ -118,7 +118,12 @@ impl PlantCost<2> for Pendulum {
         let up = S::constant(1.0) + x[0].sincos().1;
         S::constant(10.0) * up * up + S::constant(0.1) * x[1] * x[1] + S::query(table, [x[0]])
     }
-    fn terminated<S: ModelScalar>(p: &Of<Self, S>, _env: &AngleTable, x: &[S; 2]) -> S::Mask {
+    fn terminated<S: ModelScalar>(
+        p: &Of<Self, S>,
+        _env: &AngleTable,
+        x: &[S; 2],
+        _steps: S,
+    ) -> S::Mask {
         x[1].abs().gt(p.crash_speed)
     }
 }

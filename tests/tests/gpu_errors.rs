@@ -32,7 +32,7 @@ impl GpuModel<2, 1> for Broken {
          { (*x)[0] = undefined_name; }\n\
          fn model_running(x: ptr<function, array<f32, NX>>, s: u32) -> f32 { return 0.0; }\n\
          fn model_terminal(x: ptr<function, array<f32, NX>>) -> f32 { return 0.0; }\n\
-         fn model_terminated(x: ptr<function, array<f32, NX>>) -> bool { return false; }\n"
+         fn model_terminated(x: ptr<function, array<f32, NX>>, steps: u32) -> bool { return false; }\n"
             .into()
     }
     fn params(&self) -> [f32; 4] {

@@ -81,9 +81,10 @@ impl<const CRASH: bool> PlantCost<2> for Affine<CRASH> {
     fn terminal<S: ModelScalar>(p: &Of<Self, S>, env: &Ramp, x: &[S; 2]) -> S {
         p.b * x[1] * S::query(env, [x[1]])
     }
-    /// Holds for `x0 > 1` (and, were it asked, regardless of `CAN_TERMINATE`).
-    fn terminated<S: ModelScalar>(_p: &Of<Self, S>, _env: &Ramp, x: &[S; 2]) -> S::Mask {
-        x[0].gt(S::constant(1.0))
+    /// Holds for `x0 > 1` or after more than 40 steps (and, were it asked, regardless of
+    /// `CAN_TERMINATE`).
+    fn terminated<S: ModelScalar>(_p: &Of<Self, S>, _env: &Ramp, x: &[S; 2], steps: S) -> S::Mask {
+        x[0].gt(S::constant(1.0)) | steps.gt(S::constant(40.5))
     }
 }
 
@@ -157,6 +158,8 @@ fn the_plant_model_is_the_plants_field_cost_and_crash_test() {
         assert!((model.running(&x, step) - q).abs() <= 1e-14 * (1.0 + q.abs()));
         assert_eq!(model.terminal(&x), p.b * x[1] * f64::from(x1 + 1.25));
         assert_eq!(model.terminated(&x), x[0] > 1.0);
+        // After step `step`, `step + 1` steps have been taken.
+        assert_eq!(model.terminated_at(&x, step), x[0] > 1.0 || step + 1 > 40);
         // A plant that says it cannot terminate is never terminated, whatever its test says.
         assert!(!PlantModel(Affine::<false>(p, ramp)).terminated(&x));
     }

@@ -249,7 +249,7 @@ where
         let env = self.0.env();
         let mut done = [false; L];
         for (l, d) in done.iter_mut().enumerate() {
-            *d = P::terminated(&p, env, &column(x, l));
+            *d = P::terminated(&p, env, &column(x, l), Lane::new(0.0));
         }
         done
     }
@@ -293,12 +293,13 @@ where
     ) -> ([f32; L], [bool; L]) {
         let p = lifted::<P, A>(&self.0);
         let env = self.0.env();
-        let step = Lane::new(step as f32);
+        // The state after step `step` has taken `step + 1` steps.
+        let (step, steps) = (Lane::new(step as f32), Lane::new(step as f32 + 1.0));
         let (mut q, mut done) = ([0.0; L], [false; L]);
         for l in 0..L {
             let xl = column(x, l);
             q[l] = P::running(&p, env, &xl, step).0;
-            done[l] = P::terminated(&p, env, &xl);
+            done[l] = P::terminated(&p, env, &xl, steps);
         }
         (q, done)
     }

@@ -10,13 +10,13 @@
 ///                                  // x <- one Euler step of x under the perturbed control v
 /// fn model_running(x: ptr<function, array<f32, NX>>, step: u32) -> f32   // q(x_{i+1}), per second
 /// fn model_terminal(x: ptr<function, array<f32, NX>>) -> f32             // phi(x_N)
-/// fn model_terminated(x: ptr<function, array<f32, NX>>) -> bool          // crash: freeze
+/// fn model_terminated(x: ptr<function, array<f32, NX>>, steps: u32) -> bool // crash: freeze
 /// ```
 ///
-/// The engine calls `model_terminated` on the initial state and then right after every
-/// `model_step` until it holds (the core's `terminated` and `terminated_at(x, i)`), so a model
-/// whose crash test depends on time may count its steps in a `var<private>` (the quadrotor
-/// does, for moving obstacles); `model_running` gets the step index.
+/// The engine calls `model_terminated` on the initial state (`steps = 0`) and then right after
+/// every `model_step` until it holds, with the steps taken (the core's `terminated` and
+/// `terminated_at(x, i)`, `steps = i + 1`), so a crash test that depends on time (moving
+/// obstacles) can date the state; `model_running` gets the step index.
 ///
 /// It may read `params: Params` and `grid: array<f32>` (the [`grid`](GpuModel::grid) data;
 /// e.g. an obstacle or cost map), and the constants `NX`, `NU`, `N`. Names starting with

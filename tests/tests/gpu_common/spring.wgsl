@@ -11,4 +11,4 @@ fn model_running(x: ptr<function, array<f32, NX>>, step: u32) -> f32 {
     return e * e;                          // q(x_{i+1}) per unit time; the engine multiplies by dt
 }
 fn model_terminal(x: ptr<function, array<f32, NX>>) -> f32 { return 0.0; }
-fn model_terminated(x: ptr<function, array<f32, NX>>) -> bool { return false; }
+fn model_terminated(x: ptr<function, array<f32, NX>>, steps: u32) -> bool { return false; }

@@ -17,8 +17,10 @@ mppi_core::parameters! {
         pub spring = 0.8,
         /// Thrust gain when moving backwards.
         pub reverse_gain = 0.5,
-        /// The crash bound on `|x0|`.
+        /// The crash bound on `|x0|` at the initial state.
         pub crash = 1.0,
+        /// How much the crash bound narrows per step taken (a crash test that moves in time).
+        pub crash_narrowing = 0.003,
         /// Where the `exp` bump of the cost sits.
         pub goal = 0.7,
         /// Terminal weight.
@@ -27,8 +29,9 @@ mppi_core::parameters! {
 }
 
 /// A 2-state sled, `x = (position, velocity)`, with thrust saturation, a speed limit, a
-/// direction-dependent gain, a `tan` in the cost and a crash (frozen) beyond `|x0| > crash`:
-/// every `ModelScalar` op.
+/// direction-dependent gain, a `tan` in the cost and a crash (frozen) beyond
+/// `|x0| > crash - steps * crash_narrowing`: every `ModelScalar` op, and a crash test that
+/// depends on the steps taken.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Sled(pub SledParams);
 
@@ -55,8 +58,14 @@ impl PlantCost<2> for Sled {
     fn terminal<S: ModelScalar>(p: &Of<Self, S>, _env: &NoEnvironment, x: &[S; 2]) -> S {
         p.w_terminal * x[0].abs()
     }
-    fn terminated<S: ModelScalar>(p: &Of<Self, S>, _env: &NoEnvironment, x: &[S; 2]) -> S::Mask {
-        (x[0].gt(p.crash) | x[0].lt(-p.crash)) & !S::never()
+    fn terminated<S: ModelScalar>(
+        p: &Of<Self, S>,
+        _env: &NoEnvironment,
+        x: &[S; 2],
+        steps: S,
+    ) -> S::Mask {
+        let bound = p.crash - steps * p.crash_narrowing;
+        (x[0].gt(bound) | x[0].lt(-bound)) & !S::never()
     }
 }
 

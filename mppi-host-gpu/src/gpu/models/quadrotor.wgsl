@@ -17,6 +17,6 @@ fn model_terminal(x: ptr<function, array<f32, NX>>) -> f32 {
     return 0.0;
 }
 
-fn model_terminated(x: ptr<function, array<f32, NX>>) -> bool {
+fn model_terminated(x: ptr<function, array<f32, NX>>, steps: u32) -> bool {
     return forest_crashed(vec3<f32>((*x)[0], (*x)[1], (*x)[2]), quad_elapsed(quad_steps));
 }

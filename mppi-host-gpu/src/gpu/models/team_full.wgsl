@@ -50,7 +50,7 @@ fn model_terminal(x: ptr<function, array<f32, NX>>) -> f32 {
     return 0.0;
 }
 
-fn model_terminated(x: ptr<function, array<f32, NX>>) -> bool {
+fn model_terminated(x: ptr<function, array<f32, NX>>, steps: u32) -> bool {
     team_load_positions(x);
     for (var j = 0u; j < M; j++) {
         var s = team_gather(x, j);

@@ -398,7 +398,8 @@ const SIG_STEP: &str =
     "fn model_step(x: ptr<function, array<f32, NX>>, v: array<f32, NU>, t: f32, dt: f32)";
 const SIG_RUNNING: &str = "fn model_running(x: ptr<function, array<f32, NX>>, step: u32) -> f32";
 const SIG_TERMINAL: &str = "fn model_terminal(x: ptr<function, array<f32, NX>>) -> f32";
-const SIG_TERMINATED: &str = "fn model_terminated(x: ptr<function, array<f32, NX>>) -> bool";
+const SIG_TERMINATED: &str =
+    "fn model_terminated(x: ptr<function, array<f32, NX>>, steps: u32) -> bool";
 
 /// The WGSL of plant `P` (the [`GpuModel`] contract: `struct Params` and the four `model_`
 /// functions).
@@ -421,10 +422,11 @@ fn generate<P: Plant<NX, NU>, const NX: usize, const NU: usize>(
         let t = Wgsl::input("t".into());
         let dt = Wgsl::input("dt".into());
         let step = Wgsl::input("f32(step)".into());
+        let steps = Wgsl::input("f32(steps)".into());
         let next = P::step(&p, &x, &v, t, dt);
         let running = P::running(&p, env, &x, step);
         let terminal = P::terminal(&p, env, &x);
-        let terminated = P::CAN_TERMINATE.then(|| P::terminated(&p, env, &x));
+        let terminated = P::CAN_TERMINATE.then(|| P::terminated(&p, env, &x, steps));
         (missing, x, next, running, terminal, terminated)
     });
     let ((missing, x, next, running, terminal, terminated), arena) = recorded?;

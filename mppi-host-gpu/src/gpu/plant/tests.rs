@@ -33,7 +33,12 @@ impl PlantCost<2> for Pend {
         let up = S::constant(1.0) + x[0].sincos().1;
         up * up + S::constant(-1e-30) * step + S::constant(3.4e38) * x[1]
     }
-    fn terminated<S: ModelScalar>(_p: &Of<Self, S>, _env: &NoEnvironment, x: &[S; 2]) -> S::Mask {
+    fn terminated<S: ModelScalar>(
+        _p: &Of<Self, S>,
+        _env: &NoEnvironment,
+        x: &[S; 2],
+        _steps: S,
+    ) -> S::Mask {
         let a = x[0].abs();
         a.gt(S::constant(4.0)) | !(a.lt(S::constant(5.0)) & S::never())
     }
@@ -127,7 +132,7 @@ impl PlantCost<2> for Looks {
     fn running<S: ModelScalar>(_p: &Of<Self, S>, env: &Table, x: &[S; 2], _step: S) -> S {
         S::query(env, [x[0], x[1]]) + S::query(env, [x[0], x[1]])
     }
-    fn terminated<S: ModelScalar>(_p: &Of<Self, S>, env: &Table, x: &[S; 2]) -> S::Mask {
+    fn terminated<S: ModelScalar>(_p: &Of<Self, S>, env: &Table, x: &[S; 2], _steps: S) -> S::Mask {
         S::query(env, [x[1]]).lt(S::constant(0.0))
     }
 }
@@ -148,7 +153,7 @@ fn naga_validate(model: &str) -> Result<(), String> {
          @compute @workgroup_size(1) fn main() {{\n\
          var x = array<f32, NX>();\n\
          model_step(&x, array<f32, NU>(), 0.0, 0.01);\n\
-         out[0] = model_running(&x, 3u) + model_terminal(&x) + select(0.0, 1.0, model_terminated(&x));\n\
+         out[0] = model_running(&x, 3u) + model_terminal(&x) + select(0.0, 1.0, model_terminated(&x, 0u));\n\
          }}\n"
     );
     let module = naga::front::wgsl::parse_str(&src).map_err(|e| e.emit_to_string(&src))?;

@@ -19,7 +19,7 @@ fn rollout(@builtin(global_invocation_id) gid: vec3<u32>) {
     for (var j = 0u; j < NX; j++) {
         x[j] = fin(OFF_X0 + j);
     }
-    var frozen = model_terminated(&x);
+    var frozen = model_terminated(&x, 0u);
     let rate = fin(CFG_RATE);
     let corr = fin(CFG_CORR);
     var previous: array<f32, NU>;
@@ -55,7 +55,7 @@ fn rollout(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
         if (!frozen) {
             model_step(&x, applied, t, dt);
-            frozen = model_terminated(&x);
+            frozen = model_terminated(&x, i + 1u);
         }
         var a = 0.0;
         var b = 0.0;
