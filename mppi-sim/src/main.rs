@@ -116,8 +116,8 @@ enum Command {
         /// A smoke run: the smallest sizes only.
         #[arg(long)]
         quick: bool,
-        /// Suites: diffdrive, quadrotor, cartpole, scaling-n, scaling-threads (repeatable;
-        /// default all).
+        /// Suites: diffdrive, quadrotor, quadrotor-plant, cartpole, scaling-n, scaling-threads
+        /// (repeatable; default all).
         #[arg(long)]
         suite: Vec<String>,
         /// Exactly this many timed control steps per case.

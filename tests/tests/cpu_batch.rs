@@ -5,7 +5,7 @@ use mppi_core::nalgebra::SVector;
 use mppi_core::plant::PlantModel;
 use mppi_core::{Cost, Dynamics, MppiParams, Plan, ReferenceEngine, RolloutEngine, Weighting};
 use mppi_host_gpu::cpu::{BatchEngine, BatchModel, Isa, Workers, chunk_len};
-use mppi_sim::batch::{CartPole, CartPoleForceSwingUp, DiffDriveToGoal, Quadrotor};
+use mppi_sim::batch::{CartPole, CartPoleForceSwingUp, DiffDriveToGoal, ForestFlight, Quadrotor};
 use mppi_sim::models::swing_up::CartPoleSwingUp;
 use plants::Sled;
 
@@ -183,6 +183,49 @@ fn quadrotor_crashes_freeze_like_the_reference() {
     x0[2] = 0.05;
     x0[5] = -2.0;
     check_agreement::<_, 16, 4, 30>("quadrotor crash", q, p, x0, 1, 4.0, 1e-2);
+}
+
+#[test]
+fn forest_flight_plant_agrees_with_the_reference() {
+    let f = ForestFlight::benchmark();
+    let p = f.benchmark_params(200);
+    let x0 = f.benchmark_start();
+    check_agreement::<_, 16, 4, 100>("forest flight", PlantModel(f.clone()), p, x0, 2, 4.0, 1e-2);
+    // Just above the ground, falling: most rollouts crash and freeze.
+    let mut x0 = f.benchmark_start();
+    x0[2] = 0.05;
+    x0[5] = -2.0;
+    let p = f.benchmark_params(100);
+    check_agreement::<_, 16, 4, 30>("forest flight crash", PlantModel(f), p, x0, 1, 4.0, 1e-2);
+}
+
+/// Trunks moving at 3 m/s across the vehicle's path, the field dated 0.4 s before the
+/// rollouts start: the lanes date every step's crash test and cost as the reference does.
+#[test]
+fn forest_flight_plant_in_a_moving_forest_agrees_with_the_reference() {
+    use mppi_host_gpu::gpu::models::{HostCylinder, IndexedField, ObstacleField};
+    let mut f = ForestFlight::benchmark();
+    let trunks: Vec<HostCylinder> = (0..24)
+        .map(|k| {
+            let s = f64::from(k);
+            HostCylinder {
+                x: 1.0 + 0.8 * s,
+                y: 6.0 * (s * 1.3).sin(),
+                radius: 0.3,
+                vx: 0.0,
+                vy: if k % 2 == 0 { 3.0 } else { -3.0 },
+            }
+        })
+        .collect();
+    let bounds = Some([0.0, 24.0, -8.0, 8.0]);
+    let field = ObstacleField::at_time([0.0, -8.0], 2.0, [12, 8], &trunks, bounds, 1.1);
+    f.trunks = IndexedField::new(&field).unwrap();
+    f.params.field_age = 0.4;
+    f.params.vehicle_radius = 0.15;
+    let mut x0 = f.benchmark_start();
+    x0[3] = 3.0;
+    let p = f.benchmark_params(200);
+    check_agreement::<_, 16, 4, 60>("forest flight, moving", PlantModel(f), p, x0, 2, 4.0, 1e-2);
 }
 
 /// Plans that must agree bit for bit: the same thread-independent order, and the same kind of

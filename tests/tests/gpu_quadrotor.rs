@@ -1,5 +1,6 @@
-//! The quadrotor in the forest and the quadrotor teams on the GPU engine against mppi-sim's
-//! `Quadrotor`, `ForestCost`, `Team` and `TeamForestCost`, in both launch modes: with absolute
+//! The quadrotor in the forest (the `ForestFlight` plant, its WGSL generated) and the quadrotor
+//! teams (hand-written WGSL) on the GPU engine against mppi-sim's `Quadrotor`, `ForestCost`,
+//! `Team` and `TeamForestCost`, the teams in both launch modes: with absolute
 //! rotor commands in a static forest against an `f32` copy of the host model, and with the
 //! simulator's hover-relative controls in static and moving (3 m/s) forests against the host's
 //! own `f64` model and cost, the device model built by the simulator's mapping
@@ -10,12 +11,13 @@ mod gpu_common;
 use gpu_common::agree::{Tolerances, check_rollouts, check_update};
 use mppi_core::nalgebra::{SMatrix, SVector, Vector3};
 use mppi_core::{MppiParams, Plan, Weighting};
-use mppi_host_gpu::gpu::models::{ObstacleField, QuadParams, QuadTeam, Quadrotor};
-use mppi_host_gpu::gpu::{GpuEngineOptions, Launch};
+use mppi_host_gpu::gpu::models::{IndexedField, ObstacleField, QuadParams, QuadTeam};
+use mppi_host_gpu::gpu::{GpuEngineOptions, Launch, WgslPlant};
 use mppi_sim::costs::quadrotor::{ForestCost, ForestScene};
 use mppi_sim::costs::team::TeamForestCost;
 use mppi_sim::env::forest::{Forest, ForestConfig};
 use mppi_sim::env::obstacles::GridLayout;
+use mppi_sim::models::forest_flight::{ForestFlight, ForestFlightParams};
 use mppi_sim::models::quadrotor::Quadrotor as SimQuad;
 use mppi_sim::models::team::Team;
 
@@ -66,10 +68,12 @@ fn quadrotor_in_the_forest_matches_mppi_sim() {
         scene: ForestScene::new(grid.view()),
         goal: Vector3::new(43.0, 0.0, 2.0),
     };
-    let model = Quadrotor {
-        params: QuadParams::default(),
-        forest: field(&forest),
-    };
+    // The plant written once, its WGSL generated.
+    let model = WgslPlant::new(ForestFlight {
+        params: ForestFlightParams::default(),
+        trunks: IndexedField::new(&field(&forest)).unwrap(),
+    })
+    .unwrap();
     // Flying into the forest at 4 m/s, 1.5 m above the ground.
     let mut x0 = quad.hover_state(-1.0, 0.3, 1.5);
     x0[3] = 4.0;
@@ -330,8 +334,8 @@ mod hover_relative {
             goal: Vector3::new(43.0, 0.0, 2.0),
         };
         assert!(!cost.terminated(&x0), "{what}: the start is clear");
-        let model = gpu_quadrotor(&quad, &cost);
-        assert_eq!(model.params.control_offset, quad.hover_rpm() as f32);
+        let model = gpu_quadrotor(&quad, &cost).unwrap();
+        assert_eq!(model.plant().params.control_offset, quad.hover_rpm());
         let margin = |x: &SVector<f64, 16>, step: Option<usize>| {
             let t = step.map_or(cost.scene.start_time, |i| cost.scene.time_of(i));
             vehicle_margin(&cost.scene, [x[0], x[1], x[2]], t)

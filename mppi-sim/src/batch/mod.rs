@@ -5,7 +5,8 @@
 //!
 //! - [`CartPole`]: Appendix C's cart-pole with the swing-up cost of Sec. VI.A, the plant
 //!   [`CartPoleForceSwingUp`] written once for every engine.
-//! - [`quadrotor`]: Appendix E's quadrotor in a forest (Sec. VI.C).
+//! - [`Flight`]: Appendix E's quadrotor in a forest (Sec. VI.C), the plant [`ForestFlight`]
+//!   written once for every engine.
 //! - [`DiffDrive`]: the differential-drive robot on a costmap of MPPI-Generic's CPU
 //!   comparison protocol, the plant [`DiffDriveToGoal`] written once for every engine.
 //! - [`bench`](mod@bench): the whole-control-step benchmark suite (CSV and plots).
@@ -22,4 +23,10 @@ pub use crate::models::diff_drive::DiffDriveToGoal;
 
 /// The benchmark's diff-drive robot: [`DiffDriveToGoal`] as the model of every engine.
 pub type DiffDrive = mppi_core::plant::PlantModel<DiffDriveToGoal>;
+pub use crate::models::forest_flight::ForestFlight;
 pub use quadrotor::Quadrotor;
+
+/// The benchmark's quadrotor: [`ForestFlight`] among [`IndexedField`] trunks as the model of
+/// every engine.
+pub type Flight = mppi_core::plant::PlantModel<ForestFlight<IndexedField>>;
+use mppi_host_gpu::gpu::models::IndexedField;

@@ -8,6 +8,7 @@ use mppi_core::{Cost, Real};
 use nalgebra::{SVector, Vector3};
 
 use crate::env::obstacles::ObstacleIndex;
+use crate::models::forest_flight::ForestFlightParams;
 use crate::models::quadrotor::QUAD_NX;
 
 /// The weights of the MPPI forest cost (Sec. VI.C), per unit time:
@@ -35,15 +36,17 @@ pub struct ForestWeights<T> {
 }
 
 impl<T: Real> Default for ForestWeights<T> {
+    /// The paper's weights, from [`ForestFlightParams`]' defaults.
     fn default() -> Self {
+        let p = ForestFlightParams::default();
         Self {
-            horizontal: T::c(2.5),
-            altitude: T::c(150.0),
-            yaw: T::c(50.0),
-            velocity: T::one(),
-            obstacle: T::c(350.0),
-            obstacle_scale: T::c(12.0),
-            crash: T::c(1000.0),
+            horizontal: T::c(p.w_horizontal),
+            altitude: T::c(p.w_altitude),
+            yaw: T::c(p.w_yaw),
+            velocity: T::c(p.w_velocity),
+            obstacle: T::c(p.w_obstacle),
+            obstacle_scale: T::c(p.obstacle_scale),
+            crash: T::c(p.w_crash),
         }
     }
 }
@@ -71,13 +74,14 @@ impl<T: Real, G: ObstacleIndex<T>> ForestScene<T, G> {
     /// A scene over `grid` with the paper's weights, a 0.15 m vehicle radius (0.1 m arms plus
     /// propellers), the ground at zero, the clock at zero and `dt = 0.02 s` (50 Hz).
     pub fn new(grid: G) -> Self {
+        let p = ForestFlightParams::default();
         Self {
             grid,
             weights: ForestWeights::default(),
-            vehicle_radius: T::c(0.15),
-            ground_height: T::zero(),
+            vehicle_radius: T::c(p.vehicle_radius),
+            ground_height: T::c(p.ground_height),
             start_time: T::zero(),
-            dt: T::c(0.02),
+            dt: T::c(p.clock_dt),
         }
     }
 

@@ -20,12 +20,13 @@ use std::time::Instant;
 
 use mppi_core::nalgebra::SVector;
 use mppi_core::{Mppi, MppiParams, Weighting};
-use mppi_host_gpu::gpu::models::{MAX_TEAM, QuadParams, QuadTeam, Quadrotor};
+use mppi_host_gpu::gpu::models::{IndexedField, MAX_TEAM, QuadParams, QuadTeam};
 use mppi_host_gpu::gpu::{
     AdapterPolicy, GpuContext, GpuEngine, GpuEngineOptions, GpuError, GpuModel, Launch, WgslPlant,
 };
 
 use crate::models::diff_drive::DiffDriveToGoal;
+use crate::models::forest_flight::{ForestFlight, ForestFlightParams};
 
 mod plot;
 use plot::plot;
@@ -188,14 +189,12 @@ fn fig11(ctx: &GpuContext, a: &GpuBenchOptions, rows: &mut Vec<Row>) -> Result<(
     for &k in ks {
         let x = quad_state(1);
         let x1 = SVector::<f32, 16>::from_fn(|i, _| x[i]);
-        let timing = time_model::<_, 16, 4>(
-            ctx,
-            Quadrotor::default(),
-            quad_params(k),
-            Launch::PerRollout,
-            x1,
-            a,
-        )?;
+        // One quadrotor is the plant, its WGSL generated; the teams are hand-written.
+        let one = WgslPlant::new(ForestFlight {
+            params: ForestFlightParams::default(),
+            trunks: IndexedField::empty(),
+        })?;
+        let timing = time_model::<_, 16, 4>(ctx, one, quad_params(k), Launch::PerRollout, x1, a)?;
         report(rows, "fig11", 1, k, timing);
         let x = quad_state(3);
         let x3 = SVector::<f32, 48>::from_fn(|i, _| x[i]);

@@ -4,6 +4,7 @@
 pub mod cartpole;
 #[cfg(feature = "std")]
 pub mod diff_drive;
+pub mod forest_flight;
 pub mod quadrotor;
 pub mod race_lap;
 pub mod racecar;

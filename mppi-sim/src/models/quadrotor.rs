@@ -36,7 +36,7 @@
 use mppi_core::{Dynamics, Real};
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
-use super::GRAVITY;
+use super::forest_flight::ForestFlightParams;
 
 /// Number of states of one quadrotor.
 pub const QUAD_NX: usize = 16;
@@ -65,16 +65,18 @@ pub struct Quadrotor<T> {
 }
 
 impl<T: Real> Default for Quadrotor<T> {
+    /// The paper's values, from [`ForestFlightParams`]' defaults.
     fn default() -> Self {
+        let p = ForestFlightParams::default();
         Self {
-            mass: T::c(0.25),
-            arm_length: T::c(0.1),
-            inertia: Vector3::new(T::c(2.5e-4), T::c(2.5e-4), T::c(1.2e-3)),
-            motor_gain: T::c(20.0),
-            thrust_constant: T::c(6.11e-8),
-            moment_constant: T::c(1.5e-9),
-            gravity: T::c(GRAVITY),
-            control_offset: T::zero(),
+            mass: T::c(p.mass),
+            arm_length: T::c(p.arm_length),
+            inertia: Vector3::new(T::c(p.ixx), T::c(p.iyy), T::c(p.izz)),
+            motor_gain: T::c(p.motor_gain),
+            thrust_constant: T::c(p.thrust_constant),
+            moment_constant: T::c(p.moment_constant),
+            gravity: T::c(p.gravity),
+            control_offset: T::c(p.control_offset),
         }
     }
 }
@@ -226,6 +228,7 @@ impl<T: Real> Dynamics<T, QUAD_NX, QUAD_NU> for Quadrotor<T> {
 mod tests {
     use super::*;
     use crate::integrate::rk4;
+    use crate::models::GRAVITY;
 
     #[test]
     fn hover_rpm_is_about_3168() {

@@ -131,7 +131,9 @@ impl ObstacleField {
         f
     }
 
-    fn axis(v: f32, origin: f32, cell: f32, n: u32) -> u32 {
+    /// The cell holding `v` along one axis, clamped into `0..n` (`grid_axis` of the WGSL).
+    #[inline(always)]
+    pub(super) fn axis(v: f32, origin: f32, cell: f32, n: u32) -> u32 {
         let f = ((v - origin) / cell).floor();
         if f >= 0.0 {
             (f.min(4.0e9) as u32).min(n.saturating_sub(1))
@@ -241,7 +243,8 @@ impl ObstacleField {
 }
 
 /// The `f32` fold of `obstacles.wgsl` (`obstacle_fold`).
-fn fold(s: f32, lo: f32, hi: f32) -> f32 {
+#[inline(always)]
+pub(super) fn fold(s: f32, lo: f32, hi: f32) -> f32 {
     let span = hi - lo;
     if span.partial_cmp(&0.0) != Some(core::cmp::Ordering::Greater) {
         return lo;

@@ -1,4 +1,5 @@
-//! The Appendix E quadrotor in the Sec. VI.C forest, alone or as a team (Sec. VI.D).
+//! Teams of Appendix E quadrotors in the Sec. VI.C forest (Sec. VI.D), hand-written until the
+//! team is a plant (one quadrotor is: `mppi_sim::models::forest_flight`).
 
 use super::ObstacleField;
 use crate::gpu::{GpuModel, VehicleBlock};
@@ -135,41 +136,6 @@ fn grid_of(forest: &ObstacleField) -> Vec<f32> {
         .to_grid()
         .or_else(|| ObstacleField::empty().to_grid())
         .unwrap_or_default()
-}
-
-/// One quadrotor (16 states, 4 rotor-speed commands `u`: the rotors are commanded
-/// `u + control_offset` rpm) flying the forest to `goals[0..3]`.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Quadrotor {
-    /// Parameters.
-    pub params: QuadParams,
-    /// The trunks (static or moving), on the device as a bucket grid at the field's time.
-    pub forest: ObstacleField,
-}
-
-impl Default for Quadrotor {
-    fn default() -> Self {
-        Self {
-            params: QuadParams::default(),
-            forest: ObstacleField::empty(),
-        }
-    }
-}
-
-impl GpuModel<16, 4> for Quadrotor {
-    type Params = QuadParams;
-    fn name(&self) -> &str {
-        "quadrotor"
-    }
-    fn wgsl(&self) -> String {
-        quad_source(include_str!("quadrotor.wgsl"))
-    }
-    fn params(&self) -> QuadParams {
-        self.params
-    }
-    fn grid(&self) -> Vec<f32> {
-        grid_of(&self.forest)
-    }
 }
 
 /// A team of `NX / 16` quadrotors in mppi-sim's partitioned layout (bodies, then rotors),

@@ -6,7 +6,9 @@
 //!
 //! Suites (see `docs/performance.md`):
 //! 1. `diffdrive`: MPPI-Generic's CPU protocol, `K = 128 .. 16384`, `N = 100`;
-//! 2. `quadrotor`: the paper's single quadrotor, `K = 1000, 4000`, `N = 100`;
+//! 2. `quadrotor`: the paper's single quadrotor, `K = 1000, 4000`, `N = 100`, hand-written for
+//!    the lanes (16 trunks scanned), and `quadrotor-plant`: the same task as the plant
+//!    [`ForestFlight`], the trunks found by the ring search every engine shares;
 //! 3. `cartpole`: the swing-up, `K = 256, 1024, 4096`, `N = 50`;
 //! 4. `scaling-n` and `scaling-threads`: diff-drive time against `N` and the thread count
 //!    (time against `K` is suite 1).
@@ -21,7 +23,9 @@ use mppi_core::update::Temperature;
 use mppi_core::{Dynamics, Mppi, MppiParams, ParamError, ReferenceEngine, RolloutEngine};
 use mppi_host_gpu::cpu::{BatchEngine, BatchModel, Isa, ThreadedEngine, Workers};
 
-use super::{CartPole, CartPoleForceSwingUp, DiffDrive, DiffDriveToGoal, Quadrotor};
+use super::{
+    CartPole, CartPoleForceSwingUp, DiffDrive, DiffDriveToGoal, Flight, ForestFlight, Quadrotor,
+};
 
 mod plot;
 
@@ -94,7 +98,7 @@ pub struct BenchOptions {
     pub warmup: usize,
     /// A smoke run for CI: the smallest sizes only.
     pub quick: bool,
-    /// Suites to run (`diffdrive`, `quadrotor`, `cartpole`, `scaling-n`, `scaling-threads`);
+    /// Suites to run (`diffdrive`, `quadrotor`, `quadrotor-plant`, `cartpole`, `scaling-n`, `scaling-threads`);
     /// empty means all.
     pub suites: Vec<String>,
     /// Engines to compare in the model suites; empty means all.
@@ -435,6 +439,28 @@ pub fn run_suite(
                 model: &q,
                 params: q.benchmark_params(k),
                 x0: q.hover_state(),
+            };
+            for &kind in &all {
+                push(
+                    run_case::<_, 16, 4, 100>(&case, kind, None, opts)?,
+                    &mut out,
+                );
+            }
+        }
+    }
+    if opts.wants("quadrotor-plant") {
+        // The same forest as the plant: its trunks found by the ring search every engine
+        // shares rather than scanned in lanes.
+        let f = ForestFlight::benchmark();
+        let plant: Flight = PlantModel(f.clone());
+        let ks: &[usize] = if opts.quick { &[64] } else { &[1000, 4000] };
+        for &k in ks {
+            let case = Case {
+                suite: "quadrotor-plant",
+                name: "quadrotor-plant",
+                model: &plant,
+                params: f.benchmark_params(k),
+                x0: f.benchmark_start(),
             };
             for &kind in &all {
                 push(

@@ -122,7 +122,7 @@ pub fn plot(
     records: &[BenchRecord],
 ) -> Result<Vec<PathBuf>, BenchError> {
     let mut written = Vec::new();
-    for suite in ["diffdrive", "quadrotor", "cartpole"] {
+    for suite in ["diffdrive", "quadrotor", "quadrotor-plant", "cartpole"] {
         let mut s = series_by_engine(records, suite, |r| f64::from(r.rollouts));
         if s.is_empty() {
             continue;

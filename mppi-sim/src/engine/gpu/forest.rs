@@ -1,25 +1,31 @@
-//! The forest scenes (Sec. VI.C-D) on the GPU engine: mppi-sim's quadrotor, its forest cost,
-//! the team cost and the obstacle grid mapped onto `mppi-host-gpu`'s [`QuadParams`] and
-//! [`ObstacleField`], and the per-iteration syncs that keep the device scene where the host
-//! cost's is.
+//! The forest scenes (Sec. VI.C-D) on the GPU engine: mppi-sim's quadrotor and its forest cost
+//! as the [`ForestFlight`] plant (its WGSL generated from the Rust, the trunks an
+//! [`IndexedField`]), the team cost and the obstacle grid mapped onto `mppi-host-gpu`'s
+//! [`QuadParams`] and [`ObstacleField`], and the per-iteration syncs that keep the device scene
+//! where the host cost's is.
 //!
 //! The device sees the trunks exactly where the host cost does at each step's time: the host
 //! re-buckets its grid at the rollout start time before each replan; the sync copies that grid
 //! (centres and directions of travel at its build time, computed in `f64` with the host's
-//! reflection) and the scene's clock (`start_time`, `dt`) into the device model, whose ring
-//! search evaluates every trunk's position in closed form at `start_time + (i + 1) dt` with the
-//! same widened stopping bound as [`ObstacleGrid::nearest`]. So the device's clearance is the
-//! host's exact nearest surface to `f32` rounding (no cell-sized approximation).
+//! reflection) and the scene's clock into the device model, whose ring search evaluates every
+//! trunk's position in closed form at each step's time with the same widened stopping bound as
+//! [`ObstacleGrid::nearest`]. So the device's clearance is the host's exact nearest surface to
+//! `f32` rounding (no cell-sized approximation).
 
+use mppi_host_gpu::gpu::WgslPlant;
 use mppi_host_gpu::gpu::models::{
-    HostCylinder, MAX_TEAM, ObstacleField, QuadParams, QuadTeam, Quadrotor as GpuQuad,
+    HostCylinder, IndexedField, MAX_TEAM, ObstacleField, QuadParams, QuadTeam,
 };
 
 use crate::costs::quadrotor::{ForestCost, ForestScene};
 use crate::costs::team::TeamForestCost;
 use crate::env::forest::OwnedGrid;
 use crate::env::obstacles::ObstacleGrid;
+use crate::models::forest_flight::{ForestFlight, ForestFlightParams};
 use crate::models::quadrotor::Quadrotor;
+
+/// The one quadrotor on the GPU: the plant's generated WGSL.
+pub type GpuFlight = WgslPlant<ForestFlight<IndexedField>>;
 
 /// An obstacle index the device can copy: anything that lends an [`ObstacleGrid`].
 pub trait DeviceGrid {
@@ -114,24 +120,77 @@ fn sync_scene<G: DeviceGrid>(
     }
 }
 
-/// The GPU quadrotor for `quad` flying `cost`.
-pub fn gpu_quadrotor<G: DeviceGrid>(quad: &Quadrotor<f64>, cost: &ForestCost<f64, G>) -> GpuQuad {
-    let mut m = GpuQuad {
-        params: quad_params(quad, &cost.scene),
-        forest: obstacle_field(&cost.scene.grid.obstacle_grid()),
-    };
-    sync_quadrotor(cost, &mut m);
-    m
+/// The plant parameters of `quad` flying `cost` (dynamics, control offset, weights, crash
+/// geometry, goal), its clock dated from `built_at`, the trunks' time.
+fn flight_params<G>(
+    quad: &Quadrotor<f64>,
+    cost: &ForestCost<f64, G>,
+    built_at: f64,
+) -> ForestFlightParams {
+    let (w, scene) = (&cost.scene.weights, &cost.scene);
+    ForestFlightParams {
+        mass: quad.mass,
+        arm_length: quad.arm_length,
+        ixx: quad.inertia.x,
+        iyy: quad.inertia.y,
+        izz: quad.inertia.z,
+        motor_gain: quad.motor_gain,
+        thrust_constant: quad.thrust_constant,
+        moment_constant: quad.moment_constant,
+        gravity: quad.gravity,
+        control_offset: quad.control_offset,
+        w_horizontal: w.horizontal,
+        w_altitude: w.altitude,
+        w_yaw: w.yaw,
+        w_velocity: w.velocity,
+        w_obstacle: w.obstacle,
+        obstacle_scale: w.obstacle_scale,
+        w_crash: w.crash,
+        vehicle_radius: scene.vehicle_radius,
+        ground_height: scene.ground_height,
+        goal_x: cost.goal.x,
+        goal_y: cost.goal.y,
+        goal_z: cost.goal.z,
+        // In f64, then rounded once: zero when the grid is dated at the rollouts' start.
+        field_age: scene.start_time - built_at,
+        clock_dt: scene.dt,
+    }
 }
 
-/// `GpuSupport::sync` of the quadrotor: the goal, the clock and the (re-bucketed) trunks.
-pub fn sync_quadrotor<G: DeviceGrid>(cost: &ForestCost<f64, G>, m: &mut GpuQuad) -> bool {
-    let before = (m.params, m.forest.time);
-    for (d, s) in m.params.goals.iter_mut().zip(cost.goal.iter()) {
-        *d = *s as f32;
+/// The GPU quadrotor for `quad` flying `cost`; `Err` when the trunks cannot be indexed or the
+/// WGSL not generated.
+pub fn gpu_quadrotor<G: DeviceGrid>(
+    quad: &Quadrotor<f64>,
+    cost: &ForestCost<f64, G>,
+) -> Result<GpuFlight, String> {
+    let grid = cost.scene.grid.obstacle_grid();
+    let trunks = IndexedField::new(&obstacle_field(&grid)).map_err(|e| e.to_string())?;
+    let params = flight_params(quad, cost, grid.built_at());
+    WgslPlant::new(ForestFlight { params, trunks }).map_err(|e| e.to_string())
+}
+
+/// `GpuSupport::sync` of the quadrotor: the goal, the clock and the (re-bucketed) trunks. The
+/// dynamics and weights stay as built.
+pub fn sync_quadrotor<G: DeviceGrid>(cost: &ForestCost<f64, G>, m: &mut GpuFlight) -> bool {
+    let grid = cost.scene.grid.obstacle_grid();
+    let old = m.plant();
+    let rebucket = old.trunks.time() != grid.built_at() as f32;
+    let mut params = old.params;
+    params.goal_x = cost.goal.x;
+    params.goal_y = cost.goal.y;
+    params.goal_z = cost.goal.z;
+    params.field_age = cost.scene.start_time - grid.built_at();
+    params.clock_dt = cost.scene.dt;
+    if !rebucket && params == old.params {
+        return false;
     }
-    sync_scene(&cost.scene, &mut m.params, &mut m.forest);
-    before != (m.params, m.forest.time)
+    let trunks = if rebucket {
+        // The field indexed the same grid's layout and trunks before: only the time moved.
+        IndexedField::new(&obstacle_field(&grid)).unwrap_or_else(|_| old.trunks.clone())
+    } else {
+        old.trunks.clone()
+    };
+    m.set_plant(ForestFlight { params, trunks }).is_ok()
 }
 
 /// The GPU team for `M` copies of `quad` under `cost`; `Err` for more than [`MAX_TEAM`]
@@ -218,17 +277,26 @@ mod tests {
             scene: ForestScene::new(forest.grid::<f64>(0.0).unwrap()),
             goal: Vector3::new(43.0, 1.0, 2.0),
         };
-        let mut m = gpu_quadrotor(&quad, &cost);
-        assert_eq!(m.params.control_offset, quad.hover_rpm() as f32);
-        assert_eq!(&m.params.goals[..3], &[43.0, 1.0, 2.0]);
+        let mut m = gpu_quadrotor(&quad, &cost).unwrap();
+        let p = m.plant().params;
+        assert_eq!(p.control_offset, quad.hover_rpm());
+        assert_eq!((p.goal_x, p.goal_y, p.goal_z), (43.0, 1.0, 2.0));
         assert!(!sync_quadrotor(&cost, &mut m), "nothing changed");
+        // The clock moves on in a static grid: the field ages.
+        cost.scene.start_time = 0.25;
+        assert!(sync_quadrotor(&cost, &mut m));
+        assert_eq!(m.plant().params.field_age, 0.25);
+        assert_eq!(m.plant().trunks.time(), 0.0);
+        // Re-bucketed at the replan's time: the field is young again.
         cost.scene.start_time = 0.5;
         cost.scene.grid.rebuild(0.5).unwrap();
         cost.goal.y = -2.0;
         assert!(sync_quadrotor(&cost, &mut m));
-        assert_eq!((m.params.start_time, m.forest.time), (0.5, 0.5));
-        assert_eq!(m.params.goals[1], -2.0);
-        assert_eq!(m.forest, obstacle_field(&cost.scene.grid.view()));
+        let p = m.plant().params;
+        assert_eq!((p.field_age, m.plant().trunks.time()), (0.0, 0.5));
+        assert_eq!(p.goal_y, -2.0);
+        let want = IndexedField::new(&obstacle_field(&cost.scene.grid.view())).unwrap();
+        assert_eq!(m.plant().trunks, want);
 
         let goals = [Vector3::new(43.0, -1.5, 2.0), Vector3::new(43.0, 1.5, 2.5)];
         let team = TeamForestCost::<f64, _, 2, 32>::new(cost.scene.clone(), goals).unwrap();

@@ -122,7 +122,7 @@ pub(super) fn quadrotor(
     // The device mirrors the hover-relative model and the forest cost; the sync copies the
     // goal, the scene's clock and the re-bucketed trunks before every iteration.
     let gpu = GpuSupport::Supported {
-        model: gpu_quadrotor(&model, &cost),
+        model: gpu_quadrotor(&model, &cost)?,
         sync: sync_quadrotor::<OwnedGrid<f64>>,
         launch: Launch::PerRollout,
     };
