@@ -254,6 +254,24 @@ pub trait Query<const N: usize>: Environment {
     const WGSL_NAME: &'static str;
     /// The lookup, as the WGSL function computes it.
     fn query(&self, args: [f32; N]) -> f32;
+
+    /// The lookup at `L` points at once, `args[i][l]` being argument `i` of point `l` (the SIMD
+    /// CPU engine asks for a block of rollouts together). Defaults to [`query`](Query::query)
+    /// point by point; an implementation may vectorise, and must return the same values.
+    #[inline(always)]
+    fn query_block<const L: usize>(&self, args: &[[f32; L]; N]) -> [f32; L] {
+        // Loops, not `array::from_fn`, whose closures are not inlined into the SIMD engine's
+        // instruction-set wrappers (the diff-drive ran 1.5x slower).
+        let mut out = [0.0; L];
+        for (l, o) in out.iter_mut().enumerate() {
+            let mut point = [0.0; N];
+            for (p, a) in point.iter_mut().zip(args) {
+                *p = a.get(l).copied().unwrap_or(0.0);
+            }
+            *o = self.query(point);
+        }
+        out
+    }
 }
 
 /// The environment of a plant whose cost looks nothing up.
@@ -317,6 +335,7 @@ macro_rules! parameters {
             type Of<S: $crate::plant::ModelScalar> = $lifted<S>;
             const NAMES: &'static [&'static str] = &[$(stringify!($field)),+];
             #[allow(unused_assignments)]
+            #[inline(always)]
             fn lift<S: $crate::plant::ModelScalar>(
                 &self,
                 mut f: impl FnMut(usize, f64) -> S,
@@ -366,6 +385,22 @@ pub trait PlantCost<const NX: usize>: PlantParams {
     ) -> S::Mask {
         let _ = (p, env, x, steps);
         S::never()
+    }
+
+    /// [`running`](PlantCost::running) at the end of step `step` and
+    /// [`terminated`](PlantCost::terminated) there (after `step + 1` steps), for a cost whose
+    /// two halves share work (a lookup both ask); the SIMD CPU engine calls this after every
+    /// step of a plant that can terminate. Defaults to the two calls; an override must return
+    /// the same values.
+    #[inline(always)]
+    fn running_and_terminated<S: ModelScalar>(
+        p: &Of<Self, S>,
+        env: &Self::Env,
+        x: &[S; NX],
+        step: S,
+    ) -> (S, S::Mask) {
+        let done = Self::terminated(p, env, x, step + S::constant(1.0));
+        (Self::running(p, env, x, step), done)
     }
 }
 

@@ -170,6 +170,36 @@ fn the_plant_model_is_the_plants_field_cost_and_crash_test() {
     assert!((f64::from(f[1]) - want[1]).abs() <= 1e-6 * (1.0 + want[1].abs()));
 }
 
+/// A block of queries is the queries point by point, and the combined cost and crash test is
+/// the two asked separately, the crash after one more step.
+#[test]
+fn the_block_query_and_the_combined_cost_are_their_parts() {
+    let ramp = Ramp { slope: -0.75 };
+    let args = [
+        [0.5f32, -1.0, 2.25, 3.0, -0.125],
+        [1.5, 0.0, -2.0, 0.25, 4.0],
+    ];
+    let got = Query::<2>::query_block(&ramp, &args);
+    for l in 0..5 {
+        assert_eq!(got[l], Query::<2>::query(&ramp, [args[0][l], args[1][l]]));
+    }
+    assert_eq!(
+        Query::<1>::query_block(&ramp, &[[1.0f32, 2.0]]),
+        [1.75, 2.75]
+    );
+    let p = TestParams::default().lift(|_, v| v);
+    let x = [0.25f64, -0.5];
+    for step in [0.0, 39.0, 40.0, 41.0] {
+        let (q, done) = <Affine<true> as PlantCost<2>>::running_and_terminated(&p, &ramp, &x, step);
+        assert_eq!(
+            q,
+            <Affine<true> as PlantCost<2>>::running(&p, &ramp, &x, step)
+        );
+        // The crash test holds after more than 40 steps: from step 40 on.
+        assert_eq!(done, step >= 40.0, "step {step}");
+    }
+}
+
 #[test]
 fn the_default_step_is_explicit_euler_on_the_field_in_every_precision() {
     let model = PlantModel(Affine::<false>::default());

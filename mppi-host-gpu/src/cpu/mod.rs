@@ -11,6 +11,7 @@
 //! plan is the same bit for bit whatever the number of threads.
 
 mod batch;
+mod block;
 mod isa;
 pub mod lanes;
 mod noise;
@@ -21,6 +22,7 @@ mod stored;
 mod threaded;
 
 pub use batch::{BatchEngine, BatchModel, chunk_len};
+pub use block::{Block, BlockMask};
 pub use isa::Isa;
 pub use noise::LaneNormals;
 pub use plant::Lane;

@@ -8,7 +8,9 @@
 //! multiply-add is the engine path's [`Arith`].
 //!
 //! (Evaluating op by op on whole `[f32; L]` blocks instead keeps every intermediate block in
-//! memory and ran the cart-pole 1.6-2x slower.)
+//! memory and ran the cart-pole 1.6-2x slower.) A cost that looks up its environment is the
+//! exception: a lookup would keep the per-lane loop scalar, so such costs run on
+//! [`Block`](super::Block)s, and the lookup answers the whole block at once.
 
 use core::marker::PhantomData;
 use core::ops::{Add, Div, Mul, Neg, Sub};
@@ -18,6 +20,7 @@ use mppi_core::plant::{
 };
 
 use super::BatchModel;
+use super::block::Block;
 use super::lanes::{self, Arith};
 
 /// One rollout's value in the engine's lane loop, with the path's multiply-add `A`.
@@ -56,7 +59,7 @@ impl<A: Arith> Neg for Lane<A> {
 /// `atan x`, branch-free: Cephes' `atanf` (reduction to `|x| <= tan(pi/8)` at `tan(pi/8)` and
 /// `tan(3 pi/8)`, a degree-9 odd polynomial), within `2e-7` absolute.
 #[inline(always)]
-fn atan<A: Arith>(x: f32) -> f32 {
+pub(super) fn atan<A: Arith>(x: f32) -> f32 {
     const TAN_3PI_8: f32 = 2.414_213_6;
     const TAN_PI_8: f32 = 0.414_213_57;
     let ax = x.abs();
@@ -222,8 +225,12 @@ where
 
     #[inline(always)]
     fn running<A: Arith>(&self, x: &[[f32; L]; NX], step: usize) -> [f32; L] {
-        let p = lifted::<P, A>(&self.0);
         let env = self.0.env();
+        if <P::Env as Environment>::LOOKS_UP {
+            let p = lifted_block::<P, A, L>(&self.0);
+            return P::running(&p, env, &block(x), Block::splat(step as f32)).0;
+        }
+        let p = lifted::<P, A>(&self.0);
         let step = Lane::new(step as f32);
         let mut q = [0.0; L];
         for (l, q) in q.iter_mut().enumerate() {
@@ -234,8 +241,12 @@ where
 
     #[inline(always)]
     fn terminal<A: Arith>(&self, x: &[[f32; L]; NX]) -> [f32; L] {
-        let p = lifted::<P, A>(&self.0);
         let env = self.0.env();
+        if <P::Env as Environment>::LOOKS_UP {
+            let p = lifted_block::<P, A, L>(&self.0);
+            return P::terminal(&p, env, &block(x)).0;
+        }
+        let p = lifted::<P, A>(&self.0);
         let mut q = [0.0; L];
         for (l, q) in q.iter_mut().enumerate() {
             *q = P::terminal(&p, env, &column(x, l)).0;
@@ -245,8 +256,12 @@ where
 
     #[inline(always)]
     fn terminated<A: Arith>(&self, x: &[[f32; L]; NX]) -> [bool; L] {
-        let p = lifted::<P, A>(&self.0);
         let env = self.0.env();
+        if <P::Env as Environment>::LOOKS_UP {
+            let p = lifted_block::<P, A, L>(&self.0);
+            return P::terminated(&p, env, &block(x), Block::splat(0.0)).0;
+        }
+        let p = lifted::<P, A>(&self.0);
         let mut done = [false; L];
         for (l, d) in done.iter_mut().enumerate() {
             *d = P::terminated(&p, env, &column(x, l), Lane::new(0.0));
@@ -255,9 +270,10 @@ where
     }
 
     /// The cost and the step in one loop over the lanes, so work they share at `x` (the
-    /// cart-pole's sine and cosine) is computed once. A cost that looks up its environment gets
-    /// a loop of its own: the lookups' gathers stay scalar, and in the shared loop they would
-    /// keep the step from being vectorised (1.9-2.7x slower for the diff-drive on its costmap).
+    /// cart-pole's sine and cosine) is computed once. A cost that looks up its environment is
+    /// evaluated on [`Block`]s instead, apart from the step: the lookups' gathers stay scalar,
+    /// and in the shared loop they would keep the step from being vectorised (1.9-2.7x slower
+    /// for the diff-drive on its costmap).
     #[inline(always)]
     fn running_then_step<A: Arith>(
         &self,
@@ -291,15 +307,19 @@ where
         x: &[[f32; L]; NX],
         step: usize,
     ) -> ([f32; L], [bool; L]) {
-        let p = lifted::<P, A>(&self.0);
         let env = self.0.env();
-        // The state after step `step` has taken `step + 1` steps.
-        let (step, steps) = (Lane::new(step as f32), Lane::new(step as f32 + 1.0));
+        if <P::Env as Environment>::LOOKS_UP {
+            let p = lifted_block::<P, A, L>(&self.0);
+            let (q, done) =
+                P::running_and_terminated(&p, env, &block(x), Block::splat(step as f32));
+            return (q.0, done.0);
+        }
+        let p = lifted::<P, A>(&self.0);
+        let step = Lane::new(step as f32);
         let (mut q, mut done) = ([0.0; L], [false; L]);
         for l in 0..L {
-            let xl = column(x, l);
-            q[l] = P::running(&p, env, &xl, step).0;
-            done[l] = P::terminated(&p, env, &xl, steps);
+            let (ql, dl) = P::running_and_terminated(&p, env, &column(x, l), step);
+            (q[l], done[l]) = (ql.0, dl);
         }
         (q, done)
     }
@@ -309,6 +329,24 @@ where
 #[inline(always)]
 fn lifted<P: PlantParams, A: Arith>(plant: &P) -> Of<P, Lane<A>> {
     plant.params().lift(|_, v| Lane::new(v as f32))
+}
+
+/// The parameters as block constants.
+#[inline(always)]
+fn lifted_block<P: PlantParams, A: Arith, const L: usize>(plant: &P) -> Of<P, Block<A, L>> {
+    plant.params().lift(|_, v| Block::splat(v as f32))
+}
+
+/// A structure-of-arrays block as [`Block`]s, one per component.
+#[inline(always)]
+fn block<A: Arith, const N: usize, const L: usize>(x: &[[f32; L]; N]) -> [Block<A, L>; N] {
+    // A loop, not `array::map` (whose closure is not inlined into the engine's instruction-set
+    // wrapper).
+    let mut out = [Block::splat(0.0); N];
+    for (o, r) in out.iter_mut().zip(x) {
+        *o = Block::new(*r);
+    }
+    out
 }
 
 /// Lane `l` of a structure-of-arrays block.

@@ -206,15 +206,7 @@ impl<E: Query<3>> PlantCost<16> for ForestFlight<E> {
     fn running<S: ModelScalar>(p: &Of<Self, S>, trunks: &E, x: &[S; 16], step: S) -> S {
         let elapsed = p.field_age + (step + S::constant(1.0)) * p.clock_dt;
         let (crash, clearance) = crash_and_clearance(p, trunks, x, elapsed);
-        let (ex, ey, ez) = (x[0] - p.goal_x, x[1] - p.goal_y, x[2] - p.goal_z);
-        let d = clearance.max(S::constant(0.0));
-        let speed_sq = x[3] * x[3] + x[4] * x[4] + x[5] * x[5];
-        p.w_horizontal * (ex * ex + ey * ey)
-            + p.w_altitude * ez * ez
-            + p.w_yaw * x[8] * x[8]
-            + p.w_velocity * speed_sq
-            + p.w_obstacle * (-d / p.obstacle_scale).exp()
-            + S::select(crash, p.w_crash, S::constant(0.0))
+        cost_at(p, x, crash, clearance)
     }
 
     /// Below the ground or inside a trunk inflated by the vehicle radius, with the trunks
@@ -224,6 +216,39 @@ impl<E: Query<3>> PlantCost<16> for ForestFlight<E> {
         let elapsed = p.field_age + steps * p.clock_dt;
         crash_and_clearance(p, trunks, x, elapsed).0
     }
+
+    /// One lookup for both: the cost of step `step` and the crash test after it date the
+    /// trunks at the same time.
+    #[inline(always)]
+    fn running_and_terminated<S: ModelScalar>(
+        p: &Of<Self, S>,
+        trunks: &E,
+        x: &[S; 16],
+        step: S,
+    ) -> (S, S::Mask) {
+        let elapsed = p.field_age + (step + S::constant(1.0)) * p.clock_dt;
+        let (crash, clearance) = crash_and_clearance(p, trunks, x, elapsed);
+        (cost_at(p, x, crash, clearance), crash)
+    }
+}
+
+/// `q` at `x` given the crash indicator and the clearance.
+#[inline(always)]
+fn cost_at<S: ModelScalar>(
+    p: &ForestFlightParamsOf<S>,
+    x: &[S; 16],
+    crash: S::Mask,
+    clearance: S,
+) -> S {
+    let (ex, ey, ez) = (x[0] - p.goal_x, x[1] - p.goal_y, x[2] - p.goal_z);
+    let d = clearance.max(S::constant(0.0));
+    let speed_sq = x[3] * x[3] + x[4] * x[4] + x[5] * x[5];
+    p.w_horizontal * (ex * ex + ey * ey)
+        + p.w_altitude * ez * ez
+        + p.w_yaw * x[8] * x[8]
+        + p.w_velocity * speed_sq
+        + p.w_obstacle * (-d / p.obstacle_scale).exp()
+        + S::select(crash, p.w_crash, S::constant(0.0))
 }
 
 impl<E: Query<3>> Plant<16, 4> for ForestFlight<E> {
@@ -241,7 +266,11 @@ impl<E: Query<3>> Plant<16, 4> for ForestFlight<E> {
         let w = [x[12], x[13], x[14], x[15]];
         let thrust = w.map(|wi| p.thrust_constant * wi * wi);
         let drag = w.map(|wi| p.moment_constant * wi * wi);
-        let total = (thrust[0] + thrust[1] + thrust[2] + thrust[3]) / p.mass;
+        // Reciprocals of the constants: one division each, out of the engines' loops.
+        let one = S::constant(1.0);
+        let (inv_mass, inv_ixx, inv_iyy, inv_izz) =
+            (one / p.mass, one / p.ixx, one / p.iyy, one / p.izz);
+        let total = (thrust[0] + thrust[1] + thrust[2] + thrust[3]) * inv_mass;
         // R(Phi) e_3 (Z-X-Y Euler angles).
         let ax = (cp * st + ct * sf * sp) * total;
         let ay = (sp * st - cp * ct * sf) * total;
@@ -269,9 +298,9 @@ impl<E: Query<3>> Plant<16, 4> for ForestFlight<E> {
             phi_dot,
             theta_dot,
             psi_dot,
-            (tx - cx) / p.ixx,
-            (ty - cy) / p.iyy,
-            (tz - cz) / p.izz,
+            (tx - cx) * inv_ixx,
+            (ty - cy) * inv_iyy,
+            (tz - cz) * inv_izz,
             k * (p.control_offset - w[0]) + k * u[0],
             k * (p.control_offset - w[1]) + k * u[1],
             k * (p.control_offset - w[2]) + k * u[2],

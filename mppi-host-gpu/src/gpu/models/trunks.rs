@@ -13,12 +13,19 @@ use super::obstacles::fold;
 const HEADER: usize = 16;
 /// Words per cylinder after the buckets: `(x, y, radius, vx, vy)`.
 const WORDS: usize = 5;
+/// Up to this many trunks a block of queries scans them all across the lanes (vectorised)
+/// instead of searching the rings lane by lane.
+const SCAN_MAX: usize = 64;
 
 /// An [`ObstacleField`] bucketed for queries: the `grid` words of `obstacles.wgsl`, which the
 /// Rust [`clearance`](IndexedField::clearance) reads as the WGSL `obstacle_clearance` does.
 #[derive(Clone, Debug, PartialEq)]
 pub struct IndexedField {
     words: Vec<f32>,
+    /// The radius all trunks share, if they do: a scan then takes the smallest squared
+    /// distance and one square root, which is the same minimum (`sqrt` and the subtraction of
+    /// one radius are monotone, so they keep the order and the value).
+    shared_radius: Option<f32>,
 }
 
 /// Why an [`ObstacleField`] cannot be indexed.
@@ -76,13 +83,25 @@ impl IndexedField {
             });
         }
         let words = field.to_grid().ok_or(FieldError::Geometry)?;
-        Ok(Self { words })
+        let shared_radius = field.cylinders.first().map(|c| c[2]).filter(|r| {
+            field
+                .cylinders
+                .iter()
+                .all(|c| c[2].to_bits() == r.to_bits())
+        });
+        Ok(Self {
+            words,
+            shared_radius,
+        })
     }
 
     /// No trunks: the clearance is 1e6 m everywhere.
     pub fn empty() -> Self {
         let words = ObstacleField::empty().to_grid().unwrap_or_default();
-        Self { words }
+        Self {
+            words,
+            shared_radius: None,
+        }
     }
 
     /// The words the WGSL reads.
@@ -178,6 +197,82 @@ impl IndexedField {
     }
 }
 
+impl IndexedField {
+    /// [`clearance`](Self::clearance) at `L` points, every trunk visited across the lanes: the
+    /// same distances, computed the same way, so the same minimum.
+    #[inline(always)]
+    fn scan_block<const L: usize>(&self, args: &[[f32; L]; 3], count: usize) -> [f32; L] {
+        let ob = HEADER + self.bits(3) as usize * self.bits(4) as usize + 1 + count;
+        let [xs, ys, es] = args;
+        let bounded = self.bits(9) != 0;
+        let walls = [self.word(10), self.word(11), self.word(12), self.word(13)];
+        if let Some(r) = self.shared_radius {
+            return self.scan_block_shared(args, count, ob, r);
+        }
+        let mut best = [3.4e38f32; L];
+        for k in 0..count {
+            let base = ob + WORDS * k;
+            let (px, py, r) = (self.word(base), self.word(base + 1), self.word(base + 2));
+            let (vx, vy) = (self.word(base + 3), self.word(base + 4));
+            if vx == 0.0 && vy == 0.0 {
+                for ((b, x), y) in best.iter_mut().zip(xs).zip(ys) {
+                    let d = ((x - px) * (x - px) + (y - py) * (y - py)).sqrt() - r;
+                    *b = if d < *b { d } else { *b };
+                }
+            } else {
+                for (((b, x), y), e) in best.iter_mut().zip(xs).zip(ys).zip(es) {
+                    let (mut ox, mut oy) = (px + vx * e, py + vy * e);
+                    if bounded {
+                        ox = fold(ox, walls[0], walls[1]);
+                        oy = fold(oy, walls[2], walls[3]);
+                    }
+                    let d = ((x - ox) * (x - ox) + (y - oy) * (y - oy)).sqrt() - r;
+                    *b = if d < *b { d } else { *b };
+                }
+            }
+        }
+        best
+    }
+
+    /// [`scan_block`](Self::scan_block) when every trunk has radius `r`: the smallest squared
+    /// distance to a centre, then one square root.
+    #[inline(always)]
+    fn scan_block_shared<const L: usize>(
+        &self,
+        args: &[[f32; L]; 3],
+        count: usize,
+        ob: usize,
+        r: f32,
+    ) -> [f32; L] {
+        let [xs, ys, es] = args;
+        let bounded = self.bits(9) != 0;
+        let walls = [self.word(10), self.word(11), self.word(12), self.word(13)];
+        let mut best = [f32::INFINITY; L];
+        for k in 0..count {
+            let base = ob + WORDS * k;
+            let (px, py) = (self.word(base), self.word(base + 1));
+            let (vx, vy) = (self.word(base + 3), self.word(base + 4));
+            if vx == 0.0 && vy == 0.0 {
+                for ((b, x), y) in best.iter_mut().zip(xs).zip(ys) {
+                    let d2 = (x - px) * (x - px) + (y - py) * (y - py);
+                    *b = if d2 < *b { d2 } else { *b };
+                }
+            } else {
+                for (((b, x), y), e) in best.iter_mut().zip(xs).zip(ys).zip(es) {
+                    let (mut ox, mut oy) = (px + vx * e, py + vy * e);
+                    if bounded {
+                        ox = fold(ox, walls[0], walls[1]);
+                        oy = fold(oy, walls[2], walls[3]);
+                    }
+                    let d2 = (x - ox) * (x - ox) + (y - oy) * (y - oy);
+                    *b = if d2 < *b { d2 } else { *b };
+                }
+            }
+        }
+        best.map(|d2| d2.sqrt() - r)
+    }
+}
+
 impl Environment for IndexedField {
     const WGSL: &'static str = include_str!("obstacles.wgsl");
 
@@ -194,6 +289,24 @@ impl Query<3> for IndexedField {
     #[inline(always)]
     fn query(&self, [x, y, elapsed]: [f32; 3]) -> f32 {
         self.clearance(x, y, elapsed)
+    }
+
+    /// A small forest is scanned across the lanes; a large one searched lane by lane. Inlined,
+    /// so the scan is compiled for the engine path's instruction set.
+    #[inline(always)]
+    fn query_block<const L: usize>(&self, args: &[[f32; L]; 3]) -> [f32; L] {
+        let count = self.bits(5) as usize;
+        if count == 0 {
+            return [1e6; L];
+        }
+        if count <= SCAN_MAX {
+            return self.scan_block(args, count);
+        }
+        let mut out = [0.0; L];
+        for (l, o) in out.iter_mut().enumerate() {
+            *o = self.clearance(args[0][l], args[1][l], args[2][l]);
+        }
+        out
     }
 }
 
@@ -246,6 +359,62 @@ mod tests {
             }
         }
         assert_eq!(IndexedField::empty().clearance(1.0, 2.0, 0.5), 1e6);
+    }
+
+    /// A block of queries gives each point's own answer: scanned for a small forest (static,
+    /// moving with and without walls), searched for a large one.
+    #[test]
+    fn block_queries_equal_the_point_queries() {
+        const L: usize = 16;
+        let mut unbounded = forest(30, 3.0, 2.0);
+        unbounded.bounds = None;
+        let shared = |speed: f64| {
+            let mut f = forest(30, speed, 2.0);
+            for c in &mut f.cylinders {
+                c[2] = 0.25;
+            }
+            f
+        };
+        let fields = [
+            forest(30, 0.0, 0.0),
+            forest(30, 3.0, 2.0),
+            unbounded,
+            shared(0.0),
+            shared(3.0),
+            forest(SCAN_MAX + 40, 3.0, 2.0),
+        ];
+        for field in &fields {
+            let index = IndexedField::new(field).unwrap();
+            let same = field.cylinders.iter().all(|c| c[2] == 0.25);
+            assert_eq!(
+                index.shared_radius.is_some(),
+                same,
+                "{:?}",
+                index.shared_radius
+            );
+            for q in 0..40 {
+                let s = f64::from(q) * L as f64;
+                let args: [[f32; L]; 3] = core::array::from_fn(|i| {
+                    core::array::from_fn(|l| {
+                        let s = s + l as f64;
+                        match i {
+                            0 => ((s * 0.37).sin() * 26.0 + 20.0) as f32,
+                            1 => ((s * 0.53).cos() * 12.0) as f32,
+                            _ => ((s * 0.11).sin() * 2.5) as f32,
+                        }
+                    })
+                });
+                let got = index.query_block(&args);
+                for l in 0..L {
+                    let want = index.clearance(args[0][l], args[1][l], args[2][l]);
+                    assert_eq!(got[l], want, "{} trunks, lane {l}", field.cylinders.len());
+                }
+            }
+        }
+        assert_eq!(
+            IndexedField::empty().query_block(&[[0.5f32; 4]; 3]),
+            [1e6; 4]
+        );
     }
 
     #[test]
