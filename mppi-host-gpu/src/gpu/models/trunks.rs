@@ -144,9 +144,26 @@ impl IndexedField {
     }
 
     /// Distance from `(x, y)` to the nearest trunk surface `elapsed` seconds after the field's
-    /// time (negative inside; 1e6 without trunks): the ring search of `obstacle_clearance`,
-    /// stopped once no unvisited ring can hold a closer surface.
+    /// time (negative inside; 1e6 without trunks). A small forest (at most 64 trunks) is
+    /// scanned, a larger one searched ring by ring ([`ring_search`](Self::ring_search), the
+    /// WGSL's `obstacle_clearance`): both give the exact minimum over the trunks.
+    #[inline(always)]
     pub fn clearance(&self, x: f32, y: f32, elapsed: f32) -> f32 {
+        let count = self.bits(5) as usize;
+        if count == 0 {
+            return 1e6;
+        }
+        if count <= SCAN_MAX {
+            // The block scan of one point: the same code, so the same values as a block's.
+            let [d] = self.scan_block(&[[x], [y], [elapsed]], count);
+            return d;
+        }
+        self.ring_search(x, y, elapsed)
+    }
+
+    /// The ring search of `obstacle_clearance`, stopped once no unvisited ring can hold a
+    /// closer surface (1e6 without trunks).
+    pub fn ring_search(&self, x: f32, y: f32, elapsed: f32) -> f32 {
         let count = self.bits(5) as usize;
         if count == 0 {
             return 1e6;
@@ -304,7 +321,7 @@ impl Query<3> for IndexedField {
         }
         let mut out = [0.0; L];
         for (l, o) in out.iter_mut().enumerate() {
-            *o = self.clearance(args[0][l], args[1][l], args[2][l]);
+            *o = self.ring_search(args[0][l], args[1][l], args[2][l]);
         }
         out
     }
@@ -341,7 +358,8 @@ mod tests {
     }
 
     /// The ring search returns what a scan of every trunk does, inside the grid, outside it,
-    /// in a static and a moving forest, at elapsed times up to a horizon and back.
+    /// in a static and a moving forest, at elapsed times up to a horizon and back; so does the
+    /// field's own scan of a small forest.
     #[test]
     fn the_ring_search_finds_the_nearest_surface_of_a_full_scan() {
         for (speed, t) in [(0.0, 0.0), (3.0, 0.0), (3.0, 7.3)] {
@@ -352,17 +370,20 @@ mod tests {
                 let x = ((s * 0.37).sin() * 26.0 + 20.0) as f32;
                 let y = ((s * 0.53).cos() * 12.0) as f32;
                 let elapsed = ((s * 0.11).sin() * 2.5) as f32;
-                let got = index.clearance(x, y, elapsed);
+                let got = index.ring_search(x, y, elapsed);
                 let want = field.clearance_scan(x, y, elapsed);
                 assert_eq!(got, want, "speed {speed} t {t} at ({x}, {y}, {elapsed})");
+                // 60 trunks: the point query scans, to the same value.
+                assert_eq!(index.clearance(x, y, elapsed), got);
                 assert_eq!(index.query([x, y, elapsed]), got);
             }
         }
         assert_eq!(IndexedField::empty().clearance(1.0, 2.0, 0.5), 1e6);
     }
 
-    /// A block of queries gives each point's own answer: scanned for a small forest (static,
-    /// moving with and without walls), searched for a large one.
+    /// A block of queries gives each point's own answer, which is the ring search's: scanned
+    /// for a small forest (static, moving with and without walls, one radius or many),
+    /// searched for a large one.
     #[test]
     fn block_queries_equal_the_point_queries() {
         const L: usize = 16;
@@ -406,8 +427,10 @@ mod tests {
                 });
                 let got = index.query_block(&args);
                 for l in 0..L {
-                    let want = index.clearance(args[0][l], args[1][l], args[2][l]);
+                    let (x, y, e) = (args[0][l], args[1][l], args[2][l]);
+                    let want = index.clearance(x, y, e);
                     assert_eq!(got[l], want, "{} trunks, lane {l}", field.cylinders.len());
+                    assert_eq!(index.ring_search(x, y, e), want, "ring search, lane {l}");
                 }
             }
         }
