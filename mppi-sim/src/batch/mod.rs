@@ -11,6 +11,8 @@
 //!   comparison protocol, the plant [`DiffDriveToGoal`] written once for every engine.
 //! - [`bench`](mod@bench): the whole-control-step benchmark suite (CSV and plots).
 
+use mppi_host_gpu::gpu::models::IndexedField;
+
 pub mod bench;
 pub mod quadrotor;
 
@@ -29,4 +31,3 @@ pub use quadrotor::Quadrotor;
 /// The benchmark's quadrotor: [`ForestFlight`] among [`IndexedField`] trunks as the model of
 /// every engine.
 pub type Flight = mppi_core::plant::PlantModel<ForestFlight<IndexedField>>;
-use mppi_host_gpu::gpu::models::IndexedField;

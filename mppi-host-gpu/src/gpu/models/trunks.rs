@@ -216,25 +216,45 @@ impl IndexedField {
 
 impl IndexedField {
     /// [`clearance`](Self::clearance) at `L` points, every trunk visited across the lanes: the
-    /// same distances, computed the same way, so the same minimum.
+    /// same distances, computed the same way, so the same minimum. With one shared radius `r`
+    /// the scan keeps the smallest squared distance to a centre and takes one square root.
     #[inline(always)]
     fn scan_block<const L: usize>(&self, args: &[[f32; L]; 3], count: usize) -> [f32; L] {
+        let Some(r) = self.shared_radius else {
+            return self.scan_min(args, count, 3.4e38, |d2, r| d2.sqrt() - r);
+        };
+        let mut best = self.scan_min(args, count, f32::INFINITY, |d2, _| d2);
+        // A loop, not `array::map` (whose closure is not inlined into the engine's
+        // instruction-set wrapper).
+        for b in &mut best {
+            *b = b.sqrt() - r;
+        }
+        best
+    }
+
+    /// The smallest `measure(squared distance to trunk k's centre, trunk k's radius)` over the
+    /// trunks, lane by lane, from `init`. `measure` must be monotone in the distance.
+    #[inline(always)]
+    fn scan_min<const L: usize>(
+        &self,
+        args: &[[f32; L]; 3],
+        count: usize,
+        init: f32,
+        measure: impl Fn(f32, f32) -> f32,
+    ) -> [f32; L] {
         let ob = HEADER + self.bits(3) as usize * self.bits(4) as usize + 1 + count;
         let [xs, ys, es] = args;
         let bounded = self.bits(9) != 0;
         let walls = [self.word(10), self.word(11), self.word(12), self.word(13)];
-        if let Some(r) = self.shared_radius {
-            return self.scan_block_shared(args, count, ob, r);
-        }
-        let mut best = [3.4e38f32; L];
+        let mut best = [init; L];
         for k in 0..count {
             let base = ob + WORDS * k;
             let (px, py, r) = (self.word(base), self.word(base + 1), self.word(base + 2));
             let (vx, vy) = (self.word(base + 3), self.word(base + 4));
             if vx == 0.0 && vy == 0.0 {
                 for ((b, x), y) in best.iter_mut().zip(xs).zip(ys) {
-                    let d = ((x - px) * (x - px) + (y - py) * (y - py)).sqrt() - r;
-                    *b = if d < *b { d } else { *b };
+                    let m = measure((x - px) * (x - px) + (y - py) * (y - py), r);
+                    *b = if m < *b { m } else { *b };
                 }
             } else {
                 for (((b, x), y), e) in best.iter_mut().zip(xs).zip(ys).zip(es) {
@@ -243,50 +263,12 @@ impl IndexedField {
                         ox = fold(ox, walls[0], walls[1]);
                         oy = fold(oy, walls[2], walls[3]);
                     }
-                    let d = ((x - ox) * (x - ox) + (y - oy) * (y - oy)).sqrt() - r;
-                    *b = if d < *b { d } else { *b };
+                    let m = measure((x - ox) * (x - ox) + (y - oy) * (y - oy), r);
+                    *b = if m < *b { m } else { *b };
                 }
             }
         }
         best
-    }
-
-    /// [`scan_block`](Self::scan_block) when every trunk has radius `r`: the smallest squared
-    /// distance to a centre, then one square root.
-    #[inline(always)]
-    fn scan_block_shared<const L: usize>(
-        &self,
-        args: &[[f32; L]; 3],
-        count: usize,
-        ob: usize,
-        r: f32,
-    ) -> [f32; L] {
-        let [xs, ys, es] = args;
-        let bounded = self.bits(9) != 0;
-        let walls = [self.word(10), self.word(11), self.word(12), self.word(13)];
-        let mut best = [f32::INFINITY; L];
-        for k in 0..count {
-            let base = ob + WORDS * k;
-            let (px, py) = (self.word(base), self.word(base + 1));
-            let (vx, vy) = (self.word(base + 3), self.word(base + 4));
-            if vx == 0.0 && vy == 0.0 {
-                for ((b, x), y) in best.iter_mut().zip(xs).zip(ys) {
-                    let d2 = (x - px) * (x - px) + (y - py) * (y - py);
-                    *b = if d2 < *b { d2 } else { *b };
-                }
-            } else {
-                for (((b, x), y), e) in best.iter_mut().zip(xs).zip(ys).zip(es) {
-                    let (mut ox, mut oy) = (px + vx * e, py + vy * e);
-                    if bounded {
-                        ox = fold(ox, walls[0], walls[1]);
-                        oy = fold(oy, walls[2], walls[3]);
-                    }
-                    let d2 = (x - ox) * (x - ox) + (y - oy) * (y - oy);
-                    *b = if d2 < *b { d2 } else { *b };
-                }
-            }
-        }
-        best.map(|d2| d2.sqrt() - r)
     }
 }
 
