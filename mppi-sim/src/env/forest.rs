@@ -163,6 +163,9 @@ pub struct OwnedGrid<T> {
     items: Vec<u32>,
     built_at: T,
     bounds: Option<Rect<T>>,
+    /// The obstacles' largest speed and radius: fixed with the obstacles, so found once here
+    /// rather than on every query.
+    extremes: (T, T),
 }
 
 impl<T: Real> OwnedGrid<T> {
@@ -175,7 +178,9 @@ impl<T: Real> OwnedGrid<T> {
     ) -> Result<Self, GridError> {
         let mut cell_start = vec![0u32; layout.cells().saturating_add(1)];
         let mut items = vec![0u32; obstacles.len()];
-        ObstacleGrid::build(layout, &obstacles, t, bounds, &mut cell_start, &mut items)?;
+        let extremes =
+            ObstacleGrid::build(layout, &obstacles, t, bounds, &mut cell_start, &mut items)?
+                .extremes();
         Ok(Self {
             layout,
             obstacles,
@@ -183,6 +188,7 @@ impl<T: Real> OwnedGrid<T> {
             items,
             built_at: t,
             bounds,
+            extremes,
         })
     }
 
@@ -209,6 +215,8 @@ impl<T: Real> OwnedGrid<T> {
             &self.items,
             self.built_at,
             self.bounds,
+            self.extremes.0,
+            self.extremes.1,
         )
     }
 }
@@ -283,6 +291,46 @@ mod tests {
                 let n = view.nearest(x, y, time + 0.7).unwrap();
                 assert!((n.distance - best).abs() < 1e-12);
             }
+        }
+    }
+
+    #[test]
+    fn an_owned_grid_answers_as_one_built_at_the_query_time() {
+        let cfg = ForestConfig {
+            speed: 3.0,
+            ..ForestConfig::default()
+        };
+        let f = Forest::generate(cfg);
+        // Bucketed at 0 and never again, as the comparisons' monitors keep it.
+        let owned = f.grid::<f64>(0.0).unwrap();
+        let fresh = |t: f64| {
+            let (layout, bounds) = (owned.layout, owned.bounds);
+            let mut cell_start = vec![0u32; layout.cells() + 1];
+            let mut items = vec![0u32; f.trunks.len()];
+            let grid = ObstacleGrid::build(
+                layout,
+                &owned.obstacles,
+                t,
+                bounds,
+                &mut cell_start,
+                &mut items,
+            )
+            .unwrap();
+            let extremes = grid.extremes();
+            let answers: Vec<f64> = [(5.0, 1.0), (20.0, -7.0), (38.0, 9.0), (60.0, 0.0)]
+                .iter()
+                .map(|&(x, y)| grid.nearest(x, y, t).unwrap().distance)
+                .collect();
+            (extremes, answers)
+        };
+        for t in [0.0, 0.7, 4.0, 15.0] {
+            let (extremes, answers) = fresh(t);
+            assert_eq!(owned.extremes, extremes);
+            let mine: Vec<f64> = [(5.0, 1.0), (20.0, -7.0), (38.0, 9.0), (60.0, 0.0)]
+                .iter()
+                .map(|&(x, y)| ObstacleIndex::nearest(&owned, x, y, t).unwrap().distance)
+                .collect();
+            assert_eq!(mine, answers, "t = {t}");
         }
     }
 }

@@ -358,9 +358,11 @@ impl<'a, T: Real> ObstacleGrid<'a, T> {
         })
     }
 
-    /// Reassembles a grid from buffers that [`build`](Self::build) filled earlier (used by the
-    /// owning wrapper in `std` builds). Inconsistent buffers give wrong answers, never a panic.
+    /// Reassembles a grid from buffers that [`build`](Self::build) filled earlier, with the
+    /// obstacles' largest speed and radius it found (used by the owning wrapper in `std`
+    /// builds). Inconsistent buffers give wrong answers, never a panic.
     #[cfg(feature = "std")]
+    #[allow(clippy::too_many_arguments)]
     pub(crate) fn from_parts(
         layout: GridLayout<T>,
         obstacles: &'a [Cylinder<T>],
@@ -368,13 +370,9 @@ impl<'a, T: Real> ObstacleGrid<'a, T> {
         items: &'a [u32],
         built_at: T,
         bounds: Option<Rect<T>>,
+        max_speed: T,
+        max_radius: T,
     ) -> Self {
-        let mut max_speed = T::zero();
-        let mut max_radius = T::zero();
-        for o in obstacles {
-            max_speed = max_speed.max(o.speed());
-            max_radius = max_radius.max(o.radius);
-        }
         Self {
             layout,
             obstacles,
@@ -400,6 +398,12 @@ impl<'a, T: Real> ObstacleGrid<'a, T> {
     /// The obstacles the grid indexes.
     pub fn obstacles(&self) -> &'a [Cylinder<T>] {
         self.obstacles
+    }
+
+    /// The largest speed and the largest radius of the obstacles (the search's slack).
+    #[cfg(feature = "std")]
+    pub(crate) fn extremes(&self) -> (T, T) {
+        (self.max_speed, self.max_radius)
     }
 
     /// The reflecting bounds of moving obstacles.
