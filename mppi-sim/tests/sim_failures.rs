@@ -7,7 +7,7 @@ use mppi_core::{
 use mppi_sim::costs::cartpole::CartPoleCost;
 use mppi_sim::engine::{CpuEngine, EngineError, FallbackEngine, SimEngine};
 use mppi_sim::models::cartpole::CartPoleVelocity;
-use mppi_sim::sim::{Monitor, SimError, SimSettings, run_episode};
+use mppi_sim::sim::{Monitor, MppiController, SimError, SimSettings, run_episode};
 use nalgebra::{SMatrix, SVector};
 
 const N: usize = 10;
@@ -88,8 +88,9 @@ fn stop_policy_ends_the_episode_naming_the_step_and_time() {
     let x0 = SVector::<f64, 4>::new(0.0, 0.2, 0.0, 0.0);
     let err = run_episode(
         &model,
-        &mut mppi,
-        &mut engine,
+        &mut MppiController::new(&mut mppi, &mut engine)
+            .with_settings(&settings(0.4))
+            .unwrap(),
         &Swing(Cp::default()),
         &x0,
         &settings(0.4),
@@ -120,8 +121,9 @@ fn fallback_policy_continues_on_the_cpu_engine_and_matches_it() {
         let mut mppi = Mppi::<f64, 4, 1, N>::new(params()).unwrap();
         run_episode(
             &model,
-            &mut mppi,
-            engine,
+            &mut MppiController::new(&mut mppi, engine)
+                .with_settings(&settings(0.4))
+                .unwrap(),
             &Swing(Cp::default()),
             &x0,
             &settings(0.4),
@@ -173,8 +175,9 @@ fn a_model_blowing_up_in_the_rollouts_stops_the_episode_with_its_step_and_time()
     let mut engine = mppi_sim::engine::CpuEngine(ReferenceEngine::new(m, Cp::default()));
     let err = run_episode(
         &m,
-        &mut mppi,
-        &mut engine,
+        &mut MppiController::new(&mut mppi, &mut engine)
+            .with_settings(&settings(2.0))
+            .unwrap(),
         &Swing(Cp::default()),
         &SVector::zeros(),
         &settings(2.0),
@@ -203,8 +206,9 @@ fn a_plant_blowing_up_stops_the_episode_with_its_step_and_time() {
     let mut engine = reference();
     let err = run_episode(
         &plant,
-        &mut mppi,
-        &mut engine,
+        &mut MppiController::new(&mut mppi, &mut engine)
+            .with_settings(&settings(2.0))
+            .unwrap(),
         &Swing(Cp::default()),
         &SVector::zeros(),
         &settings(2.0),
@@ -293,8 +297,9 @@ fn episode_with<P: Dynamics<f64, 4, 1>>(
     let mut engine = ReferenceEngine::new(Model::default(), Cp::default());
     run_episode(
         plant,
-        &mut mppi,
-        &mut engine,
+        &mut MppiController::new(&mut mppi, &mut engine)
+            .with_settings(settings)
+            .unwrap(),
         &Swing(Cp::default()),
         &SVector::zeros(),
         settings,

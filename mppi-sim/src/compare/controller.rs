@@ -1,6 +1,6 @@
 //! The MPPI controller of the comparisons, one definition for Figs. 3-5, 7-8 and 9-10: the
-//! `[controller]` table of their files (the paper's settings when it is absent) and the tick
-//! that runs it on the chosen CPU engine.
+//! `[controller]` table of their files (the paper's settings when it is absent), built into the
+//! closed loop's [`MppiController`] on the chosen CPU engine.
 //!
 //! ```toml
 //! [controller]
@@ -17,14 +17,12 @@
 //! `docs/averaging.md`).
 
 use mppi_core::update::{EssTarget, Temperature};
-use mppi_core::{Cost, Dynamics, Mppi, MppiParams, ReferenceEngine, UpdateStatus};
-use mppi_host_gpu::cpu::ThreadedEngine;
-use nalgebra::SVector;
+use mppi_core::{Cost, Dynamics, Mppi, MppiParams, ReferenceEngine, RolloutEngine};
 use serde::Deserialize;
 
 use super::CompareError;
-use crate::engine::EngineKind;
-use crate::sim::{MAX_ITERATIONS, optimise};
+use crate::engine::{BoxedEngine, CpuEngine, EngineKind, cpu_engine};
+use crate::sim::{MAX_ITERATIONS, MppiController};
 use crate::smoothing::PlanSmoother;
 
 /// The `[controller]` table: the settings of the averaging controller (issue 12) that differ
@@ -97,7 +95,7 @@ impl ControllerSettings {
     pub fn build<const NX: usize, const NU: usize, const N: usize>(
         &self,
         params: MppiParams<f64, NU>,
-    ) -> Result<Controller<NX, NU, N>, CompareError> {
+    ) -> Result<MppiSetup<NX, NU, N>, CompareError> {
         if !(1..=MAX_ITERATIONS).contains(&self.iterations) {
             return Err(CompareError::Run(format!(
                 "controller.iterations: {} is outside [1, {MAX_ITERATIONS}]",
@@ -113,53 +111,50 @@ impl ControllerSettings {
         };
         let mppi = Mppi::new(self.apply(params))
             .map_err(|e| CompareError::Run(format!("controller: {e}")))?;
-        Ok(Controller {
+        Ok(MppiSetup {
             mppi,
             engine: self.engine_kind()?,
-            iterations: self.iterations,
+            passes: self.iterations,
             smoother,
         })
     }
 }
 
-/// An MPPI controller of the comparisons: the passes of a tick, the smoothing, the shift.
+/// An MPPI controller of the comparisons, checked: the core's controller, the engine to run it
+/// on, its passes per tick and its smoothing.
 #[derive(Clone, Debug)]
-pub struct Controller<const NX: usize, const NU: usize, const N: usize> {
+pub struct MppiSetup<const NX: usize, const NU: usize, const N: usize> {
     mppi: Mppi<f64, NX, NU, N>,
     engine: EngineKind,
-    iterations: usize,
+    passes: usize,
     smoother: Option<PlanSmoother>,
 }
 
-impl<const NX: usize, const NU: usize, const N: usize> Controller<NX, NU, N> {
-    /// One control tick from state `x` at time `t` with the rollouts of `dynamics` and `cost`:
-    /// the passes, the smoothing, then the plan's first control (the plan shifts). Returns the
-    /// control and the last pass's status.
-    pub fn tick<D, C>(
-        &mut self,
-        dynamics: D,
-        cost: C,
-        x: &SVector<f64, NX>,
-        t: f64,
-    ) -> (SVector<f64, NU>, UpdateStatus<f64>)
+impl<const NX: usize, const NU: usize, const N: usize> MppiSetup<NX, NU, N> {
+    /// The engine of these settings for `dynamics` and `cost`.
+    pub fn engine<'a, D, C>(&self, dynamics: D, cost: C) -> BoxedEngine<'a, C, NX, NU, N>
     where
-        D: Dynamics<f64, NX, NU> + Sync,
-        C: Cost<f64, NX> + Sync,
+        D: Dynamics<f64, NX, NU> + Sync + Send + 'a,
+        C: Cost<f64, NX> + Sync + Send + 'a,
     {
-        // At most MAX_ITERATIONS passes (`build` checked it).
-        let (mppi, n, smoother) = (&mut self.mppi, self.iterations, self.smoother.as_ref());
-        let status = if self.engine == EngineKind::Reference {
-            let mut engine = ReferenceEngine::<_, _, f64, NU, N>::new(dynamics, cost);
-            optimise(mppi, &mut engine, x, t, n, smoother)
+        if self.engine == EngineKind::Reference {
+            Box::new(CpuEngine(ReferenceEngine::new(dynamics, cost)))
         } else {
-            let mut engine = ThreadedEngine::<_, _, f64, NU, N>::new(dynamics, cost);
-            optimise(mppi, &mut engine, x, t, n, smoother)
-        };
-        let status = match status {
-            Ok(s) => s,
-            Err(never) => match never {},
-        };
-        (self.mppi.advance(), status)
+            cpu_engine(dynamics, cost)
+        }
+    }
+
+    /// The closed loop's controller: this MPPI on `engine`.
+    pub fn controller<'a, E>(
+        &'a mut self,
+        engine: &'a mut E,
+    ) -> Result<MppiController<'a, E, NX, NU, N>, CompareError>
+    where
+        E: RolloutEngine<f64, NX, NU, N> + ?Sized,
+    {
+        MppiController::new(&mut self.mppi, engine)
+            .with_passes(self.passes, self.smoother.as_ref())
+            .map_err(|e| CompareError::Run(format!("controller.{e}")))
     }
 }
 

@@ -22,10 +22,11 @@ use super::svg::{COLORS, Plot, Series, Style};
 use super::{CompareError, write_file};
 use crate::costs::quadrotor::{ForestCost, ForestScene};
 use crate::ddp::forest::DdpForestCost;
-use crate::ddp::{DdpSettings, MpcDdp};
+use crate::ddp::{DdpController, DdpSettings, MpcDdp};
 use crate::env::forest::{Forest, ForestConfig};
-use crate::integrate::rk4;
+use crate::env::obstacles::ObstacleIndex;
 use crate::models::quadrotor::{QUAD_NU, QUAD_NX, Quadrotor};
+use crate::sim::{Controller, Monitor, SimError, SimSettings, run_episode};
 
 /// Planning horizon of both controllers: 50 steps = 1 s at 50 Hz.
 pub const FOREST_N: usize = 50;
@@ -142,48 +143,101 @@ impl ForestExperiment {
     }
 }
 
-fn fly(
+/// What the closed loop watches in a forest flight: a crash (ground or trunk, inflated by the
+/// vehicle radius) and the far edge; its cost is the vehicle's forest cost toward the goal.
+struct ForestMonitor<G> {
+    scene: ForestScene<f64, G>,
+    goal: Vector3<f64>,
+    x_max: f64,
+}
+
+fn position(x: &SVector<f64, QUAD_NX>) -> Vector3<f64> {
+    Vector3::new(x[0], x[1], x[2])
+}
+
+impl<G: ObstacleIndex<f64>> Monitor<QUAD_NX> for ForestMonitor<G> {
+    fn cost(&self, x: &SVector<f64, QUAD_NX>, t: f64) -> f64 {
+        let v = Vector3::new(x[3], x[4], x[5]);
+        self.scene
+            .vehicle_cost(&position(x), &v, x[8], &self.goal, t)
+    }
+    fn crashed(&self, x: &SVector<f64, QUAD_NX>, t: f64) -> bool {
+        self.scene.crashed(&position(x), t)
+    }
+    fn reached(&self, x: &SVector<f64, QUAD_NX>, _t: f64) -> bool {
+        x[0] >= self.x_max
+    }
+}
+
+/// One flight of `controller` through `forest` ([`run_episode`]); `date(controller, t)` sets the
+/// rollouts' clock before each tick. The controllers command the deviation from hover
+/// ([`Offset`]). A flight whose state blows up counts as crashed where it was found (its path is
+/// not kept).
+fn fly<C>(
     exp: &ForestExperiment,
     forest: &Forest,
-    mut control: impl FnMut(&SVector<f64, QUAD_NX>, f64) -> Result<SVector<f64, QUAD_NU>, CompareError>,
-) -> Result<Flight, CompareError> {
+    controller: &mut C,
+    mut date: impl FnMut(&mut C, f64),
+) -> Result<Flight, CompareError>
+where
+    C: Controller<QUAD_NX, QUAD_NU>,
+    C::Error: core::fmt::Display,
+{
     let quad = Quadrotor::<f64>::default();
-    let grid = forest.grid::<f64>(0.0).map_err(CompareError::from_debug)?;
-    let scene = ForestScene::new(grid.view());
-    let s = forest.config.start;
-    let mut x = quad.hover_state(s[0], s[1], s[2]);
-    let mut flight = Flight {
-        path: vec![Vector3::new(s[0], s[1], s[2])],
-        outcome: Outcome::TimedOut,
-        time: exp.time_limit,
-        min_clearance: f64::INFINITY,
-        mean_speed: 0.0,
+    let plant = Offset {
+        model: quad,
+        trim: quad.hover_control(),
     };
-    let ticks = (exp.time_limit / exp.dt).round() as usize;
-    let mut speed = 0.0;
-    for tick in 0..ticks {
-        let t = tick as f64 * exp.dt;
-        // The controllers command the deviation from hover (see `offset`).
-        let u = control(&x, t)? + quad.hover_control();
-        x = rk4(&quad, &x, &u, t, exp.dt, exp.plant_substeps.max(1));
-        let p = Vector3::new(x[0], x[1], x[2]);
-        let t1 = t + exp.dt;
-        flight.path.push(p);
-        speed += Vector3::new(x[3], x[4], x[5]).norm();
-        flight.min_clearance = flight.min_clearance.min(scene.clearance(p.x, p.y, t1));
-        if !x.iter().all(|v| v.is_finite()) || scene.crashed(&p, t1) {
-            flight.outcome = Outcome::Crashed;
-            flight.time = t1;
-            break;
+    let grid = forest.grid::<f64>(0.0).map_err(CompareError::from_debug)?;
+    let g = forest.config.goal;
+    let monitor = ForestMonitor {
+        scene: ForestScene::new(grid.view()),
+        goal: Vector3::new(g[0], g[1], g[2]),
+        x_max: forest.config.area.x_max,
+    };
+    let s = forest.config.start;
+    let x0 = quad.hover_state(s[0], s[1], s[2]);
+    let settings = SimSettings {
+        duration: exp.time_limit,
+        substeps: exp.plant_substeps.max(1),
+        stop_at_goal: true,
+        ..SimSettings::default()
+    };
+    let ep = match run_episode(&plant, controller, &monitor, &x0, &settings, |c, t, _| {
+        date(c, t);
+    }) {
+        Ok(ep) => ep,
+        Err(SimError::NonFinite { time, .. } | SimError::StateGuard { time, .. }) => {
+            return Ok(Flight {
+                path: vec![position(&x0)],
+                outcome: Outcome::Crashed,
+                time,
+                min_clearance: f64::NAN,
+                mean_speed: f64::NAN,
+            });
         }
-        if p.x >= forest.config.area.x_max {
-            flight.outcome = Outcome::Through;
-            flight.time = t1;
-            break;
-        }
-    }
-    flight.mean_speed = speed / (flight.path.len().saturating_sub(1).max(1)) as f64;
-    Ok(flight)
+        Err(e) => return Err(CompareError::Run(e.to_string())),
+    };
+    let m = &ep.metrics;
+    let (outcome, time) = match (m.crashed, m.time_to_goal) {
+        (true, _) => (Outcome::Crashed, ep.times.last().copied().unwrap_or(0.0)),
+        (false, Some(t)) => (Outcome::Through, t),
+        (false, None) => (Outcome::TimedOut, exp.time_limit),
+    };
+    let after = || ep.states.iter().zip(&ep.times).skip(1);
+    let min_clearance = after()
+        .map(|(x, t)| monitor.scene.clearance(x[0], x[1], *t))
+        .fold(f64::INFINITY, f64::min);
+    let speed: f64 = after()
+        .map(|(x, _)| Vector3::new(x[3], x[4], x[5]).norm())
+        .fold(0.0, |a, v| a + v);
+    Ok(Flight {
+        path: ep.states.iter().map(position).collect(),
+        outcome,
+        time,
+        min_clearance,
+        mean_speed: speed / ep.states.len().saturating_sub(1).max(1) as f64,
+    })
 }
 
 /// MPPI's flight through `forest` with noise seed `seed`.
@@ -211,7 +265,7 @@ pub fn fly_mppi(
         noise_correlation: 0.0,
         seed,
     };
-    let mut mppi = exp.controller.build::<QUAD_NX, QUAD_NU, FOREST_N>(params)?;
+    let mut setup = exp.controller.build::<QUAD_NX, QUAD_NU, FOREST_N>(params)?;
     let grid = forest.grid::<f64>(0.0).map_err(CompareError::from_debug)?;
     let g = forest.config.goal;
     let mut scene = ForestScene::new(grid.view());
@@ -224,10 +278,10 @@ pub fn fly_mppi(
         model: quad,
         trim: quad.hover_control(),
     };
-    fly(exp, forest, |x, t| {
-        let mut cost = cost;
-        cost.scene.start_time = t;
-        Ok(mppi.tick(model, cost, x, t).0)
+    let mut engine = setup.engine(model, cost);
+    let mut controller = setup.controller(&mut *engine)?;
+    fly(exp, forest, &mut controller, |c, t| {
+        c.engine.cost_mut().scene.start_time = t;
     })
 }
 
@@ -239,7 +293,7 @@ pub fn fly_ddp(exp: &ForestExperiment, forest: &Forest) -> Result<Flight, Compar
         iterations: exp.ddp_iterations,
         ..DdpSettings::default()
     };
-    let mut mpc = MpcDdp::<QUAD_NX, QUAD_NU>::new(
+    let mpc = MpcDdp::<QUAD_NX, QUAD_NU>::new(
         settings,
         exp.dt,
         FOREST_N,
@@ -252,17 +306,16 @@ pub fn fly_ddp(exp: &ForestExperiment, forest: &Forest) -> Result<Flight, Compar
     let a = forest.config.area;
     let bounds = forest.is_moving().then_some(a);
     let mut cost = DdpForestCost::new(forest.config.goal, forest.trunks.clone(), bounds);
-    let model = Offset {
-        model: quad,
-        trim: quad.hover_control(),
-    };
     cost.dt = exp.dt;
-    fly(exp, forest, |x, t| {
-        cost.start_time = t;
-        mpc.step(&model, &cost, x, t)
-            .map(|o| o.control)
-            .map_err(CompareError::from_debug)
-    })
+    let mut controller = DdpController {
+        mpc,
+        model: Offset {
+            model: quad,
+            trim: quad.hover_control(),
+        },
+        cost,
+    };
+    fly(exp, forest, &mut controller, |c, t| c.cost.start_time = t)
 }
 
 fn outcome_name(o: Outcome) -> &'static str {

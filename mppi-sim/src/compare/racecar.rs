@@ -18,9 +18,9 @@ use super::stats::summarize;
 use super::svg::{COLORS, Plot, Series, Style};
 use super::{CompareError, write_file};
 use crate::costs::racecar::RaceTrackCost;
-use crate::ddp::{DdpSettings, MpcDdp};
-use crate::integrate::rk4;
+use crate::ddp::{DdpController, DdpSettings, MpcDdp};
 use crate::models::racecar::RaceCar;
+use crate::sim::{Controller, Monitor, SimError, SimSettings, run_episode};
 
 /// Planning horizon of both controllers: 75 steps = 1.5 s at 50 Hz (the paper: about 2 s from
 /// corner entry to exit; a shorter horizon keeps the CPU sweep affordable).
@@ -99,9 +99,6 @@ pub struct RaceRun {
 }
 
 impl RaceConfig {
-    fn ticks(&self) -> usize {
-        (self.duration / self.dt).round().max(1.0) as usize
-    }
     fn noise_cov(&self) -> SMatrix<f64, 2, 2> {
         SMatrix::<f64, 2, 2>::from_diagonal(&SVector::<f64, 2>::new(
             self.sigma_steer.powi(2),
@@ -121,29 +118,43 @@ impl RaceConfig {
     }
 }
 
-fn closed_loop(
-    cfg: &RaceConfig,
-    mut control: impl FnMut(&SVector<f64, 8>, f64) -> Result<SVector<f64, 2>, CompareError>,
-) -> Result<RaceRun, CompareError> {
-    let car = RaceCar::<f64>::default();
-    let cost = RaceTrackCost::<f64>::default();
-    let mut x = SVector::<f64, 8>::from(cfg.x0);
-    let mut run = RaceRun {
-        states: vec![x],
-        controls: Vec::new(),
-        avg_cost: 0.0,
-    };
-    let mut total = 0.0;
-    for tick in 0..cfg.ticks() {
-        let t = tick as f64 * cfg.dt;
-        let u = control(&x, t)?;
-        x = rk4(&car, &x, &u, t, cfg.dt, cfg.plant_substeps.max(1));
-        total += cost.running(&x, 0);
-        run.states.push(x);
-        run.controls.push(u);
+/// The track's state cost `q(x)` on the true car (no crash, no goal: the run lasts `duration`).
+struct RaceMonitor(RaceTrackCost<f64>);
+
+impl Monitor<8> for RaceMonitor {
+    fn cost(&self, x: &SVector<f64, 8>, _t: f64) -> f64 {
+        self.0.running(x, 0)
     }
-    run.avg_cost = total / cfg.ticks() as f64;
-    Ok(run)
+}
+
+/// One closed-loop run of `controller` ([`run_episode`]). A run whose state blows up or runs
+/// away has no average cost (NaN: Fig. 3 counts it at the cap).
+fn closed_loop<C>(cfg: &RaceConfig, controller: &mut C) -> Result<RaceRun, CompareError>
+where
+    C: Controller<8, 2>,
+    C::Error: core::fmt::Display,
+{
+    let settings = SimSettings {
+        duration: cfg.duration,
+        substeps: cfg.plant_substeps.max(1),
+        ..SimSettings::default()
+    };
+    let monitor = RaceMonitor(RaceTrackCost::default());
+    let x0 = SVector::<f64, 8>::from(cfg.x0);
+    let car = RaceCar::<f64>::default();
+    match run_episode(&car, controller, &monitor, &x0, &settings, |_, _, _| {}) {
+        Ok(ep) => Ok(RaceRun {
+            avg_cost: ep.running_costs.iter().sum::<f64>() / ep.metrics.steps.max(1) as f64,
+            states: ep.states,
+            controls: ep.controls,
+        }),
+        Err(SimError::NonFinite { .. } | SimError::StateGuard { .. }) => Ok(RaceRun {
+            states: vec![x0],
+            controls: Vec::new(),
+            avg_cost: f64::NAN,
+        }),
+        Err(e) => Err(CompareError::Run(e.to_string())),
+    }
 }
 
 /// One MPPI run with exploration `nu`, `k` rollouts and noise seed `seed`.
@@ -164,11 +175,9 @@ pub fn run_mppi(cfg: &RaceConfig, nu: f64, k: usize, seed: u64) -> Result<RaceRu
         noise_correlation: 0.0,
         seed,
     };
-    let mut mppi = cfg.controller.build::<8, 2, RACE_N>(params)?;
-    closed_loop(cfg, |x, t| {
-        let car = RaceCar::<f64>::default();
-        Ok(mppi.tick(car, RaceTrackCost::<f64>::default(), x, t).0)
-    })
+    let mut setup = cfg.controller.build::<8, 2, RACE_N>(params)?;
+    let mut engine = setup.engine(RaceCar::<f64>::default(), RaceTrackCost::<f64>::default());
+    closed_loop(cfg, &mut setup.controller(&mut *engine)?)
 }
 
 /// One MPC-DDP run.
@@ -178,7 +187,7 @@ pub fn run_ddp(cfg: &RaceConfig) -> Result<RaceRun, CompareError> {
         iterations: cfg.ddp_iterations,
         ..DdpSettings::default()
     };
-    let mut mpc = MpcDdp::<8, 2>::new(
+    let mpc = MpcDdp::<8, 2>::new(
         settings,
         cfg.dt,
         RACE_N,
@@ -188,13 +197,14 @@ pub fn run_ddp(cfg: &RaceConfig) -> Result<RaceRun, CompareError> {
         SVector::zeros(),
     )
     .map_err(CompareError::from_debug)?;
-    let car = RaceCar::<f64>::default();
-    let cost = RaceTrackCost::<f64>::default();
-    closed_loop(cfg, |x, t| {
-        mpc.step(&car, &cost, x, t)
-            .map(|o| o.control)
-            .map_err(CompareError::from_debug)
-    })
+    closed_loop(
+        cfg,
+        &mut DdpController {
+            mpc,
+            model: RaceCar::<f64>::default(),
+            cost: RaceTrackCost::<f64>::default(),
+        },
+    )
 }
 
 /// Fig. 3: the `(nu, K)` sweep of MPPI with `seeds` repetitions, and MPC-DDP (deterministic,

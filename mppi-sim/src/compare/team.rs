@@ -21,10 +21,10 @@ use super::svg::{COLORS, Plot, Series, Style};
 use super::{CompareError, write_file};
 use crate::costs::quadrotor::ForestScene;
 use crate::costs::team::TeamForestCost;
-use crate::env::forest::{Forest, ForestConfig};
-use crate::integrate::rk4;
+use crate::env::forest::{Forest, ForestConfig, OwnedGrid};
 use crate::models::quadrotor::{QUAD_NX, Quadrotor};
 use crate::models::team::Team;
+use crate::sim::{Monitor, SimError, SimSettings, run_episode};
 
 /// Planning horizon: 50 steps = 1 s at 50 Hz.
 pub const TEAM_N: usize = 50;
@@ -131,7 +131,47 @@ impl TeamExperiment {
     }
 }
 
-/// One flight of an `M`-vehicle team (`NX = 16 M`, `NU = 4 M`).
+/// What the closed loop watches in a team flight: a crash (two vehicles colliding, any vehicle
+/// in a trunk or on the ground) and every vehicle past the far edge; its cost is the team's.
+struct TeamMonitor<const M: usize, const NX: usize, const NU: usize> {
+    team: Team<f64, M, NX, NU>,
+    cost: TeamForestCost<f64, OwnedGrid<f64>, M, NX>,
+    x_max: f64,
+}
+
+impl<const M: usize, const NX: usize, const NU: usize> TeamMonitor<M, NX, NU> {
+    fn positions(&self, x: &SVector<f64, NX>) -> impl Iterator<Item = Vector3<f64>> {
+        let vehicles: [_; M] = core::array::from_fn(|i| self.team.vehicle(x, i));
+        vehicles.into_iter().map(|v| Vector3::new(v[0], v[1], v[2]))
+    }
+
+    /// Why the team crashed at `x` (time `t`), if it did.
+    fn crash(&self, x: &SVector<f64, NX>, t: f64) -> Option<&'static str> {
+        if self.cost.collided(x) {
+            Some("collision")
+        } else if self.positions(x).any(|p| self.cost.scene.crashed(&p, t)) {
+            Some("trunk or ground")
+        } else {
+            None
+        }
+    }
+}
+
+impl<const M: usize, const NX: usize, const NU: usize> Monitor<NX> for TeamMonitor<M, NX, NU> {
+    fn cost(&self, x: &SVector<f64, NX>, t: f64) -> f64 {
+        self.cost.running_at(x, t)
+    }
+    fn crashed(&self, x: &SVector<f64, NX>, t: f64) -> bool {
+        self.crash(x, t).is_some()
+    }
+    fn reached(&self, x: &SVector<f64, NX>, _t: f64) -> bool {
+        self.positions(x).all(|p| p.x >= self.x_max)
+    }
+}
+
+/// One flight of an `M`-vehicle team (`NX = 16 M`, `NU = 4 M`) through the one closed loop
+/// ([`run_episode`]). The controller commands each rotor's deviation from hover ([`Offset`]).
+/// A flight whose state blows up ends `diverged` where it was found (its paths are not kept).
 pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
     exp: &TeamExperiment,
     rollouts: usize,
@@ -141,7 +181,7 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
     let quad = Quadrotor::<f64>::default();
     let team = Team::<f64, M, NX, NU>::new(quad).map_err(CompareError::from_debug)?;
     let forest = exp.forest(speed, seed + 1);
-    let mut grid = forest.grid::<f64>(0.0).map_err(CompareError::from_debug)?;
+    let grid = forest.grid::<f64>(0.0).map_err(CompareError::from_debug)?;
     let (s, g) = (forest.config.start, forest.config.goal);
     let starts: [SVector<f64, QUAD_NX>; M] = core::array::from_fn(|i| {
         let (dx, dy) = slot(i, M);
@@ -173,61 +213,89 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
         noise_correlation: 0.0,
         seed,
     };
-    let mut mppi = exp.controller.build::<NX, NU, TEAM_N>(params)?;
-    let mut x = team.stack(&starts);
-    let mut flight = TeamFlight {
-        paths: starts
-            .iter()
-            .map(|v| vec![Vector3::new(v[0], v[1], v[2])])
-            .collect(),
-        success: false,
-        time: exp.time_limit,
-        reason: "timed_out",
+    let mut setup = exp.controller.build::<NX, NU, TEAM_N>(params)?;
+    let mut scene = ForestScene::new(grid.clone());
+    scene.dt = exp.dt;
+    let cost =
+        TeamForestCost::<f64, _, M, NX>::new(scene, goals).map_err(CompareError::from_debug)?;
+    // The monitor's copy stays bucketed at time 0: the nearest-trunk search is exact at any
+    // time (it widens by the trunks' drift), so it sees what the rollouts' re-bucketed copy sees.
+    let monitor = TeamMonitor {
+        team,
+        cost: cost.clone(),
+        x_max: forest.config.area.x_max,
     };
-    let ticks = (exp.time_limit / exp.dt).round() as usize;
-    let x_max = forest.config.area.x_max;
-    for tick in 0..ticks {
-        let t = tick as f64 * exp.dt;
-        if forest.is_moving() {
-            grid.rebuild(t).map_err(CompareError::from_debug)?;
-        }
-        let mut scene = ForestScene::new(grid.view());
-        scene.dt = exp.dt;
-        scene.start_time = t;
-        let cost =
-            TeamForestCost::<f64, _, M, NX>::new(scene, goals).map_err(CompareError::from_debug)?;
-        let model = Offset {
-            model: team,
-            trim: hover,
-        };
-        let u = mppi.tick(model, cost, &x, t).0 + hover;
-        x = rk4(&team, &x, &u, t, exp.dt, exp.plant_substeps.max(1));
-        let t1 = t + exp.dt;
-        let mut reason = if !x.iter().all(|v| v.is_finite()) {
-            Some("diverged")
-        } else if cost.collided(&x) {
-            Some("collision")
-        } else {
-            None
-        };
-        let mut all_through = true;
-        for (i, path) in flight.paths.iter_mut().enumerate() {
-            let v = team.vehicle(&x, i);
-            let p = Vector3::new(v[0], v[1], v[2]);
-            path.push(p);
-            if reason.is_none() && cost.scene.crashed(&p, t1) {
-                reason = Some("trunk or ground");
+    let plant = Offset {
+        model: team,
+        trim: hover,
+    };
+    let mut engine = setup.engine(plant, cost);
+    let mut controller = setup.controller(&mut *engine)?;
+    let x0 = team.stack(&starts);
+    let settings = SimSettings {
+        duration: exp.time_limit,
+        substeps: exp.plant_substeps.max(1),
+        stop_at_goal: true,
+        ..SimSettings::default()
+    };
+    let moving = forest.is_moving();
+    let mut rebuilt = Ok(());
+    let episode = run_episode(
+        &plant,
+        &mut controller,
+        &monitor,
+        &x0,
+        &settings,
+        |c, t, _| {
+            let scene = &mut c.engine.cost_mut().scene;
+            scene.start_time = t;
+            if moving && rebuilt.is_ok() {
+                rebuilt = scene.grid.rebuild(t);
             }
-            all_through &= p.x >= x_max;
+        },
+    );
+    rebuilt.map_err(CompareError::from_debug)?;
+    let ep = match episode {
+        Ok(ep) => ep,
+        Err(SimError::NonFinite { time, .. } | SimError::StateGuard { time, .. }) => {
+            return Ok(TeamFlight {
+                paths: starts
+                    .iter()
+                    .map(|v| vec![Vector3::new(v[0], v[1], v[2])])
+                    .collect(),
+                success: false,
+                time,
+                reason: "diverged",
+            });
         }
-        if reason.is_some() || all_through {
-            flight.success = reason.is_none();
-            flight.reason = reason.unwrap_or("through");
-            flight.time = t1;
-            break;
+        Err(e) => return Err(CompareError::Run(e.to_string())),
+    };
+    let m = &ep.metrics;
+    let end = ep.times.last().copied().unwrap_or(0.0);
+    let (reason, time) = match (m.crashed, m.time_to_goal) {
+        (true, _) => {
+            let last = ep.states.last().copied().unwrap_or(x0);
+            (monitor.crash(&last, end).unwrap_or("trunk or ground"), end)
         }
-    }
-    Ok(flight)
+        (false, Some(t)) => ("through", t),
+        (false, None) => ("timed_out", exp.time_limit),
+    };
+    Ok(TeamFlight {
+        paths: (0..M)
+            .map(|i| {
+                ep.states
+                    .iter()
+                    .map(|x| {
+                        let v = team.vehicle(x, i);
+                        Vector3::new(v[0], v[1], v[2])
+                    })
+                    .collect()
+            })
+            .collect(),
+        success: reason == "through",
+        time,
+        reason,
+    })
 }
 
 fn fly_team_of_size(
@@ -331,6 +399,7 @@ pub fn fig9_10(exp: &TeamExperiment, out: &Path) -> Result<String, CompareError>
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::integrate::rk4;
 
     #[test]
     fn hovering_team_stays_put_under_the_plant() {

@@ -19,4 +19,4 @@ pub mod mpc;
 pub use ad::Ad;
 pub use derivs::{DiffCost, DiffDynamics, Generic, Rescale};
 pub use ilqr::{DdpError, DdpSettings, Ilqr, SolveReport};
-pub use mpc::MpcDdp;
+pub use mpc::{DdpController, MpcDdp};

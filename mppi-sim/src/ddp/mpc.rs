@@ -8,6 +8,7 @@ use nalgebra::{SMatrix, SVector};
 
 use super::ilqr::{DdpError, DdpSettings, Ilqr, SolveReport};
 use super::{DiffCost, DiffDynamics};
+use crate::sim::{Controller, Tick};
 
 /// What one control tick produced.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -91,6 +92,39 @@ impl<const NX: usize, const NU: usize> MpcDdp<NX, NU> {
     }
 }
 
+/// MPC-DDP with its model and cost, behind the closed loop's [`Controller`]: each tick is one
+/// [`MpcDdp::step`]. The fields are public so that a scenario's hook can date the cost (a moving
+/// forest's clock) before each tick.
+#[derive(Clone, Debug)]
+pub struct DdpController<D, C, const NX: usize, const NU: usize> {
+    /// The receding-horizon solver.
+    pub mpc: MpcDdp<NX, NU>,
+    /// The model it plans with.
+    pub model: D,
+    /// The cost it plans with.
+    pub cost: C,
+}
+
+impl<D, C, const NX: usize, const NU: usize> Controller<NX, NU> for DdpController<D, C, NX, NU>
+where
+    D: DiffDynamics<NX, NU>,
+    C: DiffCost<NX>,
+{
+    type Error = DdpError;
+
+    fn period(&self) -> f64 {
+        self.mpc.solver.dt()
+    }
+
+    fn tick(&mut self, x: &SVector<f64, NX>, t: f64) -> Result<Tick<NU>, DdpError> {
+        let out = self.mpc.step(&self.model, &self.cost, x, t)?;
+        Ok(Tick {
+            control: out.control,
+            status: None,
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -120,5 +154,71 @@ mod tests {
         assert!(second.report.cost <= second.report.initial_cost);
         assert!(first.control.iter().all(|u| u.abs() <= 3.0));
         let _ = &mut probe;
+    }
+
+    #[test]
+    fn the_closed_loop_drives_mpc_ddp_like_a_hand_written_loop() {
+        use crate::integrate::rk4;
+        use crate::sim::{Monitor, SimSettings, run_episode};
+
+        struct Distance;
+        impl Monitor<4> for Distance {
+            fn cost(&self, x: &SVector<f64, 4>, _t: f64) -> f64 {
+                x.norm_squared()
+            }
+        }
+        let (lo, hi) = (SVector::repeat(-3.0), SVector::repeat(3.0));
+        let r = SMatrix::<f64, 2, 2>::identity() * 0.05;
+        let dt = 0.02;
+        let new =
+            || MpcDdp::<4, 2>::new(DdpSettings::default(), dt, 25, r, lo, hi, SVector::zeros());
+        let x0 = SVector::<f64, 4>::new(0.5, 0.3, 0.0, 0.0);
+
+        let mut mpc = new().unwrap();
+        let (mut x, mut states, mut controls) = (x0, vec![x0], Vec::new());
+        for k in 0..10 {
+            let t = k as f64 * dt;
+            let u = mpc
+                .step(&Generic(Toy), &Generic(ToyCost), &x, t)
+                .unwrap()
+                .control;
+            x = rk4(&Toy, &x, &u, t, dt, 3);
+            states.push(x);
+            controls.push(u);
+        }
+
+        let mut controller = DdpController {
+            mpc: new().unwrap(),
+            model: Generic(Toy),
+            cost: Generic(ToyCost),
+        };
+        assert_eq!(controller.period(), dt);
+        let settings = SimSettings {
+            duration: 10.0 * dt,
+            substeps: 3,
+            ..SimSettings::default()
+        };
+        let ep = run_episode(
+            &Toy,
+            &mut controller,
+            &Distance,
+            &x0,
+            &settings,
+            |_, _, _| {},
+        )
+        .unwrap();
+        assert_eq!(ep.states, states);
+        assert_eq!(ep.controls, controls);
+        assert_eq!(controller.mpc.plan(), mpc.plan(), "the same shifted plan");
+        // No weighting: NaN in the record, no degenerate update, nothing in the means.
+        assert!(
+            ep.effective_samples
+                .iter()
+                .chain(&ep.temperatures)
+                .all(|v| v.is_nan())
+        );
+        assert_eq!(ep.metrics.degenerate_updates, 0);
+        assert_eq!(ep.metrics.mean_effective_samples, 0.0);
+        assert!(ep.metrics.total_cost > 0.0 && ep.metrics.total_cost.is_finite());
     }
 }

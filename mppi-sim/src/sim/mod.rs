@@ -1,12 +1,14 @@
 //! The closed-loop simulator (`std`): the true system advances with sub-stepped RK4 (plus
 //! optional process noise) while the controller replans every control period (50 Hz in
-//! Sec. VI), and the episode's metrics are collected.
+//! Sec. VI), and the episode's metrics are collected. [`run_episode`] is the crate's one
+//! closed loop: every scenario, sweep and comparison runs through it, with MPPI on any engine
+//! or MPC-DDP behind the [`Controller`] trait.
 //!
-//! Each control period of length `dt`:
+//! Each control period of length `dt` (the controller's [`Controller::period`]):
 //! 1. the scenario's hook updates whatever the cost needs to know about time (e.g. the rollout
 //!    start time for moving obstacles);
-//! 2. the controller runs one MPPI iteration from the measured state and returns `u_0`
-//!    (Algorithm 1; the per-iteration wall time is recorded);
+//! 2. the controller ticks from the measured state and returns the control to hold (MPPI:
+//!    Algorithm 1's iteration, or several passes; the tick's wall time is recorded);
 //! 3. the plant integrates `dt` with `substeps` RK4 steps under the held `u_0`, then process
 //!    noise `x += sigma sqrt(dt) eps` (per state, `eps ~ N(0, 1)`) is added;
 //! 4. the state guard checks every state component against the monitor's
@@ -23,13 +25,17 @@
 use std::cmp::Ordering;
 use std::time::Instant;
 
-use mppi_core::{Dynamics, Mppi, RolloutEngine, StepOutput, UpdateStatus};
+use mppi_core::{Dynamics, Mppi, RolloutEngine, UpdateStatus};
 use nalgebra::SVector;
 use rand_core::Rng;
 use rand_pcg::Pcg32;
 
 use crate::integrate::rk4;
 use crate::smoothing::PlanSmoother;
+
+mod controller;
+
+pub use controller::{Controller, MppiController, Tick};
 
 /// The most control periods of an episode: 1,000,000 (5.6 hours at 50 Hz). Each period stores a
 /// state, a control and four numbers, so the episode's record stays under about 1 GB for the
@@ -61,6 +67,8 @@ impl std::fmt::Display for SettingsError {
         write!(f, "{}: {}", self.field, self.message)
     }
 }
+
+impl std::error::Error for SettingsError {}
 
 /// How an episode is run.
 #[derive(Clone, Debug, PartialEq)]
@@ -290,7 +298,8 @@ pub struct Episode<const NX: usize, const NU: usize> {
 /// Why an episode stopped early with an error.
 #[derive(Clone, Debug, PartialEq)]
 pub enum SimError<E> {
-    /// The engine failed an iteration (e.g. the GPU device was lost).
+    /// The controller failed a tick: its rollout engine failed an iteration (e.g. the GPU
+    /// device was lost), or MPC-DDP's solver refused its input.
     Engine {
         /// Control period in which it failed (0-based; warm-up iterations count as 0).
         step: usize,
@@ -330,8 +339,9 @@ impl<E: std::fmt::Display> std::fmt::Display for SimError<E> {
         match self {
             SimError::Engine { step, time, error } => write!(
                 f,
-                "the rollout engine failed at step {step} (t = {time:.3} s): {error}; \
-                 episode stopped (--on-engine-error fallback continues on the CPU engine)"
+                "the controller failed at step {step} (t = {time:.3} s): {error}; episode \
+                 stopped (after a rollout engine's error, --on-engine-error fallback continues \
+                 on the CPU engine)"
             ),
             SimError::NonFinite { step, time, what } => write!(
                 f,
@@ -362,28 +372,26 @@ fn normal(rng: &mut Pcg32) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
-/// Runs one closed-loop episode from `x0`.
+/// Runs one closed-loop episode from `x0`: the one closed loop of the crate.
 ///
-/// `engine` performs the controller's iterations; `before_replan(engine, t, x)` runs before
-/// each one with the measured state (scenarios use it to date time-varying costs and to move
-/// waypoints). The controller's `dt` is the control
-/// period.
-#[allow(clippy::too_many_arguments)]
-pub fn run_episode<P, E, M, const NX: usize, const NU: usize, const N: usize>(
+/// `controller` ticks once per control period (its [`Controller::period`]);
+/// `before_replan(controller, t, x)` runs before each tick with the measured state (scenarios
+/// use it to date time-varying costs and to move waypoints, through the controller's engine
+/// or cost).
+pub fn run_episode<P, C, M, const NX: usize, const NU: usize>(
     plant: &P,
-    mppi: &mut Mppi<f64, NX, NU, N>,
-    engine: &mut E,
+    controller: &mut C,
     monitor: &M,
     x0: &SVector<f64, NX>,
     settings: &SimSettings,
-    mut before_replan: impl FnMut(&mut E, f64, &SVector<f64, NX>),
-) -> Result<Episode<NX, NU>, SimError<E::Error>>
+    mut before_replan: impl FnMut(&mut C, f64, &SVector<f64, NX>),
+) -> Result<Episode<NX, NU>, SimError<C::Error>>
 where
     P: Dynamics<f64, NX, NU> + ?Sized,
-    E: RolloutEngine<f64, NX, NU, N> + ?Sized,
+    C: Controller<NX, NU> + ?Sized,
     M: Monitor<NX> + ?Sized,
 {
-    let dt = mppi.config().params().dt;
+    let dt = controller.period();
     let steps = settings.periods(dt).map_err(SimError::Settings)?;
     let limit = monitor.state_limit();
     let mut rng = Pcg32::new(settings.noise_seed, 0x5eed);
@@ -420,9 +428,10 @@ where
     ep.times.push(0.0);
     ep.states.push(x);
 
-    before_replan(engine, 0.0, &x);
+    before_replan(controller, 0.0, &x);
     for _ in 0..settings.warmup_iterations {
-        mppi.improve(engine, &x, 0.0)
+        controller
+            .warm_up(&x, 0.0)
             .map_err(|error| SimError::Engine {
                 step: 0,
                 time: 0.0,
@@ -432,44 +441,33 @@ where
 
     for k in 0..steps {
         let t = k as f64 * dt;
-        before_replan(engine, t, &x);
+        before_replan(controller, t, &x);
         let start = Instant::now();
-        let engine_error = |error| SimError::Engine {
+        let out = controller.tick(&x, t).map_err(|error| SimError::Engine {
             step: k,
             time: t,
             error,
-        };
-        // At most MAX_ITERATIONS passes (`periods` checked it).
-        let status = optimise(
-            mppi,
-            engine,
-            &x,
-            t,
-            settings.iterations,
-            settings.smoothing.as_ref(),
-        )
-        .map_err(engine_error)?;
-        let out = StepOutput {
-            control: mppi.advance(),
-            status,
-        };
+        })?;
         ep.compute_s.push(start.elapsed().as_secs_f64());
-        ep.effective_samples.push(out.status.effective_samples);
-        ep.temperatures.push(out.status.temperature);
-        ep.min_costs.push(out.status.min_cost);
-        ep.mean_costs.push(out.status.mean_cost);
-        if out.status.degenerate {
+        // A controller without a weighting (MPC-DDP) reports NaN, which no mean counts.
+        let status = out.status.as_ref();
+        let report = |f: fn(&UpdateStatus<f64>) -> f64| status.map_or(f64::NAN, f);
+        ep.effective_samples.push(report(|s| s.effective_samples));
+        ep.temperatures.push(report(|s| s.temperature));
+        ep.min_costs.push(report(|s| s.min_cost));
+        ep.mean_costs.push(report(|s| s.mean_cost));
+        if let Some(status) = status.filter(|s| s.degenerate) {
             ep.metrics.degenerate_updates += 1;
             // Every rollout non-finite: the model blew up along all of them, and the plan can
             // no longer improve; going on would only fly the stale plan.
-            if out.status.rollouts > 0 && out.status.non_finite == out.status.rollouts {
+            if status.rollouts > 0 && status.non_finite == status.rollouts {
                 return Err(SimError::NonFinite {
                     step: k,
                     time: t,
                     what: format!(
                         "the controller's update was degenerate: all {} rollout costs were \
                          non-finite (the model's state blew up)",
-                        out.status.rollouts
+                        status.rollouts
                     ),
                 });
             }
@@ -535,7 +533,8 @@ where
     m.mean_cost = m.total_cost / (m.steps.max(1) as f64 * dt);
     m.success = m.time_to_goal.is_some() && !m.crashed;
     m.chatter = chatter(&ep.controls, dt);
-    // Degenerate updates report a temperature of 0 and take no part in these means.
+    // Degenerate updates report a temperature of 0, a controller without a weighting NaN: they
+    // take no part in these means.
     let live: Vec<[f64; 4]> = ep
         .effective_samples
         .iter()

@@ -30,8 +30,9 @@ fn hanging_pole_with_no_exploration_costs_about_2000_per_second() {
     };
     let ep = run_episode(
         &model,
-        &mut mppi,
-        &mut engine,
+        &mut MppiController::new(&mut mppi, &mut engine)
+            .with_settings(&settings)
+            .unwrap(),
         &Swing(cost),
         &SVector::zeros(),
         &settings,
@@ -91,8 +92,9 @@ fn process_noise_is_seeded_and_applied_per_state() {
         let mut engine = ReferenceEngine::new(model, cost);
         run_episode(
             &model,
-            &mut mppi,
-            &mut engine,
+            &mut MppiController::new(&mut mppi, &mut engine)
+                .with_settings(&settings)
+                .unwrap(),
             &Swing(cost),
             &SVector::zeros(),
             &settings,
@@ -104,4 +106,88 @@ fn process_noise_is_seeded_and_applied_per_state() {
     assert_eq!(a.states, b.states);
     let last = a.states.last().unwrap();
     assert!(last.z.abs() > 1e-4, "noise on p_dot should show");
+}
+
+fn swing_setup() -> (
+    Mppi<f64, 4, 1, 10>,
+    ReferenceEngine<CartPoleVelocity<f64>, CartPoleCost<f64>, f64, 1, 10>,
+) {
+    let params = MppiParams::<f64, 1>::isotropic(1e-4, 10.0, 0.02, 16, 0.01);
+    let mppi = Mppi::new(params).unwrap();
+    let engine = ReferenceEngine::new(CartPoleVelocity::default(), CartPoleCost::default());
+    (mppi, engine)
+}
+
+#[test]
+fn an_mppi_tick_is_its_passes_the_smoothing_then_the_shift() {
+    let x = SVector::<f64, 4>::new(0.1, 0.4, 0.0, -0.2);
+    let smoother = PlanSmoother::new(5, 2).unwrap();
+    let (mut mppi, mut engine) = swing_setup();
+    let (mut direct, mut direct_engine) = swing_setup();
+    let mut controller = MppiController::new(&mut mppi, &mut engine)
+        .with_passes(3, Some(&smoother))
+        .unwrap();
+    assert_eq!(controller.passes(), 3);
+    assert_eq!(controller.period(), 0.02);
+    for k in 0..4 {
+        let t = k as f64 * 0.02;
+        let tick = controller.tick(&x, t).unwrap();
+        direct.improve(&mut direct_engine, &x, t).unwrap();
+        direct.improve_pass(&mut direct_engine, &x, t, 1).unwrap();
+        let last = direct.improve_pass(&mut direct_engine, &x, t, 2).unwrap();
+        let mut plan = *direct.plan();
+        assert!(smoother.apply(&mut plan));
+        direct.set_plan(plan);
+        assert_eq!(tick.status, Some(last), "tick {k}: the last pass's report");
+        assert_eq!(tick.control, direct.advance(), "tick {k}");
+        assert_eq!(
+            controller.mppi.plan(),
+            direct.plan(),
+            "tick {k}: the shifted plan"
+        );
+    }
+}
+
+#[test]
+fn passes_outside_their_range_are_refused_naming_the_field() {
+    for passes in [0, MAX_ITERATIONS + 1] {
+        let (mut mppi, mut engine) = swing_setup();
+        let err = MppiController::new(&mut mppi, &mut engine)
+            .with_passes(passes, None)
+            .unwrap_err();
+        assert_eq!(err.field, "iterations");
+        assert!(err.message.contains("1..=64"), "{err}");
+    }
+}
+
+#[test]
+fn the_hook_sees_each_measured_state_before_its_tick() {
+    let (mut mppi, mut engine) = swing_setup();
+    let settings = SimSettings {
+        duration: 0.1,
+        substeps: 2,
+        warmup_iterations: 2,
+        ..SimSettings::default()
+    };
+    let mut seen = Vec::new();
+    let x0 = SVector::<f64, 4>::new(0.0, 0.5, 0.0, 0.0);
+    let ep = run_episode(
+        &CartPoleVelocity::<f64>::default(),
+        &mut MppiController::new(&mut mppi, &mut engine),
+        &Swing(CartPoleCost::default()),
+        &x0,
+        &settings,
+        |c, t, x| seen.push((t, *x, c.mppi.iteration())),
+    )
+    .unwrap();
+    // Once before the warm-up, then before every period with the state it starts from.
+    assert_eq!(seen.len(), 1 + ep.metrics.steps);
+    assert_eq!((seen[0].0, seen[0].1, seen[0].2), (0.0, x0, 0));
+    for (k, (t, x, iteration)) in seen.iter().skip(1).enumerate() {
+        assert_eq!((*t, *x), (ep.times[k], ep.states[k]), "period {k}");
+        assert_eq!(
+            *iteration, k as u64,
+            "one shift per period; the warm-up shifts nothing"
+        );
+    }
 }

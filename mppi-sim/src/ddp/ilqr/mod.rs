@@ -248,6 +248,11 @@ impl<const NX: usize, const NU: usize> Ilqr<NX, NU> {
         self.horizon
     }
 
+    /// The step `dt` of the horizon \[s\].
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+
     /// The settings.
     pub fn settings(&self) -> &DdpSettings {
         &self.settings

@@ -39,10 +39,10 @@ pub(super) fn cartpole(
     };
     let (mut engine, describe) =
         build_engine::<_, _, _, 4, 1, CARTPOLE_N>(exp, kind, plant, plant, &params, gpu)?;
+    let mut controller = MppiController::new(&mut mppi, &mut *engine).with_settings(&settings)?;
     let ep = run_episode(
         &plant,
-        &mut mppi,
-        &mut *engine,
+        &mut controller,
         &CartPoleMonitor(plant),
         &x0,
         &settings,

@@ -128,15 +128,15 @@ pub(super) fn quadrotor(
     };
     let (mut engine, describe) =
         build_engine::<_, _, _, QUAD_NX, 4, QUADROTOR_N>(exp, kind, model, cost, &params, gpu)?;
+    let mut controller = MppiController::new(&mut mppi, &mut *engine).with_settings(&settings)?;
     let ep = run_episode(
         &model,
-        &mut mppi,
-        &mut *engine,
+        &mut controller,
         &monitor,
         &x0,
         &settings,
-        |e, t, x| {
-            let cost = e.cost_mut();
+        |c, t, x| {
+            let cost = c.engine.cost_mut();
             date_scene(&mut cost.scene, t, moving);
             cost.goal = waypoint(&Vector3::new(x[0], x[1], x[2]), &goal, carrot);
         },

@@ -29,7 +29,7 @@ use crate::models::racecar::RaceCar;
 use crate::models::swing_up::CartPoleSwingUp;
 use crate::models::team::{BODY_NX, Team};
 use crate::plot::{CartPoleFigure, ForestFigure, PathFigure, UpdateFigure};
-use crate::sim::{Episode, Metrics, Monitor, run_episode};
+use crate::sim::{Episode, Metrics, Monitor, MppiController, run_episode};
 use mppi_core::plant::PlantModel;
 use mppi_core::{Dynamics, MppiParams};
 use mppi_host_gpu::gpu::GpuModel;

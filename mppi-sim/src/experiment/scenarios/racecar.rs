@@ -32,10 +32,10 @@ pub(super) fn racecar(
     };
     let (mut engine, describe) =
         build_engine::<_, _, _, 8, 2, RACECAR_N>(exp, kind, plant, plant, &params, gpu)?;
+    let mut controller = MppiController::new(&mut mppi, &mut *engine).with_settings(&settings)?;
     let ep = run_episode(
         &plant,
-        &mut mppi,
-        &mut *engine,
+        &mut controller,
         &RaceMonitor(plant),
         &x0,
         &settings,

@@ -70,15 +70,15 @@ pub(super) fn team<const M: usize, const NX: usize, const NU: usize>(
     };
     let (mut engine, describe) =
         build_engine::<_, _, _, NX, NU, TEAM_N>(exp, kind, model, cost, &params, gpu)?;
+    let mut controller = MppiController::new(&mut mppi, &mut *engine).with_settings(&settings)?;
     let ep = run_episode(
         &model,
-        &mut mppi,
-        &mut *engine,
+        &mut controller,
         &monitor,
         &x0,
         &settings,
-        |e, t, x| {
-            let cost = e.cost_mut();
+        |c, t, x| {
+            let cost = c.engine.cost_mut();
             date_scene(&mut cost.scene, t, moving);
             for (i, (g, fin)) in cost.goals.iter_mut().zip(goals.iter()).enumerate() {
                 *g = waypoint(&position(x, i), fin, carrot);
