@@ -1,5 +1,5 @@
-//! Rollout engines by name (`std`): the `--engine cpu|gpu|auto|reference` flag of the CLI and
-//! the `--on-engine-error stop|fallback` policy.
+//! Rollout engines by name (`std`): the `--engine cpu|gpu|auto|reference|batch` flag of the CLI
+//! and the `--on-engine-error stop|fallback` policy.
 //!
 //! [`make_engine`] is the one place that maps a name to an engine:
 //! - `cpu`: the threaded CPU engine of `mppi-host-gpu` (f64, all cores);
@@ -7,12 +7,16 @@
 //!   adapter of [`gpu`]; refused, naming the feature, where the GPU model lacks one the
 //!   scenario uses;
 //! - `auto`: a hardware GPU if present (and the scenario is supported there), else `cpu`;
-//! - `reference`: the core's single-threaded [`ReferenceEngine`].
+//! - `reference`: the core's single-threaded [`ReferenceEngine`];
+//! - `batch`: the SIMD CPU engine (`f32` lanes, all cores) running the scenario's plant through
+//!   the same f64 <-> f32 bridge as the GPU ([`batch`]); refused for a model that is not a plant.
 //!
 //! The engine actually built and why is in [`Built::describe`].
 
+pub mod batch;
 pub mod fallback;
 pub mod gpu;
+mod narrow;
 
 use std::fmt;
 use std::str::FromStr;
@@ -20,11 +24,12 @@ use std::str::FromStr;
 use mppi_core::{
     Config, Cost, Dynamics, MppiParams, Plan, ReferenceEngine, RolloutEngine, UpdateStatus,
 };
-use mppi_host_gpu::cpu::ThreadedEngine;
+use mppi_host_gpu::cpu::{Isa, ThreadedEngine, Workers};
 use mppi_host_gpu::gpu::GpuModel;
 use mppi_host_gpu::select::{self, Selection, select_engine};
 use nalgebra::SVector;
 
+pub use batch::{BatchAdapter, SimdSupport};
 pub use fallback::{ErrorPolicy, FallbackEngine};
 pub use gpu::{GpuAdapter, GpuSupport};
 
@@ -40,6 +45,8 @@ pub enum EngineKind {
     Auto,
     /// The core's single-threaded reference engine.
     Reference,
+    /// The SIMD CPU engine (`f32` lanes, all cores), for scenarios whose model is a plant.
+    Batch,
 }
 
 impl EngineKind {
@@ -50,6 +57,7 @@ impl EngineKind {
             Self::Gpu => "gpu",
             Self::Auto => "auto",
             Self::Reference => "reference",
+            Self::Batch => "batch",
         }
     }
 }
@@ -62,8 +70,9 @@ impl FromStr for EngineKind {
             "gpu" => Ok(Self::Gpu),
             "auto" => Ok(Self::Auto),
             "reference" => Ok(Self::Reference),
+            "batch" => Ok(Self::Batch),
             other => Err(EngineError(format!(
-                "unknown engine `{other}` (expected cpu, gpu, auto or reference)"
+                "unknown engine `{other}` (expected cpu, gpu, auto, reference or batch)"
             ))),
         }
     }
@@ -226,7 +235,7 @@ pub fn make_engine<'a, D, C, M, const NX: usize, const NU: usize, const N: usize
 where
     D: Dynamics<f64, NX, NU> + Sync + Send + 'a,
     C: Cost<f64, NX> + Clone + Sync + Send + 'a,
-    M: GpuModel<NX, NU> + Clone + 'a,
+    M: GpuModel<NX, NU> + SimdSupport<C, NX, NU, N> + Clone + 'a,
 {
     let cpu = |dynamics, cost, why: String| Built {
         engine: cpu_engine(dynamics, cost),
@@ -238,6 +247,29 @@ where
             describe: "engine: cpu-reference (asked for with --engine reference)".into(),
         }),
         EngineKind::Cpu => Ok(cpu(dynamics, cost, "asked for with --engine cpu".into())),
+        EngineKind::Batch => {
+            let (model, sync) = match gpu {
+                GpuSupport::Missing(feature) => {
+                    return Err(EngineError(format!(
+                        "--engine batch: the SIMD CPU engine does not support {feature}; \
+                         use --engine cpu"
+                    )));
+                }
+                GpuSupport::Supported { model, sync, .. } => (model, sync),
+            };
+            let engine = model
+                .simd_engine(sync, cost, params)
+                .map_err(|e| EngineError(format!("--engine batch: {}", e.0)))?;
+            Ok(Built {
+                engine,
+                describe: format!(
+                    "engine: batch (SIMD CPU, f32 lanes, {} on {} threads; asked for with \
+                     --engine batch)",
+                    Isa::from_env_or_detect().name(),
+                    Workers::global().threads()
+                ),
+            })
+        }
         EngineKind::Gpu => {
             let (model, sync, launch) = match gpu {
                 GpuSupport::Missing(feature) => {

@@ -12,7 +12,7 @@
 //! mppi-sim gpu-bench --quick             # the GPU engine's (Fig. 11, diff-drive)
 //! ```
 //!
-//! `--engine cpu|gpu|auto|reference` (default `auto`: a hardware GPU if present, else the
+//! `--engine cpu|gpu|auto|reference|batch` (default `auto`: a hardware GPU if present, else the
 //! threaded CPU engine) and `--on-engine-error stop|fallback` (default `stop`) apply to every
 //! scenario.
 
@@ -33,8 +33,9 @@ use mppi_sim::experiment::{
 )]
 struct Cli {
     /// Rollout engine: cpu (threaded, all cores), gpu (any adapter, software included),
-    /// auto (a hardware GPU, else cpu; the default) or reference (the core's single-threaded
-    /// engine). For `bench`: the benchmark's engines (repeatable).
+    /// auto (a hardware GPU, else cpu; the default), reference (the core's single-threaded
+    /// engine) or batch (the SIMD CPU engine: f32 lanes, all cores, for the scenarios whose model
+    /// is a plant). For `bench`: the benchmark's engines (repeatable).
     #[arg(long, global = true)]
     engine: Vec<String>,
     /// On an engine error mid-run: stop (the default) or fallback to the CPU engine.

@@ -20,7 +20,8 @@ use crate::costs::racecar::RaceTrackCost;
 use crate::costs::team::TeamForestCost;
 use crate::engine::gpu::forest::{gpu_quadrotor, gpu_team, sync_quadrotor, sync_team};
 use crate::engine::{
-    BoxedEngine, EngineKind, ErrorPolicy, FallbackEngine, GpuSupport, cpu_engine, make_engine,
+    BoxedEngine, EngineKind, ErrorPolicy, FallbackEngine, GpuSupport, SimdSupport, cpu_engine,
+    make_engine,
 };
 use crate::env::forest::{Forest, OwnedGrid};
 use crate::models::quadrotor::{QUAD_NU, QUAD_NX, Quadrotor};
@@ -251,7 +252,7 @@ fn build_engine<'a, D, C, M, const NX: usize, const NU: usize, const N: usize>(
 where
     D: Dynamics<f64, NX, NU> + Clone + Sync + Send + 'a,
     C: Cost<f64, NX> + Clone + Sync + Send + 'a,
-    M: GpuModel<NX, NU> + Clone + 'a,
+    M: GpuModel<NX, NU> + SimdSupport<C, NX, NU, N> + Clone + 'a,
 {
     let policy = exp.engine_error_policy()?;
     let built = make_engine(kind, dynamics.clone(), cost, params, gpu)?;

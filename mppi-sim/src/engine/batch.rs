@@ -1,0 +1,149 @@
+//! The SIMD CPU engine behind [`SimEngine`]: `mppi-host-gpu`'s [`BatchEngine`] (blocks of `f32`
+//! lanes on every core, the widest instruction set the CPU has) running a scenario's plant,
+//! through the same f64 <-> f32 bridge as the GPU engine.
+//!
+//! A scenario whose model is a plant hands the GPU path the plant's generated WGSL
+//! ([`WgslPlant`]). The SIMD engine runs the same plant on its lanes ([`PlantModel`]), so
+//! `--engine batch` needs nothing the GPU path does not have already. The scenario's `sync`
+//! mirrors the host cost's time-varying parts (a goal, a moving forest) into a copy of the
+//! `WgslPlant` before each iteration; when it changed something, the engine's plant becomes the
+//! copy's. A model that is not a plant (the quadrotor teams' hand-written GPU model) is refused
+//! with the reason.
+
+use mppi_core::plant::{Plant, PlantModel};
+use mppi_core::{Config, MppiParams, Plan, RolloutEngine, UpdateStatus};
+use mppi_host_gpu::cpu::BatchEngine;
+use mppi_host_gpu::gpu::WgslPlant;
+use mppi_host_gpu::gpu::models::QuadTeam;
+use nalgebra::SVector;
+
+use super::narrow::Narrowed;
+use super::{BoxedEngine, EngineError, SimEngine};
+
+/// How a scenario's GPU model runs on the SIMD CPU engine.
+pub trait SimdSupport<C, const NX: usize, const NU: usize, const N: usize>: Sized {
+    /// The SIMD engine for this model with the host's cost `cost` and its `sync`, sized for
+    /// `params`. The default refuses: the SIMD engine runs plants only.
+    fn simd_engine<'a>(
+        self,
+        sync: fn(&C, &mut Self) -> bool,
+        cost: C,
+        params: &MppiParams<f64, NU>,
+    ) -> Result<BoxedEngine<'a, C, NX, NU, N>, EngineError>
+    where
+        Self: 'a,
+        C: 'a,
+    {
+        let _ = (sync, cost, params);
+        Err(EngineError(
+            "the SIMD CPU engine runs plants, and this model is not one yet; use --engine cpu"
+                .into(),
+        ))
+    }
+}
+
+impl<P, C, const NX: usize, const NU: usize, const N: usize> SimdSupport<C, NX, NU, N>
+    for WgslPlant<P>
+where
+    P: Plant<NX, NU> + Clone + Sync,
+{
+    fn simd_engine<'a>(
+        self,
+        sync: fn(&C, &mut Self) -> bool,
+        cost: C,
+        params: &MppiParams<f64, NU>,
+    ) -> Result<BoxedEngine<'a, C, NX, NU, N>, EngineError>
+    where
+        Self: 'a,
+        C: 'a,
+    {
+        Ok(Box::new(BatchAdapter::new(self, cost, sync, params)?))
+    }
+}
+
+/// The teams' hand-written GPU model has no plant for the lanes.
+impl<C, const NX: usize, const NU: usize, const N: usize> SimdSupport<C, NX, NU, N> for QuadTeam {}
+
+/// The SIMD CPU engine for plant `P` with the host's f64 cost `C`.
+pub struct BatchAdapter<P, C, const NX: usize, const NU: usize, const N: usize> {
+    engine: BatchEngine<PlantModel<P>, NU, N>,
+    mirror: WgslPlant<P>,
+    cost: C,
+    sync: fn(&C, &mut WgslPlant<P>) -> bool,
+    narrowed: Narrowed<NU, N>,
+}
+
+impl<P, C, const NX: usize, const NU: usize, const N: usize> BatchAdapter<P, C, NX, NU, N>
+where
+    P: Plant<NX, NU> + Clone + Sync,
+{
+    /// The engine on rayon's global pool for `mirror`'s plant, synced from `cost` first, sized
+    /// for `params`.
+    pub fn new(
+        mut mirror: WgslPlant<P>,
+        cost: C,
+        sync: fn(&C, &mut WgslPlant<P>) -> bool,
+        params: &MppiParams<f64, NU>,
+    ) -> Result<Self, EngineError> {
+        let narrowed = Narrowed::new(params)?;
+        sync(&cost, &mut mirror);
+        Ok(Self {
+            engine: BatchEngine::new(PlantModel(mirror.plant().clone())),
+            mirror,
+            cost,
+            sync,
+            narrowed,
+        })
+    }
+
+    /// The wrapped engine.
+    pub fn batch(&self) -> &BatchEngine<PlantModel<P>, NU, N> {
+        &self.engine
+    }
+}
+
+impl<P, C, const NX: usize, const NU: usize, const N: usize> RolloutEngine<f64, NX, NU, N>
+    for BatchAdapter<P, C, NX, NU, N>
+where
+    P: Plant<NX, NU> + Clone + Sync,
+{
+    type Error = EngineError;
+
+    fn improve(
+        &mut self,
+        config: &Config<f64, NU>,
+        x0: &SVector<f64, NX>,
+        t0: f64,
+        plan: &mut Plan<f64, NU, N>,
+        iteration: u64,
+    ) -> Result<UpdateStatus<f64>, EngineError> {
+        // As the GPU adapter: the sync works on a copy, kept only when it changed something.
+        let mut mirror = self.mirror.clone();
+        if (self.sync)(&self.cost, &mut mirror) {
+            *self.engine.model_mut() = PlantModel(mirror.plant().clone());
+            self.mirror = mirror;
+        }
+        self.narrowed.improve(
+            &mut self.engine,
+            config,
+            x0,
+            t0,
+            plan,
+            iteration,
+            |never| match never {},
+        )
+    }
+}
+
+impl<P, C, const NX: usize, const NU: usize, const N: usize> SimEngine<C, NX, NU, N>
+    for BatchAdapter<P, C, NX, NU, N>
+where
+    P: Plant<NX, NU> + Clone + Sync,
+{
+    fn name(&self) -> &'static str {
+        "batch"
+    }
+    fn cost_mut(&mut self) -> &mut C {
+        &mut self.cost
+    }
+}
