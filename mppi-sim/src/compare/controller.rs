@@ -79,13 +79,14 @@ impl ControllerSettings {
         params
     }
 
-    /// The engine named by `engine`: [`EngineKind::Reference`] or [`EngineKind::Cpu`] (the
-    /// comparisons' models have no GPU twin here).
+    /// The engine named by `engine`: [`EngineKind::Reference`], [`EngineKind::Cpu`] or, for
+    /// the teams of Figs. 9-10, [`EngineKind::Batch`] (the comparisons' models have no GPU
+    /// twin here).
     pub fn engine_kind(&self) -> Result<EngineKind, CompareError> {
         match self.engine.parse::<EngineKind>() {
-            Ok(kind @ (EngineKind::Reference | EngineKind::Cpu)) => Ok(kind),
+            Ok(kind @ (EngineKind::Reference | EngineKind::Cpu | EngineKind::Batch)) => Ok(kind),
             _ => Err(CompareError::Run(format!(
-                "controller.engine: `{}`: expected reference or cpu",
+                "controller.engine: `{}`: expected reference, cpu or batch",
                 self.engine
             ))),
         }
@@ -131,16 +132,34 @@ pub struct MppiSetup<const NX: usize, const NU: usize, const N: usize> {
 }
 
 impl<const NX: usize, const NU: usize, const N: usize> MppiSetup<NX, NU, N> {
-    /// The engine of these settings for `dynamics` and `cost`.
-    pub fn engine<'a, D, C>(&self, dynamics: D, cost: C) -> BoxedEngine<'a, C, NX, NU, N>
+    /// The engine these settings name.
+    pub fn kind(&self) -> EngineKind {
+        self.engine
+    }
+
+    /// The parameters of the controller.
+    pub fn params(&self) -> &MppiParams<f64, NU> {
+        self.mppi.config().params()
+    }
+
+    /// The scalar engine of these settings for `dynamics` and `cost`; `batch` is refused here
+    /// (it needs a plant: see the teams' `fly_team`).
+    pub fn engine<'a, D, C>(
+        &self,
+        dynamics: D,
+        cost: C,
+    ) -> Result<BoxedEngine<'a, C, NX, NU, N>, CompareError>
     where
         D: Dynamics<f64, NX, NU> + Sync + Send + 'a,
         C: Cost<f64, NX> + Sync + Send + 'a,
     {
-        if self.engine == EngineKind::Reference {
-            Box::new(CpuEngine(ReferenceEngine::new(dynamics, cost)))
-        } else {
-            cpu_engine(dynamics, cost)
+        match self.engine {
+            EngineKind::Reference => Ok(Box::new(CpuEngine(ReferenceEngine::new(dynamics, cost)))),
+            EngineKind::Cpu => Ok(cpu_engine(dynamics, cost)),
+            other => Err(CompareError::Run(format!(
+                "controller.engine: `{other}` runs plants, and this comparison's model is not \
+                 one; expected reference or cpu (batch: the teams of Figs. 9-10)"
+            ))),
         }
     }
 

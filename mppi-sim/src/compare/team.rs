@@ -21,9 +21,12 @@ use super::svg::{COLORS, Plot, Series, Style};
 use super::{CompareError, write_file};
 use crate::costs::quadrotor::ForestScene;
 use crate::costs::team::TeamForestCost;
+use crate::engine::gpu::forest::{sync_team_flight, team_flight};
+use crate::engine::{BatchAdapter, EngineKind};
 use crate::env::forest::{Forest, ForestConfig, OwnedGrid};
 use crate::models::quadrotor::{QUAD_NX, Quadrotor};
 use crate::models::team::Team;
+use crate::models::team_flight::formation_slot;
 use crate::sim::{Monitor, SimError, SimSettings, run_episode};
 
 /// Planning horizon: 50 steps = 1 s at 50 Hz.
@@ -104,16 +107,6 @@ pub struct TeamFlight {
     pub reason: &'static str,
 }
 
-/// Formation slot `i` of `m` vehicles: a column of rows 2 m apart in `y`, 2 m apart in `x`.
-fn slot(i: usize, m: usize) -> (f64, f64) {
-    let per_row = if m <= 3 { m } else { 3 };
-    let (row, col) = (i / per_row, i % per_row);
-    (
-        -(row as f64) * 2.0,
-        (col as f64 - (per_row as f64 - 1.0) / 2.0) * 2.0,
-    )
-}
-
 impl TeamExperiment {
     fn forest(&self, speed: f64, seed: u64) -> Forest {
         let base = ForestConfig::default();
@@ -184,11 +177,11 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
     let grid = forest.grid::<f64>(0.0).map_err(CompareError::from_debug)?;
     let (s, g) = (forest.config.start, forest.config.goal);
     let starts: [SVector<f64, QUAD_NX>; M] = core::array::from_fn(|i| {
-        let (dx, dy) = slot(i, M);
+        let (dx, dy) = formation_slot(i, M);
         quad.hover_state(s[0] + dx, s[1] + dy, s[2])
     });
     let goals: [Vector3<f64>; M] = core::array::from_fn(|i| {
-        let (dx, dy) = slot(i, M);
+        let (dx, dy) = formation_slot(i, M);
         Vector3::new(g[0] + dx, g[1] + dy, g[2])
     });
     let hover = team.hover_control();
@@ -229,7 +222,23 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
         model: team,
         trim: hover,
     };
-    let mut engine = setup.engine(plant, cost);
+    // The SIMD CPU engine runs the team as a plant ([`TeamFlight`]); the scalar ones the
+    // hand-written team and cost. Either way the host's cost is what the hook dates.
+    let mut engine = if setup.kind() == EngineKind::Batch {
+        let centre = Vector3::new(g[0], g[1], g[2]);
+        let flight = team_flight::<_, M, NX, NU>(&quad.hover_relative(), &cost, &centre)
+            .map_err(CompareError::Run)?;
+        let engine = BatchAdapter::new(
+            flight,
+            cost,
+            sync_team_flight::<OwnedGrid<f64>, M, NX, NU>,
+            setup.params(),
+        )
+        .map_err(|e| CompareError::Run(e.to_string()))?;
+        Box::new(engine)
+    } else {
+        setup.engine(plant, cost)?
+    };
     let mut controller = setup.controller(&mut *engine)?;
     let x0 = team.stack(&starts);
     let settings = SimSettings {
@@ -405,8 +414,9 @@ mod tests {
     fn hovering_team_stays_put_under_the_plant() {
         let quad = Quadrotor::<f64>::default();
         let team = Team::<f64, 3, 48, 12>::new(quad).unwrap();
-        let starts: [SVector<f64, QUAD_NX>; 3] =
-            core::array::from_fn(|i| quad.hover_state(-3.0 + slot(i, 3).0, slot(i, 3).1, 2.0));
+        let starts: [SVector<f64, QUAD_NX>; 3] = core::array::from_fn(|i| {
+            quad.hover_state(-3.0 + formation_slot(i, 3).0, formation_slot(i, 3).1, 2.0)
+        });
         let mut x = team.stack(&starts);
         let u = team.hover_control();
         for tick in 0..50 {

@@ -8,6 +8,7 @@ use super::quadrotor::{ForestScene, body_terms};
 use crate::env::obstacles::ObstacleIndex;
 use crate::models::quadrotor::{QUAD_NU, QUAD_NX};
 use crate::models::team::{BODY_NX, TeamSizeError};
+use crate::models::team_flight::{SEPARATION_DISTANCE, SEPARATION_WEIGHT};
 
 /// `q(x) = sum_i q_i(x_i) + sum_{i<j} s(|p_i - p_j|)` for `M` quadrotors, per unit time.
 ///
@@ -46,8 +47,8 @@ impl<T: Real, G: ObstacleIndex<T>, const M: usize, const NX: usize> TeamForestCo
         Ok(Self {
             scene,
             goals,
-            separation_weight: T::c(1000.0),
-            separation_distance: T::one(),
+            separation_weight: T::c(SEPARATION_WEIGHT),
+            separation_distance: T::c(SEPARATION_DISTANCE),
         })
     }
 

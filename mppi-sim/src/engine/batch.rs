@@ -7,7 +7,8 @@
 //! `--engine batch` needs nothing the GPU path does not have already. The scenario's `sync`
 //! mirrors the host cost's time-varying parts (a goal, a moving forest) into a copy of the
 //! `WgslPlant` before each iteration; when it changed something, the engine's plant becomes the
-//! copy's. A model that is not a plant (the quadrotor teams' hand-written GPU model) is refused
+//! copy's. A caller with a plant of its own (the comparisons' teams) builds a [`BatchAdapter`]
+//! with a sync on the plant directly. A model that is not a plant (the quadrotor teams' hand-written GPU model) is refused
 //! with the reason.
 
 use mppi_core::plant::{Plant, PlantModel};
@@ -57,39 +58,60 @@ where
         Self: 'a,
         C: 'a,
     {
-        Ok(Box::new(BatchAdapter::new(self, cost, sync, params)?))
+        // The scenario's sync works on a copy of the mirror, kept (and its plant handed to the
+        // engine) only when it changed something, as the GPU adapter does.
+        let mut mirror = self.clone();
+        let sync = move |c: &C, plant: &mut P| {
+            let mut next = mirror.clone();
+            let changed = sync(c, &mut next);
+            if changed {
+                *plant = next.plant().clone();
+                mirror = next;
+            }
+            changed
+        };
+        Ok(Box::new(BatchAdapter::new(
+            self.plant().clone(),
+            cost,
+            sync,
+            params,
+        )?))
     }
 }
 
 /// The teams' hand-written GPU model has no plant for the lanes.
 impl<C, const NX: usize, const NU: usize, const N: usize> SimdSupport<C, NX, NU, N> for QuadTeam {}
 
-/// The SIMD CPU engine for plant `P` with the host's f64 cost `C`.
-pub struct BatchAdapter<P, C, const NX: usize, const NU: usize, const N: usize> {
+/// The sync of a [`BatchAdapter`]: copies what changed in the host's cost into the plant, and
+/// says whether it changed anything.
+pub type PlantSync<'a, C, P> = Box<dyn FnMut(&C, &mut P) -> bool + 'a>;
+
+/// The SIMD CPU engine for plant `P` with the host's f64 cost `C` (whatever the scenario's hook
+/// changes between iterations: a goal, the clock of a moving forest).
+pub struct BatchAdapter<'a, P, C, const NX: usize, const NU: usize, const N: usize> {
     engine: BatchEngine<PlantModel<P>, NU, N>,
-    mirror: WgslPlant<P>,
     cost: C,
-    sync: fn(&C, &mut WgslPlant<P>) -> bool,
+    sync: PlantSync<'a, C, P>,
     narrowed: Narrowed<NU, N>,
 }
 
-impl<P, C, const NX: usize, const NU: usize, const N: usize> BatchAdapter<P, C, NX, NU, N>
+impl<'a, P, C, const NX: usize, const NU: usize, const N: usize> BatchAdapter<'a, P, C, NX, NU, N>
 where
-    P: Plant<NX, NU> + Clone + Sync,
+    P: Plant<NX, NU> + Sync,
 {
-    /// The engine on rayon's global pool for `mirror`'s plant, synced from `cost` first, sized
-    /// for `params`.
+    /// The engine on rayon's global pool for `plant`, synced from `cost` first, sized for
+    /// `params`.
     pub fn new(
-        mut mirror: WgslPlant<P>,
+        mut plant: P,
         cost: C,
-        sync: fn(&C, &mut WgslPlant<P>) -> bool,
+        sync: impl FnMut(&C, &mut P) -> bool + 'a,
         params: &MppiParams<f64, NU>,
     ) -> Result<Self, EngineError> {
         let narrowed = Narrowed::new(params)?;
-        sync(&cost, &mut mirror);
+        let mut sync: PlantSync<'a, C, P> = Box::new(sync);
+        sync(&cost, &mut plant);
         Ok(Self {
-            engine: BatchEngine::new(PlantModel(mirror.plant().clone())),
-            mirror,
+            engine: BatchEngine::new(PlantModel(plant)),
             cost,
             sync,
             narrowed,
@@ -103,9 +125,9 @@ where
 }
 
 impl<P, C, const NX: usize, const NU: usize, const N: usize> RolloutEngine<f64, NX, NU, N>
-    for BatchAdapter<P, C, NX, NU, N>
+    for BatchAdapter<'_, P, C, NX, NU, N>
 where
-    P: Plant<NX, NU> + Clone + Sync,
+    P: Plant<NX, NU> + Sync,
 {
     type Error = EngineError;
 
@@ -117,12 +139,7 @@ where
         plan: &mut Plan<f64, NU, N>,
         iteration: u64,
     ) -> Result<UpdateStatus<f64>, EngineError> {
-        // As the GPU adapter: the sync works on a copy, kept only when it changed something.
-        let mut mirror = self.mirror.clone();
-        if (self.sync)(&self.cost, &mut mirror) {
-            *self.engine.model_mut() = PlantModel(mirror.plant().clone());
-            self.mirror = mirror;
-        }
+        (self.sync)(&self.cost, &mut self.engine.model_mut().0);
         self.narrowed.improve(
             &mut self.engine,
             config,
@@ -136,9 +153,9 @@ where
 }
 
 impl<P, C, const NX: usize, const NU: usize, const N: usize> SimEngine<C, NX, NU, N>
-    for BatchAdapter<P, C, NX, NU, N>
+    for BatchAdapter<'_, P, C, NX, NU, N>
 where
-    P: Plant<NX, NU> + Clone + Sync,
+    P: Plant<NX, NU> + Sync,
 {
     fn name(&self) -> &'static str {
         "batch"

@@ -186,7 +186,7 @@ fn at_most<S: ModelScalar>(a: S, b: S) -> S::Mask {
 
 /// The crash indicator and the clearance at the state `x` dated `elapsed` on the trunks' clock.
 #[inline(always)]
-fn crash_and_clearance<S: ModelScalar, E: Query<3>>(
+pub(crate) fn crash_and_clearance<S: ModelScalar, E: Query<3>>(
     p: &ForestFlightParamsOf<S>,
     trunks: &E,
     x: &[S; 16],
@@ -206,7 +206,7 @@ impl<E: Query<3>> PlantCost<16> for ForestFlight<E> {
     fn running<S: ModelScalar>(p: &Of<Self, S>, trunks: &E, x: &[S; 16], step: S) -> S {
         let elapsed = p.field_age + (step + S::constant(1.0)) * p.clock_dt;
         let (crash, clearance) = crash_and_clearance(p, trunks, x, elapsed);
-        cost_at(p, x, crash, clearance)
+        cost_at(p, x, crash, clearance, [p.goal_x, p.goal_y, p.goal_z])
     }
 
     /// Below the ground or inside a trunk inflated by the vehicle radius, with the trunks
@@ -228,19 +228,23 @@ impl<E: Query<3>> PlantCost<16> for ForestFlight<E> {
     ) -> (S, S::Mask) {
         let elapsed = p.field_age + (step + S::constant(1.0)) * p.clock_dt;
         let (crash, clearance) = crash_and_clearance(p, trunks, x, elapsed);
-        (cost_at(p, x, crash, clearance), crash)
+        (
+            cost_at(p, x, crash, clearance, [p.goal_x, p.goal_y, p.goal_z]),
+            crash,
+        )
     }
 }
 
-/// `q` at `x` given the crash indicator and the clearance.
+/// `q` at `x` heading for `goal`, given the crash indicator and the clearance.
 #[inline(always)]
-fn cost_at<S: ModelScalar>(
+pub(crate) fn cost_at<S: ModelScalar>(
     p: &ForestFlightParamsOf<S>,
     x: &[S; 16],
     crash: S::Mask,
     clearance: S,
+    [goal_x, goal_y, goal_z]: [S; 3],
 ) -> S {
-    let (ex, ey, ez) = (x[0] - p.goal_x, x[1] - p.goal_y, x[2] - p.goal_z);
+    let (ex, ey, ez) = (x[0] - goal_x, x[1] - goal_y, x[2] - goal_z);
     let d = clearance.max(S::constant(0.0));
     let speed_sq = x[3] * x[3] + x[4] * x[4] + x[5] * x[5];
     p.w_horizontal * (ex * ex + ey * ey)
@@ -310,7 +314,7 @@ impl<E: Query<3>> Plant<16, 4> for ForestFlight<E> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::costs::quadrotor::{ForestCost, ForestScene};
     use crate::env::obstacles::{Cylinder, GridLayout, ObstacleGrid, Rect};
@@ -321,7 +325,7 @@ mod tests {
 
     /// Trunks as a plain list, scanned: an environment independent of both the f64 grid and
     /// the WGSL's ring search.
-    struct Scan(Vec<Cylinder<f64>>);
+    pub(crate) struct Scan(pub(crate) Vec<Cylinder<f64>>);
 
     impl Environment for Scan {
         const WGSL: &'static str = "";
@@ -339,7 +343,7 @@ mod tests {
         }
     }
 
-    fn trunks() -> Vec<Cylinder<f64>> {
+    pub(crate) fn trunks() -> Vec<Cylinder<f64>> {
         (0..12)
             .map(|k| {
                 let s = f64::from(k);
@@ -348,7 +352,7 @@ mod tests {
             .collect()
     }
 
-    fn state(s: f64) -> SVector<f64, 16> {
+    pub(crate) fn state(s: f64) -> SVector<f64, 16> {
         let q = Quadrotor::<f64>::default();
         let mut x = q.hover_state(
             8.0 * (s * 0.31).sin() + 15.0,

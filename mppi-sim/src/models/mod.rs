@@ -10,6 +10,7 @@ pub mod race_lap;
 pub mod racecar;
 pub mod swing_up;
 pub mod team;
+pub mod team_flight;
 
 /// Standard gravity used throughout the paper \[m/s^2\].
 pub const GRAVITY: f64 = 9.81;

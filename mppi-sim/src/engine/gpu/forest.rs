@@ -23,6 +23,8 @@ use crate::env::forest::OwnedGrid;
 use crate::env::obstacles::ObstacleGrid;
 use crate::models::forest_flight::{ForestFlight, ForestFlightParams};
 use crate::models::quadrotor::Quadrotor;
+use crate::models::team_flight::TeamFlight;
+use nalgebra::Vector3;
 
 /// The one quadrotor on the GPU: the plant's generated WGSL.
 pub type GpuFlight = WgslPlant<ForestFlight<IndexedField>>;
@@ -124,10 +126,11 @@ fn sync_scene<G: DeviceGrid>(
 /// geometry, goal), its clock dated from `built_at`, the trunks' time.
 fn flight_params<G>(
     quad: &Quadrotor<f64>,
-    cost: &ForestCost<f64, G>,
+    scene: &ForestScene<f64, G>,
+    goal: &Vector3<f64>,
     built_at: f64,
 ) -> ForestFlightParams {
-    let (w, scene) = (&cost.scene.weights, &cost.scene);
+    let w = &scene.weights;
     ForestFlightParams {
         mass: quad.mass,
         arm_length: quad.arm_length,
@@ -148,9 +151,9 @@ fn flight_params<G>(
         w_crash: w.crash,
         vehicle_radius: scene.vehicle_radius,
         ground_height: scene.ground_height,
-        goal_x: cost.goal.x,
-        goal_y: cost.goal.y,
-        goal_z: cost.goal.z,
+        goal_x: goal.x,
+        goal_y: goal.y,
+        goal_z: goal.z,
         // In f64, then rounded once: zero when the grid is dated at the rollouts' start.
         field_age: scene.start_time - built_at,
         clock_dt: scene.dt,
@@ -165,7 +168,7 @@ pub fn gpu_quadrotor<G: DeviceGrid>(
 ) -> Result<GpuFlight, String> {
     let grid = cost.scene.grid.obstacle_grid();
     let trunks = IndexedField::new(&obstacle_field(&grid)).map_err(|e| e.to_string())?;
-    let params = flight_params(quad, cost, grid.built_at());
+    let params = flight_params(quad, &cost.scene, &cost.goal, grid.built_at());
     WgslPlant::new(ForestFlight { params, trunks }).map_err(|e| e.to_string())
 }
 
@@ -228,6 +231,42 @@ pub fn sync_team<G: DeviceGrid, const M: usize, const NX: usize>(
     }
     sync_scene(&cost.scene, &mut m.params, &mut m.forest);
     before != (m.params, m.forest.time)
+}
+
+/// A team flying in formation as a plant ([`TeamFlight`]), for the SIMD CPU engine: one
+/// vehicle's parameters from `quad` and the scene of `cost`, the formation's point `goal` (each
+/// vehicle's goal is `goal + formation_slot(i, M)`, as `cost.goals` must be), the trunks
+/// bucketed at the grid's time.
+pub fn team_flight<G: DeviceGrid, const M: usize, const NX: usize, const NU: usize>(
+    quad: &Quadrotor<f64>,
+    cost: &TeamForestCost<f64, G, M, NX>,
+    goal: &Vector3<f64>,
+) -> Result<TeamFlight<IndexedField, M, NX, NU>, String> {
+    let grid = cost.scene.grid.obstacle_grid();
+    let trunks = IndexedField::new(&obstacle_field(&grid)).map_err(|e| e.to_string())?;
+    let params = flight_params(quad, &cost.scene, goal, grid.built_at());
+    TeamFlight::new(params, trunks).map_err(|e| e.to_string())
+}
+
+/// Copies the scene's clock into a [`team_flight`] and re-buckets its trunks when the grid was
+/// rebuilt (a moving forest); `true` when anything changed.
+pub fn sync_team_flight<G: DeviceGrid, const M: usize, const NX: usize, const NU: usize>(
+    cost: &TeamForestCost<f64, G, M, NX>,
+    plant: &mut TeamFlight<IndexedField, M, NX, NU>,
+) -> bool {
+    let grid = cost.scene.grid.obstacle_grid();
+    let field_age = cost.scene.start_time - grid.built_at();
+    let rebucket = plant.trunks.time() != grid.built_at() as f32;
+    let changed = rebucket || plant.params.field_age != field_age;
+    plant.params.field_age = field_age;
+    plant.params.clock_dt = cost.scene.dt;
+    if rebucket {
+        // The field indexed the same grid's layout and trunks before: only the time moved.
+        if let Ok(trunks) = IndexedField::new(&obstacle_field(&grid)) {
+            plant.trunks = trunks;
+        }
+    }
+    changed
 }
 
 #[cfg(test)]
