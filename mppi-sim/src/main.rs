@@ -332,7 +332,10 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
         }
         #[cfg(feature = "ddp")]
         Command::Compare { file } => {
-            print!("{}", mppi_sim::compare::run_file(file, cli.out.as_deref())?);
+            print!(
+                "{}",
+                mppi_sim::compare::run_file(file, cli.out.as_deref(), engine)?
+            );
             Ok(())
         }
         Command::Sweep { file, quiet, shard } => {

@@ -16,6 +16,7 @@ use std::path::Path;
 
 use serde::Deserialize;
 
+use crate::engine::EngineKind;
 use crate::experiment::files::{FileError, TOML_LIMIT, read_text};
 
 /// An experiment failed: its file could not be read, a bad setting, or an I/O error.
@@ -98,14 +99,38 @@ pub fn run_toml(text: &str, out: &Path) -> Result<String, CompareError> {
     }
 }
 
-/// Runs the experiment file `path`, writing into `out` (default
-/// `target/experiments/<file stem>`). Returns the summary CSV.
+/// `text` with its `[controller] engine` set to `engine` (the CLI's `--engine`, which overrides
+/// the file's).
+fn with_engine(text: &str, engine: EngineKind) -> Result<String, CompareError> {
+    let parse_err = |e: toml::de::Error| CompareError::Run(format!("experiment file: {e}"));
+    let mut doc: toml::Table = toml::from_str(text).map_err(parse_err)?;
+    let controller = doc
+        .entry("controller")
+        .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    let Some(table) = controller.as_table_mut() else {
+        return Err(CompareError::Run(
+            "experiment file: `controller` is not a table".into(),
+        ));
+    };
+    table.insert("engine".into(), toml::Value::String(engine.name().into()));
+    toml::to_string(&doc).map_err(|e| CompareError::Run(format!("experiment file: {e}")))
+}
+
+/// Runs the experiment file `path` on its `[controller] engine` or on `engine` when given,
+/// writing into `out` (default `target/experiments/<file stem>`). Returns the summary CSV.
 ///
 /// The file is read like every experiment file ([`read_text`]): only a regular file of at most
 /// [`TOML_LIMIT`] bytes, so a FIFO, a directory or `/dev/zero` is refused
 /// ([`CompareError::File`]) instead of blocking or filling memory.
-pub fn run_file(path: &Path, out: Option<&Path>) -> Result<String, CompareError> {
-    let text = read_text(path, TOML_LIMIT)?;
+pub fn run_file(
+    path: &Path,
+    out: Option<&Path>,
+    engine: Option<EngineKind>,
+) -> Result<String, CompareError> {
+    let mut text = read_text(path, TOML_LIMIT)?;
+    if let Some(engine) = engine {
+        text = with_engine(&text, engine)?;
+    }
     let default_out = || {
         let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned());
         std::path::PathBuf::from("target/experiments").join(stem.unwrap_or_else(|| "out".into()))
@@ -179,7 +204,7 @@ mod tests {
             .into_iter()
             .chain(devices.into_iter().map(|p| (p, "a device")))
         {
-            match run_file(&path, Some(&dir)) {
+            match run_file(&path, Some(&dir), None) {
                 Err(CompareError::File(e)) => {
                     assert_eq!(e.path, path);
                     assert!(e.to_string().contains(why), "{e}");
@@ -205,5 +230,34 @@ mod tests {
                 .to_string()
                 .contains("nuu")
         );
+    }
+
+    #[test]
+    fn the_cli_engine_overrides_the_files_and_each_figure_names_what_it_runs_on() {
+        let table = |text: &str| -> toml::Table { toml::from_str(text).unwrap() };
+        let engine_of = |text: &str| table(text)["controller"]["engine"].clone();
+        let with = with_engine("kind = \"fig3\"\n", EngineKind::Reference).unwrap();
+        assert_eq!(engine_of(&with), toml::Value::from("reference"));
+        let file = "kind = \"fig3\"\n[controller]\nengine = \"cpu\"\niterations = 2\n";
+        let with = with_engine(file, EngineKind::Batch).unwrap();
+        assert_eq!(engine_of(&with), toml::Value::from("batch"));
+        assert_eq!(
+            table(&with)["controller"]["iterations"],
+            toml::Value::from(2)
+        );
+        let out = tmp("engines");
+        let tiny_race =
+            "kind = \"fig3\"\nduration = 0.1\nnu = [100.0]\nrollouts = [5]\nseeds = 1\n";
+        for (kind, refused) in [
+            (EngineKind::Gpu, "expected reference, cpu or batch"),
+            (EngineKind::Batch, "runs plants"),
+        ] {
+            let err = run_toml(&with_engine(tiny_race, kind).unwrap(), &out).unwrap_err();
+            assert!(err.to_string().contains(refused), "{kind}: {err}");
+        }
+        let tiny_team = "kind = \"fig9-10\"\nteams = [3]\nrollouts = [8]\nspeeds = [3.0]\nseeds = 1\ntime_limit = 0.06\n";
+        let summary = run_toml(&with_engine(tiny_team, EngineKind::Batch).unwrap(), &out).unwrap();
+        assert_eq!(summary.lines().count(), 2, "{summary}");
+        let _ = std::fs::remove_dir_all(&out);
     }
 }

@@ -8,7 +8,11 @@
 //! mirrors the host cost's time-varying parts (a goal, a moving forest) into a copy of the
 //! `WgslPlant` before each iteration; when it changed something, the engine's plant becomes the
 //! copy's. A caller with a plant of its own (the comparisons' teams) builds a [`BatchAdapter`]
-//! with a sync on the plant directly. A model that is not a plant (the quadrotor teams' hand-written GPU model) is refused
+//! with a sync on the plant directly.
+//!
+//! An unoptimised build keeps a block's states and temporaries on the worker threads' stacks:
+//! for a quadrotor team (144 states) that is more than std's 2 MiB default, so set
+//! `RUST_MIN_STACK` (this workspace's `.cargo/config.toml` sets 16 MiB) or build optimised. A model that is not a plant (the quadrotor teams' hand-written GPU model) is refused
 //! with the reason.
 
 use mppi_core::plant::{Plant, PlantModel};

@@ -1,10 +1,11 @@
 //! The wgpu engine behind [`SimEngine`]: an f64 <-> f32 adapter.
 //!
-//! The simulator's controller is f64; the GPU engine is f32 (the bridge is
-//! [`narrow`](super::narrow), shared with the SIMD CPU engine). The f64 cost stays on the host: the scenario's hook may change it
-//! between iterations (a new goal), and the scenario's `sync` copies what changed into the GPU
-//! model's parameters before the next iteration ([`forest`] has the forest scenes' mapping
-//! and syncs).
+//! The simulator's controller is f64; the GPU engine is f32. At each iteration the state, the
+//! start time and the plan are rounded to f32 and the improved plan and status widened back,
+//! through the bridge the SIMD CPU engine shares (`engine/narrow.rs`). The f64 cost stays on
+//! the host: the scenario's hook may change it between iterations (a new goal), and the
+//! scenario's `sync` copies what changed into the GPU model's parameters before the next
+//! iteration ([`forest`] has the forest scenes' mapping and syncs).
 
 pub mod forest;
 
