@@ -64,7 +64,8 @@ where
     {
         // The scenario's sync works on a copy of the mirror, kept (and its plant handed to the
         // engine) only when it changed something, as the GPU adapter does.
-        let mut mirror = self.clone();
+        let plant = self.plant().clone();
+        let mut mirror = self;
         let sync = move |c: &C, plant: &mut P| {
             let mut next = mirror.clone();
             let changed = sync(c, &mut next);
@@ -74,12 +75,7 @@ where
             }
             changed
         };
-        Ok(Box::new(BatchAdapter::new(
-            self.plant().clone(),
-            cost,
-            sync,
-            params,
-        )?))
+        Ok(Box::new(BatchAdapter::new(plant, cost, sync, params)?))
     }
 }
 

@@ -87,6 +87,16 @@ pub(crate) fn check_team_size<const M: usize, const NX: usize, const NU: usize>(
     }
 }
 
+/// Where state `k` of vehicle `i` (single-quadrotor layout) lies in the state of an
+/// `m`-vehicle team: the `12 m` body states first, then the `4 m` rotor speeds.
+pub const fn team_index(m: usize, i: usize, k: usize) -> usize {
+    if k < BODY_NX {
+        BODY_NX * i + k
+    } else {
+        BODY_NX * m + QUAD_NU * i + (k - BODY_NX)
+    }
+}
+
 /// Reads vehicle `i`'s state in the single-quadrotor layout from a partitioned team state with
 /// `m` vehicles. Entries outside `x` read as zero (never the case for a size-checked team).
 pub fn vehicle_state<T: Real, const NX: usize>(
@@ -96,11 +106,7 @@ pub fn vehicle_state<T: Real, const NX: usize>(
 ) -> SVector<T, QUAD_NX> {
     let mut s = SVector::<T, QUAD_NX>::zeros();
     for (k, e) in s.iter_mut().enumerate() {
-        let idx = if k < BODY_NX {
-            BODY_NX * i + k
-        } else {
-            BODY_NX * m + QUAD_NU * i + (k - BODY_NX)
-        };
+        let idx = team_index(m, i, k);
         *e = x.get(idx).copied().unwrap_or_else(T::zero);
     }
     s
@@ -115,11 +121,7 @@ pub fn set_vehicle_state<T: Real, const NX: usize>(
     s: &SVector<T, QUAD_NX>,
 ) {
     for (k, v) in s.iter().enumerate() {
-        let idx = if k < BODY_NX {
-            BODY_NX * i + k
-        } else {
-            BODY_NX * m + QUAD_NU * i + (k - BODY_NX)
-        };
+        let idx = team_index(m, i, k);
         if let Some(e) = x.get_mut(idx) {
             *e = *v;
         }

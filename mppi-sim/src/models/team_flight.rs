@@ -19,6 +19,7 @@ use super::forest_flight::{
     ForestFlight, ForestFlightParams, ForestFlightParamsOf, cost_at, crash_and_clearance,
 };
 use super::quadrotor::{QUAD_NU, QUAD_NX};
+use super::team::team_index;
 
 /// Distance between neighbouring formation slots \[m\].
 pub const FORMATION_SPACING: f64 = 2.0;
@@ -118,12 +119,7 @@ fn vehicle<S: ModelScalar, const M: usize, const NX: usize>(x: &[S; NX], i: usiz
     let zero = S::constant(0.0);
     let mut v = [zero; 16];
     for (k, e) in v.iter_mut().enumerate() {
-        let at = if k < BODY {
-            BODY * i + k
-        } else {
-            BODY * M + QUAD_NU * i + (k - BODY)
-        };
-        *e = x.get(at).copied().unwrap_or(zero);
+        *e = x.get(team_index(M, i, k)).copied().unwrap_or(zero);
     }
     v
 }
@@ -241,12 +237,7 @@ impl<E: Query<3>, const M: usize, const NX: usize, const NU: usize> Plant<NX, NU
             }
             let f = <ForestFlight<E> as Plant<16, 4>>::vector_field(p, &v, &ui, t);
             for (k, fk) in f.into_iter().enumerate() {
-                let at = if k < BODY {
-                    BODY * i + k
-                } else {
-                    BODY * M + QUAD_NU * i + (k - BODY)
-                };
-                if let Some(d) = dx.get_mut(at) {
+                if let Some(d) = dx.get_mut(team_index(M, i, k)) {
                     *d = fk;
                 }
             }
