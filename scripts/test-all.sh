@@ -6,7 +6,9 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$(pwd)
 
-section() { printf '\n==== %s ====\n' "$*"; }
+# Each section prints the minutes since the start, so a slow stage shows in the CI log.
+started=$SECONDS
+section() { printf '\n==== %s (at %d min %02d s) ====\n' "$*" $(((SECONDS - started) / 60)) $(((SECONDS - started) % 60)); }
 die() { printf 'test-all: %s\n' "$*" >&2; exit 1; }
 
 # --- what the tests need ------------------------------------------------------------------
