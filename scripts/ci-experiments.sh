@@ -7,15 +7,20 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=target/ci-experiments
+# The binary from the workspace's test build, with its features (a no-op after test-all.sh's
+# `cargo test`): `cargo run -p mppi-sim` resolves other features for mppi-core, serde and wgpu's
+# bitflags and would rebuild the simulator's whole dependency tree.
+cargo test --release --workspace --no-run -q
+sim="${CARGO_TARGET_DIR:-target}/release/mppi-sim"
 rm -rf "$out"
 mkdir -p "$out"
 
 echo "main job: mppi-sim cartpole"
-cargo run --release -q -p mppi-sim -- cartpole --out "$out/cartpole" | tee "$out/cartpole.txt"
+"$sim" cartpole --out "$out/cartpole" | tee "$out/cartpole.txt"
 grep -q "^success *true" "$out/cartpole.txt" || { echo "the cart-pole main job did not swing up" >&2; exit 1; }
 
 echo "the paper's settings: the chatter the main job removes"
-cargo run --release -q -p mppi-sim -- run mppi-sim/experiments/cartpole-paper.toml \
+"$sim" run mppi-sim/experiments/cartpole-paper.toml \
   --out "$out/cartpole-paper" | tee "$out/cartpole-paper.txt"
 awk '/^chatter/ { c[FILENAME] = $2 } /^mean cost/ { m[FILENAME] = $3 }
   END {
@@ -26,18 +31,18 @@ awk '/^chatter/ { c[FILENAME] = $2 } /^mean cost/ { m[FILENAME] = $3 }
   }' "$out/cartpole.txt" "$out/cartpole-paper.txt"
 
 echo "smoke sweep (and resume)"
-cargo run --release -q -p mppi-sim -- sweep mppi-sim/experiments/ci-smoke.toml --out "$out/smoke"
+"$sim" sweep mppi-sim/experiments/ci-smoke.toml --out "$out/smoke"
 rows=$(wc -l < "$out/smoke/results.csv")
-cargo run --release -q -p mppi-sim -- sweep mppi-sim/experiments/ci-smoke.toml --out "$out/smoke"
+"$sim" sweep mppi-sim/experiments/ci-smoke.toml --out "$out/smoke"
 rows2=$(wc -l < "$out/smoke/results.csv")
 [ "$rows" = "$rows2" ] || { echo "a resumed sweep changed its rows ($rows -> $rows2)" >&2; exit 1; }
 
 echo "the smoke sweep in two shards, merged"
 for i in 1 2; do
-  cargo run --release -q -p mppi-sim -- sweep mppi-sim/experiments/ci-smoke.toml --quiet \
+  "$sim" sweep mppi-sim/experiments/ci-smoke.toml --quiet \
     --shard "$i/2" --out "$out/shards/shard-$i-of-2" > /dev/null
 done
-cargo run --release -q -p mppi-sim -- merge mppi-sim/experiments/ci-smoke.toml --complete \
+"$sim" merge mppi-sim/experiments/ci-smoke.toml --complete \
   "$out/shards/shard-1-of-2" "$out/shards/shard-2-of-2" --out "$out/merged"
 cut -d, -f1-3 "$out/smoke/results.csv" > "$out/whole.keys"
 cut -d, -f1-3 "$out/merged/results.csv" > "$out/merged.keys"
@@ -45,11 +50,11 @@ cmp "$out/whole.keys" "$out/merged.keys" || { echo "the merged shards differ fro
 
 for f in fig3 fig3-averaging fig4-5 fig7-8 fig7-8-averaging fig9-10 fig9-10-averaging; do
   echo "reduced comparison: $f"
-  cargo run --release -q -p mppi-sim -- compare \
+  "$sim" compare \
     "mppi-sim/experiments/compare/$f-ci.toml" --out "$out/$f" > "$out/$f.txt"
   tail -3 "$out/$f.txt"
 done
 
 echo "Fig. 11 harness (functional on a software adapter)"
-cargo run --release -q -p mppi-sim -- gpu-bench --quick --out "$out/gpu-bench"
+"$sim" gpu-bench --quick --out "$out/gpu-bench"
 ls "$out/gpu-bench"

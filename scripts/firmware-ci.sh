@@ -37,14 +37,17 @@ qemu-system-arm --version | head -n1
 
 if [[ -z "${FW_SKIP_BUILD:-}" ]]; then
     step "no-panic link proof (the panic handler references an undefined symbol)"
-    (cd tests/firmware && cargo build --release --bins --features no-panic) \
+    (cd tests/firmware && env -u CARGO_PROFILE_RELEASE_DEBUG cargo build --release --bins --features no-panic) \
         || fail "a panic path is reachable in the firmware (see the undefined symbol above)"
-    (cd "$BOARD_DIR" && cargo build --release --features no-panic) \
+    (cd "$BOARD_DIR" && env -u CARGO_PROFILE_RELEASE_DEBUG cargo build --release --features no-panic) \
         || fail "a panic path is reachable in the STM32F4-Discovery image"
     step "build firmware, the STM32F4-Discovery image and host"
-    (cd tests/firmware && cargo build --release --bins)
-    (cd "$BOARD_DIR" && cargo build --release) || fail "the STM32F4-Discovery image does not build"
-    cargo build --release -p mppi-tests --bin offload-host
+    (cd tests/firmware && env -u CARGO_PROFILE_RELEASE_DEBUG cargo build --release --bins)
+    (cd "$BOARD_DIR" && env -u CARGO_PROFILE_RELEASE_DEBUG cargo build --release) || fail "the STM32F4-Discovery image does not build"
+    # Built as part of the workspace's test build, with its features: a `-p mppi-tests` build
+    # resolves other features for mppi-core, serde and wgpu's bitflags and rebuilds the host's
+    # whole dependency tree (and a no-op after scripts/test-all.sh's `cargo test`).
+    cargo test --release --workspace --no-run -q
 fi
 
 # run_fw NAME ELF APPEND [extra qemu args...]: runs the firmware, decodes its log to
@@ -105,7 +108,7 @@ grep -E "local:|done|SWINGUP" "$OUT/local64.log" || true
 step "parity (MCU vs host build), in-process link faults, host swing-up"
 run_fw parity parity "" -nographic || fail "parity firmware failed"
 MPPI_FIRMWARE_PARITY_LOG="$OUT/parity.log" \
-    cargo test --release -p mppi-tests --test firmware_parity --test link_faults \
+    cargo test --release --workspace --test firmware_parity --test link_faults \
         --test link_sessions --test firmware_swingup --test firmware_model \
         -q -- --include-ignored \
     || fail "parity, link fault or host swing-up tests"

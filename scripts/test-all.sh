@@ -65,6 +65,10 @@ for features in "" "defmt"; do
 done
 
 # --- the test suites ----------------------------------------------------------------------
+# From here on the workspace's release builds carry no debug info (the profile's `debug = 1` is
+# for profiling benchmarks): shorter links for the test binaries. The firmware images keep their
+# own profile (scripts/firmware-ci.sh).
+export CARGO_PROFILE_RELEASE_DEBUG=0
 section "cargo test (workspace: unit, integration, property and doc tests)"
 cargo test --workspace --release
 
