@@ -12,6 +12,9 @@ out=target/ci-experiments
 # bitflags and would rebuild the simulator's whole dependency tree.
 cargo test --release --workspace --no-run -q
 sim="${CARGO_TARGET_DIR:-target}/release/mppi-sim"
+# What .cargo/config.toml gives the processes cargo runs: 16 MiB thread stacks (a team's lanes
+# on a worker's stack need more than std's 2 MiB in a build optimised below level 3).
+export RUST_MIN_STACK="${RUST_MIN_STACK:-16777216}"
 rm -rf "$out"
 mkdir -p "$out"
 

@@ -3,7 +3,7 @@
 # scopes (the shard rotates with the commit count, so successive commits cover every mutant), and
 # the run fails when a mutant survives. The full run and its figures: docs/mutation.md.
 #
-#   MUTANTS_SHARDS   number of shards (default 10)
+#   MUTANTS_SHARDS   number of shards (default 20)
 #   MUTANTS_SHARD    shard to run (default: commit count modulo MUTANTS_SHARDS)
 #   MUTANTS_SHARD=all runs every mutant.
 set -euo pipefail
@@ -12,7 +12,7 @@ cd "$(dirname "$0")/.."
 command -v cargo-mutants >/dev/null || cargo install --locked cargo-mutants \
   || { echo "ci-mutants: cargo install cargo-mutants failed" >&2; exit 1; }
 
-shards="${MUTANTS_SHARDS:-10}"
+shards="${MUTANTS_SHARDS:-20}"
 count=$(git rev-list --count HEAD 2>/dev/null || echo 0)
 shard="${MUTANTS_SHARD:-$((count % shards))}"
 out="${CARGO_TARGET_DIR:-target}/mutants-report"

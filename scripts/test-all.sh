@@ -65,10 +65,15 @@ for features in "" "defmt"; do
 done
 
 # --- the test suites ----------------------------------------------------------------------
-# From here on the workspace's release builds carry no debug info (the profile's `debug = 1` is
-# for profiling benchmarks): shorter links for the test binaries. The firmware images keep their
-# own profile (scripts/firmware-ci.sh).
-export CARGO_PROFILE_RELEASE_DEBUG=0
+# From here on the workspace's release builds are optimised at level 1 without debug info. The
+# tests run in about a minute at level 3 but took 24 minutes to compile on 2 cores; level 1
+# compiles the simulator in 40% less time, and debug info (the profile's `debug = 1`, for
+# profiling benchmarks) only lengthens the links. Results do not depend on the level (no fast
+# math: every operation is IEEE whatever the optimiser does). The firmware images keep their own
+# profile, since their instruction counts are figures (scripts/firmware-ci.sh); benchmarks and
+# reproductions use the profile as written (docs/ci.md).
+export CARGO_PROFILE_RELEASE_OPT_LEVEL="${CARGO_PROFILE_RELEASE_OPT_LEVEL:-1}"
+export CARGO_PROFILE_RELEASE_DEBUG="${CARGO_PROFILE_RELEASE_DEBUG:-0}"
 section "cargo test (workspace: unit, integration, property and doc tests)"
 cargo test --workspace --release
 
