@@ -35,15 +35,19 @@ fi
 LLVM_SIZE="$(find "$(rustc --print sysroot)" -name llvm-size -type f | head -n1)"
 qemu-system-arm --version | head -n1
 
+# The firmware images on their own profile: their instruction counts are figures, so CI's
+# lighter release builds of the workspace (scripts/test-all.sh) must not reach them.
+fw_cargo() { env -u CARGO_PROFILE_RELEASE_DEBUG -u CARGO_PROFILE_RELEASE_OPT_LEVEL cargo "$@"; }
+
 if [[ -z "${FW_SKIP_BUILD:-}" ]]; then
     step "no-panic link proof (the panic handler references an undefined symbol)"
-    (cd tests/firmware && env -u CARGO_PROFILE_RELEASE_DEBUG -u CARGO_PROFILE_RELEASE_OPT_LEVEL cargo build --release --bins --features no-panic) \
+    (cd tests/firmware && fw_cargo build --release --bins --features no-panic) \
         || fail "a panic path is reachable in the firmware (see the undefined symbol above)"
-    (cd "$BOARD_DIR" && env -u CARGO_PROFILE_RELEASE_DEBUG -u CARGO_PROFILE_RELEASE_OPT_LEVEL cargo build --release --features no-panic) \
+    (cd "$BOARD_DIR" && fw_cargo build --release --features no-panic) \
         || fail "a panic path is reachable in the STM32F4-Discovery image"
     step "build firmware, the STM32F4-Discovery image and host"
-    (cd tests/firmware && env -u CARGO_PROFILE_RELEASE_DEBUG -u CARGO_PROFILE_RELEASE_OPT_LEVEL cargo build --release --bins)
-    (cd "$BOARD_DIR" && env -u CARGO_PROFILE_RELEASE_DEBUG -u CARGO_PROFILE_RELEASE_OPT_LEVEL cargo build --release) || fail "the STM32F4-Discovery image does not build"
+    (cd tests/firmware && fw_cargo build --release --bins)
+    (cd "$BOARD_DIR" && fw_cargo build --release) || fail "the STM32F4-Discovery image does not build"
     # Built as part of the workspace's test build, with its features: a `-p mppi-tests` build
     # resolves other features for mppi-core, serde and wgpu's bitflags and rebuilds the host's
     # whole dependency tree (and a no-op after scripts/test-all.sh's `cargo test`).
