@@ -50,6 +50,8 @@ section "cargo fmt --check"
 cargo fmt --all -- --check
 section "cargo clippy -D warnings"
 cargo clippy --workspace --all-targets -- -D warnings
+# The simulator as a library without the plots (no plotters in its tree; the fuzz targets' set).
+cargo clippy -p mppi-sim --no-default-features --features std,ddp --all-targets -- -D warnings
 section "cargo doc (warnings are errors)"
 cargo doc --workspace --no-deps --quiet
 

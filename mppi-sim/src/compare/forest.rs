@@ -18,14 +18,15 @@ use serde::Deserialize;
 use super::controller::ControllerSettings;
 use super::offset::Offset;
 use super::stats::{summarize, wilson};
-use super::svg::{COLORS, Plot, Series, Style};
-use super::{CompareError, write_file};
+use super::{CompareError, draw, write_file};
 use crate::costs::quadrotor::{ForestCost, ForestScene};
 use crate::ddp::forest::DdpForestCost;
 use crate::ddp::{DdpController, DdpSettings, MpcDdp};
 use crate::env::forest::{Forest, ForestConfig};
 use crate::env::obstacles::ObstacleIndex;
 use crate::models::quadrotor::{QUAD_NU, QUAD_NX, Quadrotor};
+use crate::plot::chart::COLORS;
+use crate::plot::{Chart, Mark, Series};
 use crate::sim::{Controller, Monitor, SimError, SimSettings, run_episode};
 
 /// Planning horizon of both controllers: 50 steps = 1 s at 50 Hz.
@@ -327,7 +328,7 @@ fn outcome_name(o: Outcome) -> &'static str {
 }
 
 /// Figs. 7-8: every spacing x forest for both controllers. Writes `fig7-8_runs.csv`,
-/// `fig8_summary.csv`, `fig8.svg` (time to navigate) and `fig7.svg` (paths in the first forest
+/// `fig8_summary.csv`, `fig8.png`/`.svg` (time to navigate) and `fig7.png`/`.svg` (paths in the first forest
 /// of `path_spacing`).
 pub fn fig7_8(exp: &ForestExperiment, out: &Path) -> Result<String, CompareError> {
     let mut runs =
@@ -384,7 +385,7 @@ pub fn fig7_8(exp: &ForestExperiment, out: &Path) -> Result<String, CompareError
             }
         }
     }
-    let p8 = Plot {
+    let p8 = Chart {
         title: "Fig. 8: time to navigate the forest (successful runs)".into(),
         xlabel: "average trunk spacing [m]".into(),
         ylabel: "time [s]".into(),
@@ -392,19 +393,19 @@ pub fn fig7_8(exp: &ForestExperiment, out: &Path) -> Result<String, CompareError
             .into_iter()
             .map(|(n, c, p)| Series {
                 name: n.into(),
-                color: c.into(),
+                color: c,
                 points: p,
-                style: Style::Points,
+                mark: Mark::Points,
             })
             .collect(),
-        ..Plot::default()
+        ..Chart::default()
     };
     write_file(&out.join("fig7-8_runs.csv"), &runs)?;
     write_file(&out.join("fig8_summary.csv"), &summary)?;
-    write_file(&out.join("fig8.svg"), &p8.render())?;
+    draw(&p8, &out.join("fig8"))?;
     if let Some((forest, m, d)) = path_plot {
         let xy = |f: &Flight| f.path.iter().map(|p| (p.x, p.y, 0.0)).collect::<Vec<_>>();
-        let p7 = Plot {
+        let p7 = Chart {
             title: format!("Fig. 7: paths through a {} m forest", exp.path_spacing),
             xlabel: "x [m]".into(),
             ylabel: "y [m]".into(),
@@ -413,20 +414,20 @@ pub fn fig7_8(exp: &ForestExperiment, out: &Path) -> Result<String, CompareError
             series: vec![
                 Series {
                     name: format!("MPC-DDP ({})", outcome_name(d.outcome)),
-                    color: COLORS[0].into(),
+                    color: COLORS[0],
                     points: xy(&d),
-                    style: Style::Line,
+                    mark: Mark::Line,
                 },
                 Series {
                     name: format!("MPPI ({})", outcome_name(m.outcome)),
-                    color: COLORS[1].into(),
+                    color: COLORS[1],
                     points: xy(&m),
-                    style: Style::Line,
+                    mark: Mark::Line,
                 },
             ],
-            ..Plot::default()
+            ..Chart::default()
         };
-        write_file(&out.join("fig7.svg"), &p7.render())?;
+        draw(&p7, &out.join("fig7"))?;
     }
     Ok(summary)
 }

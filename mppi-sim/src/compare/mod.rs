@@ -1,7 +1,7 @@
 //! The paper's MPPI-vs-MPC-DDP comparisons (Figs. 3-5, 7-8) and the team success rates
 //! (Figs. 9-10), as library functions driven by TOML files in `mppi-sim/experiments/compare/`.
 //!
-//! Each runner writes CSV files and SVG plots into an output folder and returns a short CSV
+//! Each runner writes CSV files and plots (PNG and SVG, [`crate::plot::Chart`]) into an output folder and returns a short CSV
 //! summary. `mppi-sim compare <file.toml>` (or `mppi-compare <file.toml>`) runs one file.
 
 pub mod controller;
@@ -9,7 +9,6 @@ pub mod forest;
 pub mod offset;
 pub mod racecar;
 pub mod stats;
-pub mod svg;
 pub mod team;
 
 use std::path::Path;
@@ -17,7 +16,8 @@ use std::path::Path;
 use serde::Deserialize;
 
 use crate::engine::EngineKind;
-use crate::experiment::files::{FileError, TOML_LIMIT, read_text};
+use crate::experiment::files::{self, FileError, TOML_LIMIT, read_text};
+use crate::plot::Chart;
 
 /// An experiment failed: its file could not be read, a bad setting, or an I/O error.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -59,6 +59,17 @@ fn write_file(path: &Path, text: &str) -> Result<(), CompareError> {
             .map_err(|e| CompareError::Run(format!("{}: {e}", dir.display())))?;
     }
     std::fs::write(path, text).map_err(|e| CompareError::Run(format!("{}: {e}", path.display())))
+}
+
+/// Draws `chart` as `<stem>.png` and `<stem>.svg`.
+fn draw(chart: &Chart, stem: &Path) -> Result<(), CompareError> {
+    if let Some(dir) = stem.parent() {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| CompareError::Run(format!("{}: {e}", dir.display())))?;
+    }
+    files::draw(chart, stem)
+        .map(drop)
+        .map_err(CompareError::File)
 }
 
 #[derive(Deserialize)]
@@ -152,26 +163,28 @@ mod tests {
         let cases = [
             (
                 "kind = \"fig3\"\nduration = 0.1\nnu = [100.0]\nrollouts = [5]\nseeds = 2\n",
-                &["fig3.svg", "fig3_summary.csv", "fig3_runs.csv"][..],
+                &["fig3.png", "fig3.svg", "fig3_summary.csv", "fig3_runs.csv"][..],
             ),
             (
                 "kind = \"fig4-5\"\nduration = 0.1\nnu = [100.0]\nrollouts = [5]\n",
-                &["fig4.svg", "fig5.svg", "fig4-5_traj.csv"][..],
+                &["fig4.png", "fig4.svg", "fig5.svg", "fig4-5_traj.csv"][..],
             ),
             (
                 "kind = \"fig7-8\"\nspacings = [5.0]\nforests = 1\nrollouts = 5\ntime_limit = 0.1\npath_spacing = 5.0\n",
-                &["fig7.svg", "fig8.svg", "fig8_summary.csv"][..],
+                &["fig7.svg", "fig8.png", "fig8.svg", "fig8_summary.csv"][..],
             ),
             (
                 "kind = \"fig9-10\"\nteams = [3]\nrollouts = [5]\nspeeds = [0.0, 3.0]\nseeds = 1\ntime_limit = 0.1\n",
-                &["fig9.svg", "fig10.svg", "fig10_summary.csv"][..],
+                &["fig9.png", "fig9.svg", "fig10.svg", "fig10_summary.csv"][..],
             ),
         ];
         for (i, (text, files)) in cases.iter().enumerate() {
             let out = tmp(&i.to_string());
             let summary = run_toml(text, &out).unwrap();
             assert!(summary.lines().count() >= 2, "{summary}");
-            for f in *files {
+            // The plots need the `plot` feature; the CSV files are always written.
+            let drawn = |f: &&str| cfg!(feature = "plot") || f.ends_with(".csv");
+            for f in files.iter().copied().filter(drawn) {
                 assert!(out.join(f).is_file(), "{} missing", f);
             }
             let _ = std::fs::remove_dir_all(&out);

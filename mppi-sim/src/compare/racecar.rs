@@ -15,11 +15,12 @@ use serde::Deserialize;
 
 use super::controller::ControllerSettings;
 use super::stats::summarize;
-use super::svg::{COLORS, Plot, Series, Style};
-use super::{CompareError, write_file};
+use super::{CompareError, draw, write_file};
 use crate::costs::racecar::RaceTrackCost;
 use crate::ddp::{DdpController, DdpSettings, MpcDdp};
 use crate::models::racecar::RaceCar;
+use crate::plot::chart::{COLORS, color};
+use crate::plot::{Chart, Mark, Series};
 use crate::sim::{Controller, Monitor, SimError, SimSettings, run_episode};
 
 /// Planning horizon of both controllers: 75 steps = 1.5 s at 50 Hz (the paper: about 2 s from
@@ -208,7 +209,7 @@ pub fn run_ddp(cfg: &RaceConfig) -> Result<RaceRun, CompareError> {
 }
 
 /// Fig. 3: the `(nu, K)` sweep of MPPI with `seeds` repetitions, and MPC-DDP (deterministic,
-/// one run). Writes `fig3_runs.csv`, `fig3_summary.csv` and `fig3.svg` into `out`.
+/// one run). Writes `fig3_runs.csv`, `fig3_summary.csv` and `fig3.png`/`.svg` into `out`.
 pub fn fig3(cfg: &RaceConfig, out: &Path) -> Result<String, CompareError> {
     let ddp = run_ddp(cfg)?;
     let ddp_cost = ddp.avg_cost.min(cfg.cap);
@@ -216,12 +217,12 @@ pub fn fig3(cfg: &RaceConfig, out: &Path) -> Result<String, CompareError> {
     let _ = writeln!(runs, "ddp,,,,{},{}", ddp.avg_cost, ddp_cost);
     let mut summary = String::from("controller,nu,rollouts,n,mean_capped,ci95\n");
     let _ = writeln!(summary, "ddp,,,1,{ddp_cost},0");
-    let mut plot = Plot {
+    let mut plot = Chart {
         title: "Fig. 3: race car, average cost (capped at 25)".into(),
         xlabel: "rollouts K".into(),
         ylabel: "average state cost".into(),
         log_x: true,
-        ..Plot::default()
+        ..Chart::default()
     };
     for (ci, &nu) in cfg.nu.iter().enumerate() {
         let mut pts = Vec::new();
@@ -239,9 +240,9 @@ pub fn fig3(cfg: &RaceConfig, out: &Path) -> Result<String, CompareError> {
         }
         plot.series.push(Series {
             name: format!("MPPI nu={nu}"),
-            color: COLORS[ci % COLORS.len()].into(),
+            color: color(ci),
             points: pts,
-            style: Style::Points,
+            mark: Mark::Points,
         });
     }
     let (k0, k1) = (
@@ -250,18 +251,18 @@ pub fn fig3(cfg: &RaceConfig, out: &Path) -> Result<String, CompareError> {
     );
     plot.series.push(Series {
         name: "MPC-DDP".into(),
-        color: "black".into(),
+        color: crate::plot::Rgb::BLACK,
         points: vec![(k0, ddp_cost, 0.0), (k1, ddp_cost, 0.0)],
-        style: Style::Line,
+        mark: Mark::Line,
     });
     write_file(&out.join("fig3_runs.csv"), &runs)?;
     write_file(&out.join("fig3_summary.csv"), &summary)?;
-    write_file(&out.join("fig3.svg"), &plot.render())?;
+    draw(&plot, &out.join("fig3"))?;
     Ok(summary)
 }
 
 /// Figs. 4-5: one MPPI run (`nu[0]`, `rollouts[0]`, seed 0) and the MPC-DDP run: paths on the
-/// track and forward speeds. Writes `fig4-5_traj.csv`, `fig4.svg`, `fig5.svg`.
+/// track and forward speeds. Writes `fig4-5_traj.csv`, `fig4.png`/`.svg`, `fig5.png`/`.svg`.
 pub fn fig4_5(cfg: &RaceConfig, out: &Path) -> Result<String, CompareError> {
     let nu = cfg.nu.first().copied().unwrap_or(300.0);
     let k = cfg.rollouts.first().copied().unwrap_or(1000);
@@ -280,7 +281,7 @@ pub fn fig4_5(cfg: &RaceConfig, out: &Path) -> Result<String, CompareError> {
     }
     let ellipse = |scale: f64| Series {
         name: String::new(),
-        color: "#bbb".into(),
+        color: crate::plot::Rgb(0xbb, 0xbb, 0xbb),
         points: (0..=200)
             .map(|i| {
                 let a = i as f64 / 200.0 * std::f64::consts::TAU;
@@ -292,7 +293,7 @@ pub fn fig4_5(cfg: &RaceConfig, out: &Path) -> Result<String, CompareError> {
                 )
             })
             .collect(),
-        style: Style::Line,
+        mark: Mark::Line,
     };
     let path = |r: &RaceRun| {
         r.states
@@ -302,25 +303,25 @@ pub fn fig4_5(cfg: &RaceConfig, out: &Path) -> Result<String, CompareError> {
     };
     let mut track = vec![ellipse(0.9), ellipse(1.1)];
     track[0].name = "d = 0.1 band".into();
-    let mut p4 = Plot {
+    let mut p4 = Chart {
         title: format!("Fig. 4: paths (MPPI nu={nu}, K={k}; DDP)"),
         xlabel: "x [m]".into(),
         ylabel: "y [m]".into(),
         equal_aspect: true,
         series: track,
-        ..Plot::default()
+        ..Chart::default()
     };
     p4.series.push(Series {
         name: "MPC-DDP".into(),
-        color: COLORS[0].into(),
+        color: COLORS[0],
         points: path(&ddp),
-        style: Style::Line,
+        mark: Mark::Line,
     });
     p4.series.push(Series {
         name: "MPPI".into(),
-        color: COLORS[1].into(),
+        color: COLORS[1],
         points: path(&mppi),
-        style: Style::Line,
+        mark: Mark::Line,
     });
     let speed = |r: &RaceRun| {
         r.states
@@ -329,29 +330,29 @@ pub fn fig4_5(cfg: &RaceConfig, out: &Path) -> Result<String, CompareError> {
             .map(|(i, x)| (i as f64 * cfg.dt, x[3], 0.0))
             .collect::<Vec<_>>()
     };
-    let p5 = Plot {
+    let p5 = Chart {
         title: "Fig. 5: forward speed v_x".into(),
         xlabel: "t [s]".into(),
         ylabel: "v_x [m/s]".into(),
         series: vec![
             Series {
                 name: "MPC-DDP".into(),
-                color: COLORS[0].into(),
+                color: COLORS[0],
                 points: speed(&ddp),
-                style: Style::Line,
+                mark: Mark::Line,
             },
             Series {
                 name: "MPPI".into(),
-                color: COLORS[1].into(),
+                color: COLORS[1],
                 points: speed(&mppi),
-                style: Style::Line,
+                mark: Mark::Line,
             },
         ],
-        ..Plot::default()
+        ..Chart::default()
     };
     write_file(&out.join("fig4-5_traj.csv"), &csv)?;
-    write_file(&out.join("fig4.svg"), &p4.render())?;
-    write_file(&out.join("fig5.svg"), &p5.render())?;
+    draw(&p4, &out.join("fig4"))?;
+    draw(&p5, &out.join("fig5"))?;
     let stats = |r: &RaceRun| {
         let v: Vec<f64> = r.states.iter().map(|x| x[3]).collect();
         let vmin = v.iter().copied().fold(f64::INFINITY, f64::min);

@@ -17,8 +17,7 @@ use serde::Deserialize;
 use super::controller::ControllerSettings;
 use super::offset::Offset;
 use super::stats::wilson;
-use super::svg::{COLORS, Plot, Series, Style};
-use super::{CompareError, write_file};
+use super::{CompareError, draw, write_file};
 use crate::costs::quadrotor::ForestScene;
 use crate::costs::team::TeamForestCost;
 use crate::engine::gpu::forest::{sync_team_flight, team_flight};
@@ -27,6 +26,8 @@ use crate::env::forest::{Forest, ForestConfig, OwnedGrid};
 use crate::models::quadrotor::{QUAD_NX, Quadrotor};
 use crate::models::team::Team;
 use crate::models::team_flight::formation_slot;
+use crate::plot::chart::color;
+use crate::plot::{Chart, Mark, Series};
 use crate::sim::{Monitor, SimError, SimSettings, run_episode};
 
 /// Planning horizon: 50 steps = 1 s at 50 Hz.
@@ -325,18 +326,18 @@ fn fly_team_of_size(
 }
 
 /// Figs. 9-10: success rate against rollouts for each team size and trunk speed. Writes
-/// `fig9-10_runs.csv`, `fig10_summary.csv`, `fig10.svg` and `fig9.svg` (the largest team's paths
+/// `fig9-10_runs.csv`, `fig10_summary.csv`, `fig10.png`/`.svg` and `fig9.png`/`.svg` (the largest team's paths
 /// in the first static forest at the largest `K`).
 pub fn fig9_10(exp: &TeamExperiment, out: &Path) -> Result<String, CompareError> {
     let mut runs = String::from("team,speed,rollouts,seed,success,time,end\n");
     let mut summary = String::from("team,speed,rollouts,n,successes,rate,low95,high95\n");
-    let mut plot = Plot {
+    let mut plot = Chart {
         title: "Fig. 10: team success rate".into(),
         xlabel: "rollouts K".into(),
         ylabel: "success rate".into(),
         log_x: true,
         y_range: Some((-0.05, 1.05)),
-        ..Plot::default()
+        ..Chart::default()
     };
     let mut shown: Option<(usize, TeamFlight)> = None;
     let k_max = exp.rollouts.iter().copied().max().unwrap_or(0);
@@ -367,18 +368,18 @@ pub fn fig9_10(exp: &TeamExperiment, out: &Path) -> Result<String, CompareError>
             }
             plot.series.push(Series {
                 name: format!("{m} quads, {speed} m/s"),
-                color: COLORS[(2 * mi + si) % COLORS.len()].into(),
+                color: color(2 * mi + si),
                 points: pts,
-                style: Style::Points,
+                mark: Mark::Points,
             });
         }
     }
     write_file(&out.join("fig9-10_runs.csv"), &runs)?;
     write_file(&out.join("fig10_summary.csv"), &summary)?;
-    write_file(&out.join("fig10.svg"), &plot.render())?;
+    draw(&plot, &out.join("fig10"))?;
     if let Some((m, f)) = shown {
         let forest = exp.forest(0.0, 1);
-        let p9 = Plot {
+        let p9 = Chart {
             title: format!(
                 "Fig. 9: {m} quadrotors, K = {k_max} ({})",
                 if f.success { "success" } else { "failure" }
@@ -393,14 +394,14 @@ pub fn fig9_10(exp: &TeamExperiment, out: &Path) -> Result<String, CompareError>
                 .enumerate()
                 .map(|(i, p)| Series {
                     name: format!("quad {i}"),
-                    color: COLORS[i % COLORS.len()].into(),
+                    color: color(i),
                     points: p.iter().map(|q| (q.x, q.y, 0.0)).collect(),
-                    style: Style::Line,
+                    mark: Mark::Line,
                 })
                 .collect(),
-            ..Plot::default()
+            ..Chart::default()
         };
-        write_file(&out.join("fig9.svg"), &p9.render())?;
+        draw(&p9, &out.join("fig9"))?;
     }
     Ok(summary)
 }

@@ -352,14 +352,8 @@ pub fn run(opts: &GpuBenchOptions) -> Result<(), GpuBenchError> {
             ],
         )];
         let title = format!("Fig. 11: time per iteration, N = {N}, on {adapter}");
-        if let Err(e) = plot(
-            &args.out.join("fig11.png"),
-            &title,
-            &series,
-            &paper,
-            Some(20.0),
-        ) {
-            eprintln!("gpu-bench: fig11.png: {e}");
+        if let Err(e) = plot(&args.out.join("fig11"), &title, &series, &paper, Some(20.0)) {
+            eprintln!("gpu-bench: fig11.png/.svg: {e}");
             failed = true;
         }
     }
@@ -375,14 +369,8 @@ pub fn run(opts: &GpuBenchOptions) -> Result<(), GpuBenchError> {
             vec![(128.0, 0.123), (2048.0, 0.146), (16384.0, 0.389)],
         )];
         let title = format!("Diff-drive benchmark, N = {N}, on {adapter}");
-        if let Err(e) = plot(
-            &args.out.join("diffdrive.png"),
-            &title,
-            &ours,
-            &theirs,
-            None,
-        ) {
-            eprintln!("gpu-bench: diffdrive.png: {e}");
+        if let Err(e) = plot(&args.out.join("diffdrive"), &title, &ours, &theirs, None) {
+            eprintln!("gpu-bench: diffdrive.png/.svg: {e}");
             failed = true;
         }
     }

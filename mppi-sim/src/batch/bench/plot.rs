@@ -3,83 +3,49 @@
 
 use std::path::{Path, PathBuf};
 
-use plotters::prelude::*;
-
 use super::{BenchError, BenchRecord, Machine, NAV2_PUBLISHED_MS, TARGETS_MS};
+use crate::plot::chart::color;
+use crate::plot::{Chart, Mark};
 
 type Series = (String, Vec<(f64, f64)>);
 
+/// A log-log chart of `series` into `<stem>.png` and `<stem>.svg`: the measured ones as lines
+/// with markers, the published peers and the targets as crosses. Nothing when no point is
+/// positive.
 fn plot_log_log(
-    path: &Path,
+    stem: &Path,
     title: &str,
     x_label: &str,
     series: &[Series],
-) -> Result<(), BenchError> {
-    let pts = series.iter().flat_map(|(_, p)| p.iter().copied());
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for (x, y) in pts.filter(|(x, y)| *x > 0.0 && *y > 0.0) {
-        (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+) -> Result<Vec<PathBuf>, BenchError> {
+    let positive = |p: &(f64, f64)| p.0 > 0.0 && p.1 > 0.0;
+    if !series.iter().flat_map(|(_, p)| p.iter()).any(positive) {
+        return Ok(Vec::new());
     }
-    if x0 > x1 {
-        return Ok(());
-    }
-    let e = |e: &dyn std::fmt::Display| BenchError::Plot(e.to_string());
-    let root = SVGBackend::new(path, (900, 600)).into_drawing_area();
-    root.fill(&WHITE).map_err(|x| e(&x))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
-        .margin(15)
-        .x_label_area_size(45)
-        .y_label_area_size(65)
-        .build_cartesian_2d(
-            (x0 / 1.3..x1 * 1.3).log_scale(),
-            (y0 / 1.5..y1 * 1.5).log_scale(),
-        )
-        .map_err(|x| e(&x))?;
-    chart
-        .configure_mesh()
-        .x_desc(x_label)
-        .y_desc("ms per control step")
-        .draw()
-        .map_err(|x| e(&x))?;
-    for (i, (name, points)) in series.iter().enumerate() {
-        let color = Palette99::pick(i).to_rgba();
-        let dashed = name.starts_with("published") || name.starts_with("target");
-        if dashed {
-            chart
-                .draw_series(
-                    points
-                        .iter()
-                        .map(|p| Cross::new(*p, 7, color.stroke_width(2))),
-                )
-                .map_err(|x| e(&x))?
-                .label(name.as_str())
-                .legend(move |(x, y)| Cross::new((x + 10, y), 6, color.stroke_width(2)));
-        } else {
-            chart
-                .draw_series(LineSeries::new(
-                    points.iter().copied(),
-                    color.stroke_width(2),
-                ))
-                .map_err(|x| e(&x))?
-                .label(name.as_str())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                });
-            chart
-                .draw_series(points.iter().map(|p| Circle::new(*p, 3, color.filled())))
-                .map_err(|x| e(&x))?;
-        }
-    }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .position(SeriesLabelPosition::UpperLeft)
-        .draw()
-        .map_err(|x| e(&x))?;
-    root.present().map_err(|x| e(&x))?;
-    Ok(())
+    let chart = Chart {
+        title: title.into(),
+        xlabel: x_label.into(),
+        ylabel: "ms per control step".into(),
+        series: series
+            .iter()
+            .enumerate()
+            .map(|(i, (name, points))| crate::plot::Series {
+                name: name.clone(),
+                color: color(i),
+                points: points.iter().map(|&(x, y)| (x, y, 0.0)).collect(),
+                mark: if name.starts_with("published") || name.starts_with("target") {
+                    Mark::Markers
+                } else {
+                    Mark::Points
+                },
+            })
+            .collect(),
+        log_x: true,
+        log_y: true,
+        legend_left: true,
+        ..Chart::default()
+    };
+    crate::plot::render(&chart, stem).map_err(|e| BenchError::Plot(e.to_string()))
 }
 
 fn series_by_engine(
@@ -115,7 +81,7 @@ fn targets(suite: &str) -> Option<Series> {
     (!pts.is_empty()).then(|| ("target (2 cores)".to_string(), pts))
 }
 
-/// Draws the plots (SVG) into `dir`; returns their paths.
+/// Draws the plots (PNG and SVG) into `dir`; returns their paths.
 pub fn plot(
     dir: &Path,
     machine: &Machine,
@@ -137,20 +103,21 @@ pub fn plot(
             ));
         }
         s.extend(targets(suite));
-        let p = dir.join(format!("{suite}_vs_k.svg"));
-        plot_log_log(
-            &p,
+        written.extend(plot_log_log(
+            &dir.join(format!("{suite}_vs_k")),
             &format!("{suite}: time vs K ({})", machine.cpu),
             "rollouts K",
             &s,
-        )?;
-        written.push(p);
+        )?);
     }
     let s = series_by_engine(records, "scaling-n", |r| r.horizon as f64);
     if !s.is_empty() {
-        let p = dir.join("scaling_n.svg");
-        plot_log_log(&p, "diff-drive: time vs horizon N", "horizon N", &s)?;
-        written.push(p);
+        written.extend(plot_log_log(
+            &dir.join("scaling_n"),
+            "diff-drive: time vs horizon N",
+            "horizon N",
+            &s,
+        )?);
     }
     let mut s = Vec::new();
     let mut ks: Vec<u32> = records
@@ -168,9 +135,12 @@ pub fn plot(
         s.push((format!("batch, K = {k}"), pts));
     }
     if !s.is_empty() {
-        let p = dir.join("scaling_threads.svg");
-        plot_log_log(&p, "diff-drive: time vs threads", "threads", &s)?;
-        written.push(p);
+        written.extend(plot_log_log(
+            &dir.join("scaling_threads"),
+            "diff-drive: time vs threads",
+            "threads",
+            &s,
+        )?);
     }
     Ok(written)
 }

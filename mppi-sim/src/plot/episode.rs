@@ -1,56 +1,14 @@
-//! Plots (`std`, plotters): every figure is drawn twice, as PNG and as SVG, 800 x 500 px.
+//! The experiment runner's figures: an episode's states and controls, its updates, a path on
+//! the track, paths through a forest, and a sweep's cost against `nu`.
 
-use std::error::Error;
-use std::path::{Path, PathBuf};
-
+#[cfg(feature = "plot")]
 use plotters::coord::Shift;
+#[cfg(feature = "plot")]
 use plotters::prelude::*;
 
-/// A result whose error is any boxed error.
-pub type PlotResult<T> = Result<T, Box<dyn Error>>;
-
-const SIZE: (u32, u32) = (800, 500);
-
-/// Min and max of `values` padded by 5% (and never empty).
-fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (lo, hi) = values
-        .filter(|v| v.is_finite())
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
-            (a.min(v), b.max(v))
-        });
-    if !lo.is_finite() || !hi.is_finite() {
-        return (0.0, 1.0);
-    }
-    let pad = ((hi - lo) * 0.05).max(1e-6);
-    (lo - pad, hi + pad)
-}
-
-/// A drawable figure: implemented once, rendered by [`render`] on both backends.
-pub trait Figure {
-    /// Draws the figure on `root`.
-    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> PlotResult<()>
-    where
-        DB::ErrorType: 'static;
-}
-
-/// Renders `fig` into `<stem>.png` and `<stem>.svg`.
-pub fn render(fig: &impl Figure, stem: &Path) -> PlotResult<Vec<PathBuf>> {
-    let png = stem.with_extension("png");
-    let svg = stem.with_extension("svg");
-    {
-        let root = BitMapBackend::new(&png, SIZE).into_drawing_area();
-        root.fill(&WHITE)?;
-        fig.draw(&root)?;
-        root.present()?;
-    }
-    {
-        let root = SVGBackend::new(&svg, SIZE).into_drawing_area();
-        root.fill(&WHITE)?;
-        fig.draw(&root)?;
-        root.present()?;
-    }
-    Ok(vec![png, svg])
-}
+use super::Figure;
+#[cfg(feature = "plot")]
+use super::{PlotResult, SIZE, range};
 
 /// Cart-pole: pole angle and control against time, one panel each.
 pub struct CartPoleFigure<'a> {
@@ -65,6 +23,7 @@ pub struct CartPoleFigure<'a> {
 }
 
 impl Figure for CartPoleFigure<'_> {
+    #[cfg(feature = "plot")]
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> PlotResult<()>
     where
         DB::ErrorType: 'static,
@@ -131,6 +90,7 @@ pub struct UpdateFigure<'a> {
 }
 
 impl Figure for UpdateFigure<'_> {
+    #[cfg(feature = "plot")]
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> PlotResult<()>
     where
         DB::ErrorType: 'static,
@@ -198,6 +158,7 @@ pub struct PathFigure<'a> {
 }
 
 /// Blue (low) to red (high).
+#[cfg(feature = "plot")]
 fn heat(v: f64, lo: f64, hi: f64) -> RGBColor {
     let s = if hi > lo {
         ((v - lo) / (hi - lo)).clamp(0.0, 1.0)
@@ -212,6 +173,7 @@ fn heat(v: f64, lo: f64, hi: f64) -> RGBColor {
 }
 
 impl Figure for PathFigure<'_> {
+    #[cfg(feature = "plot")]
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> PlotResult<()>
     where
         DB::ErrorType: 'static,
@@ -268,6 +230,7 @@ pub struct ForestFigure<'a> {
 }
 
 impl Figure for ForestFigure<'_> {
+    #[cfg(feature = "plot")]
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> PlotResult<()>
     where
         DB::ErrorType: 'static,
@@ -331,6 +294,7 @@ pub struct SweepFigure<'a> {
 }
 
 impl Figure for SweepFigure<'_> {
+    #[cfg(feature = "plot")]
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> PlotResult<()>
     where
         DB::ErrorType: 'static,
@@ -376,9 +340,10 @@ impl Figure for SweepFigure<'_> {
     }
 }
 
-#[cfg(test)]
+#[cfg(all(test, feature = "plot"))]
 mod tests {
     use super::*;
+    use crate::plot::render;
 
     #[test]
     fn sweep_figure_renders_small_png_and_svg() {
