@@ -88,9 +88,7 @@ fn stop_policy_ends_the_episode_naming_the_step_and_time() {
     let x0 = SVector::<f64, 4>::new(0.0, 0.2, 0.0, 0.0);
     let err = run_episode(
         &model,
-        &mut MppiController::new(&mut mppi, &mut engine)
-            .with_settings(&settings(0.4))
-            .unwrap(),
+        &mut MppiController::new(&mut mppi, &mut engine),
         &Swing(Cp::default()),
         &x0,
         &settings(0.4),
@@ -121,9 +119,7 @@ fn fallback_policy_continues_on_the_cpu_engine_and_matches_it() {
         let mut mppi = Mppi::<f64, 4, 1, N>::new(params()).unwrap();
         run_episode(
             &model,
-            &mut MppiController::new(&mut mppi, engine)
-                .with_settings(&settings(0.4))
-                .unwrap(),
+            &mut MppiController::new(&mut mppi, engine),
             &Swing(Cp::default()),
             &x0,
             &settings(0.4),
@@ -175,9 +171,7 @@ fn a_model_blowing_up_in_the_rollouts_stops_the_episode_with_its_step_and_time()
     let mut engine = mppi_sim::engine::CpuEngine(ReferenceEngine::new(m, Cp::default()));
     let err = run_episode(
         &m,
-        &mut MppiController::new(&mut mppi, &mut engine)
-            .with_settings(&settings(2.0))
-            .unwrap(),
+        &mut MppiController::new(&mut mppi, &mut engine),
         &Swing(Cp::default()),
         &SVector::zeros(),
         &settings(2.0),
@@ -206,9 +200,7 @@ fn a_plant_blowing_up_stops_the_episode_with_its_step_and_time() {
     let mut engine = reference();
     let err = run_episode(
         &plant,
-        &mut MppiController::new(&mut mppi, &mut engine)
-            .with_settings(&settings(2.0))
-            .unwrap(),
+        &mut MppiController::new(&mut mppi, &mut engine),
         &Swing(Cp::default()),
         &SVector::zeros(),
         &settings(2.0),
@@ -297,9 +289,7 @@ fn episode_with<P: Dynamics<f64, 4, 1>>(
     let mut engine = ReferenceEngine::new(Model::default(), Cp::default());
     run_episode(
         plant,
-        &mut MppiController::new(&mut mppi, &mut engine)
-            .with_settings(settings)
-            .unwrap(),
+        &mut MppiController::new(&mut mppi, &mut engine),
         &Swing(Cp::default()),
         &SVector::zeros(),
         settings,

@@ -22,7 +22,7 @@ use serde::Deserialize;
 
 use super::CompareError;
 use crate::engine::{BoxedEngine, CpuEngine, EngineKind, cpu_engine};
-use crate::sim::{MAX_ITERATIONS, MppiController};
+use crate::sim::{MppiController, Passes};
 use crate::smoothing::PlanSmoother;
 
 /// The `[controller]` table: the settings of the averaging controller (issue 12) that differ
@@ -97,12 +97,6 @@ impl ControllerSettings {
         &self,
         params: MppiParams<f64, NU>,
     ) -> Result<MppiSetup<NX, NU, N>, CompareError> {
-        if !(1..=MAX_ITERATIONS).contains(&self.iterations) {
-            return Err(CompareError::Run(format!(
-                "controller.iterations: {} is outside [1, {MAX_ITERATIONS}]",
-                self.iterations
-            )));
-        }
         let smoother = match self.smoothing_window {
             None => None,
             Some(w) => Some(
@@ -110,13 +104,14 @@ impl ControllerSettings {
                     .map_err(|e| CompareError::Run(format!("controller.smoothing_window: {e}")))?,
             ),
         };
+        let passes = Passes::new(self.iterations, smoother)
+            .map_err(|e| CompareError::Run(format!("controller.{e}")))?;
         let mppi = Mppi::new(self.apply(params))
             .map_err(|e| CompareError::Run(format!("controller: {e}")))?;
         Ok(MppiSetup {
             mppi,
             engine: self.engine_kind()?,
-            passes: self.iterations,
-            smoother,
+            passes,
         })
     }
 }
@@ -127,8 +122,7 @@ impl ControllerSettings {
 pub struct MppiSetup<const NX: usize, const NU: usize, const N: usize> {
     mppi: Mppi<f64, NX, NU, N>,
     engine: EngineKind,
-    passes: usize,
-    smoother: Option<PlanSmoother>,
+    passes: Passes,
 }
 
 impl<const NX: usize, const NU: usize, const N: usize> MppiSetup<NX, NU, N> {
@@ -164,16 +158,11 @@ impl<const NX: usize, const NU: usize, const N: usize> MppiSetup<NX, NU, N> {
     }
 
     /// The closed loop's controller: this MPPI on `engine`.
-    pub fn controller<'a, E>(
-        &'a mut self,
-        engine: &'a mut E,
-    ) -> Result<MppiController<'a, E, NX, NU, N>, CompareError>
+    pub fn controller<'a, E>(&'a mut self, engine: &'a mut E) -> MppiController<'a, E, NX, NU, N>
     where
         E: RolloutEngine<f64, NX, NU, N> + ?Sized,
     {
-        MppiController::new(&mut self.mppi, engine)
-            .with_passes(self.passes, self.smoother.as_ref())
-            .map_err(|e| CompareError::Run(format!("controller.{e}")))
+        MppiController::new(&mut self.mppi, engine).with_passes(&self.passes)
     }
 }
 

@@ -280,7 +280,7 @@ pub fn fly_mppi(
         trim: quad.hover_control(),
     };
     let mut engine = setup.engine(model, cost)?;
-    let mut controller = setup.controller(&mut *engine)?;
+    let mut controller = setup.controller(&mut *engine);
     fly(exp, forest, &mut controller, |c, t| {
         c.engine.cost_mut().scene.start_time = t;
     })

@@ -178,7 +178,7 @@ pub fn run_mppi(cfg: &RaceConfig, nu: f64, k: usize, seed: u64) -> Result<RaceRu
     };
     let mut setup = cfg.controller.build::<8, 2, RACE_N>(params)?;
     let mut engine = setup.engine(RaceCar::<f64>::default(), RaceTrackCost::<f64>::default())?;
-    closed_loop(cfg, &mut setup.controller(&mut *engine)?)
+    closed_loop(cfg, &mut setup.controller(&mut *engine))
 }
 
 /// One MPC-DDP run.

@@ -240,7 +240,7 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
     } else {
         setup.engine(plant, cost)?
     };
-    let mut controller = setup.controller(&mut *engine)?;
+    let mut controller = setup.controller(&mut *engine);
     let x0 = team.stack(&starts);
     let settings = SimSettings {
         duration: exp.time_limit,

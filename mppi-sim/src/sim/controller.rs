@@ -8,7 +8,7 @@
 use mppi_core::{Mppi, RolloutEngine, UpdateStatus};
 use nalgebra::SVector;
 
-use super::{MAX_ITERATIONS, SettingsError, SimSettings, optimise};
+use super::{MAX_ITERATIONS, SettingsError, optimise};
 use crate::smoothing::PlanSmoother;
 
 /// What one control tick produced.
@@ -41,7 +41,53 @@ pub trait Controller<const NX: usize, const NU: usize> {
     fn tick(&mut self, x: &SVector<f64, NX>, t: f64) -> Result<Tick<NU>, Self::Error>;
 }
 
-/// MPPI on a rollout engine: `passes` optimisation passes per tick (each with its own noise,
+/// What MPPI does in one tick: its optimisation passes, each on fresh noise
+/// ([`Mppi::improve_pass`]), then the optional smoothing of the plan before its first control is
+/// executed. A controller's setting, not the closed loop's: MPC-DDP has its own iterations.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Passes {
+    iterations: usize,
+    smoothing: Option<PlanSmoother>,
+}
+
+impl Default for Passes {
+    /// One pass, no smoothing: the paper's Algorithm 1.
+    fn default() -> Self {
+        Self {
+            iterations: 1,
+            smoothing: None,
+        }
+    }
+}
+
+impl Passes {
+    /// `iterations` passes per tick, in `1..=`[`MAX_ITERATIONS`], then `smoothing` of the plan
+    /// (none: no smoothing). The error names the field `iterations`.
+    pub fn new(iterations: usize, smoothing: Option<PlanSmoother>) -> Result<Self, SettingsError> {
+        if !(1..=MAX_ITERATIONS).contains(&iterations) {
+            return Err(SettingsError {
+                field: "iterations",
+                message: format!("{iterations}: allowed 1..={MAX_ITERATIONS}"),
+            });
+        }
+        Ok(Self {
+            iterations,
+            smoothing,
+        })
+    }
+
+    /// The optimisation passes per tick.
+    pub fn iterations(&self) -> usize {
+        self.iterations
+    }
+
+    /// The smoothing of the plan after the passes.
+    pub fn smoothing(&self) -> Option<&PlanSmoother> {
+        self.smoothing.as_ref()
+    }
+}
+
+/// MPPI on a rollout engine: its [`Passes`] per tick (each with its own noise,
 /// [`Mppi::improve_pass`]), the optional Savitzky-Golay smoothing of the plan, then the plan's
 /// first control ([`Mppi::advance`]).
 ///
@@ -72,28 +118,11 @@ where
         }
     }
 
-    /// `passes` optimisation passes per tick, in `1..=`[`MAX_ITERATIONS`], then `smoother` on
-    /// the plan (none: no smoothing).
-    pub fn with_passes(
-        mut self,
-        passes: usize,
-        smoother: Option<&'a PlanSmoother>,
-    ) -> Result<Self, SettingsError> {
-        if !(1..=MAX_ITERATIONS).contains(&passes) {
-            return Err(SettingsError {
-                field: "iterations",
-                message: format!("{passes}: allowed 1..={MAX_ITERATIONS}"),
-            });
-        }
-        self.passes = passes;
-        self.smoother = smoother;
-        Ok(self)
-    }
-
-    /// The passes and smoothing of `settings` ([`SimSettings::iterations`],
-    /// [`SimSettings::smoothing`]).
-    pub fn with_settings(self, settings: &'a SimSettings) -> Result<Self, SettingsError> {
-        self.with_passes(settings.iterations, settings.smoothing.as_ref())
+    /// The passes and smoothing of each tick.
+    pub fn with_passes(mut self, passes: &'a Passes) -> Self {
+        self.passes = passes.iterations;
+        self.smoother = passes.smoothing.as_ref();
+        self
     }
 
     /// The optimisation passes per tick.

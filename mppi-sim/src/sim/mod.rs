@@ -35,7 +35,7 @@ use crate::smoothing::PlanSmoother;
 
 mod controller;
 
-pub use controller::{Controller, MppiController, Tick};
+pub use controller::{Controller, MppiController, Passes, Tick};
 
 /// The most control periods of an episode: 1,000,000 (5.6 hours at 50 Hz). Each period stores a
 /// state, a control and four numbers, so the episode's record stays under about 1 GB for the
@@ -81,14 +81,9 @@ pub struct SimSettings {
     pub process_noise: Vec<f64>,
     /// Seed of the process noise.
     pub noise_seed: u64,
-    /// Extra optimisation passes from the initial state before the first control.
+    /// Warm-up calls of the controller ([`Controller::warm_up`]) from the initial state before
+    /// the first control.
     pub warmup_iterations: usize,
-    /// Optimisation iterations per control period (1: Algorithm 1), each on fresh noise
-    /// ([`Mppi::improve_pass`]).
-    pub iterations: usize,
-    /// A Savitzky-Golay smoothing of the plan after each period's iterations, before its first
-    /// control is executed (none by default).
-    pub smoothing: Option<PlanSmoother>,
     /// End the episode when the goal is reached.
     pub stop_at_goal: bool,
 }
@@ -101,8 +96,6 @@ impl Default for SimSettings {
             process_noise: Vec::new(),
             noise_seed: 0,
             warmup_iterations: 0,
-            iterations: 1,
-            smoothing: None,
             stop_at_goal: false,
         }
     }
@@ -163,12 +156,6 @@ impl SimSettings {
             return err(
                 "warmup_iterations",
                 format!("{}: allowed 0..={MAX_WARMUP}", self.warmup_iterations),
-            );
-        }
-        if !(1..=MAX_ITERATIONS).contains(&self.iterations) {
-            return err(
-                "iterations",
-                format!("{}: allowed 1..={MAX_ITERATIONS}", self.iterations),
             );
         }
         Ok(periods as usize)

@@ -30,9 +30,7 @@ fn hanging_pole_with_no_exploration_costs_about_2000_per_second() {
     };
     let ep = run_episode(
         &model,
-        &mut MppiController::new(&mut mppi, &mut engine)
-            .with_settings(&settings)
-            .unwrap(),
+        &mut MppiController::new(&mut mppi, &mut engine),
         &Swing(cost),
         &SVector::zeros(),
         &settings,
@@ -92,9 +90,7 @@ fn process_noise_is_seeded_and_applied_per_state() {
         let mut engine = ReferenceEngine::new(model, cost);
         run_episode(
             &model,
-            &mut MppiController::new(&mut mppi, &mut engine)
-                .with_settings(&settings)
-                .unwrap(),
+            &mut MppiController::new(&mut mppi, &mut engine),
             &Swing(cost),
             &SVector::zeros(),
             &settings,
@@ -124,9 +120,8 @@ fn an_mppi_tick_is_its_passes_the_smoothing_then_the_shift() {
     let smoother = PlanSmoother::new(5, 2).unwrap();
     let (mut mppi, mut engine) = swing_setup();
     let (mut direct, mut direct_engine) = swing_setup();
-    let mut controller = MppiController::new(&mut mppi, &mut engine)
-        .with_passes(3, Some(&smoother))
-        .unwrap();
+    let passes = Passes::new(3, Some(smoother.clone())).unwrap();
+    let mut controller = MppiController::new(&mut mppi, &mut engine).with_passes(&passes);
     assert_eq!(controller.passes(), 3);
     assert_eq!(controller.period(), 0.02);
     for k in 0..4 {
@@ -151,13 +146,12 @@ fn an_mppi_tick_is_its_passes_the_smoothing_then_the_shift() {
 #[test]
 fn passes_outside_their_range_are_refused_naming_the_field() {
     for passes in [0, MAX_ITERATIONS + 1] {
-        let (mut mppi, mut engine) = swing_setup();
-        let err = MppiController::new(&mut mppi, &mut engine)
-            .with_passes(passes, None)
-            .unwrap_err();
+        let err = Passes::new(passes, None).unwrap_err();
         assert_eq!(err.field, "iterations");
         assert!(err.message.contains("1..=64"), "{err}");
     }
+    assert_eq!(Passes::new(MAX_ITERATIONS, None).unwrap().iterations(), 64);
+    assert_eq!(Passes::default(), Passes::new(1, None).unwrap());
 }
 
 #[test]

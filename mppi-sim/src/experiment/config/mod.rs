@@ -22,7 +22,7 @@ pub use super::sections::{ForestToml, OutputToml, TeamToml};
 use crate::engine::{EngineKind, ErrorPolicy};
 use crate::models::race_lap::RaceLapParams;
 use crate::models::swing_up::SwingUpParams;
-use crate::sim::{SimSettings, num};
+use crate::sim::{Passes, SimSettings, num};
 
 /// A problem with an experiment file.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -531,6 +531,23 @@ impl Experiment {
                 format!("{v}: every entry must be finite and at least 0"),
             ));
         }
+        let settings = SimSettings {
+            duration: s.duration,
+            substeps: s.substeps,
+            process_noise: s.process_noise.clone(),
+            noise_seed: s.noise_seed,
+            warmup_iterations: s.warmup_iterations,
+            stop_at_goal: false,
+        };
+        settings
+            .periods(self.controller.dt)
+            .map_err(|e| self.error("sim", e.field, e.message))?;
+        Ok(settings)
+    }
+
+    /// What the MPPI controller does each tick ([`Passes`]): `[sim] iterations` passes, then
+    /// the smoothing of `[controller] smoothing_window` and `smoothing_order`.
+    pub fn passes(&self) -> Result<Passes, ConfigError> {
         let c = &self.controller;
         let smoothing = match (c.smoothing_window, c.smoothing_order) {
             (None, None) => None,
@@ -550,20 +567,8 @@ impl Experiment {
                 self.error("controller", key, m)
             })?),
         };
-        let settings = SimSettings {
-            duration: s.duration,
-            substeps: s.substeps,
-            process_noise: s.process_noise.clone(),
-            noise_seed: s.noise_seed,
-            warmup_iterations: s.warmup_iterations,
-            iterations: s.iterations,
-            smoothing,
-            stop_at_goal: false,
-        };
-        settings
-            .periods(self.controller.dt)
-            .map_err(|e| self.error("sim", e.field, e.message))?;
-        Ok(settings)
+        Passes::new(self.sim.iterations, smoothing)
+            .map_err(|e| self.error("sim", e.field, e.message))
     }
 
     /// The initial state: `[sim] initial_state` or the scenario's default.

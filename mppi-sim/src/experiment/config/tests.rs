@@ -116,6 +116,24 @@ fn semantic_errors_name_field_and_line() {
             8,
         ),
         ("duration = 2.0", "duration = 0.0", "sim.duration", 11),
+        (
+            "duration = 2.0",
+            "duration = 2.0\niterations = 0",
+            "sim.iterations",
+            12,
+        ),
+        (
+            "noise_std = [0.01]",
+            "noise_std = [0.01]\nsmoothing_order = 2",
+            "controller.smoothing_order",
+            9,
+        ),
+        (
+            "noise_std = [0.01]",
+            "noise_std = [0.01]\nsmoothing_window = 4",
+            "controller.smoothing_window",
+            9,
+        ),
     ];
     for (from, to, field, line) in cases {
         let e = Experiment::parse(&GOOD.replace(from, to), Path::new("f.toml")).unwrap();
@@ -128,6 +146,7 @@ fn semantic_errors_name_field_and_line() {
             )
             .err()
             .or_else(|| e.sim_settings::<4>().err())
+            .or_else(|| e.passes().err())
             .unwrap();
         assert_eq!(err.field.as_deref(), Some(field), "{err}");
         assert_eq!(err.line, Some(line), "{err}");

@@ -30,6 +30,7 @@ pub(super) fn cartpole(
     let plant = PlantModel(CartPoleSwingUp(exp.cartpole));
     let params = cartpole_params(exp)?;
     let settings = exp.sim_settings::<4>()?;
+    let passes = exp.passes()?;
     let x0 = exp.initial_state(SVector::zeros())?;
     let mut mppi = Mppi::<f64, 4, 1, CARTPOLE_N>::new(params)?;
     let gpu = GpuSupport::Supported {
@@ -39,7 +40,7 @@ pub(super) fn cartpole(
     };
     let (mut engine, describe) =
         build_engine::<_, _, _, 4, 1, CARTPOLE_N>(exp, kind, plant, plant, &params, gpu)?;
-    let mut controller = MppiController::new(&mut mppi, &mut *engine).with_settings(&settings)?;
+    let mut controller = MppiController::new(&mut mppi, &mut *engine).with_passes(&passes);
     let ep = run_episode(
         &plant,
         &mut controller,

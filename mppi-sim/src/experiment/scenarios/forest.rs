@@ -101,6 +101,7 @@ pub(super) fn quadrotor(
     let (lo, hi) = rotor_bounds::<4>(&model);
     let params = exp.mppi_params::<4>(QUADROTOR_N, lo, hi, model.hover_control())?;
     let mut settings = exp.sim_settings::<QUAD_NX>()?;
+    let passes = exp.passes()?;
     settings.stop_at_goal = true;
     let setup = ForestSetup::new(exp)?;
     let [sx, sy, sz] = exp.forest.start;
@@ -128,7 +129,7 @@ pub(super) fn quadrotor(
     };
     let (mut engine, describe) =
         build_engine::<_, _, _, QUAD_NX, 4, QUADROTOR_N>(exp, kind, model, cost, &params, gpu)?;
-    let mut controller = MppiController::new(&mut mppi, &mut *engine).with_settings(&settings)?;
+    let mut controller = MppiController::new(&mut mppi, &mut *engine).with_passes(&passes);
     let ep = run_episode(
         &model,
         &mut controller,

@@ -293,9 +293,10 @@ fn per_vehicle_launch<const NU: usize>(params: &MppiParams<f64, NU>) -> Launch {
 
 /// Checks `exp` as its scenario would build it, without building anything: the platform sections
 /// ([`Experiment::check_sections`]), the controller parameters with the scenario's horizon and
-/// default bounds, the closed-loop settings and the initial state.
+/// default bounds, the controller's passes, the closed-loop settings and the initial state.
 pub fn check(exp: &Experiment) -> Result<(), ConfigError> {
     exp.check_sections()?;
+    exp.passes()?;
     match exp.scenario {
         Scenario::Cartpole => {
             cartpole_params(exp)?;

@@ -20,6 +20,7 @@ pub(super) fn racecar(
     let plant = PlantModel(RaceCarLap(exp.racecar));
     let params = racecar_params(exp)?;
     let settings = exp.sim_settings::<8>()?;
+    let passes = exp.passes()?;
     // On the track at its bottom, heading +x (counter-clockwise), at 3 m/s.
     let x0 = exp.initial_state(SVector::<f64, 8>::from([
         0.0, -6.0, 0.0, 3.0, 0.0, 0.0, 0.0, 0.0,
@@ -32,7 +33,7 @@ pub(super) fn racecar(
     };
     let (mut engine, describe) =
         build_engine::<_, _, _, 8, 2, RACECAR_N>(exp, kind, plant, plant, &params, gpu)?;
-    let mut controller = MppiController::new(&mut mppi, &mut *engine).with_settings(&settings)?;
+    let mut controller = MppiController::new(&mut mppi, &mut *engine).with_passes(&passes);
     let ep = run_episode(
         &plant,
         &mut controller,

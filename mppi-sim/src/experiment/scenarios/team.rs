@@ -40,6 +40,7 @@ pub(super) fn team<const M: usize, const NX: usize, const NU: usize>(
     let (lo, hi) = rotor_bounds::<NU>(&quad);
     let params = exp.mppi_params::<NU>(TEAM_N, lo, hi, model.hover_control())?;
     let mut settings = exp.sim_settings::<NX>()?;
+    let passes = exp.passes()?;
     settings.stop_at_goal = true;
     let setup = ForestSetup::new(exp)?;
     // Line abreast across y, centred on the start and on the goal.
@@ -70,7 +71,7 @@ pub(super) fn team<const M: usize, const NX: usize, const NU: usize>(
     };
     let (mut engine, describe) =
         build_engine::<_, _, _, NX, NU, TEAM_N>(exp, kind, model, cost, &params, gpu)?;
-    let mut controller = MppiController::new(&mut mppi, &mut *engine).with_settings(&settings)?;
+    let mut controller = MppiController::new(&mut mppi, &mut *engine).with_passes(&passes);
     let ep = run_episode(
         &model,
         &mut controller,
