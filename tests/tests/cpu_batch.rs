@@ -5,7 +5,9 @@ use mppi_core::nalgebra::SVector;
 use mppi_core::plant::PlantModel;
 use mppi_core::{Cost, Dynamics, MppiParams, Plan, ReferenceEngine, RolloutEngine, Weighting};
 use mppi_host_gpu::cpu::{BatchEngine, BatchModel, Isa, Workers, chunk_len};
-use mppi_sim::batch::{CartPole, CartPoleForceSwingUp, DiffDriveToGoal, ForestFlight, Quadrotor};
+use mppi_sim::batch::{
+    BenchQuadrotor, CartPole, CartPoleForceSwingUp, DiffDriveToGoal, ForestFlight,
+};
 use mppi_sim::models::swing_up::CartPoleSwingUp;
 use plants::Sled;
 
@@ -168,7 +170,7 @@ fn diffdrive_agrees_with_the_reference() {
 
 #[test]
 fn quadrotor_agrees_with_the_reference() {
-    let q = Quadrotor::benchmark();
+    let q = BenchQuadrotor::benchmark();
     let p = q.benchmark_params(200);
     let x0 = q.hover_state();
     check_agreement::<_, 16, 4, 100>("quadrotor", q, p, x0, 2, 4.0, 1e-2);
@@ -177,7 +179,7 @@ fn quadrotor_agrees_with_the_reference() {
 #[test]
 fn quadrotor_crashes_freeze_like_the_reference() {
     // Start just above the ground, falling: most rollouts crash; costs must still agree.
-    let q = Quadrotor::benchmark();
+    let q = BenchQuadrotor::benchmark();
     let p = q.benchmark_params(100);
     let mut x0 = q.hover_state();
     x0[2] = 0.05;
@@ -261,7 +263,7 @@ fn check_paths(all: &[((usize, Isa), Vec<u32>)], tol: f32) {
 
 #[test]
 fn plans_are_bitwise_independent_of_threads_and_of_paths_with_the_same_arithmetic() {
-    let q = Quadrotor::benchmark();
+    let q = BenchQuadrotor::benchmark();
     let p = q.benchmark_params(1000);
     let x0 = q.hover_state();
     let mut all = Vec::new();

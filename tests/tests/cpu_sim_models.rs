@@ -135,7 +135,7 @@ fn threaded_engine_agrees_on_the_race_car() {
 fn threaded_engine_agrees_on_the_quadrotor() {
     // The simulator's quadrotor (hover-relative controls) with the batched module's forest
     // cost (it has the same form as the simulator's ForestCost, without an obstacle index).
-    let forest = batch::Quadrotor::benchmark();
+    let forest = batch::BenchQuadrotor::benchmark();
     let mut p = MppiParams::<f64, 4>::isotropic(100.0, 1.0, 0.02, 1, 10.0);
     p.seed = 9;
     let x0 = forest.hover_state().cast::<f64>();
@@ -182,7 +182,7 @@ fn batched_cartpole_equations_match_the_simulators() {
 
 #[test]
 fn batched_quadrotor_equations_match_the_simulators() {
-    let mine = batch::Quadrotor::benchmark();
+    let mine = batch::BenchQuadrotor::benchmark();
     let theirs = Quadrotor::<f64>::default().hover_relative();
     let hover = f64::from(mine.hover_rpm());
     for mut x in states::<16>(0.6) {

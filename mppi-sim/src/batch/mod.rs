@@ -26,7 +26,7 @@ pub use crate::models::diff_drive::DiffDriveToGoal;
 /// The benchmark's diff-drive robot: [`DiffDriveToGoal`] as the model of every engine.
 pub type DiffDrive = mppi_core::plant::PlantModel<DiffDriveToGoal>;
 pub use crate::models::forest_flight::ForestFlight;
-pub use quadrotor::Quadrotor;
+pub use quadrotor::BenchQuadrotor;
 
 /// The benchmark's quadrotor: [`ForestFlight`] among [`IndexedField`] trunks as the model of
 /// every engine.

@@ -22,9 +22,14 @@ use mppi_core::{Cost, Dynamics, MppiParams, Real};
 use mppi_host_gpu::cpu::BatchModel;
 use mppi_host_gpu::cpu::lanes::{self, Arith};
 
-/// Appendix E's quadrotor in a forest of equal cylinders.
+/// Appendix E's quadrotor in a forest of equal cylinders, written by hand for the CPU benchmark's
+/// `quadrotor` suite: scalar and in lanes. The simulator's quadrotor is
+/// [`models::quadrotor::Quadrotor`](crate::models::quadrotor::Quadrotor) and its plant
+/// [`ForestFlight`](crate::models::forest_flight::ForestFlight) (the `quadrotor-plant` suite);
+/// this one stays beside them while the plant is slower on the SIMD engine
+/// (docs/performance.md, "The quadrotor as a plant").
 #[derive(Clone, Debug, PartialEq)]
-pub struct Quadrotor {
+pub struct BenchQuadrotor {
     /// Mass `m` (kg).
     pub mass: f32,
     /// Gravity (m/s^2).
@@ -47,7 +52,7 @@ pub struct Quadrotor {
     pub tree_radius: f32,
 }
 
-impl Quadrotor {
+impl BenchQuadrotor {
     /// Appendix E's constants, a goal 20 m ahead at 2 m height, and a 4 m grid of 16 trees
     /// (radius 0.25 m) between start and goal, each offset by a fixed pseudo-random jitter.
     pub fn benchmark() -> Self {
@@ -116,7 +121,7 @@ impl Quadrotor {
     }
 }
 
-impl Quadrotor {
+impl BenchQuadrotor {
     /// [`nearest_sq`](Self::nearest_sq) of every lane: trees outside, lanes inside, so the
     /// inner loop vectorises across rollouts.
     #[inline(always)]
@@ -133,7 +138,7 @@ impl Quadrotor {
     }
 }
 
-impl<T: Real> Dynamics<T, 16, 4> for Quadrotor {
+impl<T: Real> Dynamics<T, 16, 4> for BenchQuadrotor {
     const ACTUATED_START: usize = 12;
 
     fn drift(&self, x: &SVector<T, 16>, _t: T) -> SVector<T, 16> {
@@ -187,7 +192,7 @@ impl<T: Real> Dynamics<T, 16, 4> for Quadrotor {
     }
 }
 
-impl<T: Real> Cost<T, 16> for Quadrotor {
+impl<T: Real> Cost<T, 16> for BenchQuadrotor {
     fn running(&self, x: &SVector<T, 16>, _step: usize) -> T {
         let k = |v: f32| T::c(v.into());
         let [gx, gy, gz] = self.goal.map(k);
@@ -218,7 +223,7 @@ impl<T: Real> Cost<T, 16> for Quadrotor {
     }
 }
 
-impl Quadrotor {
+impl BenchQuadrotor {
     /// `2.5 (ex^2 + ey^2) + 150 ez^2 + 50 psi^2 + |v|^2` of Sec. VI.C's cost.
     #[inline(always)]
     fn goal_cost<A: Arith>(ex: f32, ey: f32, ez: f32, psi: f32, v2: f32) -> f32 {
@@ -227,7 +232,7 @@ impl Quadrotor {
     }
 }
 
-impl<const L: usize> BatchModel<16, 4, L> for Quadrotor {
+impl<const L: usize> BatchModel<16, 4, L> for BenchQuadrotor {
     const CAN_TERMINATE: bool = true;
 
     #[inline(always)]
@@ -355,7 +360,7 @@ mod tests {
 
     #[test]
     fn hover_is_an_equilibrium_and_about_3170_rpm() {
-        let q = Quadrotor::benchmark();
+        let q = BenchQuadrotor::benchmark();
         let h = q.hover_rpm();
         assert!((h - 3168.0).abs() < 5.0, "{h}");
         let x = q.hover_state();
@@ -365,7 +370,7 @@ mod tests {
 
     #[test]
     fn euler_rates_invert_the_body_rate_map() {
-        let q = Quadrotor::benchmark();
+        let q = BenchQuadrotor::benchmark();
         let mut x = q.hover_state().cast::<f64>();
         let (ph, th) = (0.3, -0.2);
         x[6] = ph;
@@ -384,7 +389,7 @@ mod tests {
 
     #[test]
     fn fused_cost_and_crash_equal_the_separate_ones() {
-        let q = Quadrotor::benchmark();
+        let q = BenchQuadrotor::benchmark();
         let mut x = [[0.0f32; 8]; 16];
         for (j, xj) in x.iter_mut().enumerate() {
             for (l, v) in xj.iter_mut().enumerate() {
@@ -401,7 +406,7 @@ mod tests {
 
     #[test]
     fn ground_and_trees_are_crashes() {
-        let q = Quadrotor::benchmark();
+        let q = BenchQuadrotor::benchmark();
         let mut x = q.hover_state();
         assert!(!Cost::<f32, 16>::terminated(&q, &x));
         x[2] = -0.1;

@@ -24,7 +24,8 @@ use mppi_core::{Dynamics, Mppi, MppiParams, ParamError, ReferenceEngine, Rollout
 use mppi_host_gpu::cpu::{BatchEngine, BatchModel, Isa, ThreadedEngine, Workers};
 
 use super::{
-    CartPole, CartPoleForceSwingUp, DiffDrive, DiffDriveToGoal, Flight, ForestFlight, Quadrotor,
+    BenchQuadrotor, CartPole, CartPoleForceSwingUp, DiffDrive, DiffDriveToGoal, Flight,
+    ForestFlight,
 };
 
 mod plot;
@@ -430,7 +431,7 @@ pub fn run_suite(
         }
     }
     if opts.wants("quadrotor") {
-        let q = Quadrotor::benchmark();
+        let q = BenchQuadrotor::benchmark();
         let ks: &[usize] = if opts.quick { &[64] } else { &[1000, 4000] };
         for &k in ks {
             let case = Case {
