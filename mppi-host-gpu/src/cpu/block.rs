@@ -227,8 +227,12 @@ mod tests {
     /// Every operation of a block is the lane's, lane by lane, bit for bit.
     fn check<A: Arith>() {
         const L: usize = 8;
-        let a: [f32; L] = core::array::from_fn(|l| (l as f32 - 3.5) * 0.7);
-        let b: [f32; L] = core::array::from_fn(|l| ((l * 5) % 8) as f32 * 0.4 - 1.3);
+        let mut a: [f32; L] = core::array::from_fn(|l| (l as f32 - 3.5) * 0.7);
+        let mut b: [f32; L] = core::array::from_fn(|l| ((l * 5) % 8) as f32 * 0.4 - 1.3);
+        // A tie and a pair of signed zeros: `lt`/`gt` are strict, and `min`/`max` keep the
+        // lane's choice on equal values.
+        (a[6], b[6]) = (1.1, 1.1);
+        (a[7], b[7]) = (0.0, -0.0);
         let (x, y) = (Block::<A, L>::new(a), Block::<A, L>::new(b));
         let lane = |f: &dyn Fn(Lane<A>, Lane<A>) -> Lane<A>,
                     g: &dyn Fn(Block<A, L>, Block<A, L>) -> Block<A, L>| {
@@ -255,8 +259,12 @@ mod tests {
         lane(&|p, _| p.sincos().0, &|p, _| p.sincos().0);
         lane(&|p, _| p.sincos().1, &|p, _| p.sincos().1);
         lane(&|p, q| p.mul_add(q, p), &|p, q| p.mul_add(q, p));
-        lane(&|p, q| Lane::select(p.lt(q), p, q), &|p, q| {
-            Block::select(p.lt(q), p, q)
+        // The selected values differ where the operands tie, so a comparison's edge shows.
+        lane(&|p, q| Lane::select(p.lt(q), p + q, p - q), &|p, q| {
+            Block::select(p.lt(q), p + q, p - q)
+        });
+        lane(&|p, q| Lane::select(p.gt(q), p + q, p - q), &|p, q| {
+            Block::select(p.gt(q), p + q, p - q)
         });
         lane(&|p, q| Lane::select(p.gt(q) | !q.lt(p), p, q), &|p, q| {
             Block::select(p.gt(q) | !q.lt(p), p, q)

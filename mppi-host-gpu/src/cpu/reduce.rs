@@ -238,8 +238,13 @@ mod tests {
                     ctg: [[0.0; L]; N],
                 };
                 for l in 0..L {
-                    // Lanes past K hold finite garbage: the mask must drop them.
-                    let (ctg, du) = rollout((b * L + l).min(K + 3), spread);
+                    // Lanes past K hold garbage, finite or not (the total of rollout K + 1 is
+                    // NaN): the mask must drop them and count none as non-finite.
+                    let k = b * L + l;
+                    let (mut ctg, du) = rollout(k.min(K + 3), spread);
+                    if k == K + 1 {
+                        ctg[0] = f32::NAN;
+                    }
                     for (i, (c, d)) in ctg.iter().zip(&du).enumerate() {
                         block.ctg[i][l] = *c;
                         for (j, dj) in d.iter().enumerate() {
@@ -309,6 +314,43 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    #[test]
+    fn the_mask_drops_the_lanes_past_the_valid_ones_and_counts_only_theirs() {
+        let (nan, inf) = (f32::NAN, f32::INFINITY);
+        // Three valid lanes: totals 1, NaN, 3. Lane 3, the first past them, is finite in one
+        // block and NaN in the other; the rest is garbage of both kinds.
+        for first_invalid in [7.0f32, nan] {
+            let mut block = Block::<NU, 2, L> {
+                du: [[[0.0; L]; NU]; 2],
+                ctg: [
+                    [1.0, nan, 3.0, first_invalid, nan, 6.0, 7.0, inf],
+                    [0.5, 0.25, nan, 2.0, 3.0, nan, 4.0, 5.0],
+                ],
+            };
+            let mut mins = vec![[inf; L]; 2];
+            let non_finite = mask_block(&mut block, 3, &mut mins);
+            assert_eq!(
+                non_finite, 1,
+                "only lane 1's total ({first_invalid} past the end)"
+            );
+            // What is left is the valid lanes' finite costs; everything else is `+inf`.
+            let kept = |row: &[f32; L]| row.map(|c| c.is_finite());
+            let (t, f) = (true, false);
+            assert_eq!(kept(&block.ctg[0]), [t, f, t, f, f, f, f, f], "totals");
+            // Step 1: lane 1's rollout is dropped whole (its total), lane 2's cost is NaN.
+            assert_eq!(kept(&block.ctg[1]), [t, f, f, f, f, f, f, f], "step 1");
+            assert!(
+                block
+                    .ctg
+                    .iter()
+                    .flatten()
+                    .all(|c| c.is_finite() || *c == inf)
+            );
+            assert_eq!(mins[0], [1.0, inf, 3.0, inf, inf, inf, inf, inf]);
+            assert_eq!(mins[1], [0.5, inf, inf, inf, inf, inf, inf, inf]);
         }
     }
 
