@@ -205,14 +205,15 @@ impl<A: Arith, const L: usize> ModelScalar for Block<A, L> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
     use crate::cpu::Lane;
     use crate::cpu::lanes::{Fused, Unfused};
     use mppi_core::plant::Environment;
 
     /// A lookup that sums its arguments with a lane-dependent twist.
-    struct Sum;
+    /// An environment whose one query is `3 a - b` (the plant tests use it too).
+    pub(in crate::cpu) struct Sum;
     impl Environment for Sum {
         const WGSL: &'static str = "";
         fn grid(&self, _push: &mut dyn FnMut(f32)) {}

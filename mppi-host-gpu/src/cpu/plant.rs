@@ -391,18 +391,8 @@ mod tests {
         }
     }
 
-    /// A ramp `3 x - y` to look up: the sled's cost on the block path.
-    struct Ramp;
-    impl Environment for Ramp {
-        const WGSL: &'static str = "";
-        fn grid(&self, _push: &mut dyn FnMut(f32)) {}
-    }
-    impl Query<2> for Ramp {
-        const WGSL_NAME: &'static str = "";
-        fn query(&self, [x, y]: [f32; 2]) -> f32 {
-            3.0 * x - y
-        }
-    }
+    // A ramp `3 x - y` to look up: the sled's cost on the block path.
+    use crate::cpu::block::tests::Sum as Ramp;
 
     /// The sled's height term, without and with a lookup.
     trait Height: Environment + Sized {

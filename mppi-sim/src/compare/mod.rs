@@ -1,7 +1,8 @@
 //! The paper's MPPI-vs-MPC-DDP comparisons (Figs. 3-5, 7-8) and the team success rates
 //! (Figs. 9-10), as library functions driven by TOML files in `mppi-sim/experiments/compare/`.
 //!
-//! Each runner writes CSV files and plots (PNG and SVG, [`crate::plot::Chart`]) into an output folder and returns a short CSV
+//! Each runner writes CSV files and plots (PNG and SVG, [`crate::plot::Chart`]) into an output
+//! folder and returns a short CSV
 //! summary. `mppi-sim compare <file.toml>` (or `mppi-compare <file.toml>`) runs one file.
 
 pub mod controller;
@@ -53,20 +54,23 @@ impl From<FileError> for CompareError {
     }
 }
 
-fn write_file(path: &Path, text: &str) -> Result<(), CompareError> {
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| CompareError::Run(format!("{}: {e}", dir.display())))?;
+/// Creates the folder `path` goes into.
+fn create_parent(path: &Path) -> Result<(), CompareError> {
+    match path.parent() {
+        Some(dir) => std::fs::create_dir_all(dir)
+            .map_err(|e| CompareError::Run(format!("{}: {e}", dir.display()))),
+        None => Ok(()),
     }
+}
+
+fn write_file(path: &Path, text: &str) -> Result<(), CompareError> {
+    create_parent(path)?;
     std::fs::write(path, text).map_err(|e| CompareError::Run(format!("{}: {e}", path.display())))
 }
 
 /// Draws `chart` as `<stem>.png` and `<stem>.svg`.
 fn draw(chart: &Chart, stem: &Path) -> Result<(), CompareError> {
-    if let Some(dir) = stem.parent() {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| CompareError::Run(format!("{}: {e}", dir.display())))?;
-    }
+    create_parent(stem)?;
     files::draw(chart, stem)
         .map(drop)
         .map_err(CompareError::File)

@@ -50,13 +50,16 @@ pub struct Passes {
     smoothing: Option<PlanSmoother>,
 }
 
+/// One pass, no smoothing: the paper's Algorithm 1.
+static ALGORITHM_1: Passes = Passes {
+    iterations: 1,
+    smoothing: None,
+};
+
 impl Default for Passes {
     /// One pass, no smoothing: the paper's Algorithm 1.
     fn default() -> Self {
-        Self {
-            iterations: 1,
-            smoothing: None,
-        }
+        ALGORITHM_1.clone()
     }
 }
 
@@ -100,8 +103,7 @@ pub struct MppiController<'a, E: ?Sized, const NX: usize, const NU: usize, const
     pub mppi: &'a mut Mppi<f64, NX, NU, N>,
     /// The engine that performs its rollouts.
     pub engine: &'a mut E,
-    passes: usize,
-    smoother: Option<&'a PlanSmoother>,
+    passes: &'a Passes,
 }
 
 impl<'a, E, const NX: usize, const NU: usize, const N: usize> MppiController<'a, E, NX, NU, N>
@@ -113,21 +115,19 @@ where
         Self {
             mppi,
             engine,
-            passes: 1,
-            smoother: None,
+            passes: &ALGORITHM_1,
         }
     }
 
     /// The passes and smoothing of each tick.
     pub fn with_passes(mut self, passes: &'a Passes) -> Self {
-        self.passes = passes.iterations;
-        self.smoother = passes.smoothing.as_ref();
+        self.passes = passes;
         self
     }
 
     /// The optimisation passes per tick.
     pub fn passes(&self) -> usize {
-        self.passes
+        self.passes.iterations
     }
 }
 
@@ -147,7 +147,8 @@ where
     }
 
     fn tick(&mut self, x: &SVector<f64, NX>, t: f64) -> Result<Tick<NU>, E::Error> {
-        let status = optimise(self.mppi, self.engine, x, t, self.passes, self.smoother)?;
+        let p = self.passes;
+        let status = optimise(self.mppi, self.engine, x, t, p.iterations, p.smoothing())?;
         Ok(Tick {
             control: self.mppi.advance(),
             status: Some(status),
