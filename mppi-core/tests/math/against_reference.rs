@@ -3,9 +3,14 @@
 //! the weights (sign and temperature), the cost-to-go, the update of both weightings, the shift,
 //! the controller over several steps, the split API and the team update (Eq. 42).
 //!
-//! Tolerances are absolute and fixed in advance. The inputs are bounded (states within a few
-//! units, costs below about 1e3, `lambda >= 0.05`), so f64 rounding stays below 1e-10 everywhere;
-//! the tolerances leave two orders of margin.
+//! Tolerances are fixed in advance. The inputs are bounded (states within a few units, costs
+//! below about 1e3, `lambda >= 0.05`), so within one iteration f64 rounding stays below 1e-11
+//! (the largest of 1e5 drawn cases: 8e-12 on the plan); the absolute tolerances leave two orders
+//! of margin. Over several control steps the rounding grows: a plan's rounding moves the state,
+//! and the softmin weights answer a change of cost `dS` with a relative change `dS / lambda`. In
+//! 1e5 drawn cases the third step's plan differs from the reference by up to 8e-10 (relative to
+//! `1 + |u|`: 8e-11), with a heavier tail than one step; the multi-step test therefore compares
+//! relative to `1 + |u|` with `STEPS_TOL`, still five orders below what a wrong formula moves.
 
 use mppi_core::noise::NoiseTensor;
 use mppi_core::rollout::{RolloutBuffers, simulate, simulate_with};
@@ -22,6 +27,8 @@ use crate::reference::{self as re, Model, Problem, Unicycle};
 const COST_TOL: f64 = 1e-8;
 /// Perturbations and plans.
 const PLAN_TOL: f64 = 1e-9;
+/// Plans, controls and states after several control steps, relative to `1 + |reference|`.
+const STEPS_TOL: f64 = 1e-8;
 
 const N: usize = 6;
 const NU: usize = 2;
@@ -142,6 +149,15 @@ fn close(a: &[f64], b: &[f64], tol: f64) -> Result<(), TestCaseError> {
     Ok(())
 }
 
+/// `|a - b| <= tol (1 + |b|)` entrywise: the plans after several steps reach tens of units.
+fn close_rel(a: &[f64], b: &[f64], tol: f64) -> Result<(), TestCaseError> {
+    prop_assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(b) {
+        prop_assert!((x - y).abs() <= tol * (1.0 + y.abs()), "{:?} vs {:?}", a, b);
+    }
+    Ok(())
+}
+
 fn plan_vec(plan: &Plan<f64, NU, N>) -> Vec<f64> {
     plan.iter().flat_map(|u| u.iter().copied()).collect()
 }
@@ -227,11 +243,11 @@ proptest! {
             let out = mppi.step(&mut engine, &xs, 0.0).unwrap();
             let updated = re::update(&p, &plan, &c.reference_rollouts(&x, &plan));
             let (u0, shifted) = re::shift(&updated, &p.u_init);
-            close(out.control.as_slice(), &u0, PLAN_TOL)?;
-            close(&plan_vec(mppi.plan()), &flat(&shifted), PLAN_TOL)?;
+            close_rel(out.control.as_slice(), &u0, STEPS_TOL)?;
+            close_rel(&plan_vec(mppi.plan()), &flat(&shifted), STEPS_TOL)?;
             x = re::euler(&c.model, &x, &u0, 0.0, p.dt);
             xs = c.model.step(&xs, &out.control, 0.0, p.dt);
-            close(xs.as_slice(), &x, PLAN_TOL)?;
+            close_rel(xs.as_slice(), &x, STEPS_TOL)?;
             plan = shifted;
         }
         prop_assert_eq!(mppi.iteration(), 3);
