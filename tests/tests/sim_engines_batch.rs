@@ -76,7 +76,6 @@ fn a_team_is_not_a_plant_yet_and_is_refused_by_name() {
 fn the_team_plant_on_the_simd_engine_agrees_with_the_scalar_team() {
     use mppi_core::{Mppi, MppiParams, Weighting};
     use mppi_host_gpu::cpu::ThreadedEngine;
-    use mppi_sim::compare::offset::Offset;
     use mppi_sim::costs::quadrotor::ForestScene;
     use mppi_sim::costs::team::TeamForestCost;
     use mppi_sim::engine::gpu::forest::{sync_team_flight, team_flight};
@@ -101,9 +100,9 @@ fn the_team_plant_on_the_simd_engine_agrees_with_the_scalar_team() {
         Vector3::new(gx + dx, gy + dy, gz)
     });
     let cost = TeamForestCost::<f64, OwnedGrid<f64>, 3, 48>::new(scene, goals).unwrap();
-    let quad = Quadrotor::<f64>::default();
+    let quad = Quadrotor::<f64>::default().hover_relative();
     let team = Team::<f64, 3, 48, 12>::new(quad).unwrap();
-    let hover = team.hover_control();
+    let hover = SVector::<f64, 12>::repeat(quad.hover_rpm());
     let sigma = 5.0;
     let params = MppiParams {
         lambda: 100.0,
@@ -120,9 +119,7 @@ fn the_team_plant_on_the_simd_engine_agrees_with_the_scalar_team() {
         noise_correlation: 0.0,
         seed: 1,
     };
-    let flight =
-        team_flight::<_, 3, 48, 12>(&quad.hover_relative(), &cost, &Vector3::new(gx, gy, gz))
-            .unwrap();
+    let flight = team_flight::<_, 3, 48, 12>(&quad, &cost, &Vector3::new(gx, gy, gz)).unwrap();
     let mut simd = BatchAdapter::<_, _, 48, 12, 50>::new(
         flight,
         cost.clone(),
@@ -130,13 +127,7 @@ fn the_team_plant_on_the_simd_engine_agrees_with_the_scalar_team() {
         &params,
     )
     .unwrap();
-    let mut scalar = ThreadedEngine::<_, _, f64, 12, 50>::new(
-        Offset {
-            model: team,
-            trim: hover,
-        },
-        cost,
-    );
+    let mut scalar = ThreadedEngine::<_, _, f64, 12, 50>::new(team, cost);
     let (mut a, mut b) = (
         Mppi::<f64, 48, 12, 50>::new(params).unwrap(),
         Mppi::<f64, 48, 12, 50>::new(params).unwrap(),

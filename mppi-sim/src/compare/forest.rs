@@ -16,7 +16,6 @@ use nalgebra::{SMatrix, SVector, Vector3};
 use serde::Deserialize;
 
 use super::controller::ControllerSettings;
-use super::offset::Offset;
 use super::stats::{summarize, wilson};
 use super::{CompareError, draw, write_file};
 use crate::costs::quadrotor::{ForestCost, ForestScene};
@@ -139,7 +138,7 @@ impl ForestExperiment {
     }
     /// Bounds on the deviation from hover that keep rotor speeds in `[0, rpm_max]`.
     fn bounds(&self) -> (SVector<f64, QUAD_NU>, SVector<f64, QUAD_NU>) {
-        let hover = Quadrotor::<f64>::default().hover_control();
+        let hover = SVector::repeat(Quadrotor::<f64>::default().hover_rpm());
         (-hover, SVector::repeat(self.rpm_max) - hover)
     }
 }
@@ -172,7 +171,7 @@ impl<G: ObstacleIndex<f64>> Monitor<QUAD_NX> for ForestMonitor<G> {
 
 /// One flight of `controller` through `forest` ([`run_episode`]); `date(controller, t)` sets the
 /// rollouts' clock before each tick. The controllers command the deviation from hover
-/// ([`Offset`]). A flight whose state blows up counts as crashed where it was found (its path is
+/// ([`Quadrotor::hover_relative`]). A flight whose state blows up counts as crashed where it was found (its path is
 /// not kept).
 fn fly<C>(
     exp: &ForestExperiment,
@@ -185,10 +184,7 @@ where
     C::Error: core::fmt::Display,
 {
     let quad = Quadrotor::<f64>::default();
-    let plant = Offset {
-        model: quad,
-        trim: quad.hover_control(),
-    };
+    let plant = quad.hover_relative();
     let grid = forest.grid::<f64>(0.0).map_err(CompareError::from_debug)?;
     let g = forest.config.goal;
     let monitor = ForestMonitor {
@@ -275,11 +271,7 @@ pub fn fly_mppi(
         scene,
         goal: Vector3::new(g[0], g[1], g[2]),
     };
-    let model = Offset {
-        model: quad,
-        trim: quad.hover_control(),
-    };
-    let mut engine = setup.engine(model, cost)?;
+    let mut engine = setup.engine(quad.hover_relative(), cost)?;
     let mut controller = setup.controller(&mut *engine);
     fly(exp, forest, &mut controller, |c, t| {
         c.engine.cost_mut().scene.start_time = t;
@@ -310,10 +302,7 @@ pub fn fly_ddp(exp: &ForestExperiment, forest: &Forest) -> Result<Flight, Compar
     cost.dt = exp.dt;
     let mut controller = DdpController {
         mpc,
-        model: Offset {
-            model: quad,
-            trim: quad.hover_control(),
-        },
+        model: quad.hover_relative(),
         cost,
     };
     fly(exp, forest, &mut controller, |c, t| c.cost.start_time = t)

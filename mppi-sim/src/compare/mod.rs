@@ -7,7 +7,6 @@
 
 pub mod controller;
 pub mod forest;
-pub mod offset;
 pub mod racecar;
 pub mod stats;
 pub mod team;

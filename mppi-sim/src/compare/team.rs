@@ -15,7 +15,6 @@ use nalgebra::{SMatrix, SVector, Vector3};
 use serde::Deserialize;
 
 use super::controller::ControllerSettings;
-use super::offset::Offset;
 use super::stats::wilson;
 use super::{CompareError, draw, write_file};
 use crate::costs::quadrotor::ForestScene;
@@ -164,7 +163,8 @@ impl<const M: usize, const NX: usize, const NU: usize> Monitor<NX> for TeamMonit
 }
 
 /// One flight of an `M`-vehicle team (`NX = 16 M`, `NU = 4 M`) through the one closed loop
-/// ([`run_episode`]). The controller commands each rotor's deviation from hover ([`Offset`]).
+/// ([`run_episode`]). The controller commands each rotor's deviation from hover
+/// ([`Quadrotor::hover_relative`]).
 /// A flight whose state blows up ends `diverged` where it was found (its paths are not kept).
 pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
     exp: &TeamExperiment,
@@ -172,7 +172,7 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
     speed: f64,
     seed: u64,
 ) -> Result<TeamFlight, CompareError> {
-    let quad = Quadrotor::<f64>::default();
+    let quad = Quadrotor::<f64>::default().hover_relative();
     let team = Team::<f64, M, NX, NU>::new(quad).map_err(CompareError::from_debug)?;
     let forest = exp.forest(speed, seed + 1);
     let grid = forest.grid::<f64>(0.0).map_err(CompareError::from_debug)?;
@@ -185,7 +185,8 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
         let (dx, dy) = formation_slot(i, M);
         Vector3::new(g[0] + dx, g[1] + dy, g[2])
     });
-    let hover = team.hover_control();
+    // The rotors' absolute speeds stay in `[0, rpm_max]`.
+    let hover = SVector::<f64, NU>::repeat(quad.hover_rpm());
     // Block-diagonal: each vehicle's four rotors share a collective component.
     let noise_cov = SMatrix::<f64, NU, NU>::from_fn(|r, c| {
         let same_vehicle = r / 4 == c / 4;
@@ -219,16 +220,13 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
         cost: cost.clone(),
         x_max: forest.config.area.x_max,
     };
-    let plant = Offset {
-        model: team,
-        trim: hover,
-    };
+    let plant = team;
     // The SIMD CPU engine runs the team as a plant ([`TeamFlight`]); the scalar ones the
     // hand-written team and cost. Either way the host's cost is what the hook dates.
     let mut engine = if setup.kind() == EngineKind::Batch {
         let centre = Vector3::new(g[0], g[1], g[2]);
-        let flight = team_flight::<_, M, NX, NU>(&quad.hover_relative(), &cost, &centre)
-            .map_err(CompareError::Run)?;
+        let flight =
+            team_flight::<_, M, NX, NU>(&quad, &cost, &centre).map_err(CompareError::Run)?;
         let engine = BatchAdapter::new(
             flight,
             cost,
@@ -463,5 +461,38 @@ mod more_tests {
         assert!((v1 - single).amax() < 1e-9, "{v1} vs {single}");
         assert!((team.vehicle(&y, 0) - starts[0]).amax() < 1e-9);
         assert!((team.vehicle(&y, 2) - starts[2]).amax() < 1e-9);
+    }
+
+    /// A team of hover-relative vehicles is the offset-free team at the shifted commands, bit
+    /// for bit, as one hover-relative vehicle is.
+    #[test]
+    fn a_team_adds_the_offset_as_each_vehicle_does() {
+        let raw = Quadrotor::<f64>::default();
+        let rel = Team::<f64, 3, 48, 12>::new(raw.hover_relative()).unwrap();
+        let off = Team::<f64, 3, 48, 12>::new(raw).unwrap();
+        let starts: [SVector<f64, QUAD_NX>; 3] = core::array::from_fn(|i| {
+            let mut s = raw.hover_state(0.0, 2.0 * i as f64, 2.0);
+            s[7] = 0.05 * i as f64;
+            s[12 + i] += 30.0;
+            s
+        });
+        let x = rel.stack(&starts);
+        let du = SVector::<f64, 12>::from_fn(|j, _| (j as f64 - 5.0) * 7.0);
+        let shifted = du.add_scalar(raw.hover_rpm());
+        assert_eq!(rel.hover_control(), SVector::<f64, 12>::zeros());
+        assert_eq!(
+            rel.vector_field(&x, &du, 0.0),
+            off.vector_field(&x, &shifted, 0.0)
+        );
+        assert_eq!(
+            rel.step(&x, &du, 0.0, 0.02),
+            off.step(&x, &shifted, 0.0, 0.02)
+        );
+        for i in 0..3 {
+            let single = raw
+                .hover_relative()
+                .step(&starts[i], &rel.control_of(&du, i), 0.0, 0.02);
+            assert_eq!(rel.vehicle(&rel.step(&x, &du, 0.0, 0.02), i), single);
+        }
     }
 }

@@ -133,6 +133,28 @@ mod tests {
         assert!(lin.a[(5, 12)].abs() > 0.0);
     }
 
+    /// The offset is part of the model: DDP linearises the hover-relative quadrotor exactly
+    /// where it linearises the offset-free one at the shifted command.
+    #[test]
+    fn a_control_offset_linearises_as_the_shifted_command() {
+        let raw = Quadrotor::<f64>::default();
+        let rel = raw.hover_relative();
+        let mut x = raw.hover_state(0.0, 1.0, 2.0);
+        x[6] = 0.1;
+        x[14] -= 25.0;
+        let du = SVector::<f64, 4>::new(30.0, -10.0, 5.0, 0.0);
+        let a = rel.linearize(&x, &du, 0.0, 0.02);
+        let b = raw.linearize(&x, &du.add_scalar(raw.hover_rpm()), 0.0, 0.02);
+        assert_eq!((a.next, a.a, a.b), (b.next, b.a, b.b));
+        assert_eq!(a.next, rel.step(&x, &du, 0.0, 0.02));
+        // Hover is the zero command.
+        assert!(
+            rel.vector_field(&rel.hover_state(0.0, 0.0, 2.0), &SVector::zeros(), 0.0)
+                .amax()
+                < 1e-9
+        );
+    }
+
     #[test]
     fn track_cost_gradient_and_hessian_match_central_differences() {
         let c = RaceTrackCost::<f64>::default();

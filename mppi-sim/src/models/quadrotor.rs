@@ -19,8 +19,9 @@
 //! The offset exists because MPPI's control cost `u^T R u / 2` (Sec. III.C, `R = lambda
 //! Sigma_u^{-1}`) pulls `u` towards zero: with raw rotor speeds (about 3168 rpm at hover) the
 //! term `u^T R du` penalises every perturbation that speeds a rotor up. The simulator's
-//! quadrotor scenarios set `Omega_0 = hover_rpm()`, so the penalty is on the deviation from
-//! hover; the dynamics are the same (the offset moves `k_m Omega_0` into the drift).
+//! quadrotor scenarios and comparisons set `Omega_0 = hover_rpm()`
+//! ([`Quadrotor::hover_relative`]), so the penalty is on the deviation from hover; the dynamics
+//! are the same (the offset moves `k_m Omega_0` into the drift).
 //!
 //! ```text
 //! Phi_dot   = W(Phi)^{-1} omega,   W = [[c(th), 0, -c(ph) s(th)], [0, 1, s(ph)], [s(th), 0, c(ph) c(th)]]
@@ -161,10 +162,11 @@ impl<T: Real> Quadrotor<T> {
     }
 }
 
-impl<T: Real> Dynamics<T, QUAD_NX, QUAD_NU> for Quadrotor<T> {
-    const ACTUATED_START: usize = 12;
-
-    fn drift(&self, x: &SVector<T, QUAD_NX>, _t: T) -> SVector<T, QUAD_NX> {
+impl<T: Real> Quadrotor<T> {
+    /// The vector field with every rotor commanded to stop (`Omega_des = 0`): the rigid body
+    /// and the rotors' spin-down `k_m (0 - Omega)`. The commanded speeds enter through
+    /// [`control_effect`](Dynamics::control_effect) of `u + Omega_0`.
+    fn unforced(&self, x: &SVector<T, QUAD_NX>) -> SVector<T, QUAD_NX> {
         let (phi, theta, psi) = (x[6], x[7], x[8]);
         let omega = Vector3::new(x[9], x[10], x[11]);
         let w = [x[12], x[13], x[14], x[15]];
@@ -197,9 +199,29 @@ impl<T: Real> Dynamics<T, QUAD_NX, QUAD_NU> for Quadrotor<T> {
         dx[10] = omega_dot.y;
         dx[11] = omega_dot.z;
         for i in 0..4 {
-            dx[12 + i] = self.motor_gain * (self.control_offset - x[12 + i]);
+            dx[12 + i] = self.motor_gain * (T::zero() - x[12 + i]);
         }
         dx
+    }
+}
+
+impl<T: Real> Dynamics<T, QUAD_NX, QUAD_NU> for Quadrotor<T> {
+    const ACTUATED_START: usize = 12;
+
+    fn drift(&self, x: &SVector<T, QUAD_NX>, t: T) -> SVector<T, QUAD_NX> {
+        self.vector_field(x, &SVector::zeros(), t)
+    }
+
+    /// `unforced(x) + G (u + Omega_0)`: the offset is added to the command before it reaches
+    /// the rotors, so a model with an offset computes, bit for bit, what the offset-free model
+    /// computes at the shifted command.
+    fn vector_field(
+        &self,
+        x: &SVector<T, QUAD_NX>,
+        u: &SVector<T, QUAD_NU>,
+        t: T,
+    ) -> SVector<T, QUAD_NX> {
+        self.unforced(x) + self.control_effect(x, &u.add_scalar(self.control_offset), t)
     }
 
     fn control_matrix(&self, _x: &SVector<T, QUAD_NX>, _t: T) -> SMatrix<T, QUAD_NX, QUAD_NU> {
@@ -253,12 +275,22 @@ mod tests {
         assert_eq!(q.hover_control(), SVector::<f64, 4>::zeros());
         let x = q.hover_state(0.0, 0.0, 2.0);
         assert!(q.vector_field(&x, &SVector::zeros(), 0.0).norm() < 1e-9);
-        // Same vector field as the raw model for the shifted control.
+        // The raw model at the shifted control, bit for bit, away from hover too.
         let raw = Quadrotor::<f64>::default();
+        let mut x = x;
+        x[7] = 0.2;
+        x[13] += 40.0;
         let u = SVector::<f64, 4>::new(10.0, -20.0, 30.0, 0.0);
-        let d =
-            q.vector_field(&x, &u, 0.0) - raw.vector_field(&x, &(u.add_scalar(q.hover_rpm())), 0.0);
-        assert!(d.norm() < 1e-9);
+        let shifted = u.add_scalar(q.hover_rpm());
+        assert_eq!(
+            q.vector_field(&x, &u, 0.0),
+            raw.vector_field(&x, &shifted, 0.0)
+        );
+        assert_eq!(q.step(&x, &u, 0.0, 0.02), raw.step(&x, &shifted, 0.0, 0.02));
+        assert_eq!(
+            q.drift(&x, 0.0),
+            raw.vector_field(&x, &SVector::repeat(q.hover_rpm()), 0.0)
+        );
     }
 
     #[test]

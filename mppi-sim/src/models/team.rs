@@ -182,6 +182,18 @@ impl<T: Real, const M: usize, const NX: usize, const NU: usize> Dynamics<T, NX, 
         dx
     }
 
+    /// Each vehicle's [`Quadrotor::vector_field`], so that a control offset is added to the
+    /// commands as the single vehicle adds it.
+    fn vector_field(&self, x: &SVector<T, NX>, u: &SVector<T, NU>, t: T) -> SVector<T, NX> {
+        let mut dx = SVector::<T, NX>::zeros();
+        for i in 0..M {
+            let v = vehicle_state(x, M, i);
+            let d = self.quad.vector_field(&v, &Self::vehicle_control(u, i), t);
+            set_vehicle_state(&mut dx, M, i, &d);
+        }
+        dx
+    }
+
     fn control_matrix(&self, _x: &SVector<T, NX>, _t: T) -> SMatrix<T, NX, NU> {
         let mut g = SMatrix::<T, NX, NU>::zeros();
         for j in 0..NU {
