@@ -2,7 +2,7 @@
 # The runner end to end with reduced sizes: the README's main job against the paper's settings
 # (chatter at least 5x lower, mean cost at most 41.6), the CI smoke sweep (run twice: the second
 # run must resume and add nothing; then in two shards, merged), the reduced MPC-DDP comparisons
-# of Figs. 3-10, and the Fig. 11 timing harness on whatever adapter is present (lavapipe in CI: a
+# of Figs. 3-10 (the team runs also in three shards, merged), and the Fig. 11 timing harness on whatever adapter is present (lavapipe in CI: a
 # functional run, not a speed figure).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -57,6 +57,15 @@ for f in fig3 fig3-averaging fig4-5 fig7-8 fig7-8-averaging fig9-10 fig9-10-aver
     "mppi-sim/experiments/compare/$f-ci.toml" --out "$out/$f" > "$out/$f.txt"
   tail -3 "$out/$f.txt"
 done
+
+echo "the reduced team comparison in three shards, merged: the summary of the whole run"
+team=mppi-sim/experiments/compare/fig9-10-averaging-ci.toml
+for i in 1 2 3; do
+  "$sim" compare "$team" --shard "$i/3" --out "$out/team-shards/shard-$i-of-3" > /dev/null
+done
+"$sim" merge "$team" --complete "$out"/team-shards/shard-*-of-3 --out "$out/team-merged"
+cmp "$out/fig9-10-averaging/fig10_summary.csv" "$out/team-merged/fig10_summary.csv" \
+  || { echo "the merged team shards differ from the whole run" >&2; exit 1; }
 
 echo "Fig. 11 harness (functional on a software adapter)"
 "$sim" gpu-bench --quick --out "$out/gpu-bench"

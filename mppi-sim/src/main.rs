@@ -84,6 +84,10 @@ enum Command {
     Compare {
         /// The comparison TOML.
         file: PathBuf,
+        /// Fly only shard I of N of the team runs (kind fig9-10; flight j is shard j % N + 1),
+        /// into `<output>/shard-I-of-N` unless `--out` is given; `merge` joins them.
+        #[arg(long, value_name = "I/N", allow_hyphen_values = true)]
+        shard: Option<String>,
     },
     /// Run (or resume) a sweep file.
     Sweep {
@@ -99,9 +103,10 @@ enum Command {
     },
     /// Merge the CSVs of a sweep's shards (or any of its output directories) into one
     /// (default: the sweep's `output`); a missing point leaves a partial merge, which
-    /// `sweep --out <that directory>` completes.
+    /// `sweep --out <that directory>` completes. Given a team comparison (fig9-10), joins its
+    /// shards' runs.
     Merge {
-        /// The sweep TOML the shards ran.
+        /// The sweep TOML (or team comparison) the shards ran.
         file: PathBuf,
         /// The shards' output directories (or their results CSVs).
         #[arg(required = true, value_name = "SHARD_DIR")]
@@ -331,10 +336,11 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
             single(&exp, engine, flags, &out)
         }
         #[cfg(feature = "ddp")]
-        Command::Compare { file } => {
+        Command::Compare { file, shard } => {
+            let shard: Option<Shard> = shard.as_deref().map(str::parse).transpose()?;
             print!(
                 "{}",
-                mppi_sim::compare::run_file(file, cli.out.as_deref(), engine)?
+                mppi_sim::compare::run_file_part(file, cli.out.as_deref(), engine, shard)?
             );
             Ok(())
         }
@@ -374,6 +380,10 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
             dirs,
             complete,
         } => {
+            #[cfg(feature = "ddp")]
+            if is_comparison_file(file) {
+                return merge_comparison(file, dirs, cli.out.as_deref(), engine, *complete);
+            }
             let sweep = Sweep::load(file)?;
             let engine = sweep.experiment.engine_kind(engine)?;
             let out = cli.out.clone().unwrap_or_else(|| sweep.spec.output.clone());
@@ -429,4 +439,52 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
         }
         Command::Bench { .. } | Command::GpuBench { .. } => Ok(()),
     }
+}
+
+/// Whether `file` is a comparison (a top-level `kind`) rather than a sweep; an unreadable file
+/// is left to the sweep loader, which names the problem.
+#[cfg(feature = "ddp")]
+fn is_comparison_file(file: &Path) -> bool {
+    mppi_sim::experiment::files::read_text(file, mppi_sim::experiment::files::TOML_LIMIT)
+        .is_ok_and(|t| mppi_sim::compare::is_comparison(&t))
+}
+
+/// `merge` of a team comparison's shards.
+#[cfg(feature = "ddp")]
+fn merge_comparison(
+    file: &Path,
+    dirs: &[PathBuf],
+    out: Option<&Path>,
+    engine: Option<EngineKind>,
+    complete: bool,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let (out, report) = mppi_sim::compare::merge_file(file, dirs, out, engine)?;
+    for note in &report.notes {
+        println!("note: {note}");
+    }
+    println!(
+        "merged {} of {} flights from {} inputs into {}",
+        report.merged,
+        report.flights,
+        dirs.len(),
+        out.display()
+    );
+    print!("{}", report.summary);
+    if report.is_complete() {
+        return Ok(());
+    }
+    println!(
+        "partial merge: {} flights missing (their points are left out of the summary):",
+        report.missing.len()
+    );
+    for key in report.missing.iter().take(100) {
+        println!("  missing {key}");
+    }
+    if report.missing.len() > 100 {
+        println!("  ... and {} more", report.missing.len() - 100);
+    }
+    if complete {
+        return Err(format!("--complete: {} flights are missing", report.missing.len()).into());
+    }
+    Ok(())
 }

@@ -327,3 +327,89 @@ fn bad_shard_values_are_refused_naming_the_flag() {
     assert!(!d.join("out").exists(), "ran before refusing");
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// The team comparison through the CLI: `compare --shard i/n` into the default shard
+/// directories, `merge` of the comparison file joins them into the single-machine summary, and
+/// `--shard` on a kind that runs whole is refused naming the flag.
+#[test]
+fn team_comparison_shards_merge_through_the_cli() {
+    let d = setup("team");
+    let file = d.join("team.toml");
+    std::fs::write(
+        &file,
+        "kind = \"fig9-10\"\nteams = [1]\nrollouts = [4]\nspeeds = [0.0, 3.0]\nseeds = 2\n\
+         time_limit = 0.04\n",
+    )
+    .unwrap();
+    let out = d.join("team-out");
+    let whole = mppi_sim(&[
+        "--out".as_ref(),
+        d.join("whole").as_os_str(),
+        "compare".as_ref(),
+        file.as_os_str(),
+    ]);
+    assert!(whole.status.success(), "{whole:?}");
+    let mut dirs = Vec::new();
+    for s in ["1/2", "2/2"] {
+        let shard_out = out.join(format!("shard-{}-of-2", &s[..1]));
+        let o = mppi_sim(&[
+            "--out".as_ref(),
+            shard_out.as_os_str(),
+            "compare".as_ref(),
+            file.as_os_str(),
+            "--shard".as_ref(),
+            s.as_ref(),
+        ]);
+        assert!(o.status.success(), "{o:?}");
+        assert!(
+            String::from_utf8_lossy(&o.stdout).contains("2 of the grid's 4 flights"),
+            "{o:?}"
+        );
+        dirs.push(shard_out);
+    }
+    let mut args: Vec<&std::ffi::OsStr> = vec![
+        "--out".as_ref(),
+        out.as_os_str(),
+        "merge".as_ref(),
+        file.as_os_str(),
+    ];
+    args.extend(dirs.iter().map(|p| p.as_os_str()));
+    let merged = mppi_sim(&args);
+    assert!(merged.status.success(), "{merged:?}");
+    let said = String::from_utf8_lossy(&merged.stdout);
+    assert!(
+        said.contains("merged 4 of 4 flights from 2 inputs"),
+        "{said}"
+    );
+    let read = |p: PathBuf| std::fs::read_to_string(&p).unwrap();
+    assert_eq!(
+        read(out.join("fig10_summary.csv")),
+        read(d.join("whole").join("fig10_summary.csv"))
+    );
+    // One shard: a partial merge, which `--complete` turns into a failure after writing.
+    let partial = mppi_sim(&[
+        "--out".as_ref(),
+        d.join("partial").as_os_str(),
+        "merge".as_ref(),
+        file.as_os_str(),
+        dirs[0].as_os_str(),
+        "--complete".as_ref(),
+    ]);
+    assert!(!partial.status.success());
+    let said = String::from_utf8_lossy(&partial.stdout);
+    assert!(said.contains("partial merge: 2 flights missing"), "{said}");
+    assert!(d.join("partial").join("fig9-10_runs.csv").is_file());
+    // A race-car comparison runs whole.
+    let race = d.join("race.toml");
+    std::fs::write(&race, "kind = \"fig3\"\n").unwrap();
+    let o = mppi_sim(&[
+        "compare".as_ref(),
+        race.as_os_str(),
+        "--shard".as_ref(),
+        "1/2".as_ref(),
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("--shard") && err.contains("fig3"), "{err}");
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -10,12 +10,14 @@ pub mod forest;
 pub mod racecar;
 pub mod stats;
 pub mod team;
+pub mod team_runs;
 
 use std::path::Path;
 
 use serde::Deserialize;
 
 use crate::engine::EngineKind;
+use crate::experiment::Shard;
 use crate::experiment::files::{self, FileError, TOML_LIMIT, read_text};
 use crate::plot::Chart;
 
@@ -100,13 +102,25 @@ pub fn check_toml(text: &str) -> Result<(), CompareError> {
 /// Runs the experiment a TOML document describes (its `kind` picks the runner), writing into
 /// `out`. Returns the summary CSV.
 pub fn run_toml(text: &str, out: &Path) -> Result<String, CompareError> {
+    run_toml_part(text, out, None)
+}
+
+/// [`run_toml`], or with `shard` one share of the runs ([`team_runs`]; the team runs of
+/// Figs. 9-10 only, the other kinds are refused naming the flag).
+pub fn run_toml_part(text: &str, out: &Path, shard: Option<Shard>) -> Result<String, CompareError> {
     let parse_err = |e: toml::de::Error| CompareError::Run(format!("experiment file: {e}"));
     let kind: Kind = toml::from_str(text).map_err(parse_err)?;
+    if shard.is_some() && kind.kind != "fig9-10" {
+        return Err(CompareError::Run(format!(
+            "--shard: splits the team runs (kind fig9-10); kind `{}` runs on one machine",
+            kind.kind
+        )));
+    }
     match kind.kind.as_str() {
         "fig3" => racecar::fig3(&toml::from_str(text).map_err(parse_err)?, out),
         "fig4-5" => racecar::fig4_5(&toml::from_str(text).map_err(parse_err)?, out),
         "fig7-8" => forest::fig7_8(&toml::from_str(text).map_err(parse_err)?, out),
-        "fig9-10" => team::fig9_10(&toml::from_str(text).map_err(parse_err)?, out),
+        "fig9-10" => team::fig9_10_part(&toml::from_str(text).map_err(parse_err)?, out, shard),
         other => Err(CompareError::Run(format!(
             "experiment kind `{other}` unknown (expected fig3, fig4-5, fig7-8, fig9-10)"
         ))),
@@ -141,16 +155,67 @@ pub fn run_file(
     out: Option<&Path>,
     engine: Option<EngineKind>,
 ) -> Result<String, CompareError> {
-    let mut text = read_text(path, TOML_LIMIT)?;
-    if let Some(engine) = engine {
-        text = with_engine(&text, engine)?;
-    }
-    let default_out = || {
-        let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned());
-        std::path::PathBuf::from("target/experiments").join(stem.unwrap_or_else(|| "out".into()))
+    run_file_part(path, out, engine, None)
+}
+
+/// [`run_file`], or with `shard` one share of the team runs, into `out` or
+/// `target/experiments/<file stem>/shard-i-of-n`.
+pub fn run_file_part(
+    path: &Path,
+    out: Option<&Path>,
+    engine: Option<EngineKind>,
+    shard: Option<Shard>,
+) -> Result<String, CompareError> {
+    let text = read_with_engine(path, engine)?;
+    let out = match (out, shard) {
+        (Some(out), _) => out.to_path_buf(),
+        (None, None) => default_out(path),
+        (None, Some(s)) => default_out(path).join(s.dir_name()),
     };
-    let out = out.map_or_else(default_out, Path::to_path_buf);
-    run_toml(&text, &out)
+    run_toml_part(&text, &out, shard)
+}
+
+/// The comparison file `path`, with `--engine` applied when given.
+fn read_with_engine(path: &Path, engine: Option<EngineKind>) -> Result<String, CompareError> {
+    let text = read_text(path, TOML_LIMIT)?;
+    match engine {
+        Some(engine) => with_engine(&text, engine),
+        None => Ok(text),
+    }
+}
+
+/// `target/experiments/<file stem>`.
+fn default_out(path: &Path) -> std::path::PathBuf {
+    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned());
+    std::path::PathBuf::from("target/experiments").join(stem.unwrap_or_else(|| "out".into()))
+}
+
+/// Whether `text` is a comparison file (a top-level `kind`), not a sweep.
+pub fn is_comparison(text: &str) -> bool {
+    toml::from_str::<Kind>(text).is_ok()
+}
+
+/// Merges the shards' team runs of the comparison file `path` ([`team_runs::merge`]) into `out`
+/// (default `target/experiments/<file stem>`), with the engine the shards ran (`--engine`).
+pub fn merge_file(
+    path: &Path,
+    inputs: &[std::path::PathBuf],
+    out: Option<&Path>,
+    engine: Option<EngineKind>,
+) -> Result<(std::path::PathBuf, team_runs::TeamMerge), CompareError> {
+    let text = read_with_engine(path, engine)?;
+    let parse_err = |e: toml::de::Error| CompareError::Run(format!("experiment file: {e}"));
+    let kind: Kind = toml::from_str(&text).map_err(parse_err)?;
+    if kind.kind != "fig9-10" {
+        return Err(CompareError::Run(format!(
+            "merge: joins the team runs (kind fig9-10); kind `{}` runs on one machine",
+            kind.kind
+        )));
+    }
+    let exp: team::TeamExperiment = toml::from_str(&text).map_err(parse_err)?;
+    let out = out.map_or_else(|| default_out(path), Path::to_path_buf);
+    let report = team_runs::merge(&exp, inputs, &out)?;
+    Ok((out, report))
 }
 
 #[cfg(test)]

@@ -16,12 +16,15 @@ use serde::Deserialize;
 
 use super::controller::ControllerSettings;
 use super::stats::wilson;
+use super::team_runs::{RUNS_FILE, RunRow, runs_csv};
 use super::{CompareError, draw, write_file};
 use crate::costs::quadrotor::ForestScene;
 use crate::costs::team::TeamForestCost;
 use crate::engine::gpu::forest::{sync_team_flight, team_flight};
 use crate::engine::{BatchAdapter, EngineKind};
 use crate::env::forest::{Forest, ForestConfig, OwnedGrid};
+use crate::experiment::Shard;
+use crate::experiment::hash::fnv1a64;
 use crate::models::quadrotor::{QUAD_NX, Quadrotor};
 use crate::models::team::Team;
 use crate::models::team_flight::formation_slot;
@@ -323,11 +326,133 @@ fn fly_team_of_size(
     }
 }
 
+/// One flight of the Figs. 9-10 grid.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FlightKey {
+    /// Vehicles in the team.
+    pub team: usize,
+    /// Trunk speed \[m/s\].
+    pub speed: f64,
+    /// Rollouts `K`.
+    pub rollouts: usize,
+    /// Forest and noise seed.
+    pub seed: u64,
+}
+
+impl core::fmt::Display for FlightKey {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(
+            f,
+            "team = {}, speed = {}, K = {}, seed = {}",
+            self.team, self.speed, self.rollouts, self.seed
+        )
+    }
+}
+
+impl TeamExperiment {
+    /// Every flight of the grid in the order it is flown: team, then trunk speed, then `K`,
+    /// then seed. Flight `j` is shard `j % n + 1`'s ([`team_runs`](super::team_runs)).
+    pub fn flights(&self) -> Vec<FlightKey> {
+        let mut v = Vec::new();
+        for &team in &self.teams {
+            for &speed in &self.speeds {
+                for &rollouts in &self.rollouts {
+                    for seed in 0..self.seeds {
+                        v.push(FlightKey {
+                            team,
+                            speed,
+                            rollouts,
+                            seed,
+                        });
+                    }
+                }
+            }
+        }
+        v
+    }
+
+    /// The flight whose paths Fig. 9 draws: the largest team at the largest `K` in the first
+    /// static forest (none when the grid has no static forest).
+    pub fn shown_flight(&self) -> Option<FlightKey> {
+        let key = FlightKey {
+            team: self.teams.iter().copied().max()?,
+            speed: 0.0,
+            rollouts: self.rollouts.iter().copied().max()?,
+            seed: 0,
+        };
+        (self.speeds.contains(&0.0) && self.seeds > 0).then_some(key)
+    }
+
+    /// 16 hex digits of FNV-1a over the settings a flight's result depends on: every field but
+    /// the grid (`teams`, `rollouts`, `speeds`, `seeds`), the controller and its engine included.
+    pub fn settings_hash(&self) -> String {
+        let settings = Self {
+            teams: Vec::new(),
+            rollouts: Vec::new(),
+            speeds: Vec::new(),
+            seeds: 0,
+            ..self.clone()
+        };
+        let text = format!("mppi-sim fig9-10 v1 {settings:?}");
+        format!("{:016x}", fnv1a64(text.as_bytes()))
+    }
+}
+
 /// Figs. 9-10: success rate against rollouts for each team size and trunk speed. Writes
-/// `fig9-10_runs.csv`, `fig10_summary.csv`, `fig10.png`/`.svg` and `fig9.png`/`.svg` (the largest team's paths
-/// in the first static forest at the largest `K`).
+/// `fig9-10_runs.csv`, `fig10_summary.csv`, `fig10.png`/`.svg` and `fig9.png`/`.svg` (the largest
+/// team's paths in the first static forest at the largest `K`).
 pub fn fig9_10(exp: &TeamExperiment, out: &Path) -> Result<String, CompareError> {
-    let mut runs = String::from("team,speed,rollouts,seed,success,time,end\n");
+    fig9_10_part(exp, out, None)
+}
+
+/// [`fig9_10`], or with `shard` only that shard's flights: their `fig9-10_runs.csv`, and Fig. 9
+/// when its flight is the shard's; the summary and Fig. 10 come from
+/// [`merge`](super::team_runs::merge). Returns the summary CSV, or for a shard a line saying
+/// what it flew.
+pub fn fig9_10_part(
+    exp: &TeamExperiment,
+    out: &Path,
+    shard: Option<Shard>,
+) -> Result<String, CompareError> {
+    let hash = exp.settings_hash();
+    let shown = exp.shown_flight();
+    let flights = exp.flights();
+    let mut rows = Vec::new();
+    for (j, &key) in flights.iter().enumerate() {
+        if shard.is_some_and(|s| !s.owns(j)) {
+            continue;
+        }
+        let f = fly_team_of_size(exp, key.team, key.rollouts, key.speed, key.seed)?;
+        rows.push(RunRow {
+            key,
+            success: f.success,
+            time: f.time,
+            end: f.reason.to_string(),
+            hash: hash.clone(),
+        });
+        if Some(key) == shown {
+            draw_fig9(exp, &key, &f, out)?;
+        }
+    }
+    write_file(&out.join(RUNS_FILE), &runs_csv(&rows))?;
+    match shard {
+        None => summarize(exp, &rows, out),
+        Some(s) => Ok(format!(
+            "shard {s}: {} of the grid's {} flights into {}\n",
+            rows.len(),
+            flights.len(),
+            out.display()
+        )),
+    }
+}
+
+/// Writes `fig10_summary.csv` and Fig. 10 from `rows`, for every point of the grid whose seeds
+/// are all there; returns the summary CSV.
+pub fn summarize(
+    exp: &TeamExperiment,
+    rows: &[RunRow],
+    out: &Path,
+) -> Result<String, CompareError> {
     let mut summary = String::from("team,speed,rollouts,n,successes,rate,low95,high95\n");
     let mut plot = Chart {
         title: "Fig. 10: team success rate".into(),
@@ -337,27 +462,19 @@ pub fn fig9_10(exp: &TeamExperiment, out: &Path) -> Result<String, CompareError>
         y_range: Some((-0.05, 1.05)),
         ..Chart::default()
     };
-    let mut shown: Option<(usize, TeamFlight)> = None;
-    let k_max = exp.rollouts.iter().copied().max().unwrap_or(0);
-    let m_max = exp.teams.iter().copied().max().unwrap_or(0);
     for (mi, &m) in exp.teams.iter().enumerate() {
         for (si, &speed) in exp.speeds.iter().enumerate() {
             let mut pts = Vec::new();
             for &k in &exp.rollouts {
-                let mut ok = 0;
-                for seed in 0..exp.seeds {
-                    let f = fly_team_of_size(exp, m, k, speed, seed)?;
-                    let _ = writeln!(
-                        runs,
-                        "{m},{speed},{k},{seed},{},{},{}",
-                        f.success, f.time, f.reason
-                    );
-                    ok += usize::from(f.success);
-                    if m == m_max && k == k_max && speed == 0.0 && seed == 0 {
-                        shown = Some((m, f));
-                    }
-                }
+                let point: Vec<&RunRow> = rows
+                    .iter()
+                    .filter(|r| r.key.team == m && r.key.speed == speed && r.key.rollouts == k)
+                    .collect();
                 let n = exp.seeds as usize;
+                if point.len() != n {
+                    continue;
+                }
+                let ok = point.iter().filter(|r| r.success).count();
                 let (lo, hi) = wilson(ok, n);
                 let rate = ok as f64 / n.max(1) as f64;
                 let _ = writeln!(summary, "{m},{speed},{k},{n},{ok},{rate},{lo},{hi}");
@@ -372,36 +489,44 @@ pub fn fig9_10(exp: &TeamExperiment, out: &Path) -> Result<String, CompareError>
             });
         }
     }
-    write_file(&out.join("fig9-10_runs.csv"), &runs)?;
     write_file(&out.join("fig10_summary.csv"), &summary)?;
     draw(&plot, &out.join("fig10"))?;
-    if let Some((m, f)) = shown {
-        let forest = exp.forest(0.0, 1);
-        let p9 = Chart {
-            title: format!(
-                "Fig. 9: {m} quadrotors, K = {k_max} ({})",
-                if f.success { "success" } else { "failure" }
-            ),
-            xlabel: "x [m]".into(),
-            ylabel: "y [m]".into(),
-            equal_aspect: true,
-            circles: forest.trunks.iter().map(|c| (c.x, c.y, c.radius)).collect(),
-            series: f
-                .paths
-                .iter()
-                .enumerate()
-                .map(|(i, p)| Series {
-                    name: format!("quad {i}"),
-                    color: color(i),
-                    points: p.iter().map(|q| (q.x, q.y, 0.0)).collect(),
-                    mark: Mark::Line,
-                })
-                .collect(),
-            ..Chart::default()
-        };
-        draw(&p9, &out.join("fig9"))?;
-    }
     Ok(summary)
+}
+
+/// Fig. 9: the paths of flight `key` among the trunks of its forest at time 0.
+fn draw_fig9(
+    exp: &TeamExperiment,
+    key: &FlightKey,
+    f: &TeamFlight,
+    out: &Path,
+) -> Result<(), CompareError> {
+    let forest = exp.forest(key.speed, key.seed + 1);
+    let p9 = Chart {
+        title: format!(
+            "Fig. 9: {} quadrotors, K = {} ({})",
+            key.team,
+            key.rollouts,
+            if f.success { "success" } else { "failure" }
+        ),
+        xlabel: "x [m]".into(),
+        ylabel: "y [m]".into(),
+        equal_aspect: true,
+        circles: forest.trunks.iter().map(|c| (c.x, c.y, c.radius)).collect(),
+        series: f
+            .paths
+            .iter()
+            .enumerate()
+            .map(|(i, p)| Series {
+                name: format!("quad {i}"),
+                color: color(i),
+                points: p.iter().map(|q| (q.x, q.y, 0.0)).collect(),
+                mark: Mark::Line,
+            })
+            .collect(),
+        ..Chart::default()
+    };
+    draw(&p9, &out.join("fig9"))
 }
 
 #[cfg(test)]
@@ -488,10 +613,10 @@ mod more_tests {
             rel.step(&x, &du, 0.0, 0.02),
             off.step(&x, &shifted, 0.0, 0.02)
         );
-        for i in 0..3 {
+        for (i, start) in starts.iter().enumerate() {
             let single = raw
                 .hover_relative()
-                .step(&starts[i], &rel.control_of(&du, i), 0.0, 0.02);
+                .step(start, &rel.control_of(&du, i), 0.0, 0.02);
             assert_eq!(rel.vehicle(&rel.step(&x, &du, 0.0, 0.02), i), single);
         }
     }
