@@ -108,3 +108,62 @@ fn bench_runs_one_small_case_and_refuses_an_unknown_engine() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("threaded-scalar"));
 }
+
+/// The quadrotor comparisons (Figs. 7-10) run on the SIMD CPU engine and on the GPU engine
+/// (their plants); the race car's (Figs. 3-5) are refused there, naming why. Without an adapter
+/// the GPU runs fail naming it (under `CI` they must run: lavapipe is installed).
+#[test]
+fn the_quadrotor_comparisons_run_on_the_batch_and_gpu_engines() {
+    let dir = tmp("compare");
+    std::fs::create_dir_all(&dir).unwrap();
+    let forest = dir.join("forest.toml");
+    std::fs::write(
+        &forest,
+        "kind = \"fig7-8\"\nspacings = [5.0]\nforests = 1\nrollouts = 8\ntime_limit = 0.1\n\
+         path_spacing = 5.0\n",
+    )
+    .unwrap();
+    let team = dir.join("team.toml");
+    std::fs::write(
+        &team,
+        "kind = \"fig9-10\"\nteams = [3]\nrollouts = [8]\nspeeds = [3.0]\nseeds = 1\n\
+         time_limit = 0.06\n",
+    )
+    .unwrap();
+    let race = dir.join("race.toml");
+    std::fs::write(
+        &race,
+        "kind = \"fig3\"\nduration = 0.1\nnu = [100.0]\nrollouts = [5]\nseeds = 1\n",
+    )
+    .unwrap();
+    let run = |engine: &str, file: &std::path::Path| {
+        mppi_sim()
+            .args(["--engine", engine, "--out"])
+            .arg(dir.join(format!("out-{engine}")))
+            .arg("compare")
+            .arg(file)
+            .output()
+            .unwrap()
+    };
+    for file in [&forest, &team] {
+        let o = run("batch", file);
+        assert!(o.status.success(), "{}: {o:?}", file.display());
+        let o = run("gpu", file);
+        let err = String::from_utf8_lossy(&o.stderr);
+        if o.status.success() {
+            eprintln!("{}: ran on the GPU engine", file.display());
+        } else if std::env::var_os("CI").is_some() {
+            panic!("{}: CI has an adapter, but: {err}", file.display());
+        } else {
+            assert!(err.contains("adapter"), "{err}");
+            eprintln!("{}: GPU part SKIPPED ({err})", file.display());
+        }
+    }
+    for engine in ["batch", "gpu"] {
+        let o = run(engine, &race);
+        assert!(!o.status.success());
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains("runs plants") && err.contains(engine), "{err}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

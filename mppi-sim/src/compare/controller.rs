@@ -5,7 +5,7 @@
 //! ```toml
 //! [controller]
 //! ess_fraction = 0.02      # adaptive temperature (none: lambda, the paper's)
-//! engine = "cpu"           # or "reference" (the default)
+//! engine = "cpu"           # or "reference" (the default); "batch" or "gpu" for Figs. 7-10
 //! iterations = 1           # optimisation passes per tick
 //! smoothing_window = 15    # Savitzky-Golay of the plan after the passes (none: off)
 //! smoothing_order = 2
@@ -21,9 +21,12 @@ use mppi_core::{Cost, Dynamics, Mppi, MppiParams, ReferenceEngine, RolloutEngine
 use serde::Deserialize;
 
 use super::CompareError;
-use crate::engine::{BoxedEngine, CpuEngine, EngineKind, cpu_engine};
+use crate::engine::batch::SimdSupport;
+use crate::engine::gpu::GpuSupport;
+use crate::engine::{BoxedEngine, CpuEngine, EngineKind, cpu_engine, make_engine};
 use crate::sim::{MppiController, Passes};
 use crate::smoothing::PlanSmoother;
+use mppi_host_gpu::gpu::GpuModel;
 
 /// The `[controller]` table: the settings of the averaging controller (issue 12) that differ
 /// from the paper's. Every default is the paper's.
@@ -33,8 +36,8 @@ pub struct ControllerSettings {
     /// An adaptive temperature of the weights: each iteration, the one whose effective sample
     /// size is this fraction of `K` (none: `lambda`, the paper's).
     pub ess_fraction: Option<f64>,
-    /// The engine: `reference` (the core's, single-threaded) or `cpu` (threaded, the same
-    /// rollouts).
+    /// The engine: `reference` (the core's, single-threaded), `cpu` (threaded, the same
+    /// rollouts), or for the quadrotors' plants `batch` (SIMD CPU, `f32`) and `gpu`.
     pub engine: String,
     /// Optimisation passes per control tick, in `[1, 64]`.
     pub iterations: usize,
@@ -80,13 +83,18 @@ impl ControllerSettings {
     }
 
     /// The engine named by `engine`: [`EngineKind::Reference`], [`EngineKind::Cpu`] or, for
-    /// the teams of Figs. 9-10, [`EngineKind::Batch`] (the comparisons' models have no GPU
-    /// twin here).
+    /// the quadrotors of Figs. 7-10, [`EngineKind::Batch`] and [`EngineKind::Gpu`] (their
+    /// plants; the race car of Figs. 3-5 has none here).
     pub fn engine_kind(&self) -> Result<EngineKind, CompareError> {
         match self.engine.parse::<EngineKind>() {
-            Ok(kind @ (EngineKind::Reference | EngineKind::Cpu | EngineKind::Batch)) => Ok(kind),
+            Ok(
+                kind @ (EngineKind::Reference
+                | EngineKind::Cpu
+                | EngineKind::Batch
+                | EngineKind::Gpu),
+            ) => Ok(kind),
             _ => Err(CompareError::Run(format!(
-                "controller.engine: `{}`: expected reference, cpu or batch",
+                "controller.engine: `{}`: expected reference, cpu, batch or gpu",
                 self.engine
             ))),
         }
@@ -136,8 +144,29 @@ impl<const NX: usize, const NU: usize, const N: usize> MppiSetup<NX, NU, N> {
         self.mppi.config().params()
     }
 
-    /// The scalar engine of these settings for `dynamics` and `cost`; `batch` is refused here
-    /// (it needs a plant: see the teams' `fly_team`).
+    /// The engine of these settings for `dynamics` and `cost`; `plant` is the model the SIMD
+    /// CPU and GPU engines run ([`make_engine`]), or the reason they cannot.
+    pub fn engine_with<'a, D, C, M>(
+        &self,
+        dynamics: D,
+        cost: C,
+        plant: GpuSupport<M, C>,
+    ) -> Result<BoxedEngine<'a, C, NX, NU, N>, CompareError>
+    where
+        D: Dynamics<f64, NX, NU> + Sync + Send + 'a,
+        C: Cost<f64, NX> + Clone + Sync + Send + 'a,
+        M: GpuModel<NX, NU> + SimdSupport<C, NX, NU, N> + Clone + 'a,
+    {
+        match self.engine {
+            EngineKind::Reference | EngineKind::Cpu => self.engine(dynamics, cost),
+            kind => make_engine(kind, dynamics, cost, self.params(), plant)
+                .map(|built| built.engine)
+                .map_err(|e| CompareError::Run(format!("controller.engine: {e}"))),
+        }
+    }
+
+    /// The scalar engine of these settings for `dynamics` and `cost`; `batch` and `gpu` are
+    /// refused here (they need a plant: [`engine_with`](Self::engine_with)).
     pub fn engine<'a, D, C>(
         &self,
         dynamics: D,
@@ -152,7 +181,7 @@ impl<const NX: usize, const NU: usize, const N: usize> MppiSetup<NX, NU, N> {
             EngineKind::Cpu => Ok(cpu_engine(dynamics, cost)),
             other => Err(CompareError::Run(format!(
                 "controller.engine: `{other}` runs plants, and this comparison's model is not \
-                 one; expected reference or cpu (batch: the teams of Figs. 9-10)"
+                 one; expected reference or cpu (batch and gpu: the quadrotors of Figs. 7-10)"
             ))),
         }
     }
@@ -208,7 +237,8 @@ mod tests {
         );
         let p = MppiParams::<f64, 2>::isotropic(0.1, 1.0, 0.02, 100, 1.0);
         for (table, key) in [
-            ("engine = \"gpu\"", "controller.engine"),
+            ("engine = \"tpu\"", "controller.engine"),
+            ("engine = \"auto\"", "controller.engine"),
             ("iterations = 0", "controller.iterations"),
             ("iterations = 65", "controller.iterations"),
             ("smoothing_window = 4", "controller.smoothing_window"),

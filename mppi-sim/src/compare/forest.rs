@@ -12,6 +12,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use mppi_core::{MppiParams, Weighting};
+use mppi_host_gpu::gpu::Launch;
 use nalgebra::{SMatrix, SVector, Vector3};
 use serde::Deserialize;
 
@@ -21,8 +22,11 @@ use super::{CompareError, draw, write_file};
 use crate::costs::quadrotor::{ForestCost, ForestScene};
 use crate::ddp::forest::DdpForestCost;
 use crate::ddp::{DdpController, DdpSettings, MpcDdp};
+use crate::engine::EngineKind;
+use crate::engine::gpu::GpuSupport;
+use crate::engine::gpu::forest::{gpu_quadrotor, sync_quadrotor};
 use crate::env::forest::{Forest, ForestConfig};
-use crate::env::obstacles::ObstacleIndex;
+use crate::env::obstacles::{ObstacleGrid, ObstacleIndex};
 use crate::models::quadrotor::{QUAD_NU, QUAD_NX, Quadrotor};
 use crate::plot::chart::COLORS;
 use crate::plot::{Chart, Mark, Series};
@@ -271,7 +275,21 @@ pub fn fly_mppi(
         scene,
         goal: Vector3::new(g[0], g[1], g[2]),
     };
-    let mut engine = setup.engine(quad.hover_relative(), cost)?;
+    let model = quad.hover_relative();
+    // The SIMD CPU and GPU engines run the quadrotor as its plant (`ForestFlight`), the others
+    // the scalar model and cost.
+    let plant = match setup.kind() {
+        EngineKind::Batch | EngineKind::Gpu => match gpu_quadrotor(&model, &cost) {
+            Ok(plant) => GpuSupport::Supported {
+                model: plant,
+                sync: sync_quadrotor::<ObstacleGrid<'_, f64>>,
+                launch: Launch::PerRollout,
+            },
+            Err(e) => GpuSupport::Missing(e),
+        },
+        _ => GpuSupport::Missing("a plant (not built for a scalar engine)".into()),
+    };
+    let mut engine = setup.engine_with(model, cost, plant)?;
     let mut controller = setup.controller(&mut *engine);
     fly(exp, forest, &mut controller, |c, t| {
         c.engine.cost_mut().scene.start_time = t;

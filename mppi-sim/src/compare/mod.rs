@@ -330,8 +330,9 @@ mod tests {
         let tiny_race =
             "kind = \"fig3\"\nduration = 0.1\nnu = [100.0]\nrollouts = [5]\nseeds = 1\n";
         for (kind, refused) in [
-            (EngineKind::Gpu, "expected reference, cpu or batch"),
+            (EngineKind::Gpu, "runs plants"),
             (EngineKind::Batch, "runs plants"),
+            (EngineKind::Auto, "expected reference, cpu, batch or gpu"),
         ] {
             let err = run_toml(&with_engine(tiny_race, kind).unwrap(), &out).unwrap_err();
             assert!(err.to_string().contains(refused), "{kind}: {err}");

@@ -20,7 +20,8 @@ use super::team_runs::{RUNS_FILE, RunRow, runs_csv};
 use super::{CompareError, draw, write_file};
 use crate::costs::quadrotor::ForestScene;
 use crate::costs::team::TeamForestCost;
-use crate::engine::gpu::forest::{sync_team_flight, team_flight};
+use crate::engine::gpu::GpuSupport;
+use crate::engine::gpu::forest::{gpu_team, sync_team, sync_team_flight, team_flight, team_launch};
 use crate::engine::{BatchAdapter, EngineKind};
 use crate::env::forest::{Forest, ForestConfig, OwnedGrid};
 use crate::experiment::Shard;
@@ -224,9 +225,20 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
         x_max: forest.config.area.x_max,
     };
     let plant = team;
-    // The SIMD CPU engine runs the team as a plant ([`TeamFlight`]); the scalar ones the
-    // hand-written team and cost. Either way the host's cost is what the hook dates.
-    let mut engine = if setup.kind() == EngineKind::Batch {
+    // The SIMD CPU engine runs the team as a plant ([`TeamFlight`]), the GPU engine its
+    // hand-written team model, the scalar ones the team and cost. Either way the host's cost is
+    // what the hook dates.
+    let mut engine = if setup.kind() == EngineKind::Gpu {
+        let plant = match gpu_team(&quad, &cost) {
+            Ok(model) => GpuSupport::Supported {
+                model,
+                sync: sync_team::<OwnedGrid<f64>, M, NX>,
+                launch: team_launch(setup.params()),
+            },
+            Err(gap) => GpuSupport::Missing(gap),
+        };
+        setup.engine_with(team, cost, plant)?
+    } else if setup.kind() == EngineKind::Batch {
         let centre = Vector3::new(g[0], g[1], g[2]);
         let flight =
             team_flight::<_, M, NX, NU>(&quad, &cost, &centre).map_err(CompareError::Run)?;

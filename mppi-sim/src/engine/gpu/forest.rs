@@ -12,17 +12,18 @@
 //! [`ObstacleGrid::nearest`]. So the device's clearance is the host's exact nearest surface to
 //! `f32` rounding (no cell-sized approximation).
 
-use mppi_host_gpu::gpu::WgslPlant;
+use mppi_core::MppiParams;
 use mppi_host_gpu::gpu::models::{
     HostCylinder, IndexedField, MAX_TEAM, ObstacleField, QuadParams, QuadTeam,
 };
+use mppi_host_gpu::gpu::{Launch, WgslPlant};
 
 use crate::costs::quadrotor::{ForestCost, ForestScene};
 use crate::costs::team::TeamForestCost;
 use crate::env::forest::OwnedGrid;
 use crate::env::obstacles::ObstacleGrid;
 use crate::models::forest_flight::{ForestFlight, ForestFlightParams};
-use crate::models::quadrotor::Quadrotor;
+use crate::models::quadrotor::{QUAD_NU, Quadrotor};
 use crate::models::team_flight::TeamFlight;
 use nalgebra::Vector3;
 
@@ -269,11 +270,36 @@ pub fn sync_team_flight<G: DeviceGrid, const M: usize, const NX: usize, const NU
     changed
 }
 
+/// The launch of a team's rollouts: per vehicle (Sec. V.A) when each vehicle's noise is
+/// independent of the others' (any covariance within a vehicle's four rotors), else per rollout.
+pub fn team_launch<const NU: usize>(params: &MppiParams<f64, NU>) -> Launch {
+    let cov = &params.noise_cov;
+    let coupled =
+        (0..NU).any(|r| (0..NU).any(|c| r / QUAD_NU != c / QUAD_NU && cov[(r, c)] != 0.0));
+    if coupled {
+        Launch::PerRollout
+    } else {
+        Launch::PerVehicle
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::env::forest::{Forest, ForestConfig};
     use nalgebra::Vector3;
+
+    #[test]
+    fn teams_launch_per_vehicle_unless_the_noise_couples_vehicles() {
+        let mut p = MppiParams::<f64, 12>::isotropic(1.0, 2.0, 0.02, 8, 5.0);
+        // Coupling inside one vehicle's block is fine.
+        p.noise_cov[(0, 3)] = 0.5;
+        p.noise_cov[(3, 0)] = 0.5;
+        assert_eq!(team_launch(&p), Launch::PerVehicle);
+        p.noise_cov[(0, 4)] = 0.5;
+        p.noise_cov[(4, 0)] = 0.5;
+        assert_eq!(team_launch(&p), Launch::PerRollout);
+    }
 
     #[test]
     fn the_field_holds_the_trunks_where_the_host_grid_has_them() {

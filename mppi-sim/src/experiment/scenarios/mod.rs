@@ -18,13 +18,13 @@ use super::files::{create_dir, draw};
 use crate::costs::quadrotor::{ForestCost, ForestScene};
 use crate::costs::racecar::RaceTrackCost;
 use crate::costs::team::TeamForestCost;
-use crate::engine::gpu::forest::{gpu_quadrotor, gpu_team, sync_quadrotor, sync_team};
+use crate::engine::gpu::forest::{gpu_quadrotor, gpu_team, sync_quadrotor, sync_team, team_launch};
 use crate::engine::{
     BoxedEngine, EngineKind, ErrorPolicy, FallbackEngine, GpuSupport, SimdSupport, cpu_engine,
     make_engine,
 };
 use crate::env::forest::{Forest, OwnedGrid};
-use crate::models::quadrotor::{QUAD_NU, QUAD_NX, Quadrotor};
+use crate::models::quadrotor::{QUAD_NX, Quadrotor};
 use crate::models::race_lap::RaceCarLap;
 use crate::models::racecar::RaceCar;
 use crate::models::swing_up::CartPoleSwingUp;
@@ -279,18 +279,6 @@ fn detail<C, const NX: usize, const NU: usize, const N: usize>(
     }
 }
 
-/// The per-vehicle launch (Sec. V.A) needs each vehicle's noise independent of the others'.
-fn per_vehicle_launch<const NU: usize>(params: &MppiParams<f64, NU>) -> Launch {
-    let cov = &params.noise_cov;
-    let coupled =
-        (0..NU).any(|r| (0..NU).any(|c| r / QUAD_NU != c / QUAD_NU && cov[(r, c)] != 0.0));
-    if coupled {
-        Launch::PerRollout
-    } else {
-        Launch::PerVehicle
-    }
-}
-
 /// Checks `exp` as its scenario would build it, without building anything: the platform sections
 /// ([`Experiment::check_sections`]), the controller parameters with the scenario's horizon and
 /// default bounds, the controller's passes, the closed-loop settings and the initial state.
@@ -415,18 +403,6 @@ mod tests {
         assert!((w - Vector3::new(8.0 * 40.0 / 1601f64.sqrt(), 0.0, 2.0)).norm() < 1e-12);
         assert_eq!(waypoint(&Vector3::new(35.0, 0.0, 2.0), &g, 8.0), g);
         assert_eq!(waypoint(&Vector3::new(0.0, 0.0, 2.0), &g, 0.0), g);
-    }
-
-    #[test]
-    fn teams_launch_per_vehicle_unless_the_noise_couples_vehicles() {
-        let mut p = MppiParams::<f64, 12>::isotropic(1.0, 2.0, 0.02, 8, 5.0);
-        // Coupling inside one vehicle's block is fine.
-        p.noise_cov[(0, 3)] = 0.5;
-        p.noise_cov[(3, 0)] = 0.5;
-        assert_eq!(per_vehicle_launch(&p), Launch::PerVehicle);
-        p.noise_cov[(0, 4)] = 0.5;
-        p.noise_cov[(4, 0)] = 0.5;
-        assert_eq!(per_vehicle_launch(&p), Launch::PerRollout);
     }
 
     #[test]

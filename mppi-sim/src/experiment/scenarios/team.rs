@@ -65,7 +65,7 @@ pub(super) fn team<const M: usize, const NX: usize, const NU: usize>(
         Ok(model) => GpuSupport::Supported {
             model,
             sync: sync_team::<OwnedGrid<f64>, M, NX>,
-            launch: per_vehicle_launch(&params),
+            launch: team_launch(&params),
         },
         Err(gap) => GpuSupport::Missing(gap),
     };
