@@ -1,7 +1,7 @@
-//! The team runs of Figs. 9-10 as a table that outgrows one machine: `mppi-sim compare
-//! <fig9-10.toml> --shard i/n` flies one share of the grid, and `mppi-sim merge <fig9-10.toml>
-//! <dir>...` joins the shards' `fig9-10_runs.csv` into the runs, the summary and Fig. 10 of a
-//! single-machine run.
+//! The team runs of Figs. 9-10 as a table that outgrows one machine:
+//! `mppi-sim compare <fig9-10.toml> --shard i/n` flies one share of the grid, and
+//! `mppi-sim merge <fig9-10.toml> <dir>...` joins the shards' `fig9-10_runs.csv` into the runs,
+//! the summary and Fig. 10 of a single-machine run.
 //!
 //! Flight `j` of [`TeamExperiment::flights`] (0-based: team, then trunk speed, then `K`, then
 //! seed) belongs to shard `j % n + 1`, as a sweep's points do ([`Shard`]). Each row records the
