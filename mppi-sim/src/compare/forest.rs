@@ -175,8 +175,8 @@ impl<G: ObstacleIndex<f64>> Monitor<QUAD_NX> for ForestMonitor<G> {
 
 /// One flight of `controller` through `forest` ([`run_episode`]); `date(controller, t)` sets the
 /// rollouts' clock before each tick. The controllers command the deviation from hover
-/// ([`Quadrotor::hover_relative`]). A flight whose state blows up counts as crashed where it was found (its path is
-/// not kept).
+/// ([`Quadrotor::hover_relative`]). A flight whose state blows up counts as crashed where it was
+/// found (its path is not kept).
 fn fly<C>(
     exp: &ForestExperiment,
     forest: &Forest,

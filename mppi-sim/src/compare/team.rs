@@ -224,7 +224,6 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
         cost: cost.clone(),
         x_max: forest.config.area.x_max,
     };
-    let plant = team;
     // The SIMD CPU engine runs the team as a plant ([`TeamFlight`]), the GPU engine its
     // hand-written team model, the scalar ones the team and cost. Either way the host's cost is
     // what the hook dates.
@@ -251,7 +250,7 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
         .map_err(|e| CompareError::Run(e.to_string()))?;
         Box::new(engine)
     } else {
-        setup.engine(plant, cost)?
+        setup.engine(team, cost)?
     };
     let mut controller = setup.controller(&mut *engine);
     let x0 = team.stack(&starts);
@@ -264,7 +263,7 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
     let moving = forest.is_moving();
     let mut rebuilt = Ok(());
     let episode = run_episode(
-        &plant,
+        &team,
         &mut controller,
         &monitor,
         &x0,

@@ -4,7 +4,8 @@
 //! the summary and Fig. 10 of a single-machine run.
 //!
 //! Flight `j` of [`TeamExperiment::flights`] (0-based: team, then trunk speed, then `K`, then
-//! seed) belongs to shard `j % n + 1`, as a sweep's points do ([`Shard`]). Each row records the
+//! seed) belongs to shard `j % n + 1`, as a sweep's points do
+//! ([`Shard`](crate::experiment::Shard)). Each row records the
 //! hash of the settings its result depends on (everything but the grid, the engine included), so
 //! a merge takes a row only for a flight of the grid flown with the same settings. The same
 //! flight in two files with different results is refused, naming both, before anything is
@@ -16,7 +17,6 @@ use std::path::{Path, PathBuf};
 
 use super::team::{FlightKey, TeamExperiment, summarize};
 use super::{CompareError, write_file};
-use crate::experiment::Shard;
 use crate::experiment::files::{CSV_LIMIT, read_text};
 
 /// The runs table's file name.
@@ -95,7 +95,7 @@ pub struct TeamMerge {
     pub flights: usize,
     /// Flights merged.
     pub merged: usize,
-    /// The grid's flights no input held, each with the shard of `shards` that flies it.
+    /// The grid's flights no input held, in grid order.
     pub missing: Vec<FlightKey>,
     /// Rows read but not merged, and inputs read twice.
     pub notes: Vec<String>,
@@ -254,15 +254,11 @@ fn copy_fig9(
     Ok(())
 }
 
-/// The default directory of shard `shard` of a run into `out`.
-pub fn shard_dir(out: &Path, shard: Shard) -> PathBuf {
-    out.join(shard.dir_name())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::compare::team::fig9_10_part;
+    use crate::experiment::Shard;
 
     fn tmp(name: &str) -> PathBuf {
         std::env::temp_dir().join(format!("mppi-team-runs-{}-{name}", std::process::id()))
@@ -290,7 +286,7 @@ mod tests {
         let dirs: Vec<PathBuf> = (1..=3)
             .map(|i| {
                 let s = Shard::new(i, 3).unwrap();
-                let dir = shard_dir(&root, s);
+                let dir = root.join(s.dir_name());
                 let said = fig9_10_part(&exp, &dir, Some(s)).unwrap();
                 assert!(
                     said.contains(&format!("{} of the grid's 8 flights", s.share(8))),
