@@ -107,8 +107,13 @@ pub struct TeamFlight {
     pub success: bool,
     /// End time \[s\].
     pub time: f64,
-    /// How it ended: `through`, `trunk or ground`, `collision`, `diverged` or `timed_out`.
+    /// How it ended: `through`, `trunk`, `ground`, `collision`, `diverged` or `timed_out`.
     pub reason: &'static str,
+    /// The vehicle that crashed (for a collision, the first of the pair), if one did.
+    pub vehicle: Option<usize>,
+    /// The lowest altitude any vehicle reached at a tick \[m\] (none for a diverged flight,
+    /// whose paths are not kept).
+    pub min_altitude: Option<f64>,
 }
 
 impl TeamExperiment {
@@ -137,20 +142,29 @@ struct TeamMonitor<const M: usize, const NX: usize, const NU: usize> {
 }
 
 impl<const M: usize, const NX: usize, const NU: usize> TeamMonitor<M, NX, NU> {
-    fn positions(&self, x: &SVector<f64, NX>) -> impl Iterator<Item = Vector3<f64>> {
-        let vehicles: [_; M] = core::array::from_fn(|i| self.team.vehicle(x, i));
-        vehicles.into_iter().map(|v| Vector3::new(v[0], v[1], v[2]))
+    fn positions(&self, x: &SVector<f64, NX>) -> [Vector3<f64>; M] {
+        core::array::from_fn(|i| {
+            let v = self.team.vehicle(x, i);
+            Vector3::new(v[0], v[1], v[2])
+        })
     }
 
-    /// Why the team crashed at `x` (time `t`), if it did.
-    fn crash(&self, x: &SVector<f64, NX>, t: f64) -> Option<&'static str> {
-        if self.cost.collided(x) {
-            Some("collision")
-        } else if self.positions(x).any(|p| self.cost.scene.crashed(&p, t)) {
-            Some("trunk or ground")
-        } else {
-            None
+    /// Why the team crashed at `x` (time `t`), if it did: `ground`, `trunk` or `collision`, and
+    /// the first vehicle found so (for a collision, the first of the pair).
+    fn crash(&self, x: &SVector<f64, NX>, t: f64) -> Option<(&'static str, usize)> {
+        let p = self.positions(x);
+        let scene = &self.cost.scene;
+        if let Some(i) = p.iter().position(|p| p.z <= scene.ground_height) {
+            return Some(("ground", i));
         }
+        if let Some(i) = p.iter().position(|p| scene.crashed(p, t)) {
+            return Some(("trunk", i));
+        }
+        let limit = scene.vehicle_radius + scene.vehicle_radius;
+        p.iter()
+            .enumerate()
+            .position(|(i, a)| p.iter().skip(i + 1).any(|b| (a - b).norm() < limit))
+            .map(|i| ("collision", i))
     }
 }
 
@@ -162,7 +176,7 @@ impl<const M: usize, const NX: usize, const NU: usize> Monitor<NX> for TeamMonit
         self.crash(x, t).is_some()
     }
     fn reached(&self, x: &SVector<f64, NX>, _t: f64) -> bool {
-        self.positions(x).all(|p| p.x >= self.x_max)
+        self.positions(x).iter().all(|p| p.x >= self.x_max)
     }
 }
 
@@ -288,35 +302,44 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
                 success: false,
                 time,
                 reason: "diverged",
+                vehicle: None,
+                min_altitude: None,
             });
         }
         Err(e) => return Err(CompareError::Run(e.to_string())),
     };
     let m = &ep.metrics;
     let end = ep.times.last().copied().unwrap_or(0.0);
-    let (reason, time) = match (m.crashed, m.time_to_goal) {
+    let (reason, vehicle, time) = match (m.crashed, m.time_to_goal) {
         (true, _) => {
             let last = ep.states.last().copied().unwrap_or(x0);
-            (monitor.crash(&last, end).unwrap_or("trunk or ground"), end)
+            // The monitor stopped the run on a crash, so one of the three is found; `trunk`
+            // stands for the monitor's own test should rounding ever disagree.
+            let (reason, vehicle) = monitor.crash(&last, end).unwrap_or(("trunk", 0));
+            (reason, Some(vehicle), end)
         }
-        (false, Some(t)) => ("through", t),
-        (false, None) => ("timed_out", exp.time_limit),
+        (false, Some(t)) => ("through", None, t),
+        (false, None) => ("timed_out", None, exp.time_limit),
     };
+    let paths: Vec<Vec<Vector3<f64>>> = (0..M)
+        .map(|i| {
+            ep.states
+                .iter()
+                .map(|x| {
+                    let v = team.vehicle(x, i);
+                    Vector3::new(v[0], v[1], v[2])
+                })
+                .collect()
+        })
+        .collect();
+    let min_altitude = paths.iter().flatten().map(|p| p.z).reduce(f64::min);
     Ok(TeamFlight {
-        paths: (0..M)
-            .map(|i| {
-                ep.states
-                    .iter()
-                    .map(|x| {
-                        let v = team.vehicle(x, i);
-                        Vector3::new(v[0], v[1], v[2])
-                    })
-                    .collect()
-            })
-            .collect(),
+        paths,
         success: reason == "through",
         time,
         reason,
+        vehicle,
+        min_altitude,
     })
 }
 
@@ -439,6 +462,8 @@ pub fn fig9_10_part(
             success: f.success,
             time: f.time,
             end: f.reason.to_string(),
+            vehicle: f.vehicle,
+            min_altitude: f.min_altitude,
             hash: hash.clone(),
         });
         if Some(key) == shown {
@@ -457,6 +482,9 @@ pub fn fig9_10_part(
     }
 }
 
+/// The ways a flight ends short of `through`, counted in the summary's columns.
+const ENDS: [&str; 5] = ["trunk", "ground", "collision", "timed_out", "diverged"];
+
 /// Writes `fig10_summary.csv` and Fig. 10 from `rows`, for every point of the grid whose seeds
 /// are all there; returns the summary CSV.
 pub fn summarize(
@@ -464,7 +492,9 @@ pub fn summarize(
     rows: &[RunRow],
     out: &Path,
 ) -> Result<String, CompareError> {
-    let mut summary = String::from("team,speed,rollouts,n,successes,rate,low95,high95\n");
+    let mut summary = String::from(
+        "team,speed,rollouts,n,successes,rate,low95,high95,trunk,ground,collision,timed_out,diverged\n",
+    );
     let mut plot = Chart {
         title: "Fig. 10: team success rate".into(),
         xlabel: "rollouts K".into(),
@@ -488,7 +518,12 @@ pub fn summarize(
                 let ok = point.iter().filter(|r| r.success).count();
                 let (lo, hi) = wilson(ok, n);
                 let rate = ok as f64 / n.max(1) as f64;
-                let _ = writeln!(summary, "{m},{speed},{k},{n},{ok},{rate},{lo},{hi}");
+                let ends = ENDS.map(|e| point.iter().filter(|r| r.end == e).count());
+                let [trunk, ground, collision, timed_out, diverged] = ends;
+                let _ = writeln!(
+                    summary,
+                    "{m},{speed},{k},{n},{ok},{rate},{lo},{hi},{trunk},{ground},{collision},{timed_out},{diverged}"
+                );
                 // Error bar: the wider side of the Wilson interval.
                 pts.push((k as f64, rate, (hi - rate).max(rate - lo)));
             }
@@ -568,6 +603,46 @@ mod tests {
 mod more_tests {
     use super::*;
     use mppi_core::Dynamics;
+
+    /// The monitor tells a crash on the ground from one in a trunk and from a collision, and
+    /// names the vehicle (the first found; for a collision, the first of the pair).
+    #[test]
+    fn the_monitor_names_how_and_which_vehicle_crashed() {
+        let exp = TeamExperiment::default();
+        let forest = exp.forest(0.0, 1);
+        let trunk = forest.trunks[forest.trunks.len() / 2];
+        let scene = ForestScene::new(forest.grid::<f64>(0.0).unwrap());
+        let quad = Quadrotor::<f64>::default();
+        let clear: [Vector3<f64>; 3] =
+            core::array::from_fn(|i| Vector3::new(-20.0, 3.0 * i as f64, 2.0));
+        let cost = TeamForestCost::<f64, _, 3, 48>::new(scene, clear).unwrap();
+        let monitor = TeamMonitor {
+            team: Team::<f64, 3, 48, 12>::new(quad).unwrap(),
+            cost,
+            x_max: forest.config.area.x_max,
+        };
+        let state = |p: [Vector3<f64>; 3]| {
+            let s: [SVector<f64, QUAD_NX>; 3] =
+                core::array::from_fn(|i| quad.hover_state(p[i].x, p[i].y, p[i].z));
+            monitor.team.stack(&s)
+        };
+        assert_eq!(monitor.crash(&state(clear), 0.0), None);
+        let mut low = clear;
+        low[2].z = -0.01;
+        assert_eq!(monitor.crash(&state(low), 0.0), Some(("ground", 2)));
+        let mut struck = clear;
+        struck[1] = Vector3::new(trunk.x, trunk.y, 2.0);
+        assert_eq!(monitor.crash(&state(struck), 0.0), Some(("trunk", 1)));
+        // A vehicle on the ground is reported before another in a trunk.
+        let mut both = struck;
+        both[2].z = -0.01;
+        assert_eq!(monitor.crash(&state(both), 0.0), Some(("ground", 2)));
+        let mut close = clear;
+        close[2] = close[1] + Vector3::new(0.01, 0.0, 0.0);
+        assert_eq!(monitor.crash(&state(close), 0.0), Some(("collision", 1)));
+        assert!(monitor.crashed(&state(close), 0.0));
+        assert!(!monitor.crashed(&state(clear), 0.0));
+    }
 
     #[test]
     fn each_vehicle_responds_to_its_own_rotors_only() {

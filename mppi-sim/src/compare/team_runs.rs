@@ -22,7 +22,8 @@ use crate::experiment::files::{CSV_LIMIT, read_text};
 /// The runs table's file name.
 pub const RUNS_FILE: &str = "fig9-10_runs.csv";
 /// Its header.
-pub const RUNS_HEADER: &str = "team,speed,rollouts,seed,success,time,end,settings_hash";
+pub const RUNS_HEADER: &str =
+    "team,speed,rollouts,seed,success,time,end,vehicle,min_altitude,settings_hash";
 /// The files of Fig. 9, which the shard that flies its flight draws.
 const FIG9_FILES: [&str; 2] = ["fig9.png", "fig9.svg"];
 
@@ -35,8 +36,12 @@ pub struct RunRow {
     pub success: bool,
     /// End time \[s\].
     pub time: f64,
-    /// How it ended (`through`, `trunk or ground`, ...).
+    /// How it ended (`through`, `trunk`, `ground`, `collision`, `diverged`, `timed_out`).
     pub end: String,
+    /// The vehicle that crashed, if one did (an empty field).
+    pub vehicle: Option<usize>,
+    /// The lowest altitude any vehicle reached \[m\] (an empty field for a diverged flight).
+    pub min_altitude: Option<f64>,
     /// [`TeamExperiment::settings_hash`] of the settings it was flown with.
     pub hash: String,
 }
@@ -46,8 +51,10 @@ impl RunRow {
     /// the same row back.
     pub fn line(&self) -> String {
         let k = &self.key;
+        let vehicle = self.vehicle.map(|v| v.to_string()).unwrap_or_default();
+        let min_altitude = self.min_altitude.map(|z| z.to_string()).unwrap_or_default();
         format!(
-            "{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{vehicle},{min_altitude},{}",
             k.team, k.speed, k.rollouts, k.seed, self.success, self.time, self.end, self.hash
         )
     }
@@ -55,10 +62,28 @@ impl RunRow {
     /// A row of a runs CSV, or what is wrong with it.
     pub fn parse(line: &str) -> Result<Self, String> {
         let f: Vec<&str> = line.split(',').collect();
-        let [team, speed, rollouts, seed, success, time, end, hash] = f[..] else {
-            return Err(format!("expected 8 fields, found {}", f.len()));
+        let [
+            team,
+            speed,
+            rollouts,
+            seed,
+            success,
+            time,
+            end,
+            vehicle,
+            min_altitude,
+            hash,
+        ] = f[..]
+        else {
+            return Err(format!("expected 10 fields, found {}", f.len()));
         };
         let bad = |name: &str, v: &str| format!("{name} `{v}` is not a number");
+        // An empty field is `None`.
+        fn optional<T: core::str::FromStr>(v: &str) -> Result<Option<T>, ()> {
+            (!v.is_empty())
+                .then(|| v.parse().map_err(|_| ()))
+                .transpose()
+        }
         Ok(Self {
             key: FlightKey {
                 team: team.parse().map_err(|_| bad("team", team))?,
@@ -71,6 +96,8 @@ impl RunRow {
                 .map_err(|_| format!("success `{success}` is not true or false"))?,
             time: time.parse().map_err(|_| bad("time", time))?,
             end: end.to_string(),
+            vehicle: optional(vehicle).map_err(|()| bad("vehicle", vehicle))?,
+            min_altitude: optional(min_altitude).map_err(|()| bad("min_altitude", min_altitude))?,
             hash: hash.to_string(),
         })
     }
@@ -408,14 +435,31 @@ mod tests {
             },
             success: false,
             time: 0.1 + 0.2,
-            end: "trunk or ground".into(),
+            end: "trunk".into(),
+            vehicle: Some(4),
+            min_altitude: Some(0.1 + 0.7),
             hash: "0123456789abcdef".into(),
         };
         assert_eq!(RunRow::parse(&row.line()).unwrap(), row);
+        // A diverged flight has neither a crashed vehicle nor kept paths.
+        let diverged = RunRow {
+            end: "diverged".into(),
+            vehicle: None,
+            min_altitude: None,
+            ..row.clone()
+        };
+        assert!(
+            diverged.line().contains(",diverged,,,"),
+            "{}",
+            diverged.line()
+        );
+        assert_eq!(RunRow::parse(&diverged.line()).unwrap(), diverged);
         for (bad, says) in [
-            ("3,0,100,1,true,1.5,through", "8 fields"),
-            ("x,0,100,1,true,1.5,through,h", "team `x`"),
-            ("3,0,100,1,yes,1.5,through,h", "success `yes`"),
+            ("3,0,100,1,true,1.5,through,,2,h,x", "10 fields"),
+            ("x,0,100,1,true,1.5,through,,2,h", "team `x`"),
+            ("3,0,100,1,yes,1.5,through,,2,h", "success `yes`"),
+            ("3,0,100,1,false,1.5,trunk,two,2,h", "vehicle `two`"),
+            ("3,0,100,1,true,1.5,through,,low,h", "min_altitude `low`"),
         ] {
             let err = RunRow::parse(bad).unwrap_err();
             assert!(err.contains(says), "{bad}: {err}");
