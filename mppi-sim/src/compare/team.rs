@@ -71,6 +71,9 @@ pub struct TeamExperiment {
     /// The collective part of each vehicle's rotor noise: `Sigma_v = sigma^2 (I + c 1 1^T)` for
     /// its four rotors (0: independent rotors, the paper's); vehicles stay independent.
     pub collective: f64,
+    /// Whether to write every flight's paths (`fig9-10_paths.csv`: each vehicle's position at
+    /// each tick); they change no result, so the settings hash leaves them out.
+    pub paths: bool,
     /// MPPI's settings beyond the paper's (`[controller]`; absent: the paper's).
     pub controller: ControllerSettings,
 }
@@ -93,6 +96,7 @@ impl Default for TeamExperiment {
             sigma_rpm: 20.0,
             rpm_max: 6000.0,
             collective: 0.0,
+            paths: false,
             controller: ControllerSettings::default(),
         }
     }
@@ -425,6 +429,7 @@ impl TeamExperiment {
             rollouts: Vec::new(),
             speeds: Vec::new(),
             seeds: 0,
+            paths: false,
             ..self.clone()
         };
         let text = format!("mppi-sim fig9-10 v1 {settings:?}");
@@ -452,6 +457,7 @@ pub fn fig9_10_part(
     let shown = exp.shown_flight();
     let flights = exp.flights();
     let mut rows = Vec::new();
+    let mut paths = String::from(PATHS_HEADER);
     for (j, &key) in flights.iter().enumerate() {
         if shard.is_some_and(|s| !s.owns(j)) {
             continue;
@@ -466,11 +472,17 @@ pub fn fig9_10_part(
             min_altitude: f.min_altitude,
             hash: hash.clone(),
         });
+        if exp.paths {
+            push_paths(&mut paths, &key, &f, exp.dt);
+        }
         if Some(key) == shown {
             draw_fig9(exp, &key, &f, out)?;
         }
     }
     write_file(&out.join(RUNS_FILE), &runs_csv(&rows))?;
+    if exp.paths {
+        write_file(&out.join(PATHS_FILE), &paths)?;
+    }
     match shard {
         None => summarize(exp, &rows, out),
         Some(s) => Ok(format!(
@@ -479,6 +491,25 @@ pub fn fig9_10_part(
             flights.len(),
             out.display()
         )),
+    }
+}
+
+/// The paths file's name, written when [`TeamExperiment::paths`] is set.
+pub const PATHS_FILE: &str = "fig9-10_paths.csv";
+const PATHS_HEADER: &str = "team,speed,rollouts,seed,vehicle,t,x,y,z\n";
+
+/// Appends flight `key`'s paths, one row per vehicle and tick (tick `i` at `t = i dt`).
+fn push_paths(s: &mut String, key: &FlightKey, f: &TeamFlight, dt: f64) {
+    let k = key;
+    for (v, path) in f.paths.iter().enumerate() {
+        for (i, p) in path.iter().enumerate() {
+            let t = i as f64 * dt;
+            let _ = writeln!(
+                s,
+                "{},{},{},{},{v},{t},{},{},{}",
+                k.team, k.speed, k.rollouts, k.seed, p.x, p.y, p.z
+            );
+        }
     }
 }
 
@@ -603,6 +634,52 @@ mod tests {
 mod more_tests {
     use super::*;
     use mppi_core::Dynamics;
+
+    /// `paths = true` writes every vehicle's position at every tick of every flight, the same
+    /// positions the flight ended at, and leaves the runs and the settings hash as they were.
+    #[test]
+    fn the_paths_file_holds_every_vehicle_at_every_tick_and_changes_no_result() {
+        let exp = TeamExperiment {
+            teams: vec![3],
+            rollouts: vec![5],
+            speeds: vec![3.0],
+            seeds: 2,
+            time_limit: 0.1,
+            ..TeamExperiment::default()
+        };
+        let with = TeamExperiment {
+            paths: true,
+            ..exp.clone()
+        };
+        assert_eq!(with.settings_hash(), exp.settings_hash());
+        let dir = std::env::temp_dir().join(format!("mppi-team-paths-{}", std::process::id()));
+        let (a, b) = (dir.join("without"), dir.join("with"));
+        fig9_10(&exp, &a).unwrap();
+        fig9_10(&with, &b).unwrap();
+        assert!(!a.join(PATHS_FILE).exists());
+        let runs = |d: &Path| std::fs::read_to_string(d.join(RUNS_FILE)).unwrap();
+        assert_eq!(runs(&a), runs(&b));
+        let text = std::fs::read_to_string(b.join(PATHS_FILE)).unwrap();
+        let mut lines = text.lines();
+        assert_eq!(lines.next(), Some(PATHS_HEADER.trim_end()));
+        let rows: Vec<Vec<f64>> = lines
+            .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+            .collect();
+        for seed in 0..2u64 {
+            let f = fly_team::<3, 48, 12>(&exp, 5, 3.0, seed).unwrap();
+            let mine: Vec<&Vec<f64>> = rows.iter().filter(|r| r[3] == seed as f64).collect();
+            assert_eq!(mine.len(), 3 * f.paths[0].len(), "seed {seed}");
+            for (v, path) in f.paths.iter().enumerate() {
+                let of_v: Vec<_> = mine.iter().filter(|r| r[4] == v as f64).collect();
+                assert_eq!(of_v.len(), path.len());
+                for (i, (r, p)) in of_v.iter().zip(path).enumerate() {
+                    assert!((r[5] - i as f64 * exp.dt).abs() < 1e-12);
+                    assert_eq!([r[6], r[7], r[8]], [p.x, p.y, p.z]);
+                }
+            }
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     /// The monitor tells a crash on the ground from one in a trunk and from a collision, and
     /// names the vehicle (the first found; for a collision, the first of the pair).
