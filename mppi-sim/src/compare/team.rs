@@ -164,11 +164,7 @@ impl<const M: usize, const NX: usize, const NU: usize> TeamMonitor<M, NX, NU> {
         if let Some(i) = p.iter().position(|p| scene.crashed(p, t)) {
             return Some(("trunk", i));
         }
-        let limit = scene.vehicle_radius + scene.vehicle_radius;
-        p.iter()
-            .enumerate()
-            .position(|(i, a)| p.iter().skip(i + 1).any(|b| (a - b).norm() < limit))
-            .map(|i| ("collision", i))
+        self.cost.colliding_vehicle(x).map(|i| ("collision", i))
     }
 }
 
@@ -317,10 +313,12 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
     let (reason, vehicle, time) = match (m.crashed, m.time_to_goal) {
         (true, _) => {
             let last = ep.states.last().copied().unwrap_or(x0);
-            // The monitor stopped the run on a crash, so one of the three is found; `trunk`
-            // stands for the monitor's own test should rounding ever disagree.
-            let (reason, vehicle) = monitor.crash(&last, end).unwrap_or(("trunk", 0));
-            (reason, Some(vehicle), end)
+            // The monitor stopped the run on this state at this time, so `crash` finds what it
+            // found; the `trunk` with no vehicle is never reached.
+            let (reason, vehicle) = monitor
+                .crash(&last, end)
+                .map_or(("trunk", None), |(r, v)| (r, Some(v)));
+            (reason, vehicle, end)
         }
         (false, Some(t)) => ("through", None, t),
         (false, None) => ("timed_out", None, exp.time_limit),
@@ -498,9 +496,8 @@ pub fn fig9_10_part(
 pub const PATHS_FILE: &str = "fig9-10_paths.csv";
 const PATHS_HEADER: &str = "team,speed,rollouts,seed,vehicle,t,x,y,z\n";
 
-/// Appends flight `key`'s paths, one row per vehicle and tick (tick `i` at `t = i dt`).
-fn push_paths(s: &mut String, key: &FlightKey, f: &TeamFlight, dt: f64) {
-    let k = key;
+/// Appends flight `k`'s paths, one row per vehicle and tick (tick `i` at `t = i dt`).
+fn push_paths(s: &mut String, k: &FlightKey, f: &TeamFlight, dt: f64) {
     for (v, path) in f.paths.iter().enumerate() {
         for (i, p) in path.iter().enumerate() {
             let t = i as f64 * dt;
@@ -523,8 +520,9 @@ pub fn summarize(
     rows: &[RunRow],
     out: &Path,
 ) -> Result<String, CompareError> {
-    let mut summary = String::from(
-        "team,speed,rollouts,n,successes,rate,low95,high95,trunk,ground,collision,timed_out,diverged\n",
+    let mut summary = format!(
+        "team,speed,rollouts,n,successes,rate,low95,high95,{}\n",
+        ENDS.join(",")
     );
     let mut plot = Chart {
         title: "Fig. 10: team success rate".into(),
@@ -549,11 +547,11 @@ pub fn summarize(
                 let ok = point.iter().filter(|r| r.success).count();
                 let (lo, hi) = wilson(ok, n);
                 let rate = ok as f64 / n.max(1) as f64;
-                let ends = ENDS.map(|e| point.iter().filter(|r| r.end == e).count());
-                let [trunk, ground, collision, timed_out, diverged] = ends;
+                let ends = ENDS.map(|e| point.iter().filter(|r| r.end == e).count().to_string());
                 let _ = writeln!(
                     summary,
-                    "{m},{speed},{k},{n},{ok},{rate},{lo},{hi},{trunk},{ground},{collision},{timed_out},{diverged}"
+                    "{m},{speed},{k},{n},{ok},{rate},{lo},{hi},{}",
+                    ends.join(",")
                 );
                 // Error bar: the wider side of the Wilson interval.
                 pts.push((k as f64, rate, (hi - rate).max(rate - lo)));

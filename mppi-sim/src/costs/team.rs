@@ -58,11 +58,16 @@ impl<T: Real, G: ObstacleIndex<T>, const M: usize, const NX: usize> TeamForestCo
 
     /// Whether any two vehicles are closer than twice the vehicle radius.
     pub fn collided(&self, x: &SVector<T, NX>) -> bool {
+        self.colliding_vehicle(x).is_some()
+    }
+
+    /// The first vehicle closer than twice the vehicle radius to a later one, if any.
+    pub fn colliding_vehicle(&self, x: &SVector<T, NX>) -> Option<usize> {
         let p = Self::positions(x);
         let limit = self.scene.vehicle_radius + self.scene.vehicle_radius;
         p.iter()
             .enumerate()
-            .any(|(i, a)| p.iter().skip(i + 1).any(|b| (a - b).norm() < limit))
+            .position(|(i, a)| p.iter().skip(i + 1).any(|b| (a - b).norm() < limit))
     }
 
     /// The pairwise separation penalty plus the crash weight for colliding pairs.
