@@ -1,6 +1,6 @@
-//! The quadrotor in the forest (the `ForestFlight` plant, its WGSL generated) and the quadrotor
-//! teams (hand-written WGSL) on the GPU engine against mppi-sim's `Quadrotor`, `ForestCost`,
-//! `Team` and `TeamForestCost`, the teams in both launch modes: with absolute
+//! The quadrotor in the forest (the `ForestFlight` plant) and the quadrotor teams (the
+//! `TeamFlight` plant), their WGSL generated, on the GPU engine against mppi-sim's `Quadrotor`,
+//! `ForestCost`, `Team` and `TeamForestCost`, the teams in both launch modes: with absolute
 //! rotor commands in a static forest against an `f32` copy of the host model, and with the
 //! simulator's hover-relative controls in static and moving (3 m/s) forests against the host's
 //! own `f64` model and cost, the device model built by the simulator's mapping
@@ -11,7 +11,7 @@ mod gpu_common;
 use gpu_common::agree::{Tolerances, check_rollouts, check_update};
 use mppi_core::nalgebra::{SMatrix, SVector, Vector3};
 use mppi_core::{MppiParams, Plan, Weighting};
-use mppi_host_gpu::gpu::models::{IndexedField, ObstacleField, QuadParams, QuadTeam};
+use mppi_host_gpu::gpu::models::{IndexedField, ObstacleField};
 use mppi_host_gpu::gpu::{GpuEngineOptions, Launch, WgslPlant};
 use mppi_sim::costs::quadrotor::{ForestCost, ForestScene};
 use mppi_sim::costs::team::TeamForestCost;
@@ -20,6 +20,7 @@ use mppi_sim::env::obstacles::GridLayout;
 use mppi_sim::models::forest_flight::{ForestFlight, ForestFlightParams};
 use mppi_sim::models::quadrotor::Quadrotor as SimQuad;
 use mppi_sim::models::team::Team;
+use mppi_sim::models::team_flight::{TeamFlight, TeamFlightParams};
 
 const N: usize = 30;
 
@@ -111,14 +112,13 @@ fn team_check<const M: usize, const NX: usize, const NU: usize>(launch: Launch) 
     let goals: [Vector3<f32>; M] =
         std::array::from_fn(|j| Vector3::new(43.0, j as f32 * 1.2 - 1.0, 2.0));
     let cost = TeamForestCost::<f32, _, M, NX>::new(ForestScene::new(grid.view()), goals).unwrap();
-    let mut p = QuadParams::default();
-    for (j, g) in goals.iter().enumerate() {
-        p.goals[3 * j..3 * j + 3].copy_from_slice(g.as_slice());
+    // The plant written once, its WGSL generated for both launches.
+    let mut p = TeamFlightParams::formation(ForestFlightParams::default(), M);
+    for (d, g) in p.goals.iter_mut().zip(&goals) {
+        *d = [g.x, g.y, g.z].map(f64::from);
     }
-    let model = QuadTeam {
-        params: p,
-        forest: field(&forest),
-    };
+    let plant = TeamFlight::<_, M, NX, NU>::new(p, IndexedField::new(&field(&forest)).unwrap());
+    let model = WgslPlant::team(plant.unwrap()).unwrap();
     // The vehicles 1.1 m apart (inside the 1 m separation band after a few steps of drift).
     let vehicles: [SVector<f32, 16>; M] = std::array::from_fn(|j| {
         let mut s = quad.hover_state(-1.0, j as f32 * 1.1 - 1.0, 1.5 + 0.1 * j as f32);
@@ -192,13 +192,11 @@ fn per_vehicle_mode_refuses_a_coupled_noise_covariance() {
         launch: Launch::PerVehicle,
         ..GpuEngineOptions::default()
     };
-    let mut engine = mppi_host_gpu::gpu::GpuEngine::<QuadTeam, 48, 12, N>::new(
-        &ctx,
-        QuadTeam::default(),
-        &cfg,
-        opts,
-    )
-    .unwrap();
+    let params = TeamFlightParams::formation(ForestFlightParams::default(), 3);
+    let team = TeamFlight::<_, 3, 48, 12>::new(params, IndexedField::empty()).unwrap();
+    let model = WgslPlant::team(team).unwrap();
+    let mut engine =
+        mppi_host_gpu::gpu::GpuEngine::<_, 48, 12, N>::new(&ctx, model, &cfg, opts).unwrap();
     let mut plan = Plan::<f32, 12, N>::filled(SVector::<f32, 12>::repeat(3000.0));
     let err = mppi_core::RolloutEngine::improve(
         &mut engine,
@@ -452,7 +450,7 @@ mod hover_relative {
             std::array::from_fn(|j| Vector3::new(43.0, j as f64 * 1.2 - 1.0, 2.0));
         let cost = TeamForestCost::<f64, _, M, NX>::new(scene(&moving, T0, T0), goals).unwrap();
         assert!(!cost.terminated(&x0), "the start is clear");
-        let model = gpu_team(&quad, &cost).unwrap();
+        let model = gpu_team::<_, M, NX, NU>(&quad, &cost).unwrap();
         let scene = &cost.scene;
         let margin = |x: &SVector<f64, NX>, step: Option<usize>| {
             let t = step.map_or(scene.start_time, |i| scene.time_of(i));

@@ -1,14 +1,12 @@
 //! The CLI's engine path on the SIMD CPU engine: `run(.., EngineKind::Batch, ..)` (what
 //! `mppi-sim cartpole --engine batch` calls) agrees with the threaded `f64` CPU engine within the
 //! tolerances of the `f32` engines (`sim_common`), for the cart-pole with and without the
-//! averaging controller and for the quadrotor plant in a moving forest; it keeps a plan saturated
-//! at a bound `f32` cannot hold; and a scenario whose model is not a plant (the teams) is refused
-//! with the reason. No GPU needed: this runs everywhere.
+//! averaging controller and for the quadrotor and team plants in a moving forest; it keeps a plan
+//! saturated at a bound `f32` cannot hold. No GPU needed: this runs everywhere.
 
 mod sim_common;
 
 use mppi_sim::engine::EngineKind;
-use mppi_sim::experiment::{Overrides, Scenario, run};
 use sim_common::*;
 
 const DETAIL: &str = "engine: batch (SIMD CPU, f32 lanes, ";
@@ -51,20 +49,12 @@ fn the_simd_engine_keeps_a_plan_saturated_at_a_bound_f32_cannot_hold() {
 }
 
 #[test]
-fn a_team_is_not_a_plant_yet_and_is_refused_by_name() {
-    let exp = tiny_forest(Scenario::Team, 16, 1);
-    let Err(err) = run(&exp, EngineKind::Batch, &Overrides::default(), None) else {
-        panic!("the team has no plant for the SIMD engine");
-    };
-    let msg = err.to_string();
-    assert!(
-        msg.contains("--engine batch") && msg.contains("not one yet"),
-        "{msg}"
-    );
+fn quadrotor_teams_in_a_moving_forest_on_the_simd_engine_agree_with_the_cpu_engine() {
+    teams_agree(EngineKind::Batch, "batch");
 }
 
 /// The team of Figs. 9-10 as a plant on the SIMD engine (`TeamFlight`, what
-/// `[controller] engine = "batch"` runs) against the hand-written team and cost on the threaded
+/// `[controller] engine = "batch"` runs) against the scalar team and cost on the threaded
 /// f64 engine: three ticks of a 3-vehicle team in a forest moving at 3 m/s, every rotor command
 /// within 0.1% of the sampling standard deviation (measured: 3.6e-4 rpm against 0.035).
 ///
@@ -119,7 +109,7 @@ fn the_team_plant_on_the_simd_engine_agrees_with_the_scalar_team() {
         noise_correlation: 0.0,
         seed: 1,
     };
-    let flight = team_flight::<_, 3, 48, 12>(&quad, &cost, &Vector3::new(gx, gy, gz)).unwrap();
+    let flight = team_flight::<_, 3, 48, 12>(&quad, &cost).unwrap();
     let mut simd = BatchAdapter::<_, _, 48, 12, 50>::new(
         flight,
         cost.clone(),

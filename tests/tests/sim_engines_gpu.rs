@@ -7,7 +7,7 @@ mod gpu_common;
 mod sim_common;
 
 use mppi_sim::engine::EngineKind;
-use mppi_sim::experiment::{Overrides, Scenario, run};
+use mppi_sim::experiment::{Overrides, run};
 use sim_common::*;
 
 #[test]
@@ -134,28 +134,7 @@ fn quadrotor_teams_in_a_moving_forest_run_on_the_gpu_engine() {
     if gpu_common::context("quadrotor_teams_in_a_moving_forest_run_on_the_gpu_engine").is_none() {
         return;
     }
-    for (vehicles, k) in [(3, 64), (9, 16)] {
-        let mut exp = tiny_forest(Scenario::Team, k, 2);
-        exp.team.vehicles = vehicles;
-        let (gdir, cdir) = (out_dir("team-gpu"), out_dir("team-cpu"));
-        let g = run(&exp, EngineKind::Gpu, &Overrides::default(), Some(&gdir)).unwrap();
-        run(&exp, EngineKind::Cpu, &Overrides::default(), Some(&cdir)).unwrap();
-        assert_eq!(g.engine, "gpu", "{}", g.engine_detail);
-        assert_eq!(g.metrics.steps, 2);
-        // The first command of every rotor agrees with the CPU engine's.
-        let names: Vec<String> = (0..4 * vehicles).map(|j| format!("u{j}")).collect();
-        let names: Vec<&str> = names.iter().map(String::as_str).collect();
-        let (ug, uc) = (columns(&gdir, &names), columns(&cdir, &names));
-        let worst = ug
-            .iter()
-            .zip(uc.iter())
-            .map(|(a, b)| (a[0] - b[0]).abs())
-            .fold(0.0, f64::max);
-        eprintln!("team of {vehicles}: worst first |u_gpu - u_cpu| {worst:e} rpm");
-        assert!(worst <= QUAD_TOL, "team of {vehicles}: {worst}");
-        let _ = std::fs::remove_dir_all(&gdir);
-        let _ = std::fs::remove_dir_all(&cdir);
-    }
+    teams_agree(EngineKind::Gpu, "gpu");
 }
 
 /// Bounds that `f32` cannot hold: see [`saturated_plan_is_kept`].

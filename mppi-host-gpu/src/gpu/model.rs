@@ -59,15 +59,17 @@ pub trait GpuModel<const NX: usize, const NU: usize> {
 /// fn vehicle_step(x: ptr<function, array<f32, NXV>>, v: array<f32, NUV>, t: f32, dt: f32)
 /// fn vehicle_running(j: u32, x: ptr<function, array<f32, NXV>>, step: u32) -> f32
 /// fn vehicle_terminal(j: u32, x: ptr<function, array<f32, NXV>>) -> f32
-/// fn vehicle_terminated(j: u32, x: ptr<function, array<f32, NXV>>) -> bool
+/// fn vehicle_terminated(j: u32, x: ptr<function, array<f32, NXV>>, steps: u32) -> bool
 /// ```
 ///
 /// where `vehicle_running` is vehicle `j`'s share of `q` (the team's `q` is the sum of the
-/// shares, in vehicle order) and may call `team_position(l: u32) -> vec3<f32>`, the first three
-/// states of vehicle `l` after this step (the engine provides it from workgroup memory). The
-/// team is frozen as soon as any vehicle's `vehicle_terminated` holds; like
-/// `model_terminated`, it is called on the initial state and then right after every
-/// `vehicle_step` while the team is not frozen.
+/// shares, in vehicle order) and it and `vehicle_terminated` may call
+/// `team_position(l: u32) -> vec3<f32>`, the first three states of vehicle `l` after this step
+/// (the engine provides it from workgroup memory). The team is frozen as soon as any vehicle's
+/// `vehicle_terminated` holds; like `model_terminated`, it is called on the initial state
+/// (`steps = 0`) and then right after every `vehicle_step` while the team is not frozen, with
+/// the steps taken. [`WgslPlant::team`](crate::gpu::WgslPlant::team) generates all of it from a
+/// [`TeamPlant`](mppi_core::plant::TeamPlant).
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct VehicleBlock {
     /// Number of vehicles `M`.

@@ -21,8 +21,7 @@ use super::{CompareError, draw, write_file};
 use crate::costs::quadrotor::ForestScene;
 use crate::costs::team::TeamForestCost;
 use crate::engine::gpu::GpuSupport;
-use crate::engine::gpu::forest::{gpu_team, sync_team, sync_team_flight, team_flight, team_launch};
-use crate::engine::{BatchAdapter, EngineKind};
+use crate::engine::gpu::forest::{gpu_team, sync_team, team_launch};
 use crate::env::forest::{Forest, ForestConfig, OwnedGrid};
 use crate::experiment::Shard;
 use crate::experiment::hash::fnv1a64;
@@ -238,34 +237,18 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
         cost: cost.clone(),
         x_max: forest.config.area.x_max,
     };
-    // The SIMD CPU engine runs the team as a plant ([`TeamFlight`]), the GPU engine its
-    // hand-written team model, the scalar ones the team and cost. Either way the host's cost is
-    // what the hook dates.
-    let mut engine = if setup.kind() == EngineKind::Gpu {
-        let plant = match gpu_team(&quad, &cost) {
-            Ok(model) => GpuSupport::Supported {
-                model,
-                sync: sync_team::<OwnedGrid<f64>, M, NX>,
-                launch: team_launch(setup.params()),
-            },
-            Err(gap) => GpuSupport::Missing(gap),
-        };
-        setup.engine_with(team, cost, plant)?
-    } else if setup.kind() == EngineKind::Batch {
-        let centre = Vector3::new(g[0], g[1], g[2]);
-        let flight =
-            team_flight::<_, M, NX, NU>(&quad, &cost, &centre).map_err(CompareError::Run)?;
-        let engine = BatchAdapter::new(
-            flight,
-            cost,
-            sync_team_flight::<OwnedGrid<f64>, M, NX, NU>,
-            setup.params(),
-        )
-        .map_err(|e| CompareError::Run(e.to_string()))?;
-        Box::new(engine)
-    } else {
-        setup.engine(team, cost)?
+    // The SIMD CPU and GPU engines run the team as a plant ([`TeamFlight`], per vehicle on the
+    // GPU when the noise allows), the scalar ones the team and cost. Either way the host's cost
+    // is what the hook dates.
+    let plant = match gpu_team::<_, M, NX, NU>(&quad, &cost) {
+        Ok(model) => GpuSupport::Supported {
+            model,
+            sync: sync_team::<OwnedGrid<f64>, M, NX, NU>,
+            launch: team_launch(setup.params()),
+        },
+        Err(gap) => GpuSupport::Missing(gap),
     };
+    let mut engine = setup.engine_with(team, cost, plant)?;
     let mut controller = setup.controller(&mut *engine);
     let x0 = team.stack(&starts);
     let settings = SimSettings {

@@ -12,14 +12,13 @@
 //!
 //! An unoptimised build keeps a block's states and temporaries on the worker threads' stacks:
 //! for a quadrotor team (144 states) that is more than std's 2 MiB default, so set
-//! `RUST_MIN_STACK` (this workspace's `.cargo/config.toml` sets 16 MiB) or build optimised. A model that is not a plant (the quadrotor teams' hand-written GPU model) is refused
-//! with the reason.
+//! `RUST_MIN_STACK` (this workspace's `.cargo/config.toml` sets 16 MiB) or build optimised. A GPU model that is not a plant is refused with
+//! the reason.
 
 use mppi_core::plant::{Plant, PlantModel};
 use mppi_core::{Config, MppiParams, Plan, RolloutEngine, UpdateStatus};
 use mppi_host_gpu::cpu::BatchEngine;
 use mppi_host_gpu::gpu::WgslPlant;
-use mppi_host_gpu::gpu::models::QuadTeam;
 use nalgebra::SVector;
 
 use super::narrow::Narrowed;
@@ -78,9 +77,6 @@ where
         Ok(Box::new(BatchAdapter::new(plant, cost, sync, params)?))
     }
 }
-
-/// The teams' hand-written GPU model has no plant for the lanes.
-impl<C, const NX: usize, const NU: usize, const N: usize> SimdSupport<C, NX, NU, N> for QuadTeam {}
 
 /// The sync of a [`BatchAdapter`]: copies what changed in the host's cost into the plant, and
 /// says whether it changed anything.

@@ -20,13 +20,14 @@ use std::time::Instant;
 
 use mppi_core::nalgebra::SVector;
 use mppi_core::{Mppi, MppiParams, Weighting};
-use mppi_host_gpu::gpu::models::{IndexedField, MAX_TEAM, QuadParams, QuadTeam};
+use mppi_host_gpu::gpu::models::IndexedField;
 use mppi_host_gpu::gpu::{
     AdapterPolicy, GpuContext, GpuEngine, GpuEngineOptions, GpuError, GpuModel, Launch, WgslPlant,
 };
 
 use crate::models::diff_drive::DiffDriveToGoal;
 use crate::models::forest_flight::{ForestFlight, ForestFlightParams};
+use crate::models::team_flight::{TeamFlight, TeamFlightParams};
 
 mod plot;
 use plot::plot;
@@ -149,7 +150,7 @@ fn quad_params<const NU: usize>(k: usize) -> MppiParams<f32, NU> {
     p.weighting = Weighting::CostToGo;
     p.u_min = SVector::<f32, NU>::repeat(0.0);
     p.u_max = SVector::<f32, NU>::repeat(6000.0);
-    let hover = QuadParams::default().hover_rpm();
+    let hover = ForestFlightParams::default().hover_rpm() as f32;
     p.u_init = SVector::<f32, NU>::repeat(hover);
     p
 }
@@ -157,7 +158,7 @@ fn quad_params<const NU: usize>(k: usize) -> MppiParams<f32, NU> {
 /// `m` vehicles side by side at 2 m altitude, hovering, in mppi-sim's partitioned team layout
 /// (bodies, then rotors; for one vehicle that is the quadrotor's own layout), zero-padded.
 fn quad_state(m: usize) -> SVector<f32, 144> {
-    let hover = QuadParams::default().hover_rpm();
+    let hover = ForestFlightParams::default().hover_rpm() as f32;
     let mut x = SVector::<f32, 144>::zeros();
     for j in 0..m {
         x[12 * j + 1] = j as f32 * 1.5;
@@ -169,15 +170,17 @@ fn quad_state(m: usize) -> SVector<f32, 144> {
     x
 }
 
-fn team(m: usize) -> QuadTeam {
-    let mut p = QuadParams::default();
-    for j in 0..m.min(MAX_TEAM) {
-        p.goals[3 * j + 1] = j as f32 * 1.5;
+/// `M` quadrotors in an empty forest, vehicle `j`'s goal `1.5 j` m across, as it starts.
+fn team<const M: usize, const NX: usize, const NU: usize>()
+-> Result<WgslPlant<TeamFlight<IndexedField, M, NX, NU>>, GpuError> {
+    let vehicle = ForestFlightParams::default();
+    let mut params = TeamFlightParams::formation(vehicle, M);
+    for (j, g) in params.goals.iter_mut().enumerate() {
+        *g = [vehicle.goal_x, j as f64 * 1.5, vehicle.goal_z];
     }
-    QuadTeam {
-        params: p,
-        ..QuadTeam::default()
-    }
+    let plant = TeamFlight::new(params, IndexedField::empty())
+        .map_err(|e| GpuError::Config(e.to_string()))?;
+    WgslPlant::team(plant)
 }
 
 fn fig11(ctx: &GpuContext, a: &GpuBenchOptions, rows: &mut Vec<Row>) -> Result<(), GpuError> {
@@ -189,7 +192,7 @@ fn fig11(ctx: &GpuContext, a: &GpuBenchOptions, rows: &mut Vec<Row>) -> Result<(
     for &k in ks {
         let x = quad_state(1);
         let x1 = SVector::<f32, 16>::from_fn(|i, _| x[i]);
-        // One quadrotor is the plant, its WGSL generated; the teams are hand-written.
+        // Every model is a plant, its WGSL generated.
         let one = WgslPlant::new(ForestFlight {
             params: ForestFlightParams::default(),
             trunks: IndexedField::empty(),
@@ -198,10 +201,24 @@ fn fig11(ctx: &GpuContext, a: &GpuBenchOptions, rows: &mut Vec<Row>) -> Result<(
         report(rows, "fig11", 1, k, timing);
         let x = quad_state(3);
         let x3 = SVector::<f32, 48>::from_fn(|i, _| x[i]);
-        let timing = time_model::<_, 48, 12>(ctx, team(3), quad_params(k), a.team_launch, x3, a)?;
+        let timing = time_model::<_, 48, 12>(
+            ctx,
+            team::<3, 48, 12>()?,
+            quad_params(k),
+            a.team_launch,
+            x3,
+            a,
+        )?;
         report(rows, "fig11", 3, k, timing);
         let x9 = quad_state(9);
-        let timing = time_model::<_, 144, 36>(ctx, team(9), quad_params(k), a.team_launch, x9, a)?;
+        let timing = time_model::<_, 144, 36>(
+            ctx,
+            team::<9, 144, 36>()?,
+            quad_params(k),
+            a.team_launch,
+            x9,
+            a,
+        )?;
         report(rows, "fig11", 9, k, timing);
     }
     Ok(())

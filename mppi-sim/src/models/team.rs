@@ -90,11 +90,7 @@ pub(crate) fn check_team_size<const M: usize, const NX: usize, const NU: usize>(
 /// Where state `k` of vehicle `i` (single-quadrotor layout) lies in the state of an
 /// `m`-vehicle team: the `12 m` body states first, then the `4 m` rotor speeds.
 pub const fn team_index(m: usize, i: usize, k: usize) -> usize {
-    if k < BODY_NX {
-        BODY_NX * i + k
-    } else {
-        BODY_NX * m + QUAD_NU * i + (k - BODY_NX)
-    }
+    mppi_core::plant::team_state_index(m, BODY_NX + QUAD_NU, BODY_NX, i, k)
 }
 
 /// Reads vehicle `i`'s state in the single-quadrotor layout from a partitioned team state with

@@ -1,25 +1,26 @@
-//! A team of `M` quadrotors flying the forest of Sec. VI.D in formation, written once for every
-//! engine: each vehicle is [`ForestFlight`]'s quadrotor with its forest cost, heading for its own
-//! formation slot; the team adds a separation penalty and a crash when two vehicles touch
-//! (the cost of [`TeamForestCost`](crate::costs::team::TeamForestCost) as a [`Plant`]).
+//! A team of `M` quadrotors flying the forest of Sec. VI.D, written once for every engine: each
+//! vehicle is [`ForestFlight`]'s quadrotor with its forest cost, heading for its own goal; the
+//! team adds a separation penalty and a crash when two vehicles touch (the cost of
+//! [`TeamForestCost`](crate::costs::team::TeamForestCost) as a [`Plant`]).
 //!
 //! The state is laid out as [`Team`](super::team::Team)'s: the `12 M` body states first
 //! (vehicle `i` at `12 i`), then the `4 M` rotor speeds (vehicle `i` at `12 M + 4 i`); vehicle
 //! `i`'s controls are `4 i .. 4 i + 4`. Any vehicle's crash (trunk, ground, another vehicle)
 //! ends the team's rollout.
 //!
-//! The parameters are one vehicle's [`ForestFlightParams`]; their goal is the formation's: vehicle
-//! `i` flies to `goal + formation_slot(i, M)`.
+//! The team is a [`TeamPlant`] too: the same pieces, vehicle by vehicle, which the GPU engine
+//! runs with one invocation per vehicle (`mppi_host_gpu::gpu::WgslPlant::team`).
 
 use core::marker::PhantomData;
 
-use mppi_core::plant::{ModelScalar, Of, Plant, PlantCost, PlantParams, Query};
+use mppi_core::plant::{
+    ModelScalar, Of, Parameters, Plant, PlantCost, PlantParams, Query, TeamPlant, team_state_index,
+};
 
 use super::forest_flight::{
     ForestFlight, ForestFlightParams, ForestFlightParamsOf, cost_at, crash_and_clearance,
 };
 use super::quadrotor::{QUAD_NU, QUAD_NX};
-use super::team::team_index;
 
 /// Distance between neighbouring formation slots \[m\].
 pub const FORMATION_SPACING: f64 = 2.0;
@@ -27,6 +28,8 @@ pub const FORMATION_SPACING: f64 = 2.0;
 pub const SEPARATION_WEIGHT: f64 = 1000.0;
 /// Separation `r_sep` below which the penalty applies \[m\].
 pub const SEPARATION_DISTANCE: f64 = 1.0;
+/// Most vehicles a team holds goals for (its parameters are one block, the GPU's included).
+pub const MAX_TEAM: usize = 9;
 
 /// Body states per vehicle (position, velocity, Euler angles, body rates).
 const BODY: usize = QUAD_NX - QUAD_NU;
@@ -43,7 +46,149 @@ pub const fn formation_slot(i: usize, m: usize) -> (f64, f64) {
     )
 }
 
-/// `NX` and `NU` are not `16 M` and `4 M`.
+/// A team's constants: one vehicle's ([`ForestFlightParams`], whose goal the team does not read),
+/// the separation penalty's, and each vehicle's goal.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TeamFlightParams {
+    /// One vehicle's dynamics, weights, crash geometry and clock.
+    pub vehicle: ForestFlightParams,
+    /// `w_sep` \[1/m^2\].
+    pub separation_weight: f64,
+    /// `r_sep` \[m\].
+    pub separation_distance: f64,
+    /// Vehicle `i`'s goal `(x, y, z)` (those past the team's last vehicle are not read).
+    pub goals: [[f64; 3]; MAX_TEAM],
+}
+
+impl TeamFlightParams {
+    /// `vehicle`'s constants for an `m`-vehicle formation around `vehicle`'s goal: vehicle `i`
+    /// flies to the goal plus [`formation_slot`]`(i, m)`, with the default separation penalty.
+    pub fn formation(vehicle: ForestFlightParams, m: usize) -> Self {
+        let goals = core::array::from_fn(|i| {
+            let (dx, dy) = formation_slot(i, m);
+            [vehicle.goal_x + dx, vehicle.goal_y + dy, vehicle.goal_z]
+        });
+        Self {
+            vehicle,
+            separation_weight: SEPARATION_WEIGHT,
+            separation_distance: SEPARATION_DISTANCE,
+            goals,
+        }
+    }
+}
+
+/// [`TeamFlightParams`] lifted to the scalar `S` a plant is evaluated on.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TeamFlightParamsOf<S> {
+    /// One vehicle's.
+    pub vehicle: ForestFlightParamsOf<S>,
+    /// `w_sep`.
+    pub separation_weight: S,
+    /// `r_sep`.
+    pub separation_distance: S,
+    /// Each vehicle's goal.
+    pub goals: [[S; 3]; MAX_TEAM],
+}
+
+const VEHICLE_NAMES: &[&str] = <ForestFlightParams as Parameters>::NAMES;
+const TEAM_NAMES: [&str; 2 + 3 * MAX_TEAM] = [
+    "separation_weight",
+    "separation_distance",
+    "goal_0_x",
+    "goal_0_y",
+    "goal_0_z",
+    "goal_1_x",
+    "goal_1_y",
+    "goal_1_z",
+    "goal_2_x",
+    "goal_2_y",
+    "goal_2_z",
+    "goal_3_x",
+    "goal_3_y",
+    "goal_3_z",
+    "goal_4_x",
+    "goal_4_y",
+    "goal_4_z",
+    "goal_5_x",
+    "goal_5_y",
+    "goal_5_z",
+    "goal_6_x",
+    "goal_6_y",
+    "goal_6_z",
+    "goal_7_x",
+    "goal_7_y",
+    "goal_7_z",
+    "goal_8_x",
+    "goal_8_y",
+    "goal_8_z",
+];
+const NAMES_LEN: usize = VEHICLE_NAMES.len() + TEAM_NAMES.len();
+/// The vehicle's names, then the team's.
+const NAMES: [&str; NAMES_LEN] = {
+    let mut out = [""; NAMES_LEN];
+    let mut i = 0;
+    while i < VEHICLE_NAMES.len() {
+        out[i] = VEHICLE_NAMES[i];
+        i += 1;
+    }
+    let mut k = 0;
+    while k < TEAM_NAMES.len() {
+        out[VEHICLE_NAMES.len() + k] = TEAM_NAMES[k];
+        k += 1;
+    }
+    out
+};
+
+impl TeamFlightParams {
+    /// The team's own values in [`TEAM_NAMES`] order.
+    fn team_values(&self) -> [f64; 2 + 3 * MAX_TEAM] {
+        let mut v = [0.0; 2 + 3 * MAX_TEAM];
+        v[0] = self.separation_weight;
+        v[1] = self.separation_distance;
+        for (d, g) in v[2..].chunks_exact_mut(3).zip(&self.goals) {
+            d.copy_from_slice(g);
+        }
+        v
+    }
+}
+
+impl Parameters for TeamFlightParams {
+    type Of<S: ModelScalar> = TeamFlightParamsOf<S>;
+    const NAMES: &'static [&'static str] = &NAMES;
+
+    #[inline(always)]
+    fn lift<S: ModelScalar>(&self, mut f: impl FnMut(usize, f64) -> S) -> TeamFlightParamsOf<S> {
+        let vehicle = self.vehicle.lift(&mut f);
+        let n = VEHICLE_NAMES.len();
+        let own = self.team_values();
+        let zero = S::constant(0.0);
+        let mut lifted = [zero; 2 + 3 * MAX_TEAM];
+        // A loop, not `array::map` with a closure: see `TeamFlight::vector_field`.
+        for (i, (l, v)) in lifted.iter_mut().zip(own).enumerate() {
+            *l = f(n + i, v);
+        }
+        let mut goals = [[zero; 3]; MAX_TEAM];
+        for (g, l) in goals.iter_mut().zip(lifted[2..].chunks_exact(3)) {
+            g.copy_from_slice(l);
+        }
+        TeamFlightParamsOf {
+            vehicle,
+            separation_weight: lifted[0],
+            separation_distance: lifted[1],
+            goals,
+        }
+    }
+
+    fn value(&self, i: usize) -> Option<f64> {
+        match i.checked_sub(VEHICLE_NAMES.len()) {
+            None => self.vehicle.value(i),
+            Some(k) => self.team_values().get(k).copied(),
+        }
+    }
+}
+
+/// `NX` and `NU` are not `16 M` and `4 M`, or the team has no vehicle or more than
+/// [`MAX_TEAM`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct TeamShapeError {
     /// Vehicles.
@@ -56,6 +201,13 @@ pub struct TeamShapeError {
 
 impl core::fmt::Display for TeamShapeError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        if self.vehicles == 0 || self.vehicles > MAX_TEAM {
+            return write!(
+                f,
+                "a team has 1 to {MAX_TEAM} quadrotors, not {}",
+                self.vehicles
+            );
+        }
         write!(
             f,
             "a team of {} quadrotors has {} states and {} controls, not {} and {}",
@@ -70,21 +222,21 @@ impl core::fmt::Display for TeamShapeError {
 
 impl core::error::Error for TeamShapeError {}
 
-/// `M` quadrotors flying through trunks `E` to the formation around the goal of `params`
-/// (`NX = 16 M`, `NU = 4 M`).
+/// `M` quadrotors flying through trunks `E`, each to its goal in `params` (`NX = 16 M`,
+/// `NU = 4 M`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct TeamFlight<E, const M: usize, const NX: usize, const NU: usize> {
-    /// One vehicle's constants, weights and clock; the goal is the formation's.
-    pub params: ForestFlightParams,
+    /// One vehicle's constants, weights and clock, the separation penalty and the goals.
+    pub params: TeamFlightParams,
     /// The trunks.
     pub trunks: E,
-    shape: PhantomData<([(); NX], [(); NU])>,
+    shape: PhantomData<[(); M]>,
 }
 
 impl<E, const M: usize, const NX: usize, const NU: usize> TeamFlight<E, M, NX, NU> {
-    /// The team, refused unless `M >= 1`, `NX = 16 M` and `NU = 4 M`.
-    pub fn new(params: ForestFlightParams, trunks: E) -> Result<Self, TeamShapeError> {
-        if M == 0 || NX != QUAD_NX * M || NU != QUAD_NU * M {
+    /// The team, refused unless `1 <= M <= MAX_TEAM`, `NX = 16 M` and `NU = 4 M`.
+    pub fn new(params: TeamFlightParams, trunks: E) -> Result<Self, TeamShapeError> {
+        if M == 0 || M > MAX_TEAM || NX != QUAD_NX * M || NU != QUAD_NU * M {
             return Err(TeamShapeError {
                 vehicles: M,
                 nx: NX,
@@ -102,10 +254,10 @@ impl<E, const M: usize, const NX: usize, const NU: usize> TeamFlight<E, M, NX, N
 impl<E: Query<3>, const M: usize, const NX: usize, const NU: usize> PlantParams
     for TeamFlight<E, M, NX, NU>
 {
-    type Params = ForestFlightParams;
+    type Params = TeamFlightParams;
     type Env = E;
     const NAME: &'static str = "quadrotor team in the forest";
-    fn params(&self) -> &ForestFlightParams {
+    fn params(&self) -> &TeamFlightParams {
         &self.params
     }
     fn env(&self) -> &E {
@@ -119,41 +271,69 @@ fn vehicle<S: ModelScalar, const M: usize, const NX: usize>(x: &[S; NX], i: usiz
     let zero = S::constant(0.0);
     let mut v = [zero; 16];
     for (k, e) in v.iter_mut().enumerate() {
-        *e = x.get(team_index(M, i, k)).copied().unwrap_or(zero);
+        *e = x
+            .get(team_state_index(M, QUAD_NX, BODY, i, k))
+            .copied()
+            .unwrap_or(zero);
     }
     v
+}
+
+/// The separation penalty of two vehicles at `a` and `b`, the crash weight if they touch, and
+/// whether they do.
+#[inline(always)]
+fn pair<S: ModelScalar>(p: &TeamFlightParamsOf<S>, a: [S; 3], b: [S; 3]) -> (S, S, S::Mask) {
+    let zero = S::constant(0.0);
+    let (dx, dy, dz) = (a[0] - b[0], a[1] - b[1], a[2] - b[2]);
+    let r = (dx * dx + dy * dy + dz * dz).sqrt();
+    let gap = p.separation_distance - r;
+    let penalty = S::select(
+        r.lt(p.separation_distance),
+        p.separation_weight * gap * gap,
+        zero,
+    );
+    let touch = r.lt(p.vehicle.vehicle_radius + p.vehicle.vehicle_radius);
+    (penalty, S::select(touch, p.vehicle.w_crash, zero), touch)
+}
+
+/// Vehicle `i`'s position.
+#[inline(always)]
+fn position<S: ModelScalar, const NX: usize>(x: &[S; NX], i: usize) -> [S; 3] {
+    let zero = S::constant(0.0);
+    let at = |k: usize| x.get(BODY * i + k).copied().unwrap_or(zero);
+    [at(0), at(1), at(2)]
 }
 
 /// The separation penalty and whether two vehicles touch, over every pair.
 #[inline(always)]
 fn separation<S: ModelScalar, const M: usize, const NX: usize>(
-    p: &ForestFlightParamsOf<S>,
+    p: &TeamFlightParamsOf<S>,
     x: &[S; NX],
 ) -> (S, S::Mask) {
-    let zero = S::constant(0.0);
-    let (weight, distance) = (
-        S::constant(SEPARATION_WEIGHT),
-        S::constant(SEPARATION_DISTANCE),
-    );
-    let touching = p.vehicle_radius + p.vehicle_radius;
-    let at = |k: usize| x.get(k).copied().unwrap_or(zero);
-    let (mut penalty, mut collided) = (zero, S::never());
+    let (mut penalty, mut collided) = (S::constant(0.0), S::never());
     for a in 0..M {
         for b in a + 1..M {
-            let (dx, dy, dz) = (
-                at(BODY * a) - at(BODY * b),
-                at(BODY * a + 1) - at(BODY * b + 1),
-                at(BODY * a + 2) - at(BODY * b + 2),
-            );
-            let r = (dx * dx + dy * dy + dz * dz).sqrt();
-            let gap = distance - r;
-            penalty = penalty + S::select(r.lt(distance), weight * gap * gap, zero);
-            let touch = r.lt(touching);
-            penalty = penalty + S::select(touch, p.w_crash, zero);
+            let (sep, crash, touch) = pair(p, position(x, a), position(x, b));
+            penalty = penalty + sep;
+            penalty = penalty + crash;
             collided = collided | touch;
         }
     }
     (penalty, collided)
+}
+
+/// Vehicle `j`'s goal, `j` a scalar: a select over the team's goals, so that every vehicle
+/// runs the same code (`j` is exact: a small integer).
+#[inline(always)]
+fn goal_of<S: ModelScalar, const M: usize>(p: &TeamFlightParamsOf<S>, j: S) -> [S; 3] {
+    let mut goal = p.goals[0];
+    for (l, g) in p.goals.iter().enumerate().take(M).skip(1) {
+        let here = j.gt(S::constant(l as f64 - 0.5));
+        for (o, v) in goal.iter_mut().zip(g) {
+            *o = S::select(here, *v, *o);
+        }
+    }
+    goal
 }
 
 impl<E: Query<3>, const M: usize, const NX: usize, const NU: usize> TeamFlight<E, M, NX, NU> {
@@ -166,20 +346,20 @@ impl<E: Query<3>, const M: usize, const NX: usize, const NU: usize> TeamFlight<E
         elapsed: S,
     ) -> (S, S::Mask) {
         let (mut q, mut crashed) = separation::<S, M, NX>(p, x);
-        for i in 0..M {
+        for (i, goal) in p.goals.iter().enumerate().take(M) {
             let v = vehicle::<S, M, NX>(x, i);
-            let (dx, dy) = formation_slot(i, M);
-            let goal = [
-                p.goal_x + S::constant(dx),
-                p.goal_y + S::constant(dy),
-                p.goal_z,
-            ];
-            let (crash, clearance) = crash_and_clearance(p, trunks, &v, elapsed);
-            q = q + cost_at(p, &v, crash, clearance, goal);
+            let (crash, clearance) = crash_and_clearance(&p.vehicle, trunks, &v, elapsed);
+            q = q + cost_at(&p.vehicle, &v, crash, clearance, *goal);
             crashed = crashed | crash;
         }
         (q, crashed)
     }
+}
+
+/// The trunks' age at the end of step `step` (after `step + 1` steps).
+#[inline(always)]
+fn age_after<S: ModelScalar>(p: &ForestFlightParamsOf<S>, steps: S) -> S {
+    p.field_age + steps * p.clock_dt
 }
 
 impl<E: Query<3>, const M: usize, const NX: usize, const NU: usize> PlantCost<NX>
@@ -187,12 +367,12 @@ impl<E: Query<3>, const M: usize, const NX: usize, const NU: usize> PlantCost<NX
 {
     const CAN_TERMINATE: bool = true;
 
-    /// The sum of the vehicles' forest costs (each to its slot) plus the separation penalty and
+    /// The sum of the vehicles' forest costs (each to its goal) plus the separation penalty and
     /// the crash weight for each pair that touches, the trunks where they are at the end of
     /// step `step`.
     #[inline(always)]
     fn running<S: ModelScalar>(p: &Of<Self, S>, trunks: &E, x: &[S; NX], step: S) -> S {
-        let elapsed = p.field_age + (step + S::constant(1.0)) * p.clock_dt;
+        let elapsed = age_after(&p.vehicle, step + S::constant(1.0));
         Self::cost_and_crash(p, trunks, x, elapsed).0
     }
 
@@ -200,8 +380,7 @@ impl<E: Query<3>, const M: usize, const NX: usize, const NU: usize> PlantCost<NX
     /// vehicles touching, with the trunks where they are after `steps` steps.
     #[inline(always)]
     fn terminated<S: ModelScalar>(p: &Of<Self, S>, trunks: &E, x: &[S; NX], steps: S) -> S::Mask {
-        let elapsed = p.field_age + steps * p.clock_dt;
-        Self::cost_and_crash(p, trunks, x, elapsed).1
+        Self::cost_and_crash(p, trunks, x, age_after(&p.vehicle, steps)).1
     }
 
     /// One set of lookups for both.
@@ -212,7 +391,7 @@ impl<E: Query<3>, const M: usize, const NX: usize, const NU: usize> PlantCost<NX
         x: &[S; NX],
         step: S,
     ) -> (S, S::Mask) {
-        let elapsed = p.field_age + (step + S::constant(1.0)) * p.clock_dt;
+        let elapsed = age_after(&p.vehicle, step + S::constant(1.0));
         Self::cost_and_crash(p, trunks, x, elapsed)
     }
 }
@@ -235,14 +414,75 @@ impl<E: Query<3>, const M: usize, const NX: usize, const NU: usize> Plant<NX, NU
             for (j, e) in ui.iter_mut().enumerate() {
                 *e = u.get(QUAD_NU * i + j).copied().unwrap_or(zero);
             }
-            let f = <ForestFlight<E> as Plant<16, 4>>::vector_field(p, &v, &ui, t);
+            let f = <Self as TeamPlant<NX, NU, QUAD_NX, QUAD_NU>>::vehicle_field(p, &v, &ui, t);
             for (k, fk) in f.into_iter().enumerate() {
-                if let Some(d) = dx.get_mut(team_index(M, i, k)) {
+                if let Some(d) = dx.get_mut(team_state_index(M, QUAD_NX, BODY, i, k)) {
                     *d = fk;
                 }
             }
         }
         dx
+    }
+}
+
+impl<E: Query<3>, const M: usize, const NX: usize, const NU: usize>
+    TeamPlant<NX, NU, QUAD_NX, QUAD_NU> for TeamFlight<E, M, NX, NU>
+{
+    const VEHICLES: usize = M;
+    const LEADING: usize = BODY;
+
+    #[inline(always)]
+    fn vehicle_field<S: ModelScalar>(
+        p: &Of<Self, S>,
+        x: &[S; QUAD_NX],
+        u: &[S; QUAD_NU],
+        t: S,
+    ) -> [S; QUAD_NX] {
+        <ForestFlight<E> as Plant<16, 4>>::vector_field(&p.vehicle, x, u, t)
+    }
+
+    /// Vehicle `j`'s forest cost to its goal, plus the separation penalty and crash weight of
+    /// each pair `(j, l)` with `l > j` (so the shares add up to the team's `q`).
+    #[inline(always)]
+    fn vehicle_running<S: ModelScalar>(
+        p: &Of<Self, S>,
+        trunks: &E,
+        j: S,
+        x: &[S; QUAD_NX],
+        team: &[[S; 3]],
+        step: S,
+    ) -> S {
+        let elapsed = age_after(&p.vehicle, step + S::constant(1.0));
+        let (crash, clearance) = crash_and_clearance(&p.vehicle, trunks, x, elapsed);
+        let mut q = cost_at(&p.vehicle, x, crash, clearance, goal_of::<S, M>(p, j));
+        let zero = S::constant(0.0);
+        for (l, other) in team.iter().enumerate().take(M) {
+            let (sep, hit, _) = pair(p, [x[0], x[1], x[2]], *other);
+            let owned = j.lt(S::constant(l as f64 - 0.5));
+            q = q + S::select(owned, sep + hit, zero);
+        }
+        q
+    }
+
+    /// Vehicle `j` below the ground, inside a trunk, or touching another vehicle.
+    #[inline(always)]
+    fn vehicle_terminated<S: ModelScalar>(
+        p: &Of<Self, S>,
+        trunks: &E,
+        j: S,
+        x: &[S; QUAD_NX],
+        team: &[[S; 3]],
+        steps: S,
+    ) -> S::Mask {
+        let (mut crashed, _) =
+            crash_and_clearance(&p.vehicle, trunks, x, age_after(&p.vehicle, steps));
+        for (l, other) in team.iter().enumerate().take(M) {
+            let (_, _, touch) = pair(p, [x[0], x[1], x[2]], *other);
+            let l = S::constant(l as f64);
+            let other_vehicle = j.lt(l - S::constant(0.5)) | j.gt(l + S::constant(0.5));
+            crashed = crashed | (touch & other_vehicle);
+        }
+        crashed
     }
 }
 
@@ -263,12 +503,125 @@ mod tests {
 
     #[test]
     fn a_team_of_the_wrong_shape_is_refused() {
-        let p = ForestFlightParams::default();
+        let p = TeamFlightParams::formation(ForestFlightParams::default(), 3);
         assert!(TeamFlight::<(), 3, 48, 12>::new(p, ()).is_ok());
         let e = TeamFlight::<(), 3, 48, 8>::new(p, ()).unwrap_err();
         assert_eq!((e.vehicles, e.nx, e.nu), (3, 48, 8));
         assert!(e.to_string().contains("48 states and 12 controls"), "{e}");
         assert!(TeamFlight::<(), 0, 0, 0>::new(p, ()).is_err());
+        let e = TeamFlight::<(), 10, 160, 40>::new(p, ()).unwrap_err();
+        assert!(e.to_string().contains("1 to 9 quadrotors, not 10"), "{e}");
+    }
+
+    /// The parameter block: the vehicle's names, then the team's, each once, each value where
+    /// `lift` reads it.
+    #[test]
+    fn the_parameters_are_the_vehicles_then_the_teams_in_one_order() {
+        let mut p = TeamFlightParams::formation(ForestFlightParams::default(), 9);
+        p.separation_weight = 812.0;
+        p.goals[7] = [41.0, -3.5, 2.25];
+        let names = <TeamFlightParams as Parameters>::NAMES;
+        let vehicle = <ForestFlightParams as Parameters>::NAMES;
+        assert_eq!(names.len(), vehicle.len() + 2 + 27);
+        assert_eq!(&names[..vehicle.len()], vehicle);
+        for (i, a) in names.iter().enumerate() {
+            assert!(!a.is_empty() && !names[..i].contains(a), "{a} twice");
+        }
+        let mut seen = Vec::new();
+        let lifted = p.lift(|i, v| {
+            seen.push(i);
+            assert_eq!(p.value(i), Some(v), "parameter {i} ({})", names[i]);
+            v
+        });
+        assert_eq!(seen, (0..names.len()).collect::<Vec<_>>());
+        assert_eq!(p.value(names.len()), None);
+        assert_eq!(lifted.vehicle, p.vehicle.lift(|_, v| v));
+        assert_eq!(lifted.separation_weight, 812.0);
+        assert_eq!(lifted.goals, p.goals);
+        let at = |n: &str| names.iter().position(|x| *x == n).unwrap();
+        assert_eq!(p.value(at("goal_7_y")), Some(-3.5));
+        assert_eq!(p.value(at("separation_distance")), Some(1.0));
+        // The formation: vehicle i to the goal plus its slot.
+        assert_eq!(
+            p.goals[4],
+            [p.vehicle.goal_x - 2.0, p.vehicle.goal_y, p.vehicle.goal_z]
+        );
+    }
+
+    /// The per-vehicle view is the team: the vehicles' fields side by side, the shares adding
+    /// up to `q` (to rounding), the team terminated when a vehicle is, on states with pairs in
+    /// the separation band and touching, a vehicle on the ground and one in a trunk.
+    #[test]
+    fn the_vehicles_shares_make_up_the_team() {
+        use mppi_core::plant::{team_positions, vehicle_state};
+        type P = TeamFlight<Scan, 3, 48, 12>;
+        let mut params =
+            TeamFlightParams::formation(ForestFlightParams::default().hover_relative(), 3);
+        params.goals[2] = [30.0, 4.0, 1.0];
+        let plant = P::new(params, Scan(trunks())).unwrap();
+        let p = params.lift(|_, v| v);
+        let team = Team::<f64, 3, 48, 12>::new(Quadrotor::default().hover_relative()).unwrap();
+        let (mut touching, mut crashed) = (0, 0);
+        for k in 0..80 {
+            let s = f64::from(k);
+            let lead = state(s);
+            let mut second = state(s + 0.5);
+            let gap = 0.9 * (s * 0.37).sin().abs() + 0.05;
+            (second[0], second[1], second[2]) = (lead[0] + gap, lead[1], lead[2]);
+            let mut third = state(s + 20.0);
+            if k % 9 == 0 {
+                third[2] = -0.05;
+            }
+            let x: [f64; 48] = team.stack(&[lead, second, third]).into();
+            let u: [f64; 12] = core::array::from_fn(|i| 40.0 * (s + i as f64).sin());
+            let t = 0.01 * s;
+            let f = <P as Plant<48, 12>>::vector_field(&p, &x, &u, t);
+            let mut positions = [[0.0; 3]; 3];
+            team_positions::<P, f64, 48, 12, 16, 4>(&x, &mut positions);
+            let step = f64::from(k % 7);
+            let (mut q, mut any) = (0.0, false);
+            for j in 0..3 {
+                let v = vehicle_state::<P, f64, 48, 12, 16, 4>(&x, j);
+                assert_eq!(positions[j], [v[0], v[1], v[2]]);
+                let uj: [f64; 4] = core::array::from_fn(|c| u[4 * j + c]);
+                let fj = P::vehicle_field(&p, &v, &uj, t);
+                for (sv, fv) in fj.iter().enumerate() {
+                    assert_eq!(
+                        *fv,
+                        f[team_state_index(3, 16, 12, j, sv)],
+                        "vehicle {j} state {sv}"
+                    );
+                }
+                let jf = j as f64;
+                q += P::vehicle_running(&p, plant.env(), jf, &v, &positions, step);
+                any |= P::vehicle_terminated(&p, plant.env(), jf, &v, &positions, step + 1.0);
+            }
+            let want = P::running(&p, plant.env(), &x, step);
+            assert!((q - want).abs() <= 1e-12 * want.abs(), "{k}: {q} vs {want}");
+            let done = P::terminated(&p, plant.env(), &x, step + 1.0);
+            assert_eq!(any, done, "{k}");
+            touching += usize::from(gap < 0.3);
+            crashed += usize::from(done);
+        }
+        assert!(
+            touching > 5 && crashed > touching,
+            "{touching} touching, {crashed} crashed"
+        );
+    }
+
+    /// A vehicle's goal out of the team's by its index as a number, as the GPU's vehicles read
+    /// it.
+    #[test]
+    fn each_vehicle_finds_its_own_goal() {
+        let mut p = TeamFlightParams::formation(ForestFlightParams::default(), 9);
+        for (j, g) in p.goals.iter_mut().enumerate() {
+            *g = [j as f64, -(j as f64), 0.5 * j as f64];
+        }
+        let lifted = p.lift(|_, v| v);
+        for j in 0..9 {
+            assert_eq!(goal_of::<f64, 9>(&lifted, j as f64), p.goals[j]);
+        }
+        assert_eq!(goal_of::<f64, 3>(&lifted, 2.0), p.goals[2]);
     }
 
     #[test]
@@ -298,12 +651,9 @@ mod tests {
         let mut starts = vec![0u32; layout.cells() + 1];
         let mut items = vec![0u32; list.len()];
         let grid = ObstacleGrid::build(layout, &list, 0.0, None, &mut starts, &mut items).unwrap();
-        let params = ForestFlightParams::default().hover_relative();
+        let params = TeamFlightParams::formation(ForestFlightParams::default().hover_relative(), 3);
         let team = Team::<f64, 3, 48, 12>::new(Quadrotor::default().hover_relative()).unwrap();
-        let goals: [Vector3<f64>; 3] = core::array::from_fn(|i| {
-            let (dx, dy) = formation_slot(i, 3);
-            Vector3::new(params.goal_x + dx, params.goal_y + dy, params.goal_z)
-        });
+        let goals: [Vector3<f64>; 3] = core::array::from_fn(|i| Vector3::from(params.goals[i]));
         let cost = TeamForestCost::<f64, _, 3, 48>::new(ForestScene::new(grid), goals).unwrap();
         let model = PlantModel(Three::new(params, Scan(list.clone())).unwrap());
         let (mut near, mut touching) = (0, 0);

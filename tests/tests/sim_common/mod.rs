@@ -180,6 +180,37 @@ pub fn quadrotor_agrees(kind: EngineKind, name: &str) {
     let _ = std::fs::remove_dir_all(&cdir);
 }
 
+/// The teams of 3 (`K` 64) and 9 (`K` 16) in a moving forest on engine `kind` (reported as
+/// `name`) against the threaded CPU engine: two periods, every rotor's first command within
+/// [`QUAD_TOL`].
+pub fn teams_agree(kind: EngineKind, name: &str) {
+    for (vehicles, k) in [(3, 64), (9, 16)] {
+        let mut exp = tiny_forest(Scenario::Team, k, 2);
+        exp.team.vehicles = vehicles;
+        let (gdir, cdir) = (
+            out_dir(&format!("team-{name}")),
+            out_dir(&format!("team-cpu-{name}")),
+        );
+        let g = run(&exp, kind, &Overrides::default(), Some(&gdir)).unwrap();
+        run(&exp, EngineKind::Cpu, &Overrides::default(), Some(&cdir)).unwrap();
+        assert_eq!(g.engine, name, "{}", g.engine_detail);
+        assert_eq!(g.metrics.steps, 2);
+        let names: Vec<String> = (0..4 * vehicles).map(|j| format!("u{j}")).collect();
+        let names: Vec<&str> = names.iter().map(String::as_str).collect();
+        let (ug, uc) = (columns(&gdir, &names), columns(&cdir, &names));
+        assert_eq!(ug.len(), 4 * vehicles);
+        let worst = ug
+            .iter()
+            .zip(uc.iter())
+            .map(|(a, b)| (a[0] - b[0]).abs())
+            .fold(0.0, f64::max);
+        eprintln!("team of {vehicles}: worst first |u_{name} - u_cpu| {worst:e} rpm");
+        assert!(worst <= QUAD_TOL, "team of {vehicles}: {worst}");
+        let _ = std::fs::remove_dir_all(&gdir);
+        let _ = std::fs::remove_dir_all(&cdir);
+    }
+}
+
 /// The race car's parameters with bounds that `f32` cannot hold (the steering limit 0.6 rounds
 /// up to 0.600000024), horizon 100.
 pub fn race_params_at_f32_bounds() -> MppiParams<f64, 2> {

@@ -58,9 +58,9 @@ use core::ops::{Add, BitAnd, BitOr, Div, Mul, Neg, Not, Sub};
 use std::collections::HashMap;
 use std::fmt::Write as _;
 
-use mppi_core::plant::{Environment, ModelScalar, Parameters, Plant, PlantParams, Query};
+use mppi_core::plant::{Environment, ModelScalar, Of, Parameters, Plant, PlantParams, Query};
 
-use crate::gpu::{GpuError, GpuModel};
+use crate::gpu::{GpuError, GpuModel, VehicleBlock};
 
 /// Most parameters a [`WgslPlant`] uploads (its block is `[f32; MAX_PARAMS]`).
 pub const MAX_PARAMS: usize = 64;
@@ -401,42 +401,10 @@ const SIG_TERMINAL: &str = "fn model_terminal(x: ptr<function, array<f32, NX>>) 
 const SIG_TERMINATED: &str =
     "fn model_terminated(x: ptr<function, array<f32, NX>>, steps: u32) -> bool";
 
-/// The WGSL of plant `P` (the [`GpuModel`] contract: `struct Params` and the four `model_`
-/// functions).
-fn generate<P: Plant<NX, NU>, const NX: usize, const NU: usize>(
-    params: &P::Params,
-    env: &P::Env,
-) -> Result<String, String> {
+/// The generated module's head: its source, `struct Params` (the plant's [`Parameters::NAMES`])
+/// and the environment's queries.
+fn header<P: PlantParams>() -> String {
     let names = <P::Params as Parameters>::NAMES;
-    let recorded = record(|| {
-        let mut missing = None;
-        let p = params.lift(|i, _| match names.get(i) {
-            Some(n) => Wgsl::input(format!("params.{n}")),
-            None => {
-                missing.get_or_insert(i);
-                Wgsl::input("0.0f".into())
-            }
-        });
-        let x: [Wgsl; NX] = core::array::from_fn(|i| Wgsl::input(format!("(*x)[{i}]")));
-        let v: [Wgsl; NU] = core::array::from_fn(|i| Wgsl::input(format!("v[{i}]")));
-        let t = Wgsl::input("t".into());
-        let dt = Wgsl::input("dt".into());
-        let step = Wgsl::input("f32(step)".into());
-        let steps = Wgsl::input("f32(steps)".into());
-        let next = P::step(&p, &x, &v, t, dt);
-        let running = P::running(&p, env, &x, step);
-        let terminal = P::terminal(&p, env, &x);
-        let terminated = P::CAN_TERMINATE.then(|| P::terminated(&p, env, &x, steps));
-        (missing, x, next, running, terminal, terminated)
-    });
-    let ((missing, x, next, running, terminal, terminated), arena) = recorded?;
-    if let Some(i) = missing {
-        return Err(format!("parameter {i} has no name in NAMES"));
-    }
-    if let Some(e) = arena.error {
-        return Err(e);
-    }
-    let nodes = &arena.nodes;
     let mut src = format!(
         "// Generated from the Rust plant `{}` (mppi_host_gpu::gpu::plant).\n\nstruct Params {{\n",
         P::NAME
@@ -456,30 +424,101 @@ fn generate<P: Plant<NX, NU>, const NX: usize, const NU: usize>(
             queries.trim_end()
         );
     }
+    src
+}
 
-    // The step: every new component first, then the writes (they read the old state).
-    let _ = writeln!(src, "{SIG_STEP} {{");
-    let outs = emit(nodes, &next.map(|w| w.0), &mut src)?;
+/// A step function `sig` from state inputs `x` to `next`: every new component first, then the
+/// writes (they read the old state); a component that does not change is not written.
+fn write_step(
+    nodes: &[Node],
+    sig: &str,
+    x: &[Wgsl],
+    next: &[Wgsl],
+    src: &mut String,
+) -> Result<(), String> {
+    let _ = writeln!(src, "{sig} {{");
+    let ids: Vec<u32> = next.iter().map(|w| w.0).collect();
+    let outs = emit(nodes, &ids, src)?;
     for (i, (out, (old, new))) in outs.iter().zip(x.iter().zip(next)).enumerate() {
-        if *old != new {
+        if old != new {
             let _ = writeln!(src, "    (*x)[{i}] = {out};");
         }
     }
     src.push_str("}\n\n");
+    Ok(())
+}
 
-    let mut function = |sig: &str, out: Option<u32>| -> Result<(), String> {
-        let _ = writeln!(src, "{sig} {{");
-        let ret = match out {
-            Some(o) => emit(nodes, &[o], &mut src)?.concat(),
-            None => "false".into(),
-        };
-        let _ = writeln!(src, "    return {ret};\n}}\n");
-        Ok(())
-    };
-    function(SIG_RUNNING, Some(running.0))?;
-    function(SIG_TERMINAL, Some(terminal.0))?;
-    function(SIG_TERMINATED, terminated.map(|m| m.0))?;
+/// The plant's parameters as recorded reads of `params.<name>`; `Err` names a parameter
+/// without a name.
+fn lifted_params<P: PlantParams>(params: &P::Params) -> (Of<P, Wgsl>, Option<usize>) {
+    let names = <P::Params as Parameters>::NAMES;
+    let mut missing = None;
+    let p = params.lift(|i, _| match names.get(i) {
+        Some(n) => Wgsl::input(format!("params.{n}")),
+        None => {
+            missing.get_or_insert(i);
+            Wgsl::input("0.0f".into())
+        }
+    });
+    (p, missing)
+}
+
+/// The WGSL of plant `P` (the [`GpuModel`] contract: `struct Params` and the four `model_`
+/// functions).
+fn generate<P: Plant<NX, NU>, const NX: usize, const NU: usize>(
+    params: &P::Params,
+    env: &P::Env,
+) -> Result<String, String> {
+    let recorded = record(|| {
+        let (p, missing) = lifted_params::<P>(params);
+        let x: [Wgsl; NX] = core::array::from_fn(|i| Wgsl::input(format!("(*x)[{i}]")));
+        let v: [Wgsl; NU] = core::array::from_fn(|i| Wgsl::input(format!("v[{i}]")));
+        let t = Wgsl::input("t".into());
+        let dt = Wgsl::input("dt".into());
+        let step = Wgsl::input("f32(step)".into());
+        let steps = Wgsl::input("f32(steps)".into());
+        let next = P::step(&p, &x, &v, t, dt);
+        let running = P::running(&p, env, &x, step);
+        let terminal = P::terminal(&p, env, &x);
+        let terminated = P::CAN_TERMINATE.then(|| P::terminated(&p, env, &x, steps));
+        (missing, x, next, running, terminal, terminated)
+    });
+    let ((missing, x, next, running, terminal, terminated), arena) = recorded?;
+    let nodes = &checked(missing, &arena)?.nodes;
+    let mut src = header::<P>();
+    write_step(nodes, SIG_STEP, &x, &next, &mut src)?;
+    write_function(nodes, SIG_RUNNING, Some(running.0), &mut src)?;
+    write_function(nodes, SIG_TERMINAL, Some(terminal.0), &mut src)?;
+    write_function(nodes, SIG_TERMINATED, terminated.map(|m| m.0), &mut src)?;
     Ok(src)
+}
+
+/// The recording, unless a parameter had no name or it failed.
+fn checked(missing: Option<usize>, arena: &Arena) -> Result<&Arena, String> {
+    if let Some(i) = missing {
+        return Err(format!("parameter {i} has no name in NAMES"));
+    }
+    match &arena.error {
+        Some(e) => Err(e.clone()),
+        None => Ok(arena),
+    }
+}
+
+/// A function `sig` returning the expression `out` (`false` for none: a crash test that never
+/// holds).
+fn write_function(
+    nodes: &[Node],
+    sig: &str,
+    out: Option<u32>,
+    src: &mut String,
+) -> Result<(), String> {
+    let _ = writeln!(src, "{sig} {{");
+    let ret = match out {
+        Some(o) => emit(nodes, &[o], src)?.concat(),
+        None => "false".into(),
+    };
+    let _ = writeln!(src, "    return {ret};\n}}\n");
+    Ok(())
 }
 
 /// A [`Plant`] as a [`GpuModel`]: its WGSL generated from the Rust (see the [module docs](self)),
@@ -496,6 +535,9 @@ fn generate<P: Plant<NX, NU>, const NX: usize, const NU: usize>(
 pub struct WgslPlant<P> {
     plant: P,
     wgsl: String,
+    /// The per-vehicle layout and WGSL of a [`TeamPlant`](mppi_core::plant::TeamPlant)
+    /// ([`WgslPlant::team`]).
+    vehicles: Option<VehicleBlock>,
 }
 
 impl<P: PlantParams> WgslPlant<P> {
@@ -508,7 +550,11 @@ impl<P: PlantParams> WgslPlant<P> {
         Self::check(&plant)?;
         let wgsl = generate::<P, NX, NU>(plant.params(), plant.env())
             .map_err(|e| GpuError::Shader(format!("plant {}: {e}", P::NAME)))?;
-        Ok(Self { plant, wgsl })
+        Ok(Self {
+            plant,
+            wgsl,
+            vehicles: None,
+        })
     }
 
     fn check(plant: &P) -> Result<(), GpuError> {
@@ -573,7 +619,14 @@ impl<P: Plant<NX, NU>, const NX: usize, const NU: usize> GpuModel<NX, NU> for Wg
         self.plant.env().grid(&mut |v| grid.push(v));
         grid
     }
+
+    /// A team's per-vehicle functions ([`WgslPlant::team`]); `None` for any other plant.
+    fn vehicles(&self) -> Option<VehicleBlock> {
+        self.vehicles.clone()
+    }
 }
+
+mod team;
 
 #[cfg(test)]
 mod tests;

@@ -1,6 +1,6 @@
 //! The generator's unit tests: no GPU needed (naga validates the generated module).
 use super::*;
-use mppi_core::plant::{Environment, NoEnvironment, Of, PlantCost, Query};
+use mppi_core::plant::{Environment, NoEnvironment, Of, PlantCost, Query, TeamPlant};
 
 mppi_core::parameters! {
     /// A pendulum on a cart, reduced.
@@ -263,4 +263,148 @@ fn non_finite_constants_and_parameters_are_refused() {
     assert!(m.set_plant(bad).is_err());
     // A failed recording leaves no trace in the next one.
     assert!(WgslPlant::new(Odd::<false>::default()).is_ok());
+}
+
+/// Two vehicles of four states (position, speed) and two controls, each to its own goal, with
+/// a penalty and a crash when they come close.
+#[derive(Clone, Debug, Default)]
+struct Pair<const M: usize>(PendParams);
+
+impl<const M: usize> PlantParams for Pair<M> {
+    type Params = PendParams;
+    type Env = NoEnvironment;
+    const NAME: &'static str = "pair";
+    fn params(&self) -> &PendParams {
+        &self.0
+    }
+    fn env(&self) -> &NoEnvironment {
+        &NoEnvironment
+    }
+}
+
+impl<const M: usize> Pair<M> {
+    fn share<S: ModelScalar>(p: &Of<Self, S>, j: S, x: &[S; 4], team: &[[S; 3]]) -> (S, S::Mask) {
+        let goal = S::select(j.gt(S::constant(0.5)), p.g_over_l, p.damping);
+        let mut q = (x[0] - goal) * (x[0] - goal);
+        let mut hit = x[2].lt(S::constant(0.0));
+        for (l, o) in team.iter().enumerate() {
+            let d = (x[0] - o[0]) * (x[0] - o[0]) + (x[1] - o[1]) * (x[1] - o[1]);
+            let close = d.lt(S::constant(0.25));
+            let l = S::constant(l as f64);
+            q = q + S::select(j.lt(l) & close, S::constant(100.0), S::constant(0.0));
+            hit = hit | (close & (j.lt(l) | j.gt(l)));
+        }
+        (q, hit)
+    }
+}
+
+impl<const M: usize> PlantCost<8> for Pair<M> {
+    const CAN_TERMINATE: bool = true;
+    fn running<S: ModelScalar>(p: &Of<Self, S>, _: &NoEnvironment, x: &[S; 8], _: S) -> S {
+        let team = [[x[0], x[1], x[2]], [x[4], x[5], x[6]]];
+        let a = Self::share(p, S::constant(0.0), &[x[0], x[1], x[2], x[3]], &team).0;
+        a + Self::share(p, S::constant(1.0), &[x[4], x[5], x[6], x[7]], &team).0
+    }
+}
+
+impl<const M: usize> Plant<8, 4> for Pair<M> {
+    fn vector_field<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 8], u: &[S; 4], t: S) -> [S; 8] {
+        let a = Self::vehicle_field(p, &[x[0], x[1], x[2], x[3]], &[u[0], u[1]], t);
+        let b = Self::vehicle_field(p, &[x[4], x[5], x[6], x[7]], &[u[2], u[3]], t);
+        [a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3]]
+    }
+}
+
+impl<const M: usize> TeamPlant<8, 4, 4, 2> for Pair<M> {
+    const VEHICLES: usize = M;
+    fn vehicle_field<S: ModelScalar>(_: &Of<Self, S>, x: &[S; 4], u: &[S; 2], _: S) -> [S; 4] {
+        [x[3], u[0], u[1], -x[3]]
+    }
+    fn vehicle_running<S: ModelScalar>(
+        p: &Of<Self, S>,
+        _: &NoEnvironment,
+        j: S,
+        x: &[S; 4],
+        team: &[[S; 3]],
+        _: S,
+    ) -> S {
+        Self::share(p, j, x, team).0
+    }
+    fn vehicle_terminated<S: ModelScalar>(
+        p: &Of<Self, S>,
+        _: &NoEnvironment,
+        j: S,
+        x: &[S; 4],
+        team: &[[S; 3]],
+        _: S,
+    ) -> S::Mask {
+        Self::share(p, j, x, team).1
+    }
+}
+
+/// The per-vehicle functions as the engine's per-vehicle launch declares and calls them.
+fn naga_validate_vehicles(block: &VehicleBlock) -> Result<(), String> {
+    use wgpu::naga;
+    let src = format!(
+        "const NX: u32 = 8u;\nconst NU: u32 = 4u;\nconst M: u32 = {}u;\nconst NXV: u32 = {}u;\n\
+         const NUV: u32 = {}u;\n{}\n\
+         @group(0) @binding(4) var<storage, read> params: Params;\n\
+         @group(0) @binding(5) var<storage, read> grid: array<f32>;\n\
+         @group(0) @binding(1) var<storage, read_write> out: array<f32>;\n\
+         var<private> pos: array<vec3<f32>, M>;\n\
+         fn team_position(l: u32) -> vec3<f32> {{ return pos[l]; }}\n\
+         @compute @workgroup_size(1) fn main() {{\n\
+         var x = array<f32, NXV>();\n\
+         vehicle_step(&x, array<f32, NUV>(), 0.0, 0.01);\n\
+         let j = vehicle_index(1u, 2u);\n\
+         out[j] = vehicle_running(1u, &x, 3u) + vehicle_terminal(0u, &x)\n\
+             + select(0.0, 1.0, vehicle_terminated(1u, &x, 4u));\n\
+         }}\n",
+        block.vehicles, block.nxv, block.nuv, block.wgsl
+    );
+    let module = naga::front::wgsl::parse_str(&src).map_err(|e| e.emit_to_string(&src))?;
+    naga::valid::Validator::new(
+        naga::valid::ValidationFlags::all(),
+        naga::valid::Capabilities::all(),
+    )
+    .validate(&module)
+    .map_err(|e| e.emit_to_string(&src))?;
+    Ok(())
+}
+
+#[test]
+fn a_team_gets_its_vehicles_functions_reading_the_index_and_the_others_positions() {
+    let team = WgslPlant::team(Pair::<2>::default()).unwrap();
+    // The whole team per rollout is what `new` generates.
+    let whole = WgslPlant::new(Pair::<2>::default()).unwrap();
+    assert_eq!(team.wgsl_source(), whole.wgsl_source());
+    assert_eq!(GpuModel::<8, 4>::vehicles(&whole), None);
+    let block = GpuModel::<8, 4>::vehicles(&team).unwrap();
+    assert_eq!((block.vehicles, block.nxv, block.nuv), (2, 4, 2));
+    let src = &block.wgsl;
+    eprintln!("{src}");
+    for want in [
+        "f32(j)",
+        "team_position(0u).x",
+        "team_position(1u).y",
+        "fn vehicle_index(j: u32, s: u32) -> u32",
+        "return 4u * j + s;",
+        "struct Params {",
+    ] {
+        assert!(src.contains(want), "{want} missing:\n{src}");
+    }
+    // The step writes each of the vehicle's four states once, after reading them.
+    let step = src.split("fn vehicle_running").next().unwrap();
+    let writes = step.lines().filter(|l| l.starts_with("    (*x)[")).count();
+    assert_eq!(writes, 4, "{step}");
+    naga_validate_vehicles(&block).unwrap();
+}
+
+#[test]
+fn a_team_whose_vehicles_do_not_make_up_the_plant_is_refused() {
+    let e = WgslPlant::team(Pair::<3>::default()).unwrap_err();
+    assert!(
+        matches!(&e, GpuError::Shader(s) if s.contains("pair") && s.contains("3 vehicles")),
+        "{e}"
+    );
 }

@@ -37,7 +37,7 @@ fn rollout(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) 
     }
     team_pos_wg[lane] = vec3<f32>(x[0], x[1], x[2]);
     workgroupBarrier();
-    term_wg[lane] = select(0u, 1u, vehicle_terminated(j, &x));
+    term_wg[lane] = select(0u, 1u, vehicle_terminated(j, &x, 0u));
     workgroupBarrier();
     var frozen = false;
     for (var l = 0u; l < M; l++) {
@@ -137,7 +137,7 @@ fn rollout(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) 
         du_prev = du;
         share_wg[lane] = vehicle_running(j, &x, i) + (coeff * a + b + 0.5 * cc) + rate_share
             + corr_share;
-        term_wg[lane] = select(0u, 1u, !frozen && vehicle_terminated(j, &x));
+        term_wg[lane] = select(0u, 1u, !frozen && vehicle_terminated(j, &x, i + 1u));
         workgroupBarrier();
         var total = 0.0;
         for (var l = 0u; l < M; l++) {

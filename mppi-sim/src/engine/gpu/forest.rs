@@ -1,8 +1,7 @@
 //! The forest scenes (Sec. VI.C-D) on the GPU engine: mppi-sim's quadrotor and its forest cost
-//! as the [`ForestFlight`] plant (its WGSL generated from the Rust, the trunks an
-//! [`IndexedField`]), the team cost and the obstacle grid mapped onto `mppi-host-gpu`'s
-//! [`QuadParams`] and [`ObstacleField`], and the per-iteration syncs that keep the device scene
-//! where the host cost's is.
+//! as the [`ForestFlight`] plant and a team with its cost as the [`TeamFlight`] plant (their WGSL
+//! generated from the Rust, the trunks an [`IndexedField`] built from an [`ObstacleField`]), and
+//! the per-iteration syncs that keep the device scene where the host cost's is.
 //!
 //! The device sees the trunks exactly where the host cost does at each step's time: the host
 //! re-buckets its grid at the rollout start time before each replan; the sync copies that grid
@@ -13,9 +12,7 @@
 //! `f32` rounding (no cell-sized approximation).
 
 use mppi_core::MppiParams;
-use mppi_host_gpu::gpu::models::{
-    HostCylinder, IndexedField, MAX_TEAM, ObstacleField, QuadParams, QuadTeam,
-};
+use mppi_host_gpu::gpu::models::{HostCylinder, IndexedField, ObstacleField};
 use mppi_host_gpu::gpu::{Launch, WgslPlant};
 
 use crate::costs::quadrotor::{ForestCost, ForestScene};
@@ -24,11 +21,15 @@ use crate::env::forest::OwnedGrid;
 use crate::env::obstacles::ObstacleGrid;
 use crate::models::forest_flight::{ForestFlight, ForestFlightParams};
 use crate::models::quadrotor::{QUAD_NU, Quadrotor};
-use crate::models::team_flight::TeamFlight;
+use crate::models::team_flight::{TeamFlight, TeamFlightParams};
 use nalgebra::Vector3;
 
 /// The one quadrotor on the GPU: the plant's generated WGSL.
 pub type GpuFlight = WgslPlant<ForestFlight<IndexedField>>;
+
+/// A team of `M` quadrotors on the GPU: the plant's generated WGSL, per rollout and per vehicle.
+pub type GpuTeam<const M: usize, const NX: usize, const NU: usize> =
+    WgslPlant<TeamFlight<IndexedField, M, NX, NU>>;
 
 /// An obstacle index the device can copy: anything that lends an [`ObstacleGrid`].
 pub trait DeviceGrid {
@@ -75,52 +76,6 @@ pub fn obstacle_field(grid: &ObstacleGrid<'_, f64>) -> ObstacleField {
         bounds,
         grid.built_at(),
     )
-}
-
-/// The device parameters of `quad` in `scene` (dynamics, control offset, weights, crash
-/// geometry, clock), with every goal at the default (set them with the syncs).
-pub fn quad_params<G>(quad: &Quadrotor<f64>, scene: &ForestScene<f64, G>) -> QuadParams {
-    let w = &scene.weights;
-    QuadParams {
-        mass: quad.mass as f32,
-        arm_length: quad.arm_length as f32,
-        ixx: quad.inertia.x as f32,
-        iyy: quad.inertia.y as f32,
-        izz: quad.inertia.z as f32,
-        motor_gain: quad.motor_gain as f32,
-        thrust_constant: quad.thrust_constant as f32,
-        moment_constant: quad.moment_constant as f32,
-        gravity: quad.gravity as f32,
-        w_horizontal: w.horizontal as f32,
-        w_altitude: w.altitude as f32,
-        w_yaw: w.yaw as f32,
-        w_velocity: w.velocity as f32,
-        w_obstacle: w.obstacle as f32,
-        obstacle_scale: w.obstacle_scale as f32,
-        w_crash: w.crash as f32,
-        vehicle_radius: scene.vehicle_radius as f32,
-        ground_height: scene.ground_height as f32,
-        control_offset: quad.control_offset as f32,
-        start_time: scene.start_time as f32,
-        clock_dt: scene.dt as f32,
-        ..QuadParams::default()
-    }
-}
-
-/// Copies the scene's clock and, when it changed, its grid into the device model's.
-fn sync_scene<G: DeviceGrid>(
-    scene: &ForestScene<f64, G>,
-    p: &mut QuadParams,
-    field: &mut ObstacleField,
-) {
-    p.start_time = scene.start_time as f32;
-    p.clock_dt = scene.dt as f32;
-    let grid = scene.grid.obstacle_grid();
-    // A static forest is bucketed once; a moving one is re-bucketed by the simulator before
-    // every replan, which moves the build time.
-    if field.time != grid.built_at() as f32 || field.cylinders.len() != grid.obstacles().len() {
-        *field = obstacle_field(&grid);
-    }
 }
 
 /// The plant parameters of `quad` flying `cost` (dynamics, control offset, weights, crash
@@ -197,77 +152,66 @@ pub fn sync_quadrotor<G: DeviceGrid>(cost: &ForestCost<f64, G>, m: &mut GpuFligh
     m.set_plant(ForestFlight { params, trunks }).is_ok()
 }
 
-/// The GPU team for `M` copies of `quad` under `cost`; `Err` for more than [`MAX_TEAM`]
-/// vehicles (the device parameter block holds that many goals).
-pub fn gpu_team<G: DeviceGrid, const M: usize, const NX: usize>(
-    quad: &Quadrotor<f64>,
-    cost: &TeamForestCost<f64, G, M, NX>,
-) -> Result<QuadTeam, String> {
-    if M > MAX_TEAM {
-        return Err(format!(
-            "teams of more than {MAX_TEAM} vehicles (this one has {M})"
-        ));
-    }
-    let mut params = quad_params(quad, &cost.scene);
-    params.separation_weight = cost.separation_weight as f32;
-    params.separation_distance = cost.separation_distance as f32;
-    let mut m = QuadTeam {
-        params,
-        forest: obstacle_field(&cost.scene.grid.obstacle_grid()),
-    };
-    sync_team(cost, &mut m);
-    Ok(m)
-}
-
-/// `GpuSupport::sync` of a team: every vehicle's goal, the clock and the trunks.
-pub fn sync_team<G: DeviceGrid, const M: usize, const NX: usize>(
-    cost: &TeamForestCost<f64, G, M, NX>,
-    m: &mut QuadTeam,
-) -> bool {
-    let before = (m.params, m.forest.time);
-    for (d, s) in m.params.goals.chunks_exact_mut(3).zip(cost.goals.iter()) {
-        for (a, b) in d.iter_mut().zip(s.iter()) {
-            *a = *b as f32;
-        }
-    }
-    sync_scene(&cost.scene, &mut m.params, &mut m.forest);
-    before != (m.params, m.forest.time)
-}
-
-/// A team flying in formation as a plant ([`TeamFlight`]), for the SIMD CPU engine: one
-/// vehicle's parameters from `quad` and the scene of `cost`, the formation's point `goal` (each
-/// vehicle's goal is `goal + formation_slot(i, M)`, as `cost.goals` must be), the trunks
-/// bucketed at the grid's time.
+/// The team plant of `M` copies of `quad` flying `cost`: one vehicle's parameters from `quad`
+/// and the scene, the separation penalty and every vehicle's goal from `cost`, the trunks
+/// bucketed at the grid's time. `Err` when the trunks cannot be indexed or the team is larger
+/// than [`MAX_TEAM`](crate::models::team_flight::MAX_TEAM).
 pub fn team_flight<G: DeviceGrid, const M: usize, const NX: usize, const NU: usize>(
     quad: &Quadrotor<f64>,
     cost: &TeamForestCost<f64, G, M, NX>,
-    goal: &Vector3<f64>,
 ) -> Result<TeamFlight<IndexedField, M, NX, NU>, String> {
     let grid = cost.scene.grid.obstacle_grid();
     let trunks = IndexedField::new(&obstacle_field(&grid)).map_err(|e| e.to_string())?;
-    let params = flight_params(quad, &cost.scene, goal, grid.built_at());
-    TeamFlight::new(params, trunks).map_err(|e| e.to_string())
+    // The vehicle's own goal is not read by the team; each vehicle's is below.
+    let first = cost.goals.first().copied().unwrap_or_default();
+    let vehicle = flight_params(quad, &cost.scene, &first, grid.built_at());
+    let mut params = TeamFlightParams::formation(vehicle, M);
+    params.separation_weight = cost.separation_weight;
+    params.separation_distance = cost.separation_distance;
+    let mut plant = TeamFlight::new(params, trunks).map_err(|e| e.to_string())?;
+    sync_team_flight(cost, &mut plant);
+    Ok(plant)
 }
 
-/// Copies the scene's clock into a [`team_flight`] and re-buckets its trunks when the grid was
-/// rebuilt (a moving forest); `true` when anything changed.
+/// Copies the goals and the scene's clock of `cost` into a [`team_flight`] and re-buckets its
+/// trunks when the grid was rebuilt (a moving forest); `true` when anything changed.
 pub fn sync_team_flight<G: DeviceGrid, const M: usize, const NX: usize, const NU: usize>(
     cost: &TeamForestCost<f64, G, M, NX>,
     plant: &mut TeamFlight<IndexedField, M, NX, NU>,
 ) -> bool {
     let grid = cost.scene.grid.obstacle_grid();
-    let field_age = cost.scene.start_time - grid.built_at();
+    let before = plant.params;
+    for (d, g) in plant.params.goals.iter_mut().zip(&cost.goals) {
+        *d = [g.x, g.y, g.z];
+    }
+    plant.params.vehicle.field_age = cost.scene.start_time - grid.built_at();
+    plant.params.vehicle.clock_dt = cost.scene.dt;
     let rebucket = plant.trunks.time() != grid.built_at() as f32;
-    let changed = rebucket || plant.params.field_age != field_age;
-    plant.params.field_age = field_age;
-    plant.params.clock_dt = cost.scene.dt;
     if rebucket {
         // The field indexed the same grid's layout and trunks before: only the time moved.
         if let Ok(trunks) = IndexedField::new(&obstacle_field(&grid)) {
             plant.trunks = trunks;
         }
     }
-    changed
+    rebucket || plant.params != before
+}
+
+/// The GPU team for `M` copies of `quad` under `cost` ([`team_flight`]'s plant, its WGSL
+/// generated for both launches); `Err` as there, or when the WGSL cannot be generated.
+pub fn gpu_team<G: DeviceGrid, const M: usize, const NX: usize, const NU: usize>(
+    quad: &Quadrotor<f64>,
+    cost: &TeamForestCost<f64, G, M, NX>,
+) -> Result<GpuTeam<M, NX, NU>, String> {
+    WgslPlant::team(team_flight(quad, cost)?).map_err(|e| e.to_string())
+}
+
+/// `GpuSupport::sync` of a team ([`sync_team_flight`] on the device model's plant).
+pub fn sync_team<G: DeviceGrid, const M: usize, const NX: usize, const NU: usize>(
+    cost: &TeamForestCost<f64, G, M, NX>,
+    m: &mut GpuTeam<M, NX, NU>,
+) -> bool {
+    let mut plant = m.plant().clone();
+    sync_team_flight(cost, &mut plant) && m.set_plant(plant).is_ok()
 }
 
 /// The launch of a team's rollouts: per vehicle (Sec. V.A) when each vehicle's noise is
@@ -364,10 +308,21 @@ mod tests {
         assert_eq!(m.plant().trunks, want);
 
         let goals = [Vector3::new(43.0, -1.5, 2.0), Vector3::new(43.0, 1.5, 2.5)];
-        let team = TeamForestCost::<f64, _, 2, 32>::new(cost.scene.clone(), goals).unwrap();
-        let t = gpu_team(&quad, &team).unwrap();
-        assert_eq!(&t.params.goals[..6], &[43.0, -1.5, 2.0, 43.0, 1.5, 2.5]);
-        assert_eq!(t.params.separation_weight, 1000.0);
-        assert_eq!(t.forest.time, 0.5);
+        let mut team = TeamForestCost::<f64, _, 2, 32>::new(cost.scene.clone(), goals).unwrap();
+        team.separation_weight = 800.0;
+        let mut t = gpu_team::<_, 2, 32, 8>(&quad, &team).unwrap();
+        let p = t.plant().params;
+        assert_eq!(&p.goals[..2], &[[43.0, -1.5, 2.0], [43.0, 1.5, 2.5]]);
+        assert_eq!((p.separation_weight, p.separation_distance), (800.0, 1.0));
+        assert_eq!(p.vehicle.control_offset, quad.hover_rpm());
+        assert_eq!(t.plant().trunks.time(), 0.5);
+        assert!(!sync_team(&team, &mut t), "nothing changed");
+        // A carrot moves one goal; the clock moves on.
+        team.goals[1].y = 0.5;
+        team.scene.start_time = 0.75;
+        assert!(sync_team(&team, &mut t));
+        let p = t.plant().params;
+        assert_eq!(p.goals[1], [43.0, 0.5, 2.5]);
+        assert_eq!(p.vehicle.field_age, 0.25);
     }
 }

@@ -61,10 +61,10 @@ pub(super) fn team<const M: usize, const NX: usize, const NU: usize>(
     let moving = setup.forest.is_moving();
     let carrot = exp.forest.carrot;
     let mut mppi = Mppi::<f64, NX, NU, TEAM_N>::new(params)?;
-    let gpu = match gpu_team(&quad, &cost) {
+    let gpu = match gpu_team::<_, M, NX, NU>(&quad, &cost) {
         Ok(model) => GpuSupport::Supported {
             model,
-            sync: sync_team::<OwnedGrid<f64>, M, NX>,
+            sync: sync_team::<OwnedGrid<f64>, M, NX, NU>,
             launch: team_launch(&params),
         },
         Err(gap) => GpuSupport::Missing(gap),
