@@ -109,11 +109,11 @@ fn bench_runs_one_small_case_and_refuses_an_unknown_engine() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("threaded-scalar"));
 }
 
-/// The quadrotor comparisons (Figs. 7-10) run on the SIMD CPU engine and on the GPU engine
-/// (their plants); the race car's (Figs. 3-5) are refused there, naming why. Without an adapter
-/// the GPU runs fail naming it (under `CI` they must run: lavapipe is installed).
+/// The comparisons (the race car of Figs. 3-5, the quadrotors of Figs. 7-10) run on the SIMD CPU
+/// engine and on the GPU engine (their plants). Without an adapter the GPU runs fail naming it
+/// (under `CI` they must run: lavapipe is installed).
 #[test]
-fn the_quadrotor_comparisons_run_on_the_batch_and_gpu_engines() {
+fn the_comparisons_run_on_the_batch_and_gpu_engines() {
     let dir = tmp("compare");
     std::fs::create_dir_all(&dir).unwrap();
     let forest = dir.join("forest.toml");
@@ -145,7 +145,7 @@ fn the_quadrotor_comparisons_run_on_the_batch_and_gpu_engines() {
             .output()
             .unwrap()
     };
-    for file in [&forest, &team] {
+    for file in [&forest, &team, &race] {
         let o = run("batch", file);
         assert!(o.status.success(), "{}: {o:?}", file.display());
         let o = run("gpu", file);
@@ -158,12 +158,6 @@ fn the_quadrotor_comparisons_run_on_the_batch_and_gpu_engines() {
             assert!(err.contains("adapter"), "{err}");
             eprintln!("{}: GPU part SKIPPED ({err})", file.display());
         }
-    }
-    for engine in ["batch", "gpu"] {
-        let o = run(engine, &race);
-        assert!(!o.status.success());
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert!(err.contains("runs plants") && err.contains(engine), "{err}");
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

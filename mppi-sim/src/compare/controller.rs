@@ -180,8 +180,8 @@ impl<const NX: usize, const NU: usize, const N: usize> MppiSetup<NX, NU, N> {
             EngineKind::Reference => Ok(Box::new(CpuEngine(ReferenceEngine::new(dynamics, cost)))),
             EngineKind::Cpu => Ok(cpu_engine(dynamics, cost)),
             other => Err(CompareError::Run(format!(
-                "controller.engine: `{other}` runs plants, and this comparison's model is not \
-                 one; expected reference or cpu (batch and gpu: the quadrotors of Figs. 7-10)"
+                "controller.engine: `{other}` runs plants, and no plant was given for this \
+                 model; expected reference or cpu"
             ))),
         }
     }

@@ -329,14 +329,14 @@ mod tests {
         let out = tmp("engines");
         let tiny_race =
             "kind = \"fig3\"\nduration = 0.1\nnu = [100.0]\nrollouts = [5]\nseeds = 1\n";
-        for (kind, refused) in [
-            (EngineKind::Gpu, "runs plants"),
-            (EngineKind::Batch, "runs plants"),
-            (EngineKind::Auto, "expected reference, cpu, batch or gpu"),
-        ] {
-            let err = run_toml(&with_engine(tiny_race, kind).unwrap(), &out).unwrap_err();
-            assert!(err.to_string().contains(refused), "{kind}: {err}");
-        }
+        let err = run_toml(&with_engine(tiny_race, EngineKind::Auto).unwrap(), &out).unwrap_err();
+        assert!(
+            err.to_string()
+                .contains("expected reference, cpu, batch or gpu"),
+            "{err}"
+        );
+        let summary = run_toml(&with_engine(tiny_race, EngineKind::Batch).unwrap(), &out).unwrap();
+        assert!(summary.starts_with("controller,nu,rollouts"), "{summary}");
         let tiny_team = "kind = \"fig9-10\"\nteams = [3]\nrollouts = [8]\nspeeds = [3.0]\nseeds = 1\ntime_limit = 0.06\n";
         let summary = run_toml(&with_engine(tiny_team, EngineKind::Batch).unwrap(), &out).unwrap();
         assert_eq!(summary.lines().count(), 2, "{summary}");

@@ -10,6 +10,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use mppi_core::{Cost, MppiParams, Weighting};
+use mppi_host_gpu::gpu::{Launch, WgslPlant};
 use nalgebra::{SMatrix, SVector};
 use serde::Deserialize;
 
@@ -18,6 +19,8 @@ use super::stats::summarize;
 use super::{CompareError, draw, write_file};
 use crate::costs::racecar::RaceTrackCost;
 use crate::ddp::{DdpController, DdpSettings, MpcDdp};
+use crate::engine::gpu::GpuSupport;
+use crate::models::race_lap::RaceCarLap;
 use crate::models::racecar::RaceCar;
 use crate::plot::chart::{COLORS, color};
 use crate::plot::{Chart, Mark, Series};
@@ -177,7 +180,21 @@ pub fn run_mppi(cfg: &RaceConfig, nu: f64, k: usize, seed: u64) -> Result<RaceRu
         seed,
     };
     let mut setup = cfg.controller.build::<8, 2, RACE_N>(params)?;
-    let mut engine = setup.engine(RaceCar::<f64>::default(), RaceTrackCost::<f64>::default())?;
+    // The scalar engines run `RaceCar` and `RaceTrackCost`, the SIMD CPU and GPU engines the
+    // plant both evaluate (`RaceCarLap`, its defaults theirs).
+    let plant = match WgslPlant::new(RaceCarLap::default()) {
+        Ok(model) => GpuSupport::Supported {
+            model,
+            sync: |_, _| false,
+            launch: Launch::PerRollout,
+        },
+        Err(e) => GpuSupport::Missing(e.to_string()),
+    };
+    let mut engine = setup.engine_with(
+        RaceCar::<f64>::default(),
+        RaceTrackCost::<f64>::default(),
+        plant,
+    )?;
     closed_loop(cfg, &mut setup.controller(&mut *engine))
 }
 
@@ -369,4 +386,37 @@ pub fn fig4_5(cfg: &RaceConfig, out: &Path) -> Result<String, CompareError> {
         "controller,avg_cost,mean_vx,min_vx,max_sideslip_rad\nmppi,{},{mv},{mn},{ms}\nddp,{},{dv},{dn},{ds}\n",
         mppi.avg_cost, ddp.avg_cost
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The race car's MPPI run on the SIMD CPU engine (the plant, `f32` lanes) against the
+    /// threaded `f64` engine (the scalar model and cost): every command of the first five
+    /// ticks within 0.1% of its channel's sampling standard deviation.
+    #[test]
+    fn the_race_car_runs_on_the_simd_engine_as_on_the_cpu_engine() {
+        let file = |engine: &str| -> RaceConfig {
+            toml::from_str(&format!(
+                "kind = \"fig3\"\nduration = 0.1\n[controller]\nengine = \"{engine}\"\n"
+            ))
+            .unwrap()
+        };
+        let (cpu, simd) = (file("cpu"), file("batch"));
+        let a = run_mppi(&cpu, 10.0, 256, 3).unwrap();
+        let b = run_mppi(&simd, 10.0, 256, 3).unwrap();
+        assert_eq!((a.controls.len(), b.controls.len()), (5, 5));
+        let tol = [cpu.sigma_steer, cpu.sigma_force].map(|s| 1e-3 * s);
+        let mut worst = [0.0f64; 2];
+        for (u, v) in a.controls.iter().zip(&b.controls) {
+            for c in 0..2 {
+                let d = (u[c] - v[c]).abs();
+                worst[c] = worst[c].max(d);
+                assert!(d <= tol[c], "channel {c}: {} vs {}", u[c], v[c]);
+            }
+        }
+        eprintln!("race car, first 5 ticks: worst |u_simd - u_cpu| {worst:?} (tolerance {tol:?})");
+        assert!(a.avg_cost.is_finite() && b.avg_cost.is_finite());
+    }
 }
