@@ -487,9 +487,24 @@ fn generate<P: Plant<NX, NU>, const NX: usize, const NU: usize>(
     let nodes = &checked(missing, &arena)?.nodes;
     let mut src = header::<P>();
     write_step(nodes, SIG_STEP, &x, &next, &mut src)?;
-    write_function(nodes, SIG_RUNNING, Some(running.0), &mut src)?;
-    write_function(nodes, SIG_TERMINAL, Some(terminal.0), &mut src)?;
-    write_function(nodes, SIG_TERMINATED, terminated.map(|m| m.0), &mut src)?;
+    write_function(
+        nodes,
+        &format!("{SIG_RUNNING} {{"),
+        Some(running.0),
+        &mut src,
+    )?;
+    write_function(
+        nodes,
+        &format!("{SIG_TERMINAL} {{"),
+        Some(terminal.0),
+        &mut src,
+    )?;
+    write_function(
+        nodes,
+        &format!("{SIG_TERMINATED} {{"),
+        terminated.map(|m| m.0),
+        &mut src,
+    )?;
     Ok(src)
 }
 
@@ -504,15 +519,15 @@ fn checked(missing: Option<usize>, arena: &Arena) -> Result<&Arena, String> {
     }
 }
 
-/// A function `sig` returning the expression `out` (`false` for none: a crash test that never
-/// holds).
+/// A function returning the expression `out` (`false` for none: a crash test that never holds);
+/// `head` is its signature and opening brace, with any lines the body reads first.
 fn write_function(
     nodes: &[Node],
-    sig: &str,
+    head: &str,
     out: Option<u32>,
     src: &mut String,
 ) -> Result<(), String> {
-    let _ = writeln!(src, "{sig} {{");
+    let _ = writeln!(src, "{head}");
     let ret = match out {
         Some(o) => emit(nodes, &[o], src)?.concat(),
         None => "false".into(),

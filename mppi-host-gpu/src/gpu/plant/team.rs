@@ -3,8 +3,8 @@
 //! the whole team's.
 //!
 //! The vehicle index is the input `f32(j)` and the other vehicles' positions are
-//! `team_position(l)` (the engine's, from workgroup memory), one input per vehicle and axis, so
-//! every vehicle of a rollout runs the same instructions.
+//! `team_position(l)` (the engine's, from workgroup memory), read once per vehicle at the top of
+//! the functions that may use them, so every vehicle of a rollout runs the same instructions.
 
 use std::fmt::Write as _;
 
@@ -38,7 +38,7 @@ where
         let (t, dt) = (Wgsl::input("t".into()), Wgsl::input("dt".into()));
         let j = Wgsl::input("f32(j)".into());
         let team: Vec<[Wgsl; 3]> = (0..m)
-            .map(|l| ["x", "y", "z"].map(|a| Wgsl::input(format!("team_position({l}u).{a}"))))
+            .map(|l| ["x", "y", "z"].map(|a| Wgsl::input(format!("team_p{l}.{a}"))))
             .collect();
         let step = Wgsl::input("f32(step)".into());
         let steps = Wgsl::input("f32(steps)".into());
@@ -68,21 +68,30 @@ where
         &next,
         &mut src,
     )?;
+    // Each vehicle's position read once from the engine's workgroup memory (one load, not one
+    // per axis); the unused ones are dropped by the compiler.
+    let positions: String = (0..m)
+        .map(|l| format!("\n    let team_p{l} = team_position({l}u);"))
+        .collect();
     write_function(
         nodes,
-        "fn vehicle_running(j: u32, x: ptr<function, array<f32, NXV>>, step: u32) -> f32",
+        &format!(
+            "fn vehicle_running(j: u32, x: ptr<function, array<f32, NXV>>, step: u32) -> f32 {{{positions}"
+        ),
         Some(running.0),
         &mut src,
     )?;
     write_function(
         nodes,
-        "fn vehicle_terminal(j: u32, x: ptr<function, array<f32, NXV>>) -> f32",
+        "fn vehicle_terminal(j: u32, x: ptr<function, array<f32, NXV>>) -> f32 {",
         Some(terminal.0),
         &mut src,
     )?;
     write_function(
         nodes,
-        "fn vehicle_terminated(j: u32, x: ptr<function, array<f32, NXV>>, steps: u32) -> bool",
+        &format!(
+            "fn vehicle_terminated(j: u32, x: ptr<function, array<f32, NXV>>, steps: u32) -> bool {{{positions}"
+        ),
         terminated.map(|m| m.0),
         &mut src,
     )?;

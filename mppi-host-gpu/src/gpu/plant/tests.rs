@@ -385,8 +385,9 @@ fn a_team_gets_its_vehicles_functions_reading_the_index_and_the_others_positions
     eprintln!("{src}");
     for want in [
         "f32(j)",
-        "team_position(0u).x",
-        "team_position(1u).y",
+        "let team_p1 = team_position(1u);",
+        "team_p0.x",
+        "team_p1.y",
         "fn vehicle_index(j: u32, s: u32) -> u32",
         "return 4u * j + s;",
         "struct Params {",
