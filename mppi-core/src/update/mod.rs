@@ -465,6 +465,8 @@ mod tests {
         assert!(st.degenerate);
         assert_eq!(st.non_finite, 2);
         assert_eq!(st.rollouts, 2);
+        assert_eq!((st.min_cost, st.mean_cost), (f64::INFINITY, f64::INFINITY));
+        assert_eq!((st.effective_samples, st.temperature), (0.0, 0.0));
         assert_eq!(plan, Plan::filled(SVector::<f64, 1>::new(0.25)));
     }
 

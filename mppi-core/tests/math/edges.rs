@@ -83,6 +83,8 @@ fn no_finite_cost_gives_zero_weights_and_a_degenerate_status() {
     let st = acc.status();
     assert!(st.degenerate);
     assert_eq!((st.min_cost, st.effective_samples), (f64::INFINITY, 0.0));
+    // Nothing finite to average either: the documented `+inf`, not a number that reads as one.
+    assert_eq!((st.mean_cost, st.temperature), (f64::INFINITY, 0.0));
 }
 
 /// Under cost-to-go weighting a total cost weighs every step alike: `add_total(c)` is
