@@ -145,6 +145,127 @@ pub fn team_positions<P, S, const NX: usize, const NU: usize, const NXV: usize, 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::plant::{NoEnvironment, Parameters, PlantCost, PlantParams};
+
+    crate::parameters! {
+        /// The toy team's one constant.
+        pub struct PairParams / PairParamsOf {
+            /// Each vehicle's drag [1/s].
+            pub drag = 0.5,
+        }
+    }
+
+    /// Two vehicles of four states each: position (3, leading) and a speed-like state driven
+    /// by the one control, laid out positions first.
+    #[derive(Default)]
+    struct Pair(PairParams);
+
+    impl PlantParams for Pair {
+        type Params = PairParams;
+        type Env = NoEnvironment;
+        const NAME: &'static str = "pair";
+        fn params(&self) -> &PairParams {
+            &self.0
+        }
+        fn env(&self) -> &NoEnvironment {
+            &NoEnvironment
+        }
+    }
+
+    impl PlantCost<8> for Pair {
+        fn running<S: ModelScalar>(_: &Of<Self, S>, _: &NoEnvironment, x: &[S; 8], _: S) -> S {
+            x.iter().fold(S::constant(0.0), |a, v| a + *v * *v)
+        }
+    }
+
+    impl Plant<8, 2> for Pair {
+        const ACTUATED_START: usize = 6;
+        fn vector_field<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 8], u: &[S; 2], t: S) -> [S; 8] {
+            let mut dx = [S::constant(0.0); 8];
+            for j in 0..2 {
+                let v = vehicle_state::<Self, S, 8, 2, 4, 1>(x, j);
+                let f = Self::vehicle_field(p, &v, &[u[j]], t);
+                for (s, fs) in f.into_iter().enumerate() {
+                    dx[team_state_index(2, 4, 3, j, s)] = fs;
+                }
+            }
+            dx
+        }
+    }
+
+    impl TeamPlant<8, 2, 4, 1> for Pair {
+        const VEHICLES: usize = 2;
+        const LEADING: usize = 3;
+        fn vehicle_field<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 4], u: &[S; 1], t: S) -> [S; 4] {
+            [x[3], x[3] * t, S::constant(1.0), u[0] - p.drag * x[3]]
+        }
+        fn vehicle_running<S: ModelScalar>(
+            _: &Of<Self, S>,
+            _: &NoEnvironment,
+            _: S,
+            x: &[S; 4],
+            _: &[[S; 3]],
+            _: S,
+        ) -> S {
+            x.iter().fold(S::constant(0.0), |a, v| a + *v * *v)
+        }
+    }
+
+    /// The team state whose entry `k` is `k + 1`.
+    fn counting() -> [f64; 8] {
+        core::array::from_fn(|k| k as f64 + 1.0)
+    }
+
+    #[test]
+    fn each_vehicle_reads_its_own_states_and_the_teams_positions() {
+        let x = counting();
+        // Positions first (3 per vehicle), then each vehicle's fourth state.
+        assert_eq!(
+            vehicle_state::<Pair, f64, 8, 2, 4, 1>(&x, 0),
+            [1.0, 2.0, 3.0, 7.0]
+        );
+        assert_eq!(
+            vehicle_state::<Pair, f64, 8, 2, 4, 1>(&x, 1),
+            [4.0, 5.0, 6.0, 8.0]
+        );
+        let mut team = [[0.0; 3]; 3];
+        team_positions::<Pair, f64, 8, 2, 4, 1>(&x, &mut team);
+        // Only as many as there are vehicles; the third slot is left alone.
+        assert_eq!(team, [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0], [0.0; 3]]);
+    }
+
+    #[test]
+    fn the_default_vehicle_step_is_euler_on_the_field_and_the_default_shares_are_zero() {
+        let p = PairParams::default().lift(|_, v| v);
+        let x = [1.0, -2.0, 0.5, 3.0];
+        let (t, dt) = (2.0, 0.1);
+        let next = Pair::vehicle_step(&p, &x, &[4.0], t, dt);
+        let f = Pair::vehicle_field(&p, &x, &[4.0], t);
+        assert_eq!(f, [3.0, 6.0, 1.0, 2.5]);
+        for s in 0..4 {
+            assert!((next[s] - (x[s] + dt * f[s])).abs() < 1e-12, "state {s}");
+        }
+        // The whole team's step is the vehicles' steps side by side.
+        let team = counting();
+        let stepped = Pair::step(&p, &team, &[4.0, -1.0], t, dt);
+        for j in 0..2 {
+            let v = vehicle_state::<Pair, f64, 8, 2, 4, 1>(&team, j);
+            let own = Pair::vehicle_step(&p, &v, &[[4.0, -1.0][j]], t, dt);
+            for (s, o) in own.into_iter().enumerate() {
+                assert!((stepped[team_state_index(2, 4, 3, j, s)] - o).abs() < 1e-12);
+            }
+        }
+        let positions = [[0.0; 3]; 2];
+        assert_eq!(Pair::vehicle_terminal(&p, &NoEnvironment, 1.0, &x), 0.0);
+        assert!(!Pair::vehicle_terminated(
+            &p,
+            &NoEnvironment,
+            0.0,
+            &x,
+            &positions,
+            3.0
+        ));
+    }
 
     #[test]
     fn plain_stacking_puts_each_vehicle_in_one_block() {

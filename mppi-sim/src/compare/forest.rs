@@ -287,7 +287,7 @@ pub fn fly_mppi(
             },
             Err(e) => GpuSupport::Missing(e),
         },
-        _ => GpuSupport::Missing("a plant (not built for a scalar engine)".into()),
+        _ => GpuSupport::not_built(),
     };
     let mut engine = setup.engine_with(model, cost, plant)?;
     let mut controller = setup.controller(&mut *engine);

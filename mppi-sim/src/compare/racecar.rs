@@ -19,6 +19,7 @@ use super::stats::summarize;
 use super::{CompareError, draw, write_file};
 use crate::costs::racecar::RaceTrackCost;
 use crate::ddp::{DdpController, DdpSettings, MpcDdp};
+use crate::engine::EngineKind;
 use crate::engine::gpu::GpuSupport;
 use crate::models::race_lap::RaceCarLap;
 use crate::models::racecar::RaceCar;
@@ -182,13 +183,16 @@ pub fn run_mppi(cfg: &RaceConfig, nu: f64, k: usize, seed: u64) -> Result<RaceRu
     let mut setup = cfg.controller.build::<8, 2, RACE_N>(params)?;
     // The scalar engines run `RaceCar` and `RaceTrackCost`, the SIMD CPU and GPU engines the
     // plant both evaluate (`RaceCarLap`, its defaults theirs).
-    let plant = match WgslPlant::new(RaceCarLap::default()) {
-        Ok(model) => GpuSupport::Supported {
-            model,
-            sync: |_, _| false,
-            launch: Launch::PerRollout,
+    let plant = match setup.kind() {
+        EngineKind::Batch | EngineKind::Gpu => match WgslPlant::new(RaceCarLap::default()) {
+            Ok(model) => GpuSupport::Supported {
+                model,
+                sync: |_, _| false,
+                launch: Launch::PerRollout,
+            },
+            Err(e) => GpuSupport::Missing(e.to_string()),
         },
-        Err(e) => GpuSupport::Missing(e.to_string()),
+        _ => GpuSupport::not_built(),
     };
     let mut engine = setup.engine_with(
         RaceCar::<f64>::default(),

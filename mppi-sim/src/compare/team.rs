@@ -20,6 +20,7 @@ use super::team_runs::{RUNS_FILE, RunRow, runs_csv};
 use super::{CompareError, draw, write_file};
 use crate::costs::quadrotor::ForestScene;
 use crate::costs::team::TeamForestCost;
+use crate::engine::EngineKind;
 use crate::engine::gpu::GpuSupport;
 use crate::engine::gpu::forest::{gpu_team, sync_team, team_launch};
 use crate::env::forest::{Forest, ForestConfig, OwnedGrid};
@@ -240,13 +241,16 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
     // The SIMD CPU and GPU engines run the team as a plant ([`TeamFlight`], per vehicle on the
     // GPU when the noise allows), the scalar ones the team and cost. Either way the host's cost
     // is what the hook dates.
-    let plant = match gpu_team::<_, M, NX, NU>(&quad, &cost) {
-        Ok(model) => GpuSupport::Supported {
-            model,
-            sync: sync_team::<OwnedGrid<f64>, M, NX, NU>,
-            launch: team_launch(setup.params()),
+    let plant = match setup.kind() {
+        EngineKind::Batch | EngineKind::Gpu => match gpu_team::<_, M, NX, NU>(&quad, &cost) {
+            Ok(model) => GpuSupport::Supported {
+                model,
+                sync: sync_team::<OwnedGrid<f64>, M, NX, NU>,
+                launch: team_launch(setup.params()),
+            },
+            Err(gap) => GpuSupport::Missing(gap),
         },
-        Err(gap) => GpuSupport::Missing(gap),
+        _ => GpuSupport::not_built(),
     };
     let mut engine = setup.engine_with(team, cost, plant)?;
     let mut controller = setup.controller(&mut *engine);

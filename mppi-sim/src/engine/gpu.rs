@@ -33,6 +33,13 @@ pub enum GpuSupport<M, C> {
     Missing(String),
 }
 
+impl<M, C> GpuSupport<M, C> {
+    /// The stand-in of a run on a scalar engine, which does not build the plant.
+    pub fn not_built() -> Self {
+        Self::Missing("a plant (not built for a scalar engine)".into())
+    }
+}
+
 /// The GPU engine for model `M` with the host's f64 cost `C`.
 pub struct GpuAdapter<M, C, const NX: usize, const NU: usize, const N: usize> {
     engine: GpuEngine<M, NX, NU, N>,

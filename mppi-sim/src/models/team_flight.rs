@@ -14,7 +14,8 @@
 use core::marker::PhantomData;
 
 use mppi_core::plant::{
-    ModelScalar, Of, Parameters, Plant, PlantCost, PlantParams, Query, TeamPlant, team_state_index,
+    ModelScalar, Of, Parameters, Plant, PlantCost, PlantParams, Query, TeamPlant, team_positions,
+    team_state_index, vehicle_state,
 };
 
 use super::forest_flight::{
@@ -265,20 +266,6 @@ impl<E: Query<3>, const M: usize, const NX: usize, const NU: usize> PlantParams
     }
 }
 
-/// Vehicle `i`'s 16 states out of the team's.
-#[inline(always)]
-fn vehicle<S: ModelScalar, const M: usize, const NX: usize>(x: &[S; NX], i: usize) -> [S; 16] {
-    let zero = S::constant(0.0);
-    let mut v = [zero; 16];
-    for (k, e) in v.iter_mut().enumerate() {
-        *e = x
-            .get(team_state_index(M, QUAD_NX, BODY, i, k))
-            .copied()
-            .unwrap_or(zero);
-    }
-    v
-}
-
 /// The separation penalty of two vehicles at `a` and `b`, the crash weight if they touch, and
 /// whether they do.
 #[inline(always)]
@@ -296,24 +283,18 @@ fn pair<S: ModelScalar>(p: &TeamFlightParamsOf<S>, a: [S; 3], b: [S; 3]) -> (S, 
     (penalty, S::select(touch, p.vehicle.w_crash, zero), touch)
 }
 
-/// Vehicle `i`'s position.
-#[inline(always)]
-fn position<S: ModelScalar, const NX: usize>(x: &[S; NX], i: usize) -> [S; 3] {
-    let zero = S::constant(0.0);
-    let at = |k: usize| x.get(BODY * i + k).copied().unwrap_or(zero);
-    [at(0), at(1), at(2)]
-}
-
 /// The separation penalty and whether two vehicles touch, over every pair.
 #[inline(always)]
-fn separation<S: ModelScalar, const M: usize, const NX: usize>(
+fn separation<E: Query<3>, S: ModelScalar, const M: usize, const NX: usize, const NU: usize>(
     p: &TeamFlightParamsOf<S>,
     x: &[S; NX],
 ) -> (S, S::Mask) {
+    let mut team = [[S::constant(0.0); 3]; MAX_TEAM];
+    team_positions::<TeamFlight<E, M, NX, NU>, S, NX, NU, QUAD_NX, QUAD_NU>(x, &mut team);
     let (mut penalty, mut collided) = (S::constant(0.0), S::never());
-    for a in 0..M {
-        for b in a + 1..M {
-            let (sep, crash, touch) = pair(p, position(x, a), position(x, b));
+    for (a, pa) in team.iter().enumerate().take(M) {
+        for pb in team.iter().take(M).skip(a + 1) {
+            let (sep, crash, touch) = pair(p, *pa, *pb);
             penalty = penalty + sep;
             penalty = penalty + crash;
             collided = collided | touch;
@@ -345,9 +326,9 @@ impl<E: Query<3>, const M: usize, const NX: usize, const NU: usize> TeamFlight<E
         x: &[S; NX],
         elapsed: S,
     ) -> (S, S::Mask) {
-        let (mut q, mut crashed) = separation::<S, M, NX>(p, x);
+        let (mut q, mut crashed) = separation::<E, S, M, NX, NU>(p, x);
         for (i, goal) in p.goals.iter().enumerate().take(M) {
-            let v = vehicle::<S, M, NX>(x, i);
+            let v = vehicle_state::<Self, S, NX, NU, QUAD_NX, QUAD_NU>(x, i);
             let (crash, clearance) = crash_and_clearance(&p.vehicle, trunks, &v, elapsed);
             q = q + cost_at(&p.vehicle, &v, crash, clearance, *goal);
             crashed = crashed | crash;
@@ -407,7 +388,7 @@ impl<E: Query<3>, const M: usize, const NX: usize, const NU: usize> Plant<NX, NU
         let zero = S::constant(0.0);
         let mut dx = [zero; NX];
         for i in 0..M {
-            let v = vehicle::<S, M, NX>(x, i);
+            let v = vehicle_state::<Self, S, NX, NU, QUAD_NX, QUAD_NU>(x, i);
             // A loop, not `array::from_fn`: closures are not inlined into the SIMD engine's
             // instruction-set wrappers.
             let mut ui = [zero; 4];
