@@ -119,6 +119,24 @@ pub enum ParamError {
         /// The largest relative deviation found.
         deviation: f64,
     },
+    /// The control channels do not split into `groups` groups of `width` (weights per group).
+    GroupLayout {
+        /// The control channels `NU`.
+        channels: usize,
+        /// The groups asked for.
+        groups: usize,
+        /// The channels each group owns.
+        width: usize,
+    },
+    /// A matrix couples two groups' channels where weights per group need it block diagonal.
+    NotBlockDiagonal {
+        /// The field's name.
+        field: &'static str,
+        /// The entry's row.
+        row: usize,
+        /// The entry's column.
+        col: usize,
+    },
 }
 
 impl fmt::Display for ParamError {
@@ -158,6 +176,18 @@ impl fmt::Display for ParamError {
                 f,
                 "R, lambda and Sigma_u disagree: R = lambda * Sigma_u^-1 is off by a relative {}",
                 Sig6(deviation)
+            ),
+            Self::GroupLayout {
+                channels,
+                groups,
+                width,
+            } => write!(
+                f,
+                "weights per group need the {channels} control channels to split into {groups} groups of {width} (groups must be at least 1)"
+            ),
+            Self::NotBlockDiagonal { field, row, col } => write!(
+                f,
+                "{field}[{row}][{col}] must be 0: it couples two groups' channels, and weights per group need {field} block diagonal over the groups"
             ),
         }
     }

@@ -20,6 +20,7 @@ use nalgebra::SVector;
 use crate::scalar::fixed;
 use crate::{Config, Plan, Real, Weighting};
 
+pub mod groups;
 mod temperature;
 mod weight;
 

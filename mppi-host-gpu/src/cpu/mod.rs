@@ -21,7 +21,7 @@ mod reduce;
 mod stored;
 mod threaded;
 
-pub use batch::{BatchEngine, BatchModel, chunk_len};
+pub use batch::{BatchEngine, BatchModel, chunk_len, groups};
 pub use block::{Block, BlockMask};
 pub use isa::Isa;
 pub use noise::LaneNormals;

@@ -333,13 +333,17 @@ fn lifted<P: PlantParams, A: Arith>(plant: &P) -> Of<P, Lane<A>> {
 
 /// The parameters as block constants.
 #[inline(always)]
-fn lifted_block<P: PlantParams, A: Arith, const L: usize>(plant: &P) -> Of<P, Block<A, L>> {
+pub(crate) fn lifted_block<P: PlantParams, A: Arith, const L: usize>(
+    plant: &P,
+) -> Of<P, Block<A, L>> {
     plant.params().lift(|_, v| Block::splat(v as f32))
 }
 
 /// A structure-of-arrays block as [`Block`]s, one per component.
 #[inline(always)]
-fn block<A: Arith, const N: usize, const L: usize>(x: &[[f32; L]; N]) -> [Block<A, L>; N] {
+pub(crate) fn block<A: Arith, const N: usize, const L: usize>(
+    x: &[[f32; L]; N],
+) -> [Block<A, L>; N] {
     // A loop, not `array::map` (whose closure is not inlined into the engine's instruction-set
     // wrapper).
     let mut out = [Block::splat(0.0); N];

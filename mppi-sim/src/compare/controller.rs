@@ -11,6 +11,7 @@
 //! smoothing_order = 2
 //! noise_correlation = 0.0  # AR(1) time correlation of the exploration noise
 //! control_rate_weight = 0.0
+//! weights = "joint"        # or "per-vehicle" for the teams of Figs. 9-10 on `batch`
 //! ```
 //!
 //! The keys mean what they mean in a scenario file's `[controller]` (see
@@ -49,6 +50,20 @@ pub struct ControllerSettings {
     pub noise_correlation: f64,
     /// The weight of the control-rate penalty `w dt |du/dt|^2` (0: none).
     pub control_rate_weight: f64,
+    /// Whose cost weighs a team's controls: the team's (`joint`, the paper's), or each
+    /// vehicle's own share for its own rotors (`per-vehicle`, `mppi_core::update::groups`).
+    pub weights: Weights,
+}
+
+/// Whose cost weighs each control channel.
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum Weights {
+    /// Every channel by the rollout's total (Eq. 34).
+    #[default]
+    Joint,
+    /// Each vehicle's channels by its own share of the cost, at its own temperature.
+    PerVehicle,
 }
 
 impl Default for ControllerSettings {
@@ -61,6 +76,7 @@ impl Default for ControllerSettings {
             smoothing_order: 2,
             noise_correlation: 0.0,
             control_rate_weight: 0.0,
+            weights: Weights::Joint,
         }
     }
 }
@@ -116,10 +132,18 @@ impl ControllerSettings {
             .map_err(|e| CompareError::Run(format!("controller.{e}")))?;
         let mppi = Mppi::new(self.apply(params))
             .map_err(|e| CompareError::Run(format!("controller: {e}")))?;
+        let engine = self.engine_kind()?;
+        if self.weights == Weights::PerVehicle && engine != EngineKind::Batch {
+            return Err(CompareError::Run(format!(
+                "controller.weights = \"per-vehicle\" runs on engine = \"batch\" (the SIMD CPU \
+                 engine), not `{engine}`"
+            )));
+        }
         Ok(MppiSetup {
             mppi,
-            engine: self.engine_kind()?,
+            engine,
             passes,
+            weights: self.weights,
         })
     }
 }
@@ -131,12 +155,29 @@ pub struct MppiSetup<const NX: usize, const NU: usize, const N: usize> {
     mppi: Mppi<f64, NX, NU, N>,
     engine: EngineKind,
     passes: Passes,
+    weights: Weights,
 }
 
 impl<const NX: usize, const NU: usize, const N: usize> MppiSetup<NX, NU, N> {
     /// The engine these settings name.
     pub fn kind(&self) -> EngineKind {
         self.engine
+    }
+
+    /// Whose cost weighs each channel.
+    pub fn weights(&self) -> Weights {
+        self.weights
+    }
+
+    /// Refuses weights per vehicle, for an experiment of one vehicle (`what`).
+    pub fn joint_only(&self, what: &str) -> Result<(), CompareError> {
+        match self.weights {
+            Weights::Joint => Ok(()),
+            Weights::PerVehicle => Err(CompareError::Run(format!(
+                "controller.weights = \"per-vehicle\" is for the teams of Figs. 9-10; {what} \
+                 has one vehicle (use \"joint\")"
+            ))),
+        }
     }
 
     /// The parameters of the controller.
@@ -230,6 +271,31 @@ mod tests {
     }
 
     #[test]
+    fn weights_are_joint_unless_per_vehicle_is_asked_for_on_the_simd_engine() {
+        assert_eq!(ControllerSettings::default().weights, Weights::Joint);
+        let p = MppiParams::<f64, 2>::isotropic(0.1, 1.0, 0.02, 100, 1.0);
+        let c = race("weights = \"per-vehicle\"\nengine = \"batch\"")
+            .unwrap()
+            .controller;
+        let setup = c.build::<8, 2, 10>(p).unwrap();
+        assert_eq!(setup.weights(), Weights::PerVehicle);
+        match setup.joint_only("the race car") {
+            Err(CompareError::Run(m)) => assert!(m.contains("controller.weights"), "{m}"),
+            other => panic!("{other:?}"),
+        }
+        let joint = race("weights = \"joint\"").unwrap().controller;
+        assert!(
+            joint
+                .build::<8, 2, 10>(p)
+                .unwrap()
+                .joint_only("the race car")
+                .is_ok()
+        );
+        let e = race("weights = \"each\"").unwrap_err().to_string();
+        assert!(e.contains("per-vehicle"), "{e}");
+    }
+
+    #[test]
     fn bad_settings_name_their_key() {
         assert!(
             race("ess_fractoin = 0.1").is_err(),
@@ -244,6 +310,11 @@ mod tests {
             ("smoothing_window = 4", "controller.smoothing_window"),
             ("noise_correlation = 1.0", "noise_correlation"),
             ("ess_fraction = 1.5", "ess_fraction"),
+            ("weights = \"per-vehicle\"", "controller.weights"),
+            (
+                "weights = \"per-vehicle\"\nengine = \"gpu\"",
+                "controller.weights",
+            ),
         ] {
             let c = race(table).unwrap().controller;
             match c.build::<8, 2, 40>(p) {

@@ -267,6 +267,7 @@ pub fn fly_mppi(
         seed,
     };
     let mut setup = exp.controller.build::<QUAD_NX, QUAD_NU, FOREST_N>(params)?;
+    setup.joint_only("the single quadrotor (Figs. 7-8)")?;
     let grid = forest.grid::<f64>(0.0).map_err(CompareError::from_debug)?;
     let g = forest.config.goal;
     let mut scene = ForestScene::new(grid.view());

@@ -181,6 +181,7 @@ pub fn run_mppi(cfg: &RaceConfig, nu: f64, k: usize, seed: u64) -> Result<RaceRu
         seed,
     };
     let mut setup = cfg.controller.build::<8, 2, RACE_N>(params)?;
+    setup.joint_only("the race car (Figs. 3-5)")?;
     // The scalar engines run `RaceCar` and `RaceTrackCost`, the SIMD CPU and GPU engines the
     // plant both evaluate (`RaceCarLap`, its defaults theirs).
     let plant = match setup.kind() {

@@ -14,24 +14,51 @@ use mppi_core::{MppiParams, Weighting};
 use nalgebra::{SMatrix, SVector, Vector3};
 use serde::Deserialize;
 
-use super::controller::ControllerSettings;
+use super::controller::{ControllerSettings, MppiSetup, Weights};
 use super::stats::wilson;
 use super::team_runs::{RUNS_FILE, RunRow, runs_csv};
 use super::{CompareError, draw, write_file};
 use crate::costs::quadrotor::ForestScene;
 use crate::costs::team::TeamForestCost;
-use crate::engine::EngineKind;
+use crate::engine::batch::GroupAdapter;
 use crate::engine::gpu::GpuSupport;
-use crate::engine::gpu::forest::{gpu_team, sync_team, team_launch};
+use crate::engine::gpu::forest::{gpu_team, sync_team, sync_team_flight, team_flight, team_launch};
+use crate::engine::{BoxedEngine, EngineKind};
 use crate::env::forest::{Forest, ForestConfig, OwnedGrid};
 use crate::experiment::Shard;
 use crate::experiment::hash::fnv1a64;
-use crate::models::quadrotor::{QUAD_NX, Quadrotor};
+use crate::models::quadrotor::{QUAD_NU, QUAD_NX, Quadrotor};
 use crate::models::team::Team;
 use crate::models::team_flight::formation_slot;
 use crate::plot::chart::color;
 use crate::plot::{Chart, Mark, Series};
 use crate::sim::{Monitor, SimError, SimSettings, run_episode};
+
+/// The team's host cost.
+type HostCost<const M: usize, const NX: usize> = TeamForestCost<f64, OwnedGrid<f64>, M, NX>;
+
+/// The engine of the joint weights. The SIMD CPU and GPU engines run the team as a plant
+/// ([`TeamFlight`](crate::models::team_flight::TeamFlight), per vehicle on the GPU when the
+/// noise allows), the scalar ones the team and cost.
+fn joint_engine<'a, const M: usize, const NX: usize, const NU: usize>(
+    setup: &MppiSetup<NX, NU, TEAM_N>,
+    team: Team<f64, M, NX, NU>,
+    quad: &Quadrotor<f64>,
+    cost: HostCost<M, NX>,
+) -> Result<BoxedEngine<'a, HostCost<M, NX>, NX, NU, TEAM_N>, CompareError> {
+    let plant = match setup.kind() {
+        EngineKind::Batch | EngineKind::Gpu => match gpu_team::<_, M, NX, NU>(quad, &cost) {
+            Ok(model) => GpuSupport::Supported {
+                model,
+                sync: sync_team::<OwnedGrid<f64>, M, NX, NU>,
+                launch: team_launch(setup.params()),
+            },
+            Err(gap) => GpuSupport::Missing(gap),
+        },
+        _ => GpuSupport::not_built(),
+    };
+    setup.engine_with(team, cost, plant)
+}
 
 /// Planning horizon: 50 steps = 1 s at 50 Hz.
 pub const TEAM_N: usize = 50;
@@ -238,21 +265,22 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
         cost: cost.clone(),
         x_max: forest.config.area.x_max,
     };
-    // The SIMD CPU and GPU engines run the team as a plant ([`TeamFlight`], per vehicle on the
-    // GPU when the noise allows), the scalar ones the team and cost. Either way the host's cost
-    // is what the hook dates.
-    let plant = match setup.kind() {
-        EngineKind::Batch | EngineKind::Gpu => match gpu_team::<_, M, NX, NU>(&quad, &cost) {
-            Ok(model) => GpuSupport::Supported {
-                model,
-                sync: sync_team::<OwnedGrid<f64>, M, NX, NU>,
-                launch: team_launch(setup.params()),
-            },
-            Err(gap) => GpuSupport::Missing(gap),
-        },
-        _ => GpuSupport::not_built(),
+    // Either way the host's cost is what the hook dates.
+    let mut engine = if setup.weights() == Weights::PerVehicle {
+        // Weights per vehicle: the SIMD engine on the plant itself ([`GroupAdapter`]).
+        let flight = team_flight::<_, M, NX, NU>(&quad, &cost).map_err(CompareError::Run)?;
+        let sync = sync_team_flight::<OwnedGrid<f64>, M, NX, NU>;
+        let adapter = GroupAdapter::<_, _, NX, NU, TEAM_N, M, QUAD_NX, QUAD_NU>::new(
+            flight,
+            cost,
+            sync,
+            setup.params(),
+        )
+        .map_err(|e| CompareError::Run(format!("controller.weights: {e}")))?;
+        Box::new(adapter) as BoxedEngine<'_, _, NX, NU, TEAM_N>
+    } else {
+        joint_engine::<M, NX, NU>(&setup, team, &quad, cost)?
     };
-    let mut engine = setup.engine_with(team, cost, plant)?;
     let mut controller = setup.controller(&mut *engine);
     let x0 = team.stack(&starts);
     let settings = SimSettings {

@@ -15,9 +15,11 @@
 //! `RUST_MIN_STACK` (this workspace's `.cargo/config.toml` sets 16 MiB) or build optimised. A GPU model that is not a plant is refused with
 //! the reason.
 
-use mppi_core::plant::{Plant, PlantModel};
-use mppi_core::{Config, MppiParams, Plan, RolloutEngine, UpdateStatus};
+use mppi_core::plant::{Plant, PlantModel, TeamPlant};
+use mppi_core::update::groups::check_groups;
+use mppi_core::{Config, MppiParams, ParamError, Plan, RolloutEngine, UpdateStatus};
 use mppi_host_gpu::cpu::BatchEngine;
+use mppi_host_gpu::cpu::groups::GroupBuffers;
 use mppi_host_gpu::gpu::WgslPlant;
 use nalgebra::SVector;
 
@@ -155,6 +157,167 @@ where
 {
     fn name(&self) -> &'static str {
         "batch"
+    }
+    fn cost_mut(&mut self) -> &mut C {
+        &mut self.cost
+    }
+}
+
+/// The SIMD CPU engine with weights per vehicle for a team plant of `G` vehicles of `NXV`
+/// states and `NUV` controls ([`BatchEngine::improve_groups`]): each vehicle's channels
+/// weighed by its own share of the rollouts' cost (`[controller] weights = "per-vehicle"`).
+pub struct GroupAdapter<
+    'a,
+    P,
+    C,
+    const NX: usize,
+    const NU: usize,
+    const N: usize,
+    const G: usize,
+    const NXV: usize,
+    const NUV: usize,
+> {
+    engine: BatchEngine<PlantModel<P>, NU, N>,
+    cost: C,
+    sync: PlantSync<'a, C, P>,
+    narrowed: Narrowed<NU, N>,
+    buffers: GroupBuffers<N, G>,
+}
+
+impl<
+    'a,
+    P,
+    C,
+    const NX: usize,
+    const NU: usize,
+    const N: usize,
+    const G: usize,
+    const NXV: usize,
+    const NUV: usize,
+> GroupAdapter<'a, P, C, NX, NU, N, G, NXV, NUV>
+where
+    P: TeamPlant<NX, NU, NXV, NUV> + Sync,
+{
+    /// As [`BatchAdapter::new`], refused (naming the field) when `params` cannot be split by
+    /// vehicle ([`check_groups`]).
+    pub fn new(
+        mut plant: P,
+        cost: C,
+        sync: impl FnMut(&C, &mut P) -> bool + 'a,
+        params: &MppiParams<f64, NU>,
+    ) -> Result<Self, EngineError> {
+        let mut narrowed = Narrowed::new(params)?;
+        check_groups::<f32, NU, NUV, G>(narrowed.config(params)?)
+            .map_err(|e| EngineError(format!("weights per vehicle: {e}")))?;
+        if P::VEHICLES != G {
+            return Err(EngineError(format!(
+                "weights per vehicle: the plant has {} vehicles, the engine {G}",
+                P::VEHICLES
+            )));
+        }
+        let mut sync: PlantSync<'a, C, P> = Box::new(sync);
+        sync(&cost, &mut plant);
+        Ok(Self {
+            engine: BatchEngine::new(PlantModel(plant)),
+            cost,
+            sync,
+            narrowed,
+            buffers: GroupBuffers::default(),
+        })
+    }
+}
+
+/// The `f32` iteration of a [`GroupAdapter`], for the f64 bridge.
+struct Grouped<
+    'e,
+    P,
+    const NU: usize,
+    const N: usize,
+    const G: usize,
+    const NXV: usize,
+    const NUV: usize,
+> {
+    engine: &'e mut BatchEngine<PlantModel<P>, NU, N>,
+    buffers: &'e mut GroupBuffers<N, G>,
+}
+
+impl<
+    P,
+    const NX: usize,
+    const NU: usize,
+    const N: usize,
+    const G: usize,
+    const NXV: usize,
+    const NUV: usize,
+> RolloutEngine<f32, NX, NU, N> for Grouped<'_, P, NU, N, G, NXV, NUV>
+where
+    P: TeamPlant<NX, NU, NXV, NUV> + Sync,
+{
+    type Error = ParamError;
+
+    fn improve(
+        &mut self,
+        config: &Config<f32, NU>,
+        x0: &SVector<f32, NX>,
+        t0: f32,
+        plan: &mut Plan<f32, NU, N>,
+        iteration: u64,
+    ) -> Result<UpdateStatus<f32>, ParamError> {
+        self.engine
+            .improve_groups::<NX, NXV, NUV, G>(config, x0, t0, plan, iteration, self.buffers)
+    }
+}
+
+impl<
+    P,
+    C,
+    const NX: usize,
+    const NU: usize,
+    const N: usize,
+    const G: usize,
+    const NXV: usize,
+    const NUV: usize,
+> RolloutEngine<f64, NX, NU, N> for GroupAdapter<'_, P, C, NX, NU, N, G, NXV, NUV>
+where
+    P: TeamPlant<NX, NU, NXV, NUV> + Sync,
+{
+    type Error = EngineError;
+
+    fn improve(
+        &mut self,
+        config: &Config<f64, NU>,
+        x0: &SVector<f64, NX>,
+        t0: f64,
+        plan: &mut Plan<f64, NU, N>,
+        iteration: u64,
+    ) -> Result<UpdateStatus<f64>, EngineError> {
+        (self.sync)(&self.cost, &mut self.engine.model_mut().0);
+        let mut shaped = Grouped::<P, NU, N, G, NXV, NUV> {
+            engine: &mut self.engine,
+            buffers: &mut self.buffers,
+        };
+        self.narrowed
+            .improve(&mut shaped, config, x0, t0, plan, iteration, |e| {
+                EngineError(format!("weights per vehicle: {e}"))
+            })
+    }
+}
+
+impl<
+    P,
+    C,
+    const NX: usize,
+    const NU: usize,
+    const N: usize,
+    const G: usize,
+    const NXV: usize,
+    const NUV: usize,
+> SimEngine<C, NX, NU, N> for GroupAdapter<'_, P, C, NX, NU, N, G, NXV, NUV>
+where
+    P: TeamPlant<NX, NU, NXV, NUV> + Sync,
+{
+    fn name(&self) -> &'static str {
+        "batch, weights per vehicle"
     }
     fn cost_mut(&mut self) -> &mut C {
         &mut self.cost

@@ -215,7 +215,7 @@ fn run_chunk_impl<M, A, C, const NX: usize, const NU: usize, const N: usize, con
 /// What a block does to its normals before they are scaled: nothing ([`White`]), or the AR(1)
 /// colouring ([`Colour`]). A type, not a flag, so that the white rollout carries no state and
 /// no test.
-trait Colouring<const NU: usize, const L: usize> {
+pub(super) trait Colouring<const NU: usize, const L: usize> {
     /// Whether the rollout is charged the likelihood ratio of time-correlated noise.
     const CORRELATED: bool;
     fn start() -> Self;
@@ -223,7 +223,7 @@ trait Colouring<const NU: usize, const L: usize> {
 }
 
 /// White noise: the normals as they are.
-struct White;
+pub(super) struct White;
 
 impl<const NU: usize, const L: usize> Colouring<NU, L> for White {
     const CORRELATED: bool = false;
@@ -237,7 +237,7 @@ impl<const NU: usize, const L: usize> Colouring<NU, L> for White {
 
 /// The AR(1) colouring of a block's normals (the core's `Ou::step`, unfused as there):
 /// `z_0 = eps_0`, `z_i = a z_{i-1} + b eps_i`.
-struct Colour<const NU: usize, const L: usize> {
+pub(super) struct Colour<const NU: usize, const L: usize> {
     prev: [[f32; L]; NU],
     started: bool,
 }
@@ -330,6 +330,44 @@ fn charge<A: Arith, const NU: usize, const L: usize>(
     }
 }
 
+/// What a rollout records beside its cost-to-go: nothing ([`Joint`]), or each group's share
+/// of it (`super::groups`). A type, not a flag, so that the joint rollout does no extra work.
+pub(super) trait Record<const NX: usize, const NU: usize, const L: usize> {
+    /// Whether the recorder does anything (it then gets every step, terminating or not).
+    const ACTIVE: bool;
+    /// After step `i`'s cost: the state reached, `x`, under plan entry `u` and perturbations
+    /// `du`.
+    fn step<A: Arith>(
+        &mut self,
+        p: &Prepared<NU>,
+        i: usize,
+        x: &[[f32; L]; NX],
+        u: &[f32; NU],
+        du: &[[f32; L]; NU],
+    );
+    /// The final state.
+    fn end<A: Arith>(&mut self, x: &[[f32; L]; NX]);
+}
+
+/// The joint rollout: records nothing.
+pub(super) struct Joint;
+
+impl<const NX: usize, const NU: usize, const L: usize> Record<NX, NU, L> for Joint {
+    const ACTIVE: bool = false;
+    #[inline(always)]
+    fn step<A: Arith>(
+        &mut self,
+        _: &Prepared<NU>,
+        _: usize,
+        _: &[[f32; L]; NX],
+        _: &[f32; NU],
+        _: &[[f32; L]; NU],
+    ) {
+    }
+    #[inline(always)]
+    fn end<A: Arith>(&mut self, _: &[[f32; L]; NX]) {}
+}
+
 /// Simulates rollouts `k0 .. k0 + L` (Algorithm 1 lines 10-13, as the core's `simulate`), with
 /// the normals coloured by `C`.
 #[inline(always)]
@@ -345,6 +383,28 @@ fn simulate_block<
     ctx: &Ctx<'_, M, NX, NU, N>,
     k0: u32,
     out: &mut Block<NU, N, L>,
+) where
+    M: BatchModel<NX, NU, L>,
+{
+    simulate_recorded::<M, A, C, Joint, NX, NU, N, L>(ctx, k0, out, &mut Joint);
+}
+
+/// [`simulate_block`], with recorder `R` shown every step.
+#[inline(always)]
+pub(super) fn simulate_recorded<
+    M,
+    A: Arith,
+    C: Colouring<NU, L>,
+    R: Record<NX, NU, L>,
+    const NX: usize,
+    const NU: usize,
+    const N: usize,
+    const L: usize,
+>(
+    ctx: &Ctx<'_, M, NX, NU, N>,
+    k0: u32,
+    out: &mut Block<NU, N, L>,
+    rec: &mut R,
 ) where
     M: BatchModel<NX, NU, L>,
 {
@@ -365,7 +425,7 @@ fn simulate_block<
     let mut normals = LaneNormals::<L>::new(p.seed, ctx.iteration, k0);
     let mut colour = C::start();
     let mut t = ctx.t0;
-    if M::CAN_TERMINATE {
+    if M::CAN_TERMINATE || R::ACTIVE {
         for i in 0..N {
             let v =
                 sample::<A, C, NU, L>(p, &ctx.plan[i], &mut normals, &mut colour, &mut out.du[i]);
@@ -381,6 +441,7 @@ fn simulate_block<
                 *f |= u32::from(n).wrapping_neg();
             }
             charge::<A, NU, L>(p, &ctx.plan[i], &q, &out.du[i], &mut out.ctg[i]);
+            rec.step::<A>(p, i, &x, &ctx.plan[i], &out.du[i]);
             t += p.dt;
         }
     } else if N > 0 {
@@ -411,6 +472,7 @@ fn simulate_block<
     if C::CORRELATED {
         charge_correlation::<NU, N, L>(p, out);
     }
+    rec.end::<A>(&x);
     // Cost-to-go, backwards, compensated (the core's KahanSum as selects).
     let mut sum = model.terminal::<A>(&x);
     let mut comp = [0.0f32; L];

@@ -26,6 +26,7 @@ use mppi_core::{Accumulator, Config, Plan, RolloutEngine, Sampler, UpdateStatus,
 use rayon::prelude::*;
 
 mod chunk;
+pub mod groups;
 
 pub(crate) use chunk::BaselineArith;
 
