@@ -16,6 +16,7 @@
 pub mod batch;
 pub mod fallback;
 pub mod gpu;
+pub mod groups;
 mod narrow;
 
 use std::fmt;

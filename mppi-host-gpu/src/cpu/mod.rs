@@ -2,6 +2,7 @@
 //!
 //! - [`ThreadedEngine`]: any [`Dynamics`](mppi_core::Dynamics) + [`Cost`](mppi_core::Cost),
 //!   rollouts spread over threads; each rollout is the core's reference rollout.
+//!   [`ThreadedTeamEngine`] is its update per vehicle for a team plant.
 //! - [`BatchEngine`]: models written for [`BatchModel`], rollouts in structure-of-arrays lanes
 //!   of `L` so the compiler vectorises dynamics, costs and noise across rollouts; the widest
 //!   instruction set the processor has is chosen at run time ([`Isa`]).
@@ -27,4 +28,4 @@ pub use isa::Isa;
 pub use noise::LaneNormals;
 pub use plant::Lane;
 pub use pool::{CHUNK, CpuEngineError, Workers};
-pub use threaded::ThreadedEngine;
+pub use threaded::{ThreadedEngine, ThreadedTeamEngine};

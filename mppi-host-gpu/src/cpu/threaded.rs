@@ -7,6 +7,10 @@
 //! With `K <= CHUNK` the plan equals [`ReferenceEngine`](mppi_core::ReferenceEngine)'s bit for bit;
 //! beyond, it differs only by the rounding of the merge, and never with the thread count.
 
+mod team;
+
+pub use team::ThreadedTeamEngine;
+
 use core::convert::Infallible;
 
 use mppi_core::nalgebra::SVector;

@@ -11,7 +11,7 @@
 //! smoothing_order = 2
 //! noise_correlation = 0.0  # AR(1) time correlation of the exploration noise
 //! control_rate_weight = 0.0
-//! weights = "joint"        # or "per-vehicle" for the teams of Figs. 9-10 on `batch`
+//! weights = "joint"        # or "per-vehicle" for the teams of Figs. 9-10 (not on `gpu`)
 //! ```
 //!
 //! The keys mean what they mean in a scenario file's `[controller]` (see
@@ -133,10 +133,10 @@ impl ControllerSettings {
         let mppi = Mppi::new(self.apply(params))
             .map_err(|e| CompareError::Run(format!("controller: {e}")))?;
         let engine = self.engine_kind()?;
-        if self.weights == Weights::PerVehicle && engine != EngineKind::Batch {
+        if self.weights == Weights::PerVehicle && engine == EngineKind::Gpu {
             return Err(CompareError::Run(format!(
-                "controller.weights = \"per-vehicle\" runs on engine = \"batch\" (the SIMD CPU \
-                 engine), not `{engine}`"
+                "controller.weights = \"per-vehicle\" runs on engine = \"reference\", \"cpu\" \
+                 or \"batch\", not `{engine}` (the GPU engine's update is joint)"
             )));
         }
         Ok(MppiSetup {
@@ -271,17 +271,19 @@ mod tests {
     }
 
     #[test]
-    fn weights_are_joint_unless_per_vehicle_is_asked_for_on_the_simd_engine() {
+    fn weights_are_joint_unless_per_vehicle_is_asked_for_on_a_cpu_engine() {
         assert_eq!(ControllerSettings::default().weights, Weights::Joint);
         let p = MppiParams::<f64, 2>::isotropic(0.1, 1.0, 0.02, 100, 1.0);
-        let c = race("weights = \"per-vehicle\"\nengine = \"batch\"")
-            .unwrap()
-            .controller;
-        let setup = c.build::<8, 2, 10>(p).unwrap();
-        assert_eq!(setup.weights(), Weights::PerVehicle);
-        match setup.joint_only("the race car") {
-            Err(CompareError::Run(m)) => assert!(m.contains("controller.weights"), "{m}"),
-            other => panic!("{other:?}"),
+        for engine in ["reference", "cpu", "batch"] {
+            let c = race(&format!("weights = \"per-vehicle\"\nengine = \"{engine}\""))
+                .unwrap()
+                .controller;
+            let setup = c.build::<8, 2, 10>(p).unwrap();
+            assert_eq!(setup.weights(), Weights::PerVehicle, "{engine}");
+            match setup.joint_only("the race car") {
+                Err(CompareError::Run(m)) => assert!(m.contains("controller.weights"), "{m}"),
+                other => panic!("{other:?}"),
+            }
         }
         let joint = race("weights = \"joint\"").unwrap().controller;
         assert!(
@@ -310,7 +312,6 @@ mod tests {
             ("smoothing_window = 4", "controller.smoothing_window"),
             ("noise_correlation = 1.0", "noise_correlation"),
             ("ess_fraction = 1.5", "ess_fraction"),
-            ("weights = \"per-vehicle\"", "controller.weights"),
             (
                 "weights = \"per-vehicle\"\nengine = \"gpu\"",
                 "controller.weights",

@@ -23,7 +23,8 @@ use crate::costs::team::TeamForestCost;
 use crate::engine::batch::GroupAdapter;
 use crate::engine::gpu::GpuSupport;
 use crate::engine::gpu::forest::{gpu_team, sync_team, sync_team_flight, team_flight, team_launch};
-use crate::engine::{BoxedEngine, EngineKind};
+use crate::engine::groups::ScalarGroupAdapter;
+use crate::engine::{BoxedEngine, EngineError, EngineKind};
 use crate::env::forest::{Forest, ForestConfig, OwnedGrid};
 use crate::experiment::Shard;
 use crate::experiment::hash::fnv1a64;
@@ -58,6 +59,41 @@ fn joint_engine<'a, const M: usize, const NX: usize, const NU: usize>(
         _ => GpuSupport::not_built(),
     };
     setup.engine_with(team, cost, plant)
+}
+
+/// The engine of the weights per vehicle: the team plant
+/// ([`TeamFlight`](crate::models::team_flight::TeamFlight)) on the SIMD CPU engine
+/// ([`GroupAdapter`]) or, in `f64`, on the reference and threaded ones ([`ScalarGroupAdapter`]).
+/// The GPU engine's update is joint; `build` refused it.
+fn per_vehicle_engine<'a, const M: usize, const NX: usize, const NU: usize>(
+    setup: &MppiSetup<NX, NU, TEAM_N>,
+    quad: &Quadrotor<f64>,
+    cost: HostCost<M, NX>,
+) -> Result<BoxedEngine<'a, HostCost<M, NX>, NX, NU, TEAM_N>, CompareError> {
+    let flight = team_flight::<_, M, NX, NU>(quad, &cost).map_err(CompareError::Run)?;
+    let sync = sync_team_flight::<OwnedGrid<f64>, M, NX, NU>;
+    let named = |e: EngineError| CompareError::Run(format!("controller.weights: {e}"));
+    Ok(match setup.kind() {
+        EngineKind::Batch => Box::new(
+            GroupAdapter::<_, _, NX, NU, TEAM_N, M, QUAD_NX, QUAD_NU>::new(
+                flight,
+                cost,
+                sync,
+                setup.params(),
+            )
+            .map_err(named)?,
+        ),
+        kind => Box::new(
+            ScalarGroupAdapter::<_, _, NX, NU, TEAM_N, M, QUAD_NX, QUAD_NU>::new(
+                flight,
+                cost,
+                sync,
+                setup.params(),
+                kind != EngineKind::Reference,
+            )
+            .map_err(named)?,
+        ),
+    })
 }
 
 /// Planning horizon: 50 steps = 1 s at 50 Hz.
@@ -267,17 +303,7 @@ pub fn fly_team<const M: usize, const NX: usize, const NU: usize>(
     };
     // Either way the host's cost is what the hook dates.
     let mut engine = if setup.weights() == Weights::PerVehicle {
-        // Weights per vehicle: the SIMD engine on the plant itself ([`GroupAdapter`]).
-        let flight = team_flight::<_, M, NX, NU>(&quad, &cost).map_err(CompareError::Run)?;
-        let sync = sync_team_flight::<OwnedGrid<f64>, M, NX, NU>;
-        let adapter = GroupAdapter::<_, _, NX, NU, TEAM_N, M, QUAD_NX, QUAD_NU>::new(
-            flight,
-            cost,
-            sync,
-            setup.params(),
-        )
-        .map_err(|e| CompareError::Run(format!("controller.weights: {e}")))?;
-        Box::new(adapter) as BoxedEngine<'_, _, NX, NU, TEAM_N>
+        per_vehicle_engine::<M, NX, NU>(&setup, &quad, cost)?
     } else {
         joint_engine::<M, NX, NU>(&setup, team, &quad, cost)?
     };
@@ -692,6 +718,42 @@ mod more_tests {
             }
         }
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// Weights per vehicle fly on the reference and threaded engines: the same flight bit for
+    /// bit within one chunk of rollouts (the threaded engine's update is the core's there),
+    /// and not the joint weights' flight; the GPU engine is refused by field.
+    #[test]
+    fn per_vehicle_weights_fly_the_same_on_the_reference_and_threaded_engines() {
+        let exp = |engine: &str, weights: &str| TeamExperiment {
+            teams: vec![3],
+            rollouts: vec![24],
+            speeds: vec![3.0],
+            seeds: 1,
+            time_limit: 0.2,
+            controller: toml::from_str(&format!(
+                "engine = \"{engine}\"\nweights = \"{weights}\"\ness_fraction = 0.1"
+            ))
+            .unwrap(),
+            ..TeamExperiment::default()
+        };
+        let fly = |engine: &str, weights: &str| {
+            fly_team::<3, 48, 12>(&exp(engine, weights), 24, 3.0, 1).unwrap()
+        };
+        let reference = fly("reference", "per-vehicle");
+        let threaded = fly("cpu", "per-vehicle");
+        assert_eq!(reference.paths, threaded.paths);
+        assert!(
+            reference.paths[0].len() > 5,
+            "{} ticks",
+            reference.paths[0].len()
+        );
+        let joint = fly("reference", "joint");
+        assert_ne!(reference.paths, joint.paths);
+        match fly_team::<3, 48, 12>(&exp("gpu", "per-vehicle"), 24, 3.0, 1) {
+            Err(CompareError::Run(m)) => assert!(m.contains("controller.weights"), "{m}"),
+            other => panic!("{:?}", other.map(|f| f.reason)),
+        }
     }
 
     /// The monitor tells a crash on the ground from one in a trunk and from a collision, and
