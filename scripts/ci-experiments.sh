@@ -51,7 +51,7 @@ cut -d, -f1-3 "$out/smoke/results.csv" > "$out/whole.keys"
 cut -d, -f1-3 "$out/merged/results.csv" > "$out/merged.keys"
 cmp "$out/whole.keys" "$out/merged.keys" || { echo "the merged shards differ from the whole sweep" >&2; exit 1; }
 
-for f in fig3 fig3-averaging fig4-5 fig7-8 fig7-8-averaging fig9-10 fig9-10-averaging fig9-10-per-vehicle; do
+for f in fig3 fig3-averaging fig4-5 fig7-8 fig7-8-averaging fig9-10 fig9-10-averaging fig9-10-per-vehicle fig9-10-per-vehicle-cpu; do
   echo "reduced comparison: $f"
   "$sim" compare \
     "mppi-sim/experiments/compare/$f-ci.toml" --out "$out/$f" > "$out/$f.txt"

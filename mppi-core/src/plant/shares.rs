@@ -329,8 +329,13 @@ mod tests {
     impl TeamPlant<NX, NU, 4, 2> for Duo {
         const VEHICLES: usize = 2;
         const LEADING: usize = 3;
-        fn vehicle_field<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 4], u: &[S; 2], _: S) -> [S; 4] {
-            [x[3], S::constant(0.1) * u[0], u[1], u[0] - p.drag * x[3]]
+        fn vehicle_field<S: ModelScalar>(p: &Of<Self, S>, x: &[S; 4], u: &[S; 2], t: S) -> [S; 4] {
+            [
+                x[3],
+                S::constant(0.1) * u[0],
+                u[1] * t,
+                u[0] - p.drag * x[3],
+            ]
         }
         fn vehicle_running<S: ModelScalar>(
             p: &Of<Self, S>,
