@@ -99,3 +99,59 @@ pub(crate) fn merge_in_order<T: mppi_core::Real, const NU: usize, const N: usize
     }
     Some(first)
 }
+
+/// The update per group of one iteration from its stored shares (`rows[k][g]`, group `g` at
+/// `temperatures[g]`), in chunks of `chunk` rollouts over `workers`: each chunk's
+/// [`GroupedAccumulator`](mppi_core::update::groups::GroupedAccumulator) regenerates its
+/// perturbations from the seed, and the chunks are merged in order, so the plan does not depend
+/// on the thread count (with one chunk it is
+/// [`update_from_group_costs`](mppi_core::update::groups::update_from_group_costs)'s bit for bit).
+pub(crate) fn update_groups_in_chunks<
+    T: mppi_core::Real + Send + Sync,
+    const NU: usize,
+    const W: usize,
+    const N: usize,
+    const G: usize,
+>(
+    workers: &Workers,
+    chunk: usize,
+    config: &mppi_core::Config<T, NU>,
+    plan: &mut mppi_core::Plan<T, NU, N>,
+    iteration: u64,
+    rows: &[[[T; N]; G]],
+    temperatures: [T; G],
+) -> mppi_core::UpdateStatus<T> {
+    use mppi_core::update::groups::{GroupedAccumulator, accumulate_group_costs};
+    use rayon::prelude::*;
+    let weighting = config.params().weighting;
+    let current = *plan;
+    let parts: Vec<GroupedAccumulator<T, W, N, G>> = workers.install(|| {
+        rows.par_chunks(chunk.max(1))
+            .enumerate()
+            .map(|(c, part)| {
+                let mut acc = GroupedAccumulator::new(weighting, temperatures);
+                let first = (c * chunk) as u32;
+                // The seeded source cannot fail.
+                let _ = accumulate_group_costs(
+                    &mut acc,
+                    config,
+                    &mppi_core::SeededNoise,
+                    &current,
+                    iteration,
+                    first,
+                    part,
+                );
+                acc
+            })
+            .collect()
+    });
+    let mut parts = parts.into_iter();
+    let mut merged = parts
+        .next()
+        .unwrap_or_else(|| GroupedAccumulator::new(weighting, temperatures));
+    for part in parts {
+        // The same weighting and temperatures in every chunk: the merge cannot be refused.
+        merged.merge(&part);
+    }
+    merged.apply(plan, config)
+}

@@ -1,7 +1,7 @@
 //! The update per vehicle of a team plant ([`mppi_core::update::groups`]) on the batched engine:
 //! the rollouts once, each vehicle's share of every rollout's cost-to-go recorded beside the
 //! team's by the same rollout loop, each vehicle's temperature fitted to its own totals, and
-//! the chunks' [`GroupedAccumulator`]s merged in order.
+//! the chunks' accumulators merged in order.
 //!
 //! A vehicle's share is its [`TeamPlant::vehicle_running`] and
 //! [`vehicle_terminal`](TeamPlant::vehicle_terminal) cost plus the control terms of its own
@@ -9,12 +9,9 @@
 //! each over its block of `R`): with `Sigma_u` block diagonal over the vehicles
 //! ([`check_groups`]) the shares sum to the team's cost, to rounding.
 
-use mppi_core::SeededNoise;
 use mppi_core::nalgebra::SVector;
 use mppi_core::plant::{PlantModel, TeamPlant, team_positions, vehicle_state};
-use mppi_core::update::groups::{
-    GroupedAccumulator, accumulate_group_costs, check_groups, group_temperatures,
-};
+use mppi_core::update::groups::{check_groups, group_temperatures};
 use mppi_core::{Config, ParamError, Plan, UpdateStatus};
 use rayon::prelude::*;
 
@@ -24,6 +21,7 @@ use crate::cpu::block::Block as Lanes;
 use crate::cpu::isa::Isa;
 use crate::cpu::lanes::{Arith, Fused};
 use crate::cpu::plant::{block, lifted_block};
+use crate::cpu::pool::update_groups_in_chunks;
 
 /// Rollouts per chunk of the update per group (each chunk's accumulators merged in order, so
 /// the plan does not depend on the thread count).
@@ -326,34 +324,15 @@ impl<P, const NU: usize, const N: usize, const L: usize> BatchEngine<PlantModel<
             &mut buffers.rows,
         )?;
         let temps = group_temperatures(config, &buffers.rows, &mut buffers.totals);
-        let weighting = config.params().weighting;
-        let current = *plan;
-        let rows = &buffers.rows;
-        let mut parts: Vec<GroupedAccumulator<f32, NUV, N, G>> = self.workers.install(|| {
-            rows.par_chunks(UPDATE_CHUNK)
-                .enumerate()
-                .map(|(c, part)| {
-                    let mut acc = GroupedAccumulator::new(weighting, temps);
-                    // The seeded source cannot fail.
-                    let first = (c * UPDATE_CHUNK) as u32;
-                    let _ = accumulate_group_costs(
-                        &mut acc,
-                        config,
-                        &SeededNoise,
-                        &current,
-                        iteration,
-                        first,
-                        part,
-                    );
-                    acc
-                })
-                .collect()
-        });
-        let mut merged = GroupedAccumulator::new(weighting, temps);
-        for part in parts.drain(..) {
-            merged.merge(&part);
-        }
-        Ok(merged.apply(plan, config))
+        Ok(update_groups_in_chunks::<f32, NU, NUV, N, G>(
+            &self.workers,
+            UPDATE_CHUNK,
+            config,
+            plan,
+            iteration,
+            &buffers.rows,
+            temps,
+        ))
     }
 }
 

@@ -2,7 +2,7 @@
 //! engine: each rollout is the core's [`simulate_shares`] (the reference rollout, each
 //! vehicle's share of its cost-to-go recorded), chunks of [`CHUNK`] rollouts spread over the
 //! threads, each vehicle's temperature fitted to its own totals, and the chunks'
-//! [`GroupedAccumulator`]s merged in order.
+//! accumulators merged in order.
 //!
 //! With `K <= CHUNK` the plan is [`improve_groups`](mppi_core::plant::improve_groups)'s bit
 //! for bit; beyond, it differs only by the rounding of the merge, never with the thread count.
@@ -10,13 +10,11 @@
 use mppi_core::nalgebra::SVector;
 use mppi_core::plant::{PlantModel, TeamPlant, simulate_shares};
 use mppi_core::scalar::fixed;
-use mppi_core::update::groups::{
-    GroupedAccumulator, accumulate_group_costs, check_groups, group_temperatures,
-};
+use mppi_core::update::groups::{check_groups, group_temperatures};
 use mppi_core::{Config, ParamError, Plan, Real, SeededNoise, UpdateStatus};
 use rayon::prelude::*;
 
-use crate::cpu::pool::{CHUNK, Workers};
+use crate::cpu::pool::{CHUNK, Workers, update_groups_in_chunks};
 
 /// The threaded engine for team plant `P` of `G` vehicles with weights per vehicle, on the
 /// scalar `T`.
@@ -155,37 +153,14 @@ where
         self.rows = rows;
         sampled?;
         let temps = group_temperatures(config, &self.rows, &mut self.totals);
-        let weighting = config.params().weighting;
-        let current = *plan;
-        let rows = &self.rows;
-        let parts: Vec<GroupedAccumulator<T, NUV, N, G>> = self.workers.install(|| {
-            rows.par_chunks(CHUNK)
-                .enumerate()
-                .map(|(c, part)| {
-                    let mut acc = GroupedAccumulator::new(weighting, temps);
-                    let first = (c * CHUNK) as u32;
-                    // The seeded source cannot fail.
-                    let _ = accumulate_group_costs(
-                        &mut acc,
-                        config,
-                        &SeededNoise,
-                        &current,
-                        iteration,
-                        first,
-                        part,
-                    );
-                    acc
-                })
-                .collect()
-        });
-        let mut parts = parts.into_iter();
-        let mut merged = parts
-            .next()
-            .unwrap_or_else(|| GroupedAccumulator::new(weighting, temps));
-        for part in parts {
-            // The same weighting and temperatures in every chunk: the merge cannot be refused.
-            merged.merge(&part);
-        }
-        Ok(merged.apply(plan, config))
+        Ok(update_groups_in_chunks::<T, NU, NUV, N, G>(
+            &self.workers,
+            CHUNK,
+            config,
+            plan,
+            iteration,
+            &self.rows,
+            temps,
+        ))
     }
 }
