@@ -160,3 +160,50 @@ fn a_plan_saturated_at_a_bound_f32_cannot_hold_is_kept() {
     .unwrap();
     saturated_plan_is_kept(&mut engine, params);
 }
+
+/// Weights per vehicle on the GPU engine (each vehicle's share written by the per-vehicle
+/// launch, the update per vehicle on the host) fly a 3-team as the SIMD CPU engine does: the
+/// same `f32` controller on other rounding, so the first ticks' positions agree to 1e-5 m
+/// (2.4e-8 m on lavapipe), and the flight is not the joint weights' one.
+#[test]
+fn per_vehicle_weights_on_the_gpu_engine_fly_as_on_the_simd_engine() {
+    use mppi_sim::compare::controller::{ControllerSettings, Weights};
+    use mppi_sim::compare::team::{TeamExperiment, fly_team};
+    if gpu_common::context("per_vehicle_weights_on_the_gpu_engine").is_none() {
+        return;
+    }
+    let exp = |engine: &str, weights: Weights| TeamExperiment {
+        teams: vec![3],
+        rollouts: vec![64],
+        speeds: vec![3.0],
+        seeds: 1,
+        time_limit: 0.2,
+        collective: 1.0,
+        controller: ControllerSettings {
+            ess_fraction: Some(0.1),
+            engine: engine.into(),
+            weights,
+            ..ControllerSettings::default()
+        },
+        ..TeamExperiment::default()
+    };
+    let fly = |engine: &str, weights: Weights| {
+        fly_team::<3, 48, 12>(&exp(engine, weights), 64, 3.0, 2).unwrap()
+    };
+    let gpu = fly("gpu", Weights::PerVehicle);
+    let simd = fly("batch", Weights::PerVehicle);
+    let joint = fly("gpu", Weights::Joint);
+    assert_eq!(gpu.paths[0].len(), simd.paths[0].len());
+    let mut worst = 0.0f64;
+    for (a, b) in gpu.paths.iter().zip(&simd.paths) {
+        for (p, q) in a.iter().zip(b).take(4) {
+            worst = worst.max((p - q).norm());
+        }
+    }
+    eprintln!("per-vehicle weights: worst |x_gpu - x_simd| over 3 ticks {worst:e} m");
+    assert!(worst <= 1e-5, "{worst:e} m");
+    assert_ne!(
+        gpu.paths, joint.paths,
+        "the weights per vehicle are not the joint ones"
+    );
+}

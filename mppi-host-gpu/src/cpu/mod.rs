@@ -17,7 +17,7 @@ mod isa;
 pub mod lanes;
 mod noise;
 mod plant;
-mod pool;
+pub(crate) mod pool;
 mod reduce;
 mod stored;
 mod threaded;

@@ -11,7 +11,7 @@
 //! smoothing_order = 2
 //! noise_correlation = 0.0  # AR(1) time correlation of the exploration noise
 //! control_rate_weight = 0.0
-//! weights = "joint"        # or "per-vehicle" for the teams of Figs. 9-10 (not on `gpu`)
+//! weights = "joint"        # or "per-vehicle" for the teams of Figs. 9-10
 //! ```
 //!
 //! The keys mean what they mean in a scenario file's `[controller]` (see
@@ -133,12 +133,6 @@ impl ControllerSettings {
         let mppi = Mppi::new(self.apply(params))
             .map_err(|e| CompareError::Run(format!("controller: {e}")))?;
         let engine = self.engine_kind()?;
-        if self.weights == Weights::PerVehicle && engine == EngineKind::Gpu {
-            return Err(CompareError::Run(format!(
-                "controller.weights = \"per-vehicle\" runs on engine = \"reference\", \"cpu\" \
-                 or \"batch\", not `{engine}` (the GPU engine's update is joint)"
-            )));
-        }
         Ok(MppiSetup {
             mppi,
             engine,
@@ -271,10 +265,10 @@ mod tests {
     }
 
     #[test]
-    fn weights_are_joint_unless_per_vehicle_is_asked_for_on_a_cpu_engine() {
+    fn weights_are_joint_unless_per_vehicle_is_asked_for() {
         assert_eq!(ControllerSettings::default().weights, Weights::Joint);
         let p = MppiParams::<f64, 2>::isotropic(0.1, 1.0, 0.02, 100, 1.0);
-        for engine in ["reference", "cpu", "batch"] {
+        for engine in ["reference", "cpu", "batch", "gpu"] {
             let c = race(&format!("weights = \"per-vehicle\"\nengine = \"{engine}\""))
                 .unwrap()
                 .controller;
@@ -312,10 +306,6 @@ mod tests {
             ("smoothing_window = 4", "controller.smoothing_window"),
             ("noise_correlation = 1.0", "noise_correlation"),
             ("ess_fraction = 1.5", "ess_fraction"),
-            (
-                "weights = \"per-vehicle\"\nengine = \"gpu\"",
-                "controller.weights",
-            ),
         ] {
             let c = race(table).unwrap().controller;
             match c.build::<8, 2, 40>(p) {

@@ -23,6 +23,7 @@ use crate::costs::team::TeamForestCost;
 use crate::engine::batch::GroupAdapter;
 use crate::engine::gpu::GpuSupport;
 use crate::engine::gpu::forest::{gpu_team, sync_team, sync_team_flight, team_flight, team_launch};
+use crate::engine::gpu::groups::GpuGroupAdapter;
 use crate::engine::groups::ScalarGroupAdapter;
 use crate::engine::{BoxedEngine, EngineError, EngineKind};
 use crate::env::forest::{Forest, ForestConfig, OwnedGrid};
@@ -34,6 +35,7 @@ use crate::models::team_flight::formation_slot;
 use crate::plot::chart::color;
 use crate::plot::{Chart, Mark, Series};
 use crate::sim::{Monitor, SimError, SimSettings, run_episode};
+use mppi_host_gpu::select::{DeviceChoice, Selection, select_engine};
 
 /// The team's host cost.
 type HostCost<const M: usize, const NX: usize> = TeamForestCost<f64, OwnedGrid<f64>, M, NX>;
@@ -63,16 +65,35 @@ fn joint_engine<'a, const M: usize, const NX: usize, const NU: usize>(
 
 /// The engine of the weights per vehicle: the team plant
 /// ([`TeamFlight`](crate::models::team_flight::TeamFlight)) on the SIMD CPU engine
-/// ([`GroupAdapter`]) or, in `f64`, on the reference and threaded ones ([`ScalarGroupAdapter`]).
-/// The GPU engine's update is joint; `build` refused it.
+/// ([`GroupAdapter`]), on the GPU's per-vehicle launch ([`GpuGroupAdapter`]) or, in `f64`, on
+/// the reference and threaded engines ([`ScalarGroupAdapter`]).
 fn per_vehicle_engine<'a, const M: usize, const NX: usize, const NU: usize>(
     setup: &MppiSetup<NX, NU, TEAM_N>,
     quad: &Quadrotor<f64>,
     cost: HostCost<M, NX>,
 ) -> Result<BoxedEngine<'a, HostCost<M, NX>, NX, NU, TEAM_N>, CompareError> {
+    let named = |e: EngineError| CompareError::Run(format!("controller.weights: {e}"));
+    if setup.kind() == EngineKind::Gpu {
+        let model = gpu_team::<_, M, NX, NU>(quad, &cost).map_err(CompareError::Run)?;
+        let selection = select_engine(DeviceChoice::Gpu)
+            .map_err(|e| CompareError::Run(format!("controller.engine = \"gpu\": {e}")))?;
+        let Selection::Gpu(ctx) = &selection else {
+            return Err(CompareError::Run(
+                "controller.engine = \"gpu\": no GPU was selected".into(),
+            ));
+        };
+        let adapter = GpuGroupAdapter::<_, _, NX, NU, TEAM_N, M, QUAD_NU>::new(
+            ctx,
+            model,
+            cost,
+            sync_team::<OwnedGrid<f64>, M, NX, NU>,
+            setup.params(),
+        )
+        .map_err(named)?;
+        return Ok(Box::new(adapter));
+    }
     let flight = team_flight::<_, M, NX, NU>(quad, &cost).map_err(CompareError::Run)?;
     let sync = sync_team_flight::<OwnedGrid<f64>, M, NX, NU>;
-    let named = |e: EngineError| CompareError::Run(format!("controller.weights: {e}"));
     Ok(match setup.kind() {
         EngineKind::Batch => Box::new(
             GroupAdapter::<_, _, NX, NU, TEAM_N, M, QUAD_NX, QUAD_NU>::new(
@@ -722,7 +743,7 @@ mod more_tests {
 
     /// Weights per vehicle fly on the reference and threaded engines: the same flight bit for
     /// bit within one chunk of rollouts (the threaded engine's update is the core's there),
-    /// and not the joint weights' flight; the GPU engine is refused by field.
+    /// and not the joint weights' flight.
     #[test]
     fn per_vehicle_weights_fly_the_same_on_the_reference_and_threaded_engines() {
         let exp = |engine: &str, weights: &str| TeamExperiment {
@@ -750,10 +771,6 @@ mod more_tests {
         );
         let joint = fly("reference", "joint");
         assert_ne!(reference.paths, joint.paths);
-        match fly_team::<3, 48, 12>(&exp("gpu", "per-vehicle"), 24, 3.0, 1) {
-            Err(CompareError::Run(m)) => assert!(m.contains("controller.weights"), "{m}"),
-            other => panic!("{:?}", other.map(|f| f.reason)),
-        }
     }
 
     /// The monitor tells a crash on the ground from one in a trunk and from a collision, and

@@ -8,6 +8,7 @@
 //! iteration ([`forest`] has the forest scenes' mapping and syncs).
 
 pub mod forest;
+pub mod groups;
 
 use mppi_core::{Config, MppiParams, Plan, RolloutEngine, UpdateStatus};
 use mppi_host_gpu::gpu::{GpuContext, GpuEngine, GpuEngineOptions, GpuModel, Launch};

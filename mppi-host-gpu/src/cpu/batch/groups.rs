@@ -25,7 +25,7 @@ use crate::cpu::pool::update_groups_in_chunks;
 
 /// Rollouts per chunk of the update per group (each chunk's accumulators merged in order, so
 /// the plan does not depend on the thread count).
-const UPDATE_CHUNK: usize = 256;
+pub(crate) const UPDATE_CHUNK: usize = 256;
 
 /// Each vehicle's share of one block's step costs, recorded as the rollout runs (vehicles of
 /// `NXV` states and `NUV` controls).
@@ -211,11 +211,11 @@ where
 }
 
 /// The buffers of the update per group, kept between iterations: each rollout's shares and one
-/// group's totals for the temperature's fit.
+/// group's totals for the temperature's fit (the SIMD and GPU engines').
 #[derive(Debug, Default)]
 pub struct GroupBuffers<const N: usize, const G: usize> {
-    rows: Vec<[[f32; N]; G]>,
-    totals: Vec<f32>,
+    pub(crate) rows: Vec<[[f32; N]; G]>,
+    pub(crate) totals: Vec<f32>,
 }
 
 impl<const N: usize, const G: usize> GroupBuffers<N, G> {

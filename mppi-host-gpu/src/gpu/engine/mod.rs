@@ -8,6 +8,7 @@
 
 use mppi_core::{Config, Plan, RolloutEngine, UpdateStatus, Weighting, nalgebra::SVector};
 
+mod groups;
 mod readback;
 mod shader;
 
@@ -46,7 +47,7 @@ impl Default for GpuEngineOptions {
 }
 
 /// Words of the configuration block before the matrices.
-const CFG_HEAD: usize = 12;
+const CFG_HEAD: usize = 13;
 /// Words of the step block before `x0`.
 const STEP_HEAD: usize = 4;
 /// Words of the status after the plan in the output.
@@ -110,6 +111,8 @@ pub struct GpuEngine<M, const NX: usize, const NU: usize, const N: usize> {
     cfg_words: Vec<u32>,
     step_words: Vec<u32>,
     last_k: u32,
+    /// Whether the next run writes each vehicle's share (weights per vehicle).
+    record_groups: bool,
 }
 
 impl<M, const NX: usize, const NU: usize, const N: usize> std::fmt::Debug
@@ -243,7 +246,17 @@ where
         if !g.is_empty() {
             ctx.queue().write_buffer(&grid, 0, bytemuck::cast_slice(&g));
         }
-        let bufs = Self::alloc(ctx, &bgl, &inb, &work, &params, &grid, config.rollouts())?;
+        let rows = Self::cost_rows(&model, options.launch);
+        let bufs = Self::alloc(
+            ctx,
+            &bgl,
+            &inb,
+            &work,
+            &params,
+            &grid,
+            config.rollouts(),
+            rows,
+        )?;
         Ok(Self {
             ctx: ctx.clone(),
             grid_len: g.len(),
@@ -266,6 +279,7 @@ where
             cfg_words: Vec::new(),
             step_words: Vec::new(),
             last_k: 0,
+            record_groups: false,
         })
     }
 
@@ -286,6 +300,16 @@ where
         Ok(())
     }
 
+    /// Rows of `N` costs per rollout in the cost buffer: the team's, then in the per-vehicle
+    /// launch each vehicle's share (weights per vehicle).
+    fn cost_rows(model: &M, launch: Launch) -> u64 {
+        match (launch, model.vehicles()) {
+            (Launch::PerVehicle, Some(b)) => 1 + b.vehicles as u64,
+            _ => 1,
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
     fn alloc(
         ctx: &GpuContext,
         bgl: &wgpu::BindGroupLayout,
@@ -294,12 +318,19 @@ where
         params: &wgpu::Buffer,
         grid: &wgpu::Buffer,
         k: u32,
+        rows: u64,
     ) -> Result<Buffers, GpuError> {
         let lim = ctx.limits();
         let cost_bytes = u64::from(k) * N as u64 * 4;
         let du_bytes = cost_bytes * NU as u64;
         let max = lim.max_storage_buffer_binding_size.min(lim.max_buffer_size);
         GpuContext::fits("cost buffer K * N * 4 (bytes)", cost_bytes, max)?;
+        let cost_bytes = cost_bytes * rows;
+        GpuContext::fits(
+            "cost buffer with each vehicle's share K * N * (1 + M) * 4 (bytes)",
+            cost_bytes,
+            max,
+        )?;
         GpuContext::fits("perturbation buffer K * N * NU * 4 (bytes)", du_bytes, max)?;
         use wgpu::BufferUsages as U;
         let costs = buffer(ctx, "costs", cost_bytes, U::STORAGE | U::COPY_SRC);
@@ -384,6 +415,8 @@ where
             config.colored().half_inv_nu().to_bits(),
             // The adaptive temperature's target ESS (0: none).
             config.ess_target().unwrap_or(0.0).to_bits(),
+            // Whether the vehicles write their shares (weights per vehicle).
+            u32::from(self.record_groups),
         ]);
         let l = config.noise_chol();
         let r = config.control_weight();
@@ -492,6 +525,7 @@ where
                 &self.params,
                 &self.grid,
                 k,
+                Self::cost_rows(&self.model, self.options.launch),
             )?;
         }
         let changed = self.pack_config(config);

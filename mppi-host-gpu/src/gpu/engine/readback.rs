@@ -130,7 +130,7 @@ where
 {
     /// Runs the first `end` rollouts of `iteration` on the device (`config` with `end`
     /// rollouts).
-    fn run_first(
+    pub(super) fn run_first(
         &mut self,
         config: &Config<f32, NU>,
         x0: &SVector<f32, NX>,

@@ -27,7 +27,7 @@ where
              const CFG_COEFF: u32 = 3u;\nconst CFG_K: u32 = 4u;\nconst CFG_WEIGHTING: u32 = 5u;\n\
              const CFG_RATE: u32 = 6u;\nconst CFG_CORR: u32 = 7u;\nconst CFG_CORR_B: u32 = 8u;\n\
              const CFG_CORR_INV_B2: u32 = 9u;\nconst CFG_HALF_INV_NU: u32 = 10u;\n\
-             const CFG_ESS_TARGET: u32 = 11u;\n\
+             const CFG_ESS_TARGET: u32 = 11u;\nconst CFG_GROUPS: u32 = 12u;\n\
              const CFG_CHOL: u32 = {chol}u;\nconst CFG_R: u32 = {r}u;\nconst CFG_UMIN: u32 = {umin}u;\n\
              const CFG_UMAX: u32 = {umax}u;\nconst OFF_STEP: u32 = {step}u;\nconst OFF_X0: u32 = {x0}u;\n\
              const OFF_PLAN: u32 = {plan}u;\nconst W_SLOTS: u32 = 0u;\nconst W_MEAN: u32 = {wm}u;\n\

@@ -15,10 +15,15 @@ fn fin(i: u32) -> f32 {
 // Compensated (Kahan-Babuska-Neumaier) backward sum of rollout k's step costs, in place:
 // costs[i] <- phi + sum_{j >= i} c_j, as mppi_core::rollout::KahanSum.
 fn cost_to_go(k: u32, kk: u32, terminal: f32) {
+    cost_to_go_rows(k, kk, 0u, terminal);
+}
+
+// The same over the N rows from row0 (a vehicle's share of the cost, weights per vehicle).
+fn cost_to_go_rows(k: u32, kk: u32, row0: u32, terminal: f32) {
     var s = terminal;
     var comp = 0.0;
     for (var i = N; i > 0u; i--) {
-        let idx = (i - 1u) * kk + k;
+        let idx = (row0 + i - 1u) * kk + k;
         let c = costs[idx];
         let t = s + c;
         if (abs(s) >= abs(c)) {

@@ -3,6 +3,8 @@
 // shares in workgroup memory. Each vehicle reads its own channels of the rollout's one noise
 // stream by jumping ahead (pcg_advance), so the perturbations are those of the per-rollout
 // mode and of the core, bit for bit in the integer stream.
+// With CFG_GROUPS set (weights per vehicle), vehicle j also writes its own share of each step's
+// cost to rows N (j + 1) .. N (j + 2) of `costs` and sums them backwards with its terminal share.
 
 var<workgroup> team_pos_wg: array<vec3<f32>, WGB>;
 var<workgroup> share_wg: array<f32, WGB>;
@@ -46,6 +48,7 @@ fn rollout(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) 
     workgroupBarrier();
     let rate = fin(CFG_RATE);
     let corr = fin(CFG_CORR);
+    let record = inb[CFG_GROUPS] != 0u;
     var previous: array<f32, NUV>;
     var z_prev: array<f32, NUV>;
     var du_prev: array<f32, NUV>;
@@ -135,8 +138,12 @@ fn rollout(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) 
             corr_share = (a - m * fin(CFG_CORR_INV_B2)) * fin(CFG_HALF_INV_NU);
         }
         du_prev = du;
-        share_wg[lane] = vehicle_running(j, &x, i) + (coeff * a + b + 0.5 * cc) + rate_share
+        let share = vehicle_running(j, &x, i) + (coeff * a + b + 0.5 * cc) + rate_share
             + corr_share;
+        share_wg[lane] = share;
+        if (record && live) {
+            costs[((j + 1u) * N + i) * kk + k] = dt * share;
+        }
         term_wg[lane] = select(0u, 1u, !frozen && vehicle_terminated(j, &x, i + 1u));
         workgroupBarrier();
         var total = 0.0;
@@ -151,7 +158,11 @@ fn rollout(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) 
     }
     // Lane 0 has read the last step's shares before anyone overwrites them.
     workgroupBarrier();
-    share_wg[lane] = vehicle_terminal(j, &x);
+    let phi_j = vehicle_terminal(j, &x);
+    share_wg[lane] = phi_j;
+    if (record && live) {
+        cost_to_go_rows(k, kk, (j + 1u) * N, phi_j);
+    }
     workgroupBarrier();
     var phi = 0.0;
     for (var l = 0u; l < M; l++) {

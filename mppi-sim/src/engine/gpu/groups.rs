@@ -1,0 +1,160 @@
+//! The GPU engine with weights per vehicle for a team (`[controller] weights = "per-vehicle"`,
+//! `engine = "gpu"`): the per-vehicle launch writes each vehicle's share of the rollouts' cost,
+//! the host fits each vehicle's temperature and updates its channels
+//! ([`GpuEngine::improve_groups`]), through the f64 <-> f32 bridge of [`GpuAdapter`](super::GpuAdapter).
+
+use mppi_core::{Config, MppiParams, Plan, RolloutEngine, UpdateStatus};
+use mppi_host_gpu::cpu::groups::GroupBuffers;
+use mppi_host_gpu::gpu::{GpuContext, GpuEngine, GpuEngineOptions, GpuError, GpuModel, Launch};
+use nalgebra::SVector;
+
+use crate::engine::narrow::Narrowed;
+use crate::engine::{EngineError, SimEngine};
+
+/// The GPU engine for team model `M` of `G` vehicles of `NUV` controls with the host's f64 cost
+/// `C`, each vehicle weighed by its own share.
+pub struct GpuGroupAdapter<
+    M,
+    C,
+    const NX: usize,
+    const NU: usize,
+    const N: usize,
+    const G: usize,
+    const NUV: usize,
+> {
+    engine: GpuEngine<M, NX, NU, N>,
+    cost: C,
+    sync: fn(&C, &mut M) -> bool,
+    narrowed: Narrowed<NU, N>,
+    buffers: GroupBuffers<N, G>,
+}
+
+impl<M, C, const NX: usize, const NU: usize, const N: usize, const G: usize, const NUV: usize>
+    GpuGroupAdapter<M, C, NX, NU, N, G, NUV>
+where
+    M: GpuModel<NX, NU> + Clone,
+{
+    /// The per-vehicle GPU engine on `ctx`, sized for `params`; refused (naming the field) when
+    /// `params` cannot be split by vehicle or the model has no per-vehicle layout of `G`
+    /// vehicles.
+    pub fn new(
+        ctx: &GpuContext,
+        mut model: M,
+        cost: C,
+        sync: fn(&C, &mut M) -> bool,
+        params: &MppiParams<f64, NU>,
+    ) -> Result<Self, EngineError> {
+        let mut narrowed = Narrowed::new(params)?;
+        let config = *narrowed.config(params)?;
+        mppi_core::update::groups::check_groups::<f32, NU, NUV, G>(&config)
+            .map_err(|e| EngineError(format!("weights per vehicle: {e}")))?;
+        match model.vehicles() {
+            Some(b) if b.vehicles == G && b.nuv == NUV => {}
+            other => {
+                return Err(EngineError(format!(
+                    "weights per vehicle: the GPU model has {:?} vehicles of controls, the \
+                     engine {G} of {NUV}",
+                    other.map(|b| (b.vehicles, b.nuv))
+                )));
+            }
+        }
+        sync(&cost, &mut model);
+        let options = GpuEngineOptions {
+            launch: Launch::PerVehicle,
+            ..GpuEngineOptions::default()
+        };
+        let engine =
+            GpuEngine::new(ctx, model, &config, options).map_err(|e| EngineError(e.to_string()))?;
+        Ok(Self {
+            engine,
+            cost,
+            sync,
+            narrowed,
+            buffers: GroupBuffers::default(),
+        })
+    }
+
+    /// The wrapped GPU engine.
+    pub fn gpu(&self) -> &GpuEngine<M, NX, NU, N> {
+        &self.engine
+    }
+}
+
+/// The `f32` iteration of a [`GpuGroupAdapter`], for the f64 bridge.
+struct Grouped<
+    'e,
+    M,
+    const NX: usize,
+    const NU: usize,
+    const N: usize,
+    const G: usize,
+    const NUV: usize,
+> {
+    engine: &'e mut GpuEngine<M, NX, NU, N>,
+    buffers: &'e mut GroupBuffers<N, G>,
+}
+
+impl<M, const NX: usize, const NU: usize, const N: usize, const G: usize, const NUV: usize>
+    RolloutEngine<f32, NX, NU, N> for Grouped<'_, M, NX, NU, N, G, NUV>
+where
+    M: GpuModel<NX, NU>,
+{
+    type Error = GpuError;
+
+    fn improve(
+        &mut self,
+        config: &Config<f32, NU>,
+        x0: &SVector<f32, NX>,
+        t0: f32,
+        plan: &mut Plan<f32, NU, N>,
+        iteration: u64,
+    ) -> Result<UpdateStatus<f32>, GpuError> {
+        self.engine
+            .improve_groups::<NUV, G>(config, x0, t0, plan, iteration, self.buffers)
+    }
+}
+
+impl<M, C, const NX: usize, const NU: usize, const N: usize, const G: usize, const NUV: usize>
+    RolloutEngine<f64, NX, NU, N> for GpuGroupAdapter<M, C, NX, NU, N, G, NUV>
+where
+    M: GpuModel<NX, NU> + Clone,
+{
+    type Error = EngineError;
+
+    fn improve(
+        &mut self,
+        config: &Config<f64, NU>,
+        x0: &SVector<f64, NX>,
+        t0: f64,
+        plan: &mut Plan<f64, NU, N>,
+        iteration: u64,
+    ) -> Result<UpdateStatus<f64>, EngineError> {
+        let mut model = self.engine.model().clone();
+        if (self.sync)(&self.cost, &mut model) {
+            self.engine
+                .set_model(model)
+                .map_err(|e| EngineError(e.to_string()))?;
+        }
+        let mut shaped = Grouped::<M, NX, NU, N, G, NUV> {
+            engine: &mut self.engine,
+            buffers: &mut self.buffers,
+        };
+        self.narrowed
+            .improve(&mut shaped, config, x0, t0, plan, iteration, |e| {
+                EngineError(format!("weights per vehicle: {e}"))
+            })
+    }
+}
+
+impl<M, C, const NX: usize, const NU: usize, const N: usize, const G: usize, const NUV: usize>
+    SimEngine<C, NX, NU, N> for GpuGroupAdapter<M, C, NX, NU, N, G, NUV>
+where
+    M: GpuModel<NX, NU> + Clone,
+{
+    fn name(&self) -> &'static str {
+        "gpu, weights per vehicle"
+    }
+    fn cost_mut(&mut self) -> &mut C {
+        &mut self.cost
+    }
+}
