@@ -11,7 +11,7 @@
 //! smoothing_order = 2
 //! noise_correlation = 0.0  # AR(1) time correlation of the exploration noise
 //! control_rate_weight = 0.0
-//! weights = "joint"        # or "per-vehicle" for the teams of Figs. 9-10
+//! weights = "joint"        # or "per-vehicle" for the teams of Figs. 9-10 (any engine)
 //! ```
 //!
 //! The keys mean what they mean in a scenario file's `[controller]` (see
