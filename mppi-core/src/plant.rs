@@ -85,7 +85,7 @@ use crate::{Cost, Dynamics, Real};
 mod shares;
 mod team;
 
-pub use shares::{improve_groups, simulate_shares};
+pub use shares::{check_team, improve_groups, simulate_shares};
 pub use team::{TeamPlant, team_positions, team_state_index, vehicle_state};
 
 /// The arithmetic a [`Plant`] is written in: one number, a lane of numbers, or a WGSL

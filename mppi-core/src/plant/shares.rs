@@ -25,12 +25,44 @@ use crate::scalar::fixed;
 use crate::update::groups::{check_groups, group_temperatures, update_from_group_costs};
 use crate::{Config, Cost, Dynamics, ParamError, Plan, Real, UpdateStatus};
 
+/// Checks that team plant `P` and `config` split into `G` vehicles of `NUV` controls for the
+/// update per vehicle: [`check_groups`], and `P` has `G` vehicles.
+///
+/// # Errors
+/// [`ParamError::GroupLayout`] for the layout or the plant's vehicle count,
+/// [`ParamError::NotBlockDiagonal`] when `Sigma_u` couples two vehicles.
+pub fn check_team<
+    P,
+    T,
+    const NX: usize,
+    const NU: usize,
+    const NXV: usize,
+    const NUV: usize,
+    const G: usize,
+>(
+    config: &Config<T, NU>,
+) -> Result<(), ParamError>
+where
+    P: TeamPlant<NX, NU, NXV, NUV>,
+    T: Real,
+{
+    check_groups::<T, NU, NUV, G>(config)?;
+    if P::VEHICLES != G {
+        return Err(ParamError::GroupLayout {
+            channels: NU,
+            groups: G,
+            width: NUV,
+        });
+    }
+    Ok(())
+}
+
 /// Simulates rollout `k` of `iteration` as [`simulate_with`](crate::rollout::simulate_with)
 /// does (the same states, the same clamped perturbations, written to `du`), and writes vehicle
 /// `g`'s cost-to-go to `rows[g]` (`rows[g][0]` its total). Returns the sum of the vehicles'
 /// totals, the team's `S~_0` to rounding.
 ///
-/// Only the first `min(G, VEHICLES)` rows are written; run [`check_groups`] on `config` first
+/// Only the first `min(G, VEHICLES)` rows are written; run [`check_team`] on `config` first
 /// (the shares do not sum to the team's cost when `R` couples two vehicles).
 ///
 /// # Errors
@@ -172,14 +204,7 @@ where
     P: TeamPlant<NX, NU, NXV, NUV>,
     T: Real,
 {
-    check_groups::<T, NU, NUV, G>(config)?;
-    if P::VEHICLES != G {
-        return Err(ParamError::GroupLayout {
-            channels: NU,
-            groups: G,
-            width: NUV,
-        });
-    }
+    check_team::<P, T, NX, NU, NXV, NUV, G>(config)?;
     let k = config.rollouts() as usize;
     let room = if config.ess_target().is_some() {
         rows.len().min(scratch.len())

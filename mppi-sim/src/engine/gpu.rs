@@ -84,6 +84,25 @@ where
     }
 }
 
+/// Runs a scenario's `sync` on a copy of the engine's model and uploads the copy when it changed
+/// something.
+fn sync_model<M, C, const NX: usize, const NU: usize, const N: usize>(
+    engine: &mut GpuEngine<M, NX, NU, N>,
+    cost: &C,
+    sync: fn(&C, &mut M) -> bool,
+) -> Result<(), EngineError>
+where
+    M: GpuModel<NX, NU> + Clone,
+{
+    let mut model = engine.model().clone();
+    if sync(cost, &mut model) {
+        engine
+            .set_model(model)
+            .map_err(|e| EngineError(e.to_string()))?;
+    }
+    Ok(())
+}
+
 impl<M, C, const NX: usize, const NU: usize, const N: usize> RolloutEngine<f64, NX, NU, N>
     for GpuAdapter<M, C, NX, NU, N>
 where
@@ -99,12 +118,7 @@ where
         plan: &mut Plan<f64, NU, N>,
         iteration: u64,
     ) -> Result<UpdateStatus<f64>, EngineError> {
-        let mut model = self.engine.model().clone();
-        if (self.sync)(&self.cost, &mut model) {
-            self.engine
-                .set_model(model)
-                .map_err(|e| EngineError(e.to_string()))?;
-        }
+        sync_model(&mut self.engine, &self.cost, self.sync)?;
         self.narrowed
             .improve(&mut self.engine, config, x0, t0, plan, iteration, |e| {
                 EngineError(e.to_string())

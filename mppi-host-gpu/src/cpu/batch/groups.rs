@@ -7,11 +7,11 @@
 //! [`vehicle_terminal`](TeamPlant::vehicle_terminal) cost plus the control terms of its own
 //! channels (the `u^T R du` terms, the control-rate penalty and the time-correlation term,
 //! each over its block of `R`): with `Sigma_u` block diagonal over the vehicles
-//! ([`check_groups`]) the shares sum to the team's cost, to rounding.
+//! ([`check_team`]) the shares sum to the team's cost, to rounding.
 
 use mppi_core::nalgebra::SVector;
-use mppi_core::plant::{PlantModel, TeamPlant, team_positions, vehicle_state};
-use mppi_core::update::groups::{check_groups, group_temperatures};
+use mppi_core::plant::{PlantModel, TeamPlant, check_team, team_positions, vehicle_state};
+use mppi_core::update::groups::group_temperatures;
 use mppi_core::{Config, ParamError, Plan, UpdateStatus};
 use rayon::prelude::*;
 
@@ -21,11 +21,11 @@ use crate::cpu::block::Block as Lanes;
 use crate::cpu::isa::Isa;
 use crate::cpu::lanes::{Arith, Fused};
 use crate::cpu::plant::{block, lifted_block};
-use crate::cpu::pool::update_groups_in_chunks;
+use crate::cpu::pool::{Workers, update_groups_in_chunks};
 
 /// Rollouts per chunk of the update per group (each chunk's accumulators merged in order, so
 /// the plan does not depend on the thread count).
-pub(crate) const UPDATE_CHUNK: usize = 256;
+const UPDATE_CHUNK: usize = 256;
 
 /// Each vehicle's share of one block's step costs, recorded as the rollout runs (vehicles of
 /// `NXV` states and `NUV` controls).
@@ -223,6 +223,33 @@ impl<const N: usize, const G: usize> GroupBuffers<N, G> {
     pub fn rows(&self) -> &[[[f32; N]; G]] {
         &self.rows
     }
+
+    /// Sized for `k` rollouts.
+    pub(crate) fn resize(&mut self, k: usize) {
+        self.rows.resize(k, [[0.0; N]; G]);
+        self.totals.resize(k, 0.0);
+    }
+
+    /// The update per group from the shares held: each group's temperature
+    /// ([`group_temperatures`]), then the chunked update on `workers`.
+    pub(crate) fn update<const NU: usize, const W: usize>(
+        &mut self,
+        workers: &Workers,
+        config: &Config<f32, NU>,
+        plan: &mut Plan<f32, NU, N>,
+        iteration: u64,
+    ) -> UpdateStatus<f32> {
+        let temps = group_temperatures(config, &self.rows, &mut self.totals);
+        update_groups_in_chunks::<f32, NU, W, N, G>(
+            workers,
+            UPDATE_CHUNK,
+            config,
+            plan,
+            iteration,
+            &self.rows,
+            temps,
+        )
+    }
 }
 
 impl<P, const NU: usize, const N: usize, const L: usize> BatchEngine<PlantModel<P>, NU, N, L> {
@@ -253,14 +280,7 @@ impl<P, const NU: usize, const N: usize, const L: usize> BatchEngine<PlantModel<
     where
         P: TeamPlant<NX, NU, NXV, NUV> + Sync,
     {
-        check_groups::<f32, NU, NUV, G>(config)?;
-        if P::VEHICLES != G {
-            return Err(ParamError::GroupLayout {
-                channels: NU,
-                groups: G,
-                width: NUV,
-            });
-        }
+        check_team::<P, f32, NX, NU, NXV, NUV, G>(config)?;
         self.ensure_scratch();
         let len = u32::try_from(rows.len()).unwrap_or(u32::MAX);
         let rows = rows.get_mut(..len as usize).unwrap_or_default();
@@ -311,9 +331,7 @@ impl<P, const NU: usize, const N: usize, const L: usize> BatchEngine<PlantModel<
     where
         P: TeamPlant<NX, NU, NXV, NUV> + Sync,
     {
-        let k = config.rollouts() as usize;
-        buffers.rows.resize(k, [[0.0; N]; G]);
-        buffers.totals.resize(k, 0.0);
+        buffers.resize(config.rollouts() as usize);
         self.sample_group_cost_to_go::<NX, NXV, NUV, G>(
             config,
             x0,
@@ -323,16 +341,7 @@ impl<P, const NU: usize, const N: usize, const L: usize> BatchEngine<PlantModel<
             0,
             &mut buffers.rows,
         )?;
-        let temps = group_temperatures(config, &buffers.rows, &mut buffers.totals);
-        Ok(update_groups_in_chunks::<f32, NU, NUV, N, G>(
-            &self.workers,
-            UPDATE_CHUNK,
-            config,
-            plan,
-            iteration,
-            &buffers.rows,
-            temps,
-        ))
+        Ok(buffers.update::<NU, NUV>(&self.workers, config, plan, iteration))
     }
 }
 

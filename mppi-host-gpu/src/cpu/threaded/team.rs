@@ -8,9 +8,9 @@
 //! for bit; beyond, it differs only by the rounding of the merge, never with the thread count.
 
 use mppi_core::nalgebra::SVector;
-use mppi_core::plant::{PlantModel, TeamPlant, simulate_shares};
+use mppi_core::plant::{PlantModel, TeamPlant, check_team, simulate_shares};
 use mppi_core::scalar::fixed;
-use mppi_core::update::groups::{check_groups, group_temperatures};
+use mppi_core::update::groups::group_temperatures;
 use mppi_core::{Config, ParamError, Plan, Real, SeededNoise, UpdateStatus};
 use rayon::prelude::*;
 
@@ -90,14 +90,7 @@ where
     where
         P: TeamPlant<NX, NU, NXV, NUV> + Sync,
     {
-        check_groups::<T, NU, NUV, G>(config)?;
-        if P::VEHICLES != G {
-            return Err(ParamError::GroupLayout {
-                channels: NU,
-                groups: G,
-                width: NUV,
-            });
-        }
+        check_team::<P, T, NX, NU, NXV, NUV, G>(config)?;
         let model = &self.model;
         self.workers.install(|| {
             rows.par_chunks_mut(CHUNK).enumerate().for_each(|(c, out)| {

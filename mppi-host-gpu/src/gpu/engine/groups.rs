@@ -9,13 +9,12 @@
 //! split API does, so the readback is `K x M x N` costs and no perturbations.
 
 use mppi_core::nalgebra::SVector;
-use mppi_core::update::groups::{check_groups, group_temperatures};
+use mppi_core::update::groups::check_groups;
 use mppi_core::{Config, Plan, UpdateStatus};
 
 use super::{GpuEngine, Launch};
 use crate::cpu::Workers;
-use crate::cpu::groups::{GroupBuffers, UPDATE_CHUNK};
-use crate::cpu::pool::update_groups_in_chunks;
+use crate::cpu::groups::GroupBuffers;
 use crate::gpu::{GpuError, GpuModel};
 
 impl<M, const NX: usize, const NU: usize, const N: usize> GpuEngine<M, NX, NU, N>
@@ -86,7 +85,7 @@ where
 
     /// One iteration of the update per vehicle: the shares of every rollout from the device
     /// ([`sample_group_cost_to_go`](Self::sample_group_cost_to_go)), each vehicle's
-    /// temperature ([`group_temperatures`]) and the update of each vehicle's channels on the
+    /// temperature ([`group_temperatures`](mppi_core::update::groups::group_temperatures)) and the update of each vehicle's channels on the
     /// host.
     ///
     /// # Errors
@@ -100,9 +99,7 @@ where
         iteration: u64,
         buffers: &mut GroupBuffers<N, G>,
     ) -> Result<UpdateStatus<f32>, GpuError> {
-        let k = config.rollouts() as usize;
-        buffers.rows.resize(k, [[0.0; N]; G]);
-        buffers.totals.resize(k, 0.0);
+        buffers.resize(config.rollouts() as usize);
         self.sample_group_cost_to_go::<NUV, G>(
             config,
             x0,
@@ -112,15 +109,6 @@ where
             0,
             &mut buffers.rows,
         )?;
-        let temps = group_temperatures(config, &buffers.rows, &mut buffers.totals);
-        Ok(update_groups_in_chunks::<f32, NU, NUV, N, G>(
-            &Workers::global(),
-            UPDATE_CHUNK,
-            config,
-            plan,
-            iteration,
-            &buffers.rows,
-            temps,
-        ))
+        Ok(buffers.update::<NU, NUV>(&Workers::global(), config, plan, iteration))
     }
 }

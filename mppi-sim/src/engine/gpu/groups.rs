@@ -129,12 +129,7 @@ where
         plan: &mut Plan<f64, NU, N>,
         iteration: u64,
     ) -> Result<UpdateStatus<f64>, EngineError> {
-        let mut model = self.engine.model().clone();
-        if (self.sync)(&self.cost, &mut model) {
-            self.engine
-                .set_model(model)
-                .map_err(|e| EngineError(e.to_string()))?;
-        }
+        super::sync_model(&mut self.engine, &self.cost, self.sync)?;
         let mut shaped = Grouped::<M, NX, NU, N, G, NUV> {
             engine: &mut self.engine,
             buffers: &mut self.buffers,
