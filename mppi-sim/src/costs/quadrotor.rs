@@ -8,7 +8,7 @@ use mppi_core::{Cost, Real};
 use nalgebra::{SVector, Vector3};
 
 use crate::env::obstacles::ObstacleIndex;
-use crate::models::forest_flight::ForestFlightParams;
+use crate::models::forest_flight::{self, ForestFlightParams};
 use crate::models::quadrotor::QUAD_NX;
 
 /// The weights of the MPPI forest cost (Sec. VI.C), per unit time:
@@ -98,14 +98,16 @@ impl<T: Real, G: ObstacleIndex<T>> ForestScene<T, G> {
             .map_or_else(|| T::c(1e6), |n| n.distance)
     }
 
-    /// The crash indicator `C`: below the ground or inside a trunk (inflated by the vehicle
-    /// radius) at time `t`.
+    /// The crash indicator `C`: at or below the ground (a NaN altitude included) or inside a
+    /// trunk inflated by the vehicle radius, at time `t`; the plants' test
+    /// ([`ForestFlight`](crate::models::forest_flight::ForestFlight)).
     pub fn crashed(&self, p: &Vector3<T>, t: T) -> bool {
-        p.z <= self.ground_height || self.clearance(p.x, p.y, t) < self.vehicle_radius
+        let clearance = self.clearance(p.x, p.y, t);
+        forest_flight::crashed(p.z, clearance, self.ground_height, self.vehicle_radius)
     }
 
     /// One vehicle's `q` (see [`ForestWeights`]) at position `p`, velocity `v`, yaw `psi`, time
-    /// `t`, heading for `goal`. `d` is the clearance clamped at zero.
+    /// `t`, heading for `goal`: the plants' cost with the clearance from this scene's grid.
     pub fn vehicle_cost(
         &self,
         p: &Vector3<T>,
@@ -114,20 +116,17 @@ impl<T: Real, G: ObstacleIndex<T>> ForestScene<T, G> {
         goal: &Vector3<T>,
         t: T,
     ) -> T {
-        let w = &self.weights;
-        let e = p - goal;
         let clearance = self.clearance(p.x, p.y, t);
-        let crash = p.z <= self.ground_height || clearance < self.vehicle_radius;
-        let d = clearance.max(T::zero());
-        let mut q = w.horizontal * (e.x * e.x + e.y * e.y)
-            + w.altitude * e.z * e.z
-            + w.yaw * psi * psi
-            + w.velocity * v.norm_squared()
-            + w.obstacle * (-d / w.obstacle_scale).exp();
-        if crash {
-            q += w.crash;
-        }
-        q
+        let crash = forest_flight::crashed(p.z, clearance, self.ground_height, self.vehicle_radius);
+        forest_flight::vehicle_cost(
+            &self.weights,
+            [p.x, p.y, p.z],
+            [v.x, v.y, v.z],
+            psi,
+            [goal.x, goal.y, goal.z],
+            crash,
+            clearance,
+        )
     }
 }
 
@@ -289,8 +288,10 @@ mod tests {
             let x = q.hover_state(10.0, 0.2, 2.0);
             let expected = 2.5 * (100.0 + 0.04) + 350.0 + 1000.0;
             assert!((cost.running(&x, 0) - expected).abs() < 1e-9);
-            // On the ground: crash.
+            // On the ground: crash; a NaN altitude too, as on the plant engines.
             assert!(cost.terminated(&q.hover_state(5.0, -3.0, 0.0)));
+            assert!(cost.terminated(&q.hover_state(5.0, -3.0, f64::NAN)));
+            assert!(!cost.terminated(&q.hover_state(5.0, -3.0, 1e-9)));
         });
     }
 

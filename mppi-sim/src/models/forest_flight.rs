@@ -15,6 +15,7 @@
 use mppi_core::plant::{ModelScalar, Of, Plant, PlantCost, PlantParams, Query};
 
 use super::GRAVITY;
+use crate::costs::quadrotor::ForestWeights;
 
 mppi_core::parameters! {
     /// The quadrotor's constants (Appendix E; the paper's Ref. 33), its forest cost's weights
@@ -178,10 +179,13 @@ impl ForestFlight<mppi_host_gpu::gpu::models::IndexedField> {
     }
 }
 
-/// `a <= b` as a mask (`!(a > b)`, so a NaN altitude counts as on the ground).
+/// The crash indicator `C` at altitude `z` and clearance `clearance`: at or below the ground
+/// (`!(z > ground)`, so a NaN altitude counts as on the ground) or closer to a trunk than the
+/// vehicle's radius. The one definition, for the plants and the scalar
+/// [`ForestScene`](crate::costs::quadrotor::ForestScene).
 #[inline(always)]
-fn at_most<S: ModelScalar>(a: S, b: S) -> S::Mask {
-    !a.gt(b)
+pub(crate) fn crashed<S: ModelScalar>(z: S, clearance: S, ground: S, radius: S) -> S::Mask {
+    !z.gt(ground) | clearance.lt(radius)
 }
 
 /// The crash indicator and the clearance at the state `x` dated `elapsed` on the trunks' clock.
@@ -193,7 +197,7 @@ pub(crate) fn crash_and_clearance<S: ModelScalar, E: Query<3>>(
     elapsed: S,
 ) -> (S::Mask, S) {
     let clearance = S::query(trunks, [x[0], x[1], elapsed]);
-    let crash = at_most(x[2], p.ground_height) | clearance.lt(p.vehicle_radius);
+    let crash = crashed(x[2], clearance, p.ground_height, p.vehicle_radius);
     (crash, clearance)
 }
 
@@ -242,17 +246,51 @@ pub(crate) fn cost_at<S: ModelScalar>(
     x: &[S; 16],
     crash: S::Mask,
     clearance: S,
-    [goal_x, goal_y, goal_z]: [S; 3],
+    goal: [S; 3],
 ) -> S {
-    let (ex, ey, ez) = (x[0] - goal_x, x[1] - goal_y, x[2] - goal_z);
+    let w = ForestWeights {
+        horizontal: p.w_horizontal,
+        altitude: p.w_altitude,
+        yaw: p.w_yaw,
+        velocity: p.w_velocity,
+        obstacle: p.w_obstacle,
+        obstacle_scale: p.obstacle_scale,
+        crash: p.w_crash,
+    };
+    vehicle_cost(
+        &w,
+        [x[0], x[1], x[2]],
+        [x[3], x[4], x[5]],
+        x[8],
+        goal,
+        crash,
+        clearance,
+    )
+}
+
+/// One vehicle's `q` (Sec. VI.C, [`ForestWeights`]) at position `r`, velocity `v` and yaw
+/// `psi`, heading for `goal`, given the crash indicator and the clearance (clamped at zero
+/// here). The one definition of the forest cost, for the plants and the scalar
+/// [`ForestScene`](crate::costs::quadrotor::ForestScene).
+#[inline(always)]
+pub(crate) fn vehicle_cost<S: ModelScalar>(
+    w: &ForestWeights<S>,
+    r: [S; 3],
+    v: [S; 3],
+    psi: S,
+    goal: [S; 3],
+    crash: S::Mask,
+    clearance: S,
+) -> S {
+    let (ex, ey, ez) = (r[0] - goal[0], r[1] - goal[1], r[2] - goal[2]);
     let d = clearance.max(S::constant(0.0));
-    let speed_sq = x[3] * x[3] + x[4] * x[4] + x[5] * x[5];
-    p.w_horizontal * (ex * ex + ey * ey)
-        + p.w_altitude * ez * ez
-        + p.w_yaw * x[8] * x[8]
-        + p.w_velocity * speed_sq
-        + p.w_obstacle * (-d / p.obstacle_scale).exp()
-        + S::select(crash, p.w_crash, S::constant(0.0))
+    let speed_sq = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+    w.horizontal * (ex * ex + ey * ey)
+        + w.altitude * ez * ez
+        + w.yaw * psi * psi
+        + w.velocity * speed_sq
+        + w.obstacle * (-d / w.obstacle_scale).exp()
+        + S::select(crash, w.crash, S::constant(0.0))
 }
 
 impl<E: Query<3>> Plant<16, 4> for ForestFlight<E> {
@@ -368,8 +406,10 @@ pub(crate) mod tests {
         x
     }
 
-    /// The plant is the hand-written model: `Quadrotor<f64>`'s vector field and `ForestCost`'s
-    /// cost and crash test over the f64 grid, for the paper's and hover-relative controls.
+    /// The plant is the scalar model: `Quadrotor<f64>`'s vector field, and `ForestCost`'s cost
+    /// and crash test over the f64 grid (the same `vehicle_cost` and `crashed`, reached through
+    /// the plant's goal, clock and `f32` trunk query), for the paper's and hover-relative
+    /// controls.
     #[test]
     fn the_plant_is_the_quadrotor_and_its_forest_cost() {
         let list = trunks();
