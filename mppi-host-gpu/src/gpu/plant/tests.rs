@@ -1,5 +1,7 @@
 //! The generator's unit tests: no GPU needed (naga validates the generated module).
+use super::symbolic::literal;
 use super::*;
+use mppi_core::plant::ModelScalar;
 use mppi_core::plant::{Environment, NoEnvironment, Of, PlantCost, Query, TeamPlant};
 
 mppi_core::parameters! {
