@@ -1,14 +1,15 @@
 //! Weights per vehicle on the GPU engine: the per-vehicle launch's shares of each rollout's
 //! cost against the threaded CPU engine's (the core's reference rollout of the same
-//! `TeamFlight` plant), and the update per vehicle against the threaded engine's.
+//! `TeamFlight` plant), the device's update per vehicle against the core's update on the
+//! device's own shares, and against the threaded engine's.
 
 mod gpu_common;
 
 use mppi_core::nalgebra::{SMatrix, SVector};
+use mppi_core::update::groups::{group_temperatures, update_from_group_costs};
 use mppi_core::update::{EssTarget, Temperature};
-use mppi_core::{MppiParams, Plan};
+use mppi_core::{MppiParams, Plan, SeededNoise, Weighting};
 use mppi_host_gpu::cpu::ThreadedTeamEngine;
-use mppi_host_gpu::cpu::groups::GroupBuffers;
 use mppi_host_gpu::gpu::models::{IndexedField, ObstacleField};
 use mppi_host_gpu::gpu::{GpuEngine, GpuEngineOptions, GpuError, Launch, WgslPlant};
 use mppi_sim::env::forest::{Forest, ForestConfig};
@@ -134,9 +135,8 @@ fn the_gpu_update_per_vehicle_agrees_with_the_threaded_engines() {
     let mut gpu = gpu_engine(&ctx, &forest, &config, Launch::PerVehicle);
     let mut threaded = ThreadedTeamEngine::<Three, f32, N, 3>::new(plant(&forest));
     let (mut ours, mut theirs) = (plan, plan);
-    let mut buffers = GroupBuffers::<N, 3>::default();
     let st = gpu
-        .improve_groups::<4, 3>(&config, &x0, 0.0, &mut ours, 4, &mut buffers)
+        .improve_groups::<4, 3>(&config, &x0, 0.0, &mut ours, 4)
         .unwrap();
     let want = threaded
         .improve_groups::<48, 12, 16, 4>(&config, &x0, 0.0, &mut theirs, 4)
@@ -150,6 +150,101 @@ fn the_gpu_update_per_vehicle_agrees_with_the_threaded_engines() {
     );
     assert_eq!(st.rollouts, want.rollouts);
     assert!((st.effective_samples - want.effective_samples).abs() <= 0.05 * want.effective_samples);
+    assert!(
+        (st.temperature - want.temperature).abs() <= 0.05 * want.temperature,
+        "temperature {} against {}",
+        st.temperature,
+        want.temperature
+    );
+}
+
+/// The device's update per vehicle is the core's on the same shares: the shares read back from
+/// one launch ([`GpuEngine::sample_group_cost_to_go`]), updated on the host by the core
+/// (`group_temperatures` and `update_from_group_costs`, the perturbations regenerated from the
+/// seed), against the device's update of the same iteration, for both weightings and both temperatures. Every step and channel of the
+/// plan is compared, and the status.
+#[test]
+fn the_device_update_per_vehicle_is_the_cores_on_the_devices_shares() {
+    let Some(ctx) = gpu_common::context("the_device_update_per_vehicle_is_the_cores") else {
+        return;
+    };
+    const K: usize = 200;
+    let (forest, config, x0, plan) = setup(K, 0.5, 0.6);
+    let temperatures = [
+        Temperature::Coupled,
+        Temperature::Adaptive(EssTarget::Fraction(0.05)),
+    ];
+    for weighting in [Weighting::CostToGo, Weighting::Total] {
+        for temperature in temperatures {
+            let mut p = *config.params();
+            p.weighting = weighting;
+            p.temperature = temperature;
+            let config = p.validate(N).unwrap();
+            let mut gpu = gpu_engine(&ctx, &forest, &config, Launch::PerVehicle);
+            let mut rows = vec![[[0.0f32; N]; 3]; K];
+            gpu.sample_group_cost_to_go::<4, 3>(&config, &x0, 0.0, &plan, 7, 0, &mut rows)
+                .unwrap();
+            let temps = group_temperatures(&config, &rows, &mut vec![0.0; K]);
+            let mut host = plan;
+            let want = update_from_group_costs::<f32, _, 12, 4, N, 3>(
+                &config,
+                &SeededNoise,
+                &mut host,
+                7,
+                &rows,
+                temps,
+            )
+            .unwrap();
+            let mut device = plan;
+            let got = gpu
+                .improve_groups::<4, 3>(&config, &x0, 0.0, &mut device, 7)
+                .unwrap();
+            let case = format!("{weighting:?}, {temperature:?}");
+            let (mut worst, mut moved) = (0.0f32, 0.0f32);
+            for ((d, h), u) in device.iter().zip(host.iter()).zip(plan.iter()) {
+                worst = worst.max((d - h).abs().max());
+                moved = moved.max((h - u).abs().max());
+            }
+            eprintln!("{case}: plan |device - core| {worst:e} rpm of a {moved} rpm move");
+            // f32 sums in another order (tree reductions against the core's log-sum-exp).
+            assert!(
+                worst <= 1e-3 * moved.max(1.0),
+                "{case}: {worst:e} of {moved}"
+            );
+            assert!(moved > 1.0, "{case}: the plan did not move ({moved})");
+            assert_eq!(got.degenerate, want.degenerate, "{case}");
+            assert_eq!(
+                (got.rollouts, got.non_finite),
+                (want.rollouts, want.non_finite),
+                "{case}"
+            );
+            let close = |a: f32, b: f32, tol: f32| (a - b).abs() <= tol * b.abs().max(1.0);
+            assert!(
+                close(got.effective_samples, want.effective_samples, 2e-3),
+                "{case}: ESS {} against {}",
+                got.effective_samples,
+                want.effective_samples
+            );
+            assert!(
+                close(got.temperature, want.temperature, 2e-3),
+                "{case}: temperature {} against {}",
+                got.temperature,
+                want.temperature
+            );
+            assert!(
+                close(got.min_cost, want.min_cost, 1e-5),
+                "{case}: min {} against {}",
+                got.min_cost,
+                want.min_cost
+            );
+            assert!(
+                close(got.mean_cost, want.mean_cost, 1e-4),
+                "{case}: mean {} against {}",
+                got.mean_cost,
+                want.mean_cost
+            );
+        }
+    }
 }
 
 #[test]

@@ -211,7 +211,7 @@ where
 }
 
 /// The buffers of the update per group, kept between iterations: each rollout's shares and one
-/// group's totals for the temperature's fit (the SIMD and GPU engines').
+/// group's totals for the temperature's fit (the SIMD engine's).
 #[derive(Debug, Default)]
 pub struct GroupBuffers<const N: usize, const G: usize> {
     pub(crate) rows: Vec<[[f32; N]; G]>,

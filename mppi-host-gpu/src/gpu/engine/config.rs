@@ -28,8 +28,8 @@ where
             config.colored().half_inv_nu().to_bits(),
             // The adaptive temperature's target ESS (0: none).
             config.ess_target().unwrap_or(0.0).to_bits(),
-            // Whether the vehicles write their shares (weights per vehicle).
-            u32::from(self.record_groups),
+            // What the vehicles' shares are for (weights per vehicle).
+            self.groups_mode as u32,
         ]);
         let l = config.noise_chol();
         let r = config.control_weight();

@@ -1,20 +1,20 @@
 //! The update per vehicle of a team ([`mppi_core::update::groups`]) on the GPU engine: the
 //! per-vehicle launch writes each vehicle's share of every step's cost beside the team's (the
-//! shares it sums in workgroup memory anyway), the host reads them back, fits each vehicle's
-//! temperature to its own totals and updates each vehicle's channels from its own costs, in
-//! chunks merged in order as the CPU engines do.
+//! shares it sums in workgroup memory anyway), and the update passes run once per vehicle on
+//! its own rows: a temperature fitted to its totals, its own slots and weights, its own
+//! channels moved (`update.wgsl`, `CFG_GROUPS == 2`). One submission and the usual small
+//! readback, as the joint update.
 //!
-//! The update runs on the host: it regenerates the perturbations from the seed
-//! ([`accumulate_group_costs`](mppi_core::update::groups::accumulate_group_costs)), as the
-//! split API does, so the readback is `K x M x N` costs and no perturbations.
+//! [`sample_group_cost_to_go`](GpuEngine::sample_group_cost_to_go) is the sampler: the shares
+//! themselves, `K x M x N` costs, for an update elsewhere (the split API's
+//! [`accumulate_group_costs`](mppi_core::update::groups::accumulate_group_costs), which
+//! regenerates the perturbations from the seed).
 
 use mppi_core::nalgebra::SVector;
 use mppi_core::update::groups::check_groups;
 use mppi_core::{Config, Plan, UpdateStatus};
 
-use super::{GpuEngine, Launch};
-use crate::cpu::Workers;
-use crate::cpu::groups::GroupBuffers;
+use super::{GpuEngine, GroupsMode, Launch};
 use crate::gpu::{GpuError, GpuModel};
 
 impl<M, const NX: usize, const NU: usize, const N: usize> GpuEngine<M, NX, NU, N>
@@ -39,28 +39,14 @@ where
         first: u32,
         rows: &mut [[[f32; N]; G]],
     ) -> Result<(), GpuError> {
-        check_groups::<f32, NU, NUV, G>(config)
-            .map_err(|e| GpuError::Config(format!("weights per vehicle: {e}")))?;
-        let block = self.model.vehicles();
-        let fits = self.options.launch == Launch::PerVehicle
-            && block
-                .as_ref()
-                .is_some_and(|b| b.vehicles == G && b.nuv == NUV);
-        if !fits {
-            return Err(GpuError::Config(format!(
-                "weights per vehicle need the per-vehicle launch of {G} vehicles of {NUV} \
-                 controls (the engine: {:?}, {:?} vehicles)",
-                self.options.launch,
-                block.as_ref().map(|b| (b.vehicles, b.nuv))
-            )));
-        }
+        self.check_group_launch::<NUV, G>(config)?;
         if rows.is_empty() {
             return Ok(());
         }
         let end = first as usize + rows.len();
-        self.record_groups = true;
+        self.groups_mode = GroupsMode::Record;
         let ran = self.run_first(config, x0, t0, plan, iteration, end);
-        self.record_groups = false;
+        self.groups_mode = GroupsMode::Joint;
         ran?;
         // Vehicle g's row i of rollout k at `costs[((g + 1) N + i) K + k]`, after the team's.
         let bytes = self.ctx.read_buffer(
@@ -83,10 +69,12 @@ where
         Ok(())
     }
 
-    /// One iteration of the update per vehicle: the shares of every rollout from the device
-    /// ([`sample_group_cost_to_go`](Self::sample_group_cost_to_go)), each vehicle's
-    /// temperature ([`group_temperatures`](mppi_core::update::groups::group_temperatures)) and the update of each vehicle's channels on the
-    /// host.
+    /// One iteration of the update per vehicle on the device: the rollouts with each
+    /// vehicle's share, each vehicle's temperature (fitted to its own totals under an adaptive
+    /// temperature), its weights from its own cost-to-go and its channels moved by them, as
+    /// [`GroupedAccumulator::apply`](mppi_core::update::groups::GroupedAccumulator::apply): a
+    /// degenerate vehicle keeps its channels while the others move, and the status is the
+    /// worst vehicle's.
     ///
     /// # Errors
     /// As [`sample_group_cost_to_go`](Self::sample_group_cost_to_go).
@@ -97,18 +85,36 @@ where
         t0: f32,
         plan: &mut Plan<f32, NU, N>,
         iteration: u64,
-        buffers: &mut GroupBuffers<N, G>,
     ) -> Result<UpdateStatus<f32>, GpuError> {
-        buffers.resize(config.rollouts() as usize);
-        self.sample_group_cost_to_go::<NUV, G>(
-            config,
-            x0,
-            t0,
-            plan,
-            iteration,
-            0,
-            &mut buffers.rows,
-        )?;
-        Ok(buffers.update::<NU, NUV>(&Workers::global(), config, plan, iteration))
+        self.check_group_launch::<NUV, G>(config)?;
+        self.groups_mode = GroupsMode::Update;
+        let ran = self.run(config, x0, t0, plan, iteration);
+        self.groups_mode = GroupsMode::Joint;
+        ran?;
+        self.read_update(config, plan, true)
+    }
+
+    /// Refuses weights per vehicle unless the launch is per vehicle with `G` vehicles of `NUV`
+    /// controls and `Sigma_u` does not couple two vehicles.
+    fn check_group_launch<const NUV: usize, const G: usize>(
+        &self,
+        config: &Config<f32, NU>,
+    ) -> Result<(), GpuError> {
+        check_groups::<f32, NU, NUV, G>(config)
+            .map_err(|e| GpuError::Config(format!("weights per vehicle: {e}")))?;
+        let block = self.model.vehicles();
+        let fits = self.options.launch == Launch::PerVehicle
+            && block
+                .as_ref()
+                .is_some_and(|b| b.vehicles == G && b.nuv == NUV);
+        if fits {
+            return Ok(());
+        }
+        Err(GpuError::Config(format!(
+            "weights per vehicle need the per-vehicle launch of {G} vehicles of {NUV} \
+             controls (the engine: {:?}, {:?} vehicles)",
+            self.options.launch,
+            block.as_ref().map(|b| (b.vehicles, b.nuv))
+        )))
     }
 }

@@ -47,6 +47,18 @@ impl Default for GpuEngineOptions {
     }
 }
 
+/// What a run of the per-vehicle launch does with each vehicle's share of the cost (the
+/// configuration word `CFG_GROUPS`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum GroupsMode {
+    /// Nothing: the team's cost alone, the joint weights.
+    Joint = 0,
+    /// Writes the shares for the host to read back (the sampler per vehicle).
+    Record = 1,
+    /// Writes the shares and weighs each vehicle by its own (the update per vehicle).
+    Update = 2,
+}
+
 /// Words of the configuration block before the matrices.
 const CFG_HEAD: usize = 13;
 /// Words of the step block before `x0`.
@@ -54,29 +66,41 @@ const STEP_HEAD: usize = 4;
 /// Words of the status after the plan in the output.
 const STATUS_WORDS: usize = 8;
 
+/// Word offsets of the two storage blocks. The work block holds, in order: the slots (four
+/// words per step and weight group), the weighted sums of the perturbations, the new plan and
+/// the status (the two read back), then each group's temperature and mean cost.
 struct Layout {
     cfg_len: usize,
     off_step: usize,
     in_len: usize,
+    /// Groups weighed apart at most: the vehicles in the per-vehicle launch, else 1.
+    groups: usize,
     w_mean: usize,
     w_out: usize,
+    w_temp: usize,
+    w_gmean: usize,
     w_len: usize,
 }
 
 impl Layout {
-    fn new(nx: usize, nu: usize, n: usize) -> Self {
+    fn new(nx: usize, nu: usize, n: usize, groups: usize) -> Self {
         let cfg_len = CFG_HEAD + 2 * nu * nu + 2 * nu;
         let off_step = cfg_len;
         let in_len = off_step + STEP_HEAD + nx + n * nu;
-        let w_mean = 4 * n;
+        let w_mean = 4 * n * groups;
         let w_out = w_mean + n * nu;
-        let w_len = w_out + n * nu + STATUS_WORDS;
+        let w_temp = w_out + n * nu + STATUS_WORDS;
+        let w_gmean = w_temp + groups;
+        let w_len = w_gmean + groups;
         Self {
             cfg_len,
             off_step,
             in_len,
+            groups,
             w_mean,
             w_out,
+            w_temp,
+            w_gmean,
             w_len,
         }
     }
@@ -112,8 +136,8 @@ pub struct GpuEngine<M, const NX: usize, const NU: usize, const N: usize> {
     cfg_words: Vec<u32>,
     step_words: Vec<u32>,
     last_k: u32,
-    /// Whether the next run writes each vehicle's share (weights per vehicle).
-    record_groups: bool,
+    /// What the next run does with each vehicle's share of the cost.
+    groups_mode: GroupsMode,
 }
 
 impl<M, const NX: usize, const NU: usize, const N: usize> std::fmt::Debug
@@ -169,7 +193,11 @@ where
             )));
         }
         let lim = ctx.limits().clone();
-        let layout = Layout::new(NX, NU, N);
+        let groups = match (options.launch, model.vehicles()) {
+            (Launch::PerVehicle, Some(b)) => b.vehicles.max(1),
+            _ => 1,
+        };
+        let layout = Layout::new(NX, NU, N, groups);
         let reduce_wg = lim
             .max_compute_invocations_per_workgroup
             .min(lim.max_compute_workgroup_size_x)
@@ -274,7 +302,7 @@ where
             cfg_words: Vec::new(),
             step_words: Vec::new(),
             last_k: 0,
-            record_groups: false,
+            groups_mode: GroupsMode::Joint,
         })
     }
 
@@ -393,12 +421,59 @@ where
         self.options.launch
     }
 
+    /// Reads back the new plan and the status of the last [`run`](Self::run). The plan is
+    /// copied unless the update is degenerate; with `partial` (weights per vehicle, where a
+    /// degenerate vehicle keeps its channels and the others move) it is copied anyway.
+    fn read_update(
+        &self,
+        config: &Config<f32, NU>,
+        plan: &mut Plan<f32, NU, N>,
+        partial: bool,
+    ) -> Result<UpdateStatus<f32>, GpuError> {
+        let out_bytes = ((N * NU + STATUS_WORDS) * 4) as u64;
+        let bytes = map_read(&self.ctx, &self.staging, out_bytes)?;
+        let out: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes);
+        let (steps, status) = out.split_at(N * NU);
+        let word = |i: usize| status.get(i).copied().unwrap_or(0.0);
+        let tau = match config.ess_target() {
+            Some(_) => word(6),
+            None => config.weight_temperature(),
+        };
+        let degenerate = word(4).to_bits() != 0;
+        let rollouts = word(2).to_bits();
+        let non_finite = word(3).to_bits();
+        if !degenerate || partial {
+            for (u, chunk) in plan.iter_mut().zip(steps.chunks_exact(NU)) {
+                for (dst, src) in u.iter_mut().zip(chunk) {
+                    *dst = *src;
+                }
+            }
+        }
+        if degenerate {
+            // Nothing of the device's status but the counts is meaningful.
+            return Ok(UpdateStatus::degenerate(rollouts, non_finite));
+        }
+        Ok(UpdateStatus {
+            min_cost: word(0),
+            mean_cost: word(5),
+            effective_samples: word(1),
+            rollouts,
+            non_finite,
+            degenerate,
+            temperature: tau,
+        })
+    }
+
     /// The reduction, mean and apply passes, and the copy of their output to the staging buffer.
     fn encode_update(&self, enc: &mut wgpu::CommandEncoder, config: &Config<f32, NU>) {
         let slots = if config.params().weighting == Weighting::Total {
             1
         } else {
             N as u32
+        };
+        let groups = match self.groups_mode {
+            GroupsMode::Update => self.layout.groups as u32,
+            _ => 1,
         };
         {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
@@ -408,10 +483,10 @@ where
             pass.set_bind_group(0, &self.bufs.bind_group, &[]);
             if config.ess_target().is_some() {
                 pass.set_pipeline(&self.fit);
-                pass.dispatch_workgroups(1, 1, 1);
+                pass.dispatch_workgroups(groups, 1, 1);
             }
             pass.set_pipeline(&self.slots);
-            pass.dispatch_workgroups(slots, 1, 1);
+            pass.dispatch_workgroups(slots, groups, 1);
             pass.set_pipeline(&self.mean);
             pass.dispatch_workgroups(N as u32, NU as u32, 1);
             pass.set_pipeline(&self.apply);
@@ -516,35 +591,6 @@ where
         // An adaptive temperature is fitted on the device, between the rollouts and the
         // reductions (`fit_temperature`), and comes back in status word 6.
         self.run(config, x0, t0, plan, iteration)?;
-        let out_bytes = ((N * NU + STATUS_WORDS) * 4) as u64;
-        let bytes = map_read(&self.ctx, &self.staging, out_bytes)?;
-        let out: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes);
-        let (steps, status) = out.split_at(N * NU);
-        let word = |i: usize| status.get(i).copied().unwrap_or(0.0);
-        let tau = match config.ess_target() {
-            Some(_) => word(6),
-            None => config.weight_temperature(),
-        };
-        let degenerate = word(4).to_bits() != 0;
-        let rollouts = word(2).to_bits();
-        let non_finite = word(3).to_bits();
-        if degenerate {
-            // The plan stays as it was: nothing of the device's answer is copied.
-            return Ok(UpdateStatus::degenerate(rollouts, non_finite));
-        }
-        for (u, chunk) in plan.iter_mut().zip(steps.chunks_exact(NU)) {
-            for (dst, src) in u.iter_mut().zip(chunk) {
-                *dst = *src;
-            }
-        }
-        Ok(UpdateStatus {
-            min_cost: word(0),
-            mean_cost: word(5),
-            effective_samples: word(1),
-            rollouts,
-            non_finite,
-            degenerate,
-            temperature: tau,
-        })
+        self.read_update(config, plan, false)
     }
 }

@@ -31,7 +31,8 @@ where
              const CFG_CHOL: u32 = {chol}u;\nconst CFG_R: u32 = {r}u;\nconst CFG_UMIN: u32 = {umin}u;\n\
              const CFG_UMAX: u32 = {umax}u;\nconst OFF_STEP: u32 = {step}u;\nconst OFF_X0: u32 = {x0}u;\n\
              const OFF_PLAN: u32 = {plan}u;\nconst W_SLOTS: u32 = 0u;\nconst W_MEAN: u32 = {wm}u;\n\
-             const W_OUT: u32 = {wo}u;\nconst W_STATUS: u32 = {ws}u;\n",
+             const W_OUT: u32 = {wo}u;\nconst W_STATUS: u32 = {ws}u;\nconst W_TEMP: u32 = {wt}u;\n\
+             const W_GMEAN: u32 = {wg}u;\nconst GROUPS: u32 = {groups}u;\nconst GROUP_NU: u32 = {gnu}u;\n",
             cutoff = mppi_core::update::weight_cutoff::<f32>(),
             chol = CFG_HEAD,
             r = CFG_HEAD + NU * NU,
@@ -43,6 +44,10 @@ where
             wm = l.w_mean,
             wo = l.w_out,
             ws = l.w_out + N * NU,
+            wt = l.w_temp,
+            wg = l.w_gmean,
+            groups = l.groups,
+            gnu = NU / l.groups.max(1),
         );
         let common = include_str!("../wgsl/common.wgsl");
         let update = include_str!("../wgsl/update.wgsl");

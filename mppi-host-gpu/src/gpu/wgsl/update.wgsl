@@ -9,8 +9,15 @@
 // Under total-cost weighting there is one slot (row 0, the totals) used by every step.
 // fit_temperature (adaptive temperature only, before the reductions): one workgroup bisects for
 // the temperature whose total-cost weights have the target ESS, as
-// mppi_core::update::fit_temperature, and leaves it in status word 6, where the reductions
-// read it.
+// mppi_core::update::fit_temperature, and leaves it at W_TEMP, where the reductions read it.
+//
+// Weights per vehicle (CFG_GROUPS == 2, the per-vehicle launch; mppi_core::update::groups):
+// each pass runs once per vehicle g (workgroup id y, or x for the fit) on vehicle g's rows of the
+// cost buffer (its share, rows (g + 1) N ..), into its own slots, temperature and mean; vehicle
+// g's channels move by its own weights, the vehicles in order, each step clamped as a whole as
+// GroupedAccumulator::apply does. The status is the worst vehicle's (a degenerate one first,
+// else the fewest effective samples, the lowest-numbered on a tie), with the sums of the
+// vehicles' minima and means. With one group (the joint weights) every pass is the joint update.
 
 var<workgroup> red_f: array<f32, RWG>;
 var<workgroup> red_g: array<f32, RWG>;
@@ -34,10 +41,34 @@ fn adaptive() -> bool {
     return fin(CFG_ESS_TARGET) > 0.0;
 }
 
-// The weights' 1/temperature: the configured one, or the one fit_temperature found.
-fn inv_temperature() -> f32 {
+fn per_vehicle_weights() -> bool {
+    return inb[CFG_GROUPS] == 2u;
+}
+
+// The groups weighed apart: the vehicles under weights per vehicle, else one.
+fn weight_groups() -> u32 {
+    return select(1u, GROUPS, per_vehicle_weights());
+}
+
+// Group g's first row of the cost buffer: the team's rows, or vehicle g's share.
+fn row_base(g: u32) -> u32 {
+    return select(0u, (g + 1u) * N, per_vehicle_weights());
+}
+
+// The group whose weights move channel j.
+fn group_of(j: u32) -> u32 {
+    return select(0u, j / GROUP_NU, per_vehicle_weights());
+}
+
+// Group g's slot i: min, sum, sum of squares, non-finite count.
+fn slot(g: u32, i: u32) -> u32 {
+    return W_SLOTS + 4u * (g * N + i);
+}
+
+// Group g's weights' 1/temperature: the configured one, or the one fit_temperature found.
+fn inv_temperature(g: u32) -> f32 {
     if (adaptive()) {
-        return 1.0 / work[W_STATUS + 6u];
+        return 1.0 / work[W_TEMP + g];
     }
     return fin(CFG_INV_LAMBDA);
 }
@@ -55,12 +86,12 @@ var<workgroup> fit_count: u32;
 var<workgroup> fit_ess: f32;
 
 // The ESS (sum w)^2 / sum w^2 of the totals at temperature tau; uniform across the workgroup.
-fn ess_at(l: u32, kk: u32, mn: f32, tau: f32) -> f32 {
+fn ess_at(l: u32, kk: u32, base: u32, mn: f32, tau: f32) -> f32 {
     let inv = 1.0 / tau;
     var s1 = 0.0;
     var s2 = 0.0;
     for (var k = l; k < kk; k += RWG) {
-        let c = costs[k];
+        let c = costs[base + k];
         if (is_finite_f32(c)) {
             let e = weight(c, mn, inv);
             s1 += e;
@@ -89,14 +120,17 @@ fn tau_at(spread: f32, u: f32) -> f32 {
 }
 
 @compute @workgroup_size(RWG)
-fn fit_temperature(@builtin(local_invocation_id) lid: vec3<u32>) {
+fn fit_temperature(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let g = wid.x;
     let l = lid.x;
     let kk = inb[CFG_K];
+    // Group g's totals.
+    let base = row_base(g) * kk;
     var mn = BIG;
     var mx = -BIG;
     var nf = 0u;
     for (var k = l; k < kk; k += RWG) {
-        let c = costs[k];
+        let c = costs[base + k];
         if (is_finite_f32(c)) {
             mn = min(mn, c);
             mx = max(mx, c);
@@ -140,12 +174,12 @@ fn fit_temperature(@builtin(local_invocation_id) lid: vec3<u32>) {
         } else {
             let tol = FIT_TOLERANCE * goal;
             tau = tau_at(spread, hi);
-            let e_sharpest = ess_at(l, kk, lo_cost, tau);
+            let e_sharpest = ess_at(l, kk, base, lo_cost, tau);
             if (e_sharpest < goal - tol) {
                 for (var step = 1u; step < FIT_STEPS; step++) {
                     let mid = (lo + hi) * 0.5;
                     tau = tau_at(spread, mid);
-                    let e = ess_at(l, kk, lo_cost, tau);
+                    let e = ess_at(l, kk, base, lo_cost, tau);
                     if (abs(e - goal) <= tol) {
                         break;
                     }
@@ -160,20 +194,22 @@ fn fit_temperature(@builtin(local_invocation_id) lid: vec3<u32>) {
         }
     }
     if (l == 0u) {
-        work[W_STATUS + 6u] = tau;
+        work[W_TEMP + g] = tau;
     }
 }
 
 @compute @workgroup_size(RWG)
 fn reduce_slots(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let i = wid.x;
+    let g = wid.y;
     let l = lid.x;
     let kk = inb[CFG_K];
-    let inv_lambda = inv_temperature();
+    let inv_lambda = inv_temperature(g);
+    let row = (row_base(g) + i) * kk;
     var m = BIG;
     var bad = 0u;
     for (var k = l; k < kk; k += RWG) {
-        let c = costs[i * kk + k];
+        let c = costs[row + k];
         if (is_finite_f32(c)) {
             m = min(m, c);
         } else {
@@ -197,7 +233,7 @@ fn reduce_slots(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
     var s2 = 0.0;
     var s3 = 0.0;
     for (var k = l; k < kk; k += RWG) {
-        let c = costs[i * kk + k];
+        let c = costs[row + k];
         if (is_finite_f32(c)) {
             let e = weight(c, mn, inv_lambda);
             s1 += e;
@@ -217,14 +253,15 @@ fn reduce_slots(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
         }
         workgroupBarrier();
     }
-    if (l == 0u && i == 0u && kk > nbad) {
-        work[W_STATUS + 5u] = mn + red_h[0] / f32(kk - nbad);
+    if (l == 0u && i == 0u) {
+        work[W_GMEAN + g] = select(0.0, mn + red_h[0] / f32(kk - nbad), kk > nbad);
     }
     if (l == 0u) {
-        work[W_SLOTS + 4u * i] = mn;
-        work[W_SLOTS + 4u * i + 1u] = red_f[0];
-        work[W_SLOTS + 4u * i + 2u] = red_g[0];
-        work[W_SLOTS + 4u * i + 3u] = bitcast<f32>(nbad);
+        let at = slot(g, i);
+        work[at] = mn;
+        work[at + 1u] = red_f[0];
+        work[at + 2u] = red_g[0];
+        work[at + 3u] = bitcast<f32>(nbad);
     }
 }
 
@@ -234,12 +271,14 @@ fn reduce_mean(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_
     let j = wid.y;
     let l = lid.x;
     let kk = inb[CFG_K];
-    let inv_lambda = inv_temperature();
-    let row = select(i, 0u, total_weighting());
-    let mn = work[W_SLOTS + 4u * row];
+    let g = group_of(j);
+    let inv_lambda = inv_temperature(g);
+    let srow = select(i, 0u, total_weighting());
+    let mn = work[slot(g, srow)];
+    let row = (row_base(g) + srow) * kk;
     var a = 0.0;
     for (var k = l; k < kk; k += RWG) {
-        let c = costs[row * kk + k];
+        let c = costs[row + k];
         if (is_finite_f32(c)) {
             a += weight(c, mn, inv_lambda) * dus[(i * NU + j) * kk + k];
         }
@@ -260,27 +299,57 @@ fn reduce_mean(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_
 @compute @workgroup_size(64)
 fn apply(@builtin(local_invocation_id) lid: vec3<u32>) {
     let l = lid.x;
-    let sum0 = work[W_SLOTS + 1u];
+    let groups = weight_groups();
     for (var i = l; i < N; i += 64u) {
-        let row = select(i, 0u, total_weighting());
-        let s = work[W_SLOTS + 4u * row + 1u];
-        var ok = sum0 > 0.0 && s > 0.0;
-        var next: array<f32, NU>;
+        let srow = select(i, 0u, total_weighting());
+        var cur: array<f32, NU>;
         for (var j = 0u; j < NU; j++) {
-            let u = fin(OFF_PLAN + i * NU + j);
-            next[j] = min(max(u + work[W_MEAN + i * NU + j] / s, fin(CFG_UMIN + j)), fin(CFG_UMAX + j));
-            ok = ok && is_finite_f32(next[j]);
+            cur[j] = fin(OFF_PLAN + i * NU + j);
+        }
+        // Group by group, as GroupedAccumulator::apply: a group's channels move by its mean,
+        // the whole step is clamped, and a degenerate group or a non-finite result moves none.
+        for (var g = 0u; g < groups; g++) {
+            let s = work[slot(g, srow) + 1u];
+            var ok = work[slot(g, 0u) + 1u] > 0.0 && s > 0.0;
+            var next: array<f32, NU>;
+            for (var j = 0u; j < NU; j++) {
+                let d = select(0.0, work[W_MEAN + i * NU + j] / s, group_of(j) == g);
+                next[j] = min(max(cur[j] + d, fin(CFG_UMIN + j)), fin(CFG_UMAX + j));
+                ok = ok && is_finite_f32(next[j]);
+            }
+            if (ok) {
+                cur = next;
+            }
         }
         for (var j = 0u; j < NU; j++) {
-            work[W_OUT + i * NU + j] = select(fin(OFF_PLAN + i * NU + j), next[j], ok);
+            work[W_OUT + i * NU + j] = cur[j];
         }
     }
     if (l == 0u) {
-        let degenerate = !(sum0 > 0.0);
-        work[W_STATUS] = work[W_SLOTS];
-        work[W_STATUS + 1u] = select(sum0 * sum0 / work[W_SLOTS + 2u], 0.0, degenerate);
+        var worst = 0u;
+        var worst_ess = 0.0;
+        var worst_degenerate = false;
+        var min_sum = 0.0;
+        var mean_sum = 0.0;
+        for (var g = 0u; g < groups; g++) {
+            let at = slot(g, 0u);
+            let sum0 = work[at + 1u];
+            let degenerate = !(sum0 > 0.0);
+            let ess = select(sum0 * sum0 / work[at + 2u], 0.0, degenerate);
+            min_sum += work[at];
+            mean_sum += work[W_GMEAN + g];
+            if (g == 0u || (!worst_degenerate && (degenerate || ess < worst_ess))) {
+                worst = g;
+                worst_ess = ess;
+                worst_degenerate = degenerate;
+            }
+        }
+        work[W_STATUS] = min_sum;
+        work[W_STATUS + 1u] = worst_ess;
         work[W_STATUS + 2u] = bitcast<f32>(inb[CFG_K]);
-        work[W_STATUS + 3u] = work[W_SLOTS + 3u];
-        work[W_STATUS + 4u] = bitcast<f32>(select(0u, 1u, degenerate));
+        work[W_STATUS + 3u] = work[slot(worst, 0u) + 3u];
+        work[W_STATUS + 4u] = bitcast<f32>(select(0u, 1u, worst_degenerate));
+        work[W_STATUS + 5u] = mean_sum;
+        work[W_STATUS + 6u] = work[W_TEMP + worst];
     }
 }

@@ -1,7 +1,8 @@
 //! Figs. 9-10: teams of 3 and 9 quadrotors through a forest with static trunks and with trunks
 //! moving at 3 m/s (Sec. VI.D). MPPI only: the paper compares no DDP here.
 //!
-//! The team is one system ([`Team`], 48 or 144 states) with the coupled [`TeamForestCost`];
+//! The team is one system ([`Team`](crate::models::team::Team), 48 or 144 states) with the coupled
+//! [`TeamForestCost`](crate::costs::team::TeamForestCost);
 //! each vehicle flies to its own formation slot beyond the forest. A run succeeds when every
 //! vehicle passes the far edge with no crash (trunk, ground or another vehicle) within the time
 //! limit. The success rate over seeded runs (forest seed = noise seed) is reported with its

@@ -1,10 +1,10 @@
 //! The GPU engine with weights per vehicle for a team (`[controller] weights = "per-vehicle"`,
 //! `engine = "gpu"`): the per-vehicle launch writes each vehicle's share of the rollouts' cost,
-//! the host fits each vehicle's temperature and updates its channels
-//! ([`GpuEngine::improve_groups`]), through the f64 <-> f32 bridge of [`GpuAdapter`](super::GpuAdapter).
+//! and the device fits each vehicle's temperature and updates its channels
+//! ([`GpuEngine::improve_groups`]), through the f64 <-> f32 bridge of
+//! [`GpuAdapter`](super::GpuAdapter).
 
 use mppi_core::{Config, MppiParams, Plan, RolloutEngine, UpdateStatus};
-use mppi_host_gpu::cpu::groups::GroupBuffers;
 use mppi_host_gpu::gpu::{GpuContext, GpuEngine, GpuEngineOptions, GpuError, GpuModel, Launch};
 use nalgebra::SVector;
 
@@ -26,7 +26,6 @@ pub struct GpuGroupAdapter<
     cost: C,
     sync: fn(&C, &mut M) -> bool,
     narrowed: Narrowed<NU, N>,
-    buffers: GroupBuffers<N, G>,
 }
 
 impl<M, C, const NX: usize, const NU: usize, const N: usize, const G: usize, const NUV: usize>
@@ -70,7 +69,6 @@ where
             cost,
             sync,
             narrowed,
-            buffers: GroupBuffers::default(),
         })
     }
 
@@ -91,7 +89,6 @@ struct Grouped<
     const NUV: usize,
 > {
     engine: &'e mut GpuEngine<M, NX, NU, N>,
-    buffers: &'e mut GroupBuffers<N, G>,
 }
 
 impl<M, const NX: usize, const NU: usize, const N: usize, const G: usize, const NUV: usize>
@@ -110,7 +107,7 @@ where
         iteration: u64,
     ) -> Result<UpdateStatus<f32>, GpuError> {
         self.engine
-            .improve_groups::<NUV, G>(config, x0, t0, plan, iteration, self.buffers)
+            .improve_groups::<NUV, G>(config, x0, t0, plan, iteration)
     }
 }
 
@@ -132,7 +129,6 @@ where
         super::sync_model(&mut self.engine, &self.cost, self.sync)?;
         let mut shaped = Grouped::<M, NX, NU, N, G, NUV> {
             engine: &mut self.engine,
-            buffers: &mut self.buffers,
         };
         self.narrowed
             .improve(&mut shaped, config, x0, t0, plan, iteration, |e| {
