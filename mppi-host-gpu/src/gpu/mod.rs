@@ -14,6 +14,6 @@ mod model;
 pub mod models;
 pub mod plant;
 
-pub use engine::{GpuEngine, GpuEngineOptions, Launch, RolloutData};
+pub use engine::{GpuEngine, GpuEngineOptions, Launch, PerVehicleWeights, RolloutData};
 pub use model::{GpuModel, VehicleBlock};
 pub use plant::{Wgsl, WgslMask, WgslPlant};

@@ -10,6 +10,9 @@
 //!
 //! `--workgroup` sets the per-rollout kernel's workgroup size (default 64); `--team-launch`
 //! runs the 3- and 9-quadrotor teams with one invocation per rollout instead of per vehicle.
+//! With the per-vehicle launch the teams are timed twice, with the joint weights (`fig11.csv`)
+//! and with weights per vehicle (`GpuEngine::improve_groups`, `fig11_per_vehicle.csv`), in the
+//! same run.
 //!
 //! A time is one control step, control step to control step: upload of state and plan, the
 //! rollouts, the device update, the readback of the new plan, and the shift.
@@ -22,7 +25,8 @@ use mppi_core::nalgebra::SVector;
 use mppi_core::{Mppi, MppiParams, Weighting};
 use mppi_host_gpu::gpu::models::IndexedField;
 use mppi_host_gpu::gpu::{
-    AdapterPolicy, GpuContext, GpuEngine, GpuEngineOptions, GpuError, GpuModel, Launch, WgslPlant,
+    AdapterPolicy, GpuContext, GpuEngine, GpuEngineOptions, GpuError, GpuModel, Launch,
+    PerVehicleWeights, WgslPlant,
 };
 
 use crate::models::diff_drive::DiffDriveToGoal;
@@ -116,6 +120,38 @@ fn time_model<M, const NX: usize, const NU: usize>(
 where
     M: GpuModel<NX, NU>,
 {
+    let (mut engine, mut mppi) = build::<M, NX, NU>(ctx, model, params, launch, a)?;
+    time_steps(a, || mppi.step(&mut engine, &x0, 0.0).map(drop))
+}
+
+/// [`time_model`] for a team of `G` vehicles of `NUV` controls, each weighed by its own share
+/// (the per-vehicle launch).
+fn time_team_weights<M, const NX: usize, const NU: usize, const NUV: usize, const G: usize>(
+    ctx: &GpuContext,
+    model: M,
+    params: MppiParams<f32, NU>,
+    x0: SVector<f32, NX>,
+    a: &GpuBenchOptions,
+) -> Result<Timing, GpuError>
+where
+    M: GpuModel<NX, NU>,
+{
+    let (mut engine, mut mppi) = build::<M, NX, NU>(ctx, model, params, Launch::PerVehicle, a)?;
+    let mut weighed = PerVehicleWeights::<M, NX, NU, N, NUV, G>::new(&mut engine);
+    time_steps(a, || mppi.step(&mut weighed, &x0, 0.0).map(drop))
+}
+
+/// The engine and the controller of one configuration.
+fn build<M, const NX: usize, const NU: usize>(
+    ctx: &GpuContext,
+    model: M,
+    params: MppiParams<f32, NU>,
+    launch: Launch,
+    a: &GpuBenchOptions,
+) -> Result<(GpuEngine<M, NX, NU, N>, Mppi<f32, NX, NU, N>), GpuError>
+where
+    M: GpuModel<NX, NU>,
+{
     let cfg = params
         .validate(N)
         .map_err(|e| GpuError::Config(e.to_string()))?;
@@ -123,16 +159,23 @@ where
         launch,
         workgroup_size: a.workgroup,
     };
-    let mut engine = GpuEngine::<M, NX, NU, N>::new(ctx, model, &cfg, opts)?;
-    let mut mppi =
-        Mppi::<f32, NX, NU, N>::new(params).map_err(|e| GpuError::Config(e.to_string()))?;
+    let engine = GpuEngine::<M, NX, NU, N>::new(ctx, model, &cfg, opts)?;
+    let mppi = Mppi::<f32, NX, NU, N>::new(params).map_err(|e| GpuError::Config(e.to_string()))?;
+    Ok((engine, mppi))
+}
+
+/// `a.iters` timed calls of `step` after `a.warmup` untimed ones.
+fn time_steps(
+    a: &GpuBenchOptions,
+    mut step: impl FnMut() -> Result<(), GpuError>,
+) -> Result<Timing, GpuError> {
     for _ in 0..a.warmup {
-        mppi.step(&mut engine, &x0, 0.0)?;
+        step()?;
     }
     let mut ms = Vec::with_capacity(a.iters);
     for _ in 0..a.iters {
         let t = Instant::now();
-        mppi.step(&mut engine, &x0, 0.0)?;
+        step()?;
         ms.push(t.elapsed().as_secs_f64() * 1e3);
     }
     ms.sort_by(f64::total_cmp);
@@ -220,9 +263,30 @@ fn fig11(ctx: &GpuContext, a: &GpuBenchOptions, rows: &mut Vec<Row>) -> Result<(
             a,
         )?;
         report(rows, "fig11", 9, k, timing);
+        if a.team_launch == Launch::PerVehicle {
+            let timing = time_team_weights::<_, 48, 12, 4, 3>(
+                ctx,
+                team::<3, 48, 12>()?,
+                quad_params(k),
+                x3,
+                a,
+            )?;
+            report(rows, PER_VEHICLE, 3, k, timing);
+            let timing = time_team_weights::<_, 144, 36, 4, 9>(
+                ctx,
+                team::<9, 144, 36>()?,
+                quad_params(k),
+                x9,
+                a,
+            )?;
+            report(rows, PER_VEHICLE, 9, k, timing);
+        }
     }
     Ok(())
 }
+
+/// The teams with weights per vehicle.
+const PER_VEHICLE: &str = "fig11-per-vehicle";
 
 fn diffdrive(ctx: &GpuContext, a: &GpuBenchOptions, rows: &mut Vec<Row>) -> Result<(), GpuError> {
     let ks: &[usize] = if a.quick {
@@ -337,7 +401,12 @@ pub fn run(opts: &GpuBenchOptions) -> Result<(), GpuBenchError> {
     }
     let fig: Vec<&Row> = rows.iter().filter(|r| r.bench == "fig11").collect();
     let dd: Vec<&Row> = rows.iter().filter(|r| r.bench == "diffdrive").collect();
-    for (name, set) in [("fig11.csv", &fig), ("diffdrive.csv", &dd)] {
+    let pv: Vec<&Row> = rows.iter().filter(|r| r.bench == PER_VEHICLE).collect();
+    for (name, set) in [
+        ("fig11.csv", &fig),
+        ("diffdrive.csv", &dd),
+        ("fig11_per_vehicle.csv", &pv),
+    ] {
         if !set.is_empty()
             && let Err(e) = write_csv(&args.out.join(name), set, &adapter)
         {
@@ -346,17 +415,26 @@ pub fn run(opts: &GpuBenchOptions) -> Result<(), GpuBenchError> {
         }
     }
     if !fig.is_empty() {
-        let series: Vec<(String, Vec<(f64, f64)>)> = [1, 3, 9]
+        let line = |set: &[&Row], m: usize| -> Vec<(f64, f64)> {
+            set.iter()
+                .filter(|r| r.vehicles == m)
+                .map(|r| (r.rollouts as f64, r.timing.median_ms))
+                .collect()
+        };
+        let mut series: Vec<(String, Vec<(f64, f64)>)> = [1, 3, 9]
             .iter()
             .map(|&m| {
-                let pts = fig
-                    .iter()
-                    .filter(|r| r.vehicles == m)
-                    .map(|r| (r.rollouts as f64, r.timing.median_ms))
-                    .collect();
-                (format!("{m} quadrotor(s), {} states", 16 * m), pts)
+                (
+                    format!("{m} quadrotor(s), {} states", 16 * m),
+                    line(&fig, m),
+                )
             })
             .collect();
+        for m in [3, 9] {
+            if pv.iter().any(|r| r.vehicles == m) {
+                series.push((format!("{m} quadrotors, weights per vehicle"), line(&pv, m)));
+            }
+        }
         // What the paper reports in the text of Sec. VI.D: the 20 ms crossings of 1, 3 and 9
         // quadrotors at about 4000, 1200 and 500 rollouts; 9 at 6000 about six times real time.
         let paper = vec![(

@@ -12,7 +12,7 @@
 
 use mppi_core::nalgebra::SVector;
 use mppi_core::update::groups::check_groups;
-use mppi_core::{Config, Plan, UpdateStatus};
+use mppi_core::{Config, Plan, RolloutEngine, UpdateStatus};
 
 use super::{GpuEngine, GroupsMode, Launch};
 use crate::gpu::{GpuError, GpuModel};
@@ -116,5 +116,51 @@ where
             self.options.launch,
             block.as_ref().map(|b| (b.vehicles, b.nuv))
         )))
+    }
+}
+
+/// A [`GpuEngine`] whose iteration weighs each of its `G` vehicles of `NUV` controls by its own
+/// share ([`GpuEngine::improve_groups`]), as a [`RolloutEngine`]: what
+/// [`Mppi::step`](mppi_core::Mppi::step) drives.
+#[derive(Debug)]
+pub struct PerVehicleWeights<
+    'e,
+    M,
+    const NX: usize,
+    const NU: usize,
+    const N: usize,
+    const NUV: usize,
+    const G: usize,
+> {
+    engine: &'e mut GpuEngine<M, NX, NU, N>,
+}
+
+impl<'e, M, const NX: usize, const NU: usize, const N: usize, const NUV: usize, const G: usize>
+    PerVehicleWeights<'e, M, NX, NU, N, NUV, G>
+{
+    /// `engine` with weights per vehicle (refused at the first iteration unless its launch is
+    /// per vehicle with `G` vehicles of `NUV` controls).
+    pub fn new(engine: &'e mut GpuEngine<M, NX, NU, N>) -> Self {
+        Self { engine }
+    }
+}
+
+impl<M, const NX: usize, const NU: usize, const N: usize, const NUV: usize, const G: usize>
+    RolloutEngine<f32, NX, NU, N> for PerVehicleWeights<'_, M, NX, NU, N, NUV, G>
+where
+    M: GpuModel<NX, NU>,
+{
+    type Error = GpuError;
+
+    fn improve(
+        &mut self,
+        config: &Config<f32, NU>,
+        x0: &SVector<f32, NX>,
+        t0: f32,
+        plan: &mut Plan<f32, NU, N>,
+        iteration: u64,
+    ) -> Result<UpdateStatus<f32>, GpuError> {
+        self.engine
+            .improve_groups::<NUV, G>(config, x0, t0, plan, iteration)
     }
 }

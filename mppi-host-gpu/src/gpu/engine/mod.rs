@@ -13,6 +13,7 @@ mod groups;
 mod readback;
 mod shader;
 
+pub use groups::PerVehicleWeights;
 pub use readback::RolloutData;
 
 use super::context::map_read;

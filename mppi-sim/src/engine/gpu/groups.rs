@@ -5,7 +5,9 @@
 //! [`GpuAdapter`](super::GpuAdapter).
 
 use mppi_core::{Config, MppiParams, Plan, RolloutEngine, UpdateStatus};
-use mppi_host_gpu::gpu::{GpuContext, GpuEngine, GpuEngineOptions, GpuError, GpuModel, Launch};
+use mppi_host_gpu::gpu::{
+    GpuContext, GpuEngine, GpuEngineOptions, GpuModel, Launch, PerVehicleWeights,
+};
 use nalgebra::SVector;
 
 use crate::engine::narrow::Narrowed;
@@ -78,39 +80,6 @@ where
     }
 }
 
-/// The `f32` iteration of a [`GpuGroupAdapter`], for the f64 bridge.
-struct Grouped<
-    'e,
-    M,
-    const NX: usize,
-    const NU: usize,
-    const N: usize,
-    const G: usize,
-    const NUV: usize,
-> {
-    engine: &'e mut GpuEngine<M, NX, NU, N>,
-}
-
-impl<M, const NX: usize, const NU: usize, const N: usize, const G: usize, const NUV: usize>
-    RolloutEngine<f32, NX, NU, N> for Grouped<'_, M, NX, NU, N, G, NUV>
-where
-    M: GpuModel<NX, NU>,
-{
-    type Error = GpuError;
-
-    fn improve(
-        &mut self,
-        config: &Config<f32, NU>,
-        x0: &SVector<f32, NX>,
-        t0: f32,
-        plan: &mut Plan<f32, NU, N>,
-        iteration: u64,
-    ) -> Result<UpdateStatus<f32>, GpuError> {
-        self.engine
-            .improve_groups::<NUV, G>(config, x0, t0, plan, iteration)
-    }
-}
-
 impl<M, C, const NX: usize, const NU: usize, const N: usize, const G: usize, const NUV: usize>
     RolloutEngine<f64, NX, NU, N> for GpuGroupAdapter<M, C, NX, NU, N, G, NUV>
 where
@@ -127,9 +96,7 @@ where
         iteration: u64,
     ) -> Result<UpdateStatus<f64>, EngineError> {
         super::sync_model(&mut self.engine, &self.cost, self.sync)?;
-        let mut shaped = Grouped::<M, NX, NU, N, G, NUV> {
-            engine: &mut self.engine,
-        };
+        let mut shaped = PerVehicleWeights::<M, NX, NU, N, NUV, G>::new(&mut self.engine);
         self.narrowed
             .improve(&mut shaped, config, x0, t0, plan, iteration, |e| {
                 EngineError(format!("weights per vehicle: {e}"))
