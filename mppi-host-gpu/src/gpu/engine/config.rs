@@ -4,14 +4,14 @@
 
 use mppi_core::{Config, Weighting};
 
-use super::{GpuEngine, GpuError, GpuModel, Launch};
+use super::{GpuEngine, GpuError, GpuModel, GroupsMode, Launch};
 
 impl<M, const NX: usize, const NU: usize, const N: usize> GpuEngine<M, NX, NU, N>
 where
     M: GpuModel<NX, NU>,
 {
     /// Packs `config` into the block's words; `true` when they differ from the last upload.
-    pub(super) fn pack_config(&mut self, config: &Config<f32, NU>) -> bool {
+    pub(super) fn pack_config(&mut self, config: &Config<f32, NU>, mode: GroupsMode) -> bool {
         let p = config.params();
         let mut w = Vec::with_capacity(self.layout.cfg_len);
         w.extend([
@@ -29,7 +29,7 @@ where
             // The adaptive temperature's target ESS (0: none).
             config.ess_target().unwrap_or(0.0).to_bits(),
             // What the vehicles' shares are for (weights per vehicle).
-            self.groups_mode as u32,
+            mode as u32,
         ]);
         let l = config.noise_chol();
         let r = config.control_weight();

@@ -44,10 +44,7 @@ where
             return Ok(());
         }
         let end = first as usize + rows.len();
-        self.groups_mode = GroupsMode::Record;
-        let ran = self.run_first(config, x0, t0, plan, iteration, end);
-        self.groups_mode = GroupsMode::Joint;
-        ran?;
+        self.run_first(config, x0, t0, plan, iteration, end, GroupsMode::Record)?;
         // Vehicle g's row i of rollout k at `costs[((g + 1) N + i) K + k]`, after the team's.
         let bytes = self.ctx.read_buffer(
             &self.bufs.costs,
@@ -87,10 +84,7 @@ where
         iteration: u64,
     ) -> Result<UpdateStatus<f32>, GpuError> {
         self.check_group_launch::<NUV, G>(config)?;
-        self.groups_mode = GroupsMode::Update;
-        let ran = self.run(config, x0, t0, plan, iteration);
-        self.groups_mode = GroupsMode::Joint;
-        ran?;
+        self.run(config, x0, t0, plan, iteration, GroupsMode::Update)?;
         self.read_update(config, plan, true)
     }
 

@@ -137,8 +137,6 @@ pub struct GpuEngine<M, const NX: usize, const NU: usize, const N: usize> {
     cfg_words: Vec<u32>,
     step_words: Vec<u32>,
     last_k: u32,
-    /// What the next run does with each vehicle's share of the cost.
-    groups_mode: GroupsMode,
 }
 
 impl<M, const NX: usize, const NU: usize, const N: usize> std::fmt::Debug
@@ -303,7 +301,6 @@ where
             cfg_words: Vec::new(),
             step_words: Vec::new(),
             last_k: 0,
-            groups_mode: GroupsMode::Joint,
         })
     }
 
@@ -466,13 +463,18 @@ where
     }
 
     /// The reduction, mean and apply passes, and the copy of their output to the staging buffer.
-    fn encode_update(&self, enc: &mut wgpu::CommandEncoder, config: &Config<f32, NU>) {
+    fn encode_update(
+        &self,
+        enc: &mut wgpu::CommandEncoder,
+        config: &Config<f32, NU>,
+        mode: GroupsMode,
+    ) {
         let slots = if config.params().weighting == Weighting::Total {
             1
         } else {
             N as u32
         };
-        let groups = match self.groups_mode {
+        let groups = match mode {
             GroupsMode::Update => self.layout.groups as u32,
             _ => 1,
         };
@@ -512,6 +514,7 @@ where
         t0: f32,
         plan: &Plan<f32, NU, N>,
         iteration: u64,
+        mode: GroupsMode,
     ) -> Result<(), GpuError> {
         self.ctx.check_alive()?;
         self.check_config(config)?;
@@ -534,7 +537,7 @@ where
                 Self::cost_rows(&self.model, self.options.launch),
             )?;
         }
-        let changed = self.pack_config(config);
+        let changed = self.pack_config(config, mode);
         let queue = self.ctx.queue();
         if changed {
             queue.write_buffer(&self.inb, 0, bytemuck::cast_slice(&self.cfg_words));
@@ -567,7 +570,7 @@ where
             pass.set_pipeline(&self.rollout);
             pass.dispatch_workgroups(groups, 1, 1);
         }
-        self.encode_update(&mut enc, config);
+        self.encode_update(&mut enc, config, mode);
         queue.submit([enc.finish()]);
         self.last_k = k;
         Ok(())
@@ -591,7 +594,7 @@ where
     ) -> Result<UpdateStatus<f32>, GpuError> {
         // An adaptive temperature is fitted on the device, between the rollouts and the
         // reductions (`fit_temperature`), and comes back in status word 6.
-        self.run(config, x0, t0, plan, iteration)?;
+        self.run(config, x0, t0, plan, iteration, GroupsMode::Joint)?;
         self.read_update(config, plan, false)
     }
 }

@@ -4,7 +4,7 @@
 
 use mppi_core::{Config, Plan, Sampler, nalgebra::SVector};
 
-use super::GpuEngine;
+use super::{GpuEngine, GroupsMode};
 use crate::gpu::{GpuError, GpuModel};
 
 /// The per-rollout data of the last iteration, read back for tests and diagnostics.
@@ -79,7 +79,7 @@ where
             return Ok(());
         }
         let end = first as usize + costs.len();
-        self.run_first(config, x0, t0, plan, iteration, end)?;
+        self.run_first(config, x0, t0, plan, iteration, end, GroupsMode::Joint)?;
         // Row 0 of the cost-to-go, `costs[0 * K + k]`, is each rollout's total.
         let bytes = self.ctx.read_buffer(
             &self.bufs.costs,
@@ -108,7 +108,7 @@ where
             return Ok(());
         }
         let end = first as usize + rows.len();
-        self.run_first(config, x0, t0, plan, iteration, end)?;
+        self.run_first(config, x0, t0, plan, iteration, end, GroupsMode::Joint)?;
         // Step-major on the device: `costs[i * K + k]`.
         let bytes = self
             .ctx
@@ -129,7 +129,8 @@ where
     M: GpuModel<NX, NU>,
 {
     /// Runs the first `end` rollouts of `iteration` on the device (`config` with `end`
-    /// rollouts).
+    /// rollouts), the vehicles' shares as `mode` says.
+    #[allow(clippy::too_many_arguments)]
     pub(super) fn run_first(
         &mut self,
         config: &Config<f32, NU>,
@@ -138,12 +139,13 @@ where
         plan: &Plan<f32, NU, N>,
         iteration: u64,
         end: usize,
+        mode: GroupsMode,
     ) -> Result<(), GpuError> {
         let mut params = *config.params();
         params.rollouts = end;
         let cfg = params
             .validate(N)
             .map_err(|e| GpuError::Config(format!("sampling rollouts 0..{end}: {e}")))?;
-        self.run(&cfg, x0, t0, plan, iteration)
+        self.run(&cfg, x0, t0, plan, iteration, mode)
     }
 }
