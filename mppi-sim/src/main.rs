@@ -71,7 +71,7 @@ enum Command {
     Quadrotor(ScenarioArgs),
     /// Team of quadrotors through a forest (Sec. VI.D).
     Team(ScenarioArgs),
-    /// Run an experiment file.
+    /// Run an experiment file: a scenario file, or a comparison file (as `compare` does).
     Run {
         /// The experiment TOML.
         file: PathBuf,
@@ -79,12 +79,13 @@ enum Command {
         flags: ScenarioArgs,
     },
     /// MPPI against MPC-DDP, and the team success rates (Figs. 3-5, 7-10): a
-    /// `fig*.toml` of kind fig3, fig4-5, fig7-8 or fig9-10 (see `mppi_sim::compare`).
+    /// `fig*.toml` with `comparison = "fig3"`, fig4-5, fig7-8 or fig9-10 (see
+    /// `mppi_sim::compare::file`).
     #[cfg(feature = "ddp")]
     Compare {
         /// The comparison TOML.
         file: PathBuf,
-        /// Fly only shard I of N of the team runs (kind fig9-10; flight j is shard j % N + 1),
+        /// Fly only shard I of N of the team runs (fig9-10; flight j is shard j % N + 1),
         /// into `<output>/shard-I-of-N` unless `--out` is given; `merge` joins them.
         #[arg(long, value_name = "I/N", allow_hyphen_values = true)]
         shard: Option<String>,
@@ -331,6 +332,19 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
             single(&exp, engine, k, &out)
         }
         Command::Run { file, flags } => {
+            #[cfg(feature = "ddp")]
+            if is_comparison_file(file) {
+                if flags.rollouts.is_some() || flags.nu.is_some() || flags.seed.is_some() {
+                    return Err("run: --rollouts, --nu and --seed set a scenario file's \
+                                [controller]; a comparison file sweeps its [grid]"
+                        .into());
+                }
+                print!(
+                    "{}",
+                    mppi_sim::compare::run_file(file, cli.out.as_deref(), engine)?
+                );
+                return Ok(());
+            }
             let exp = with_policy(Experiment::load(file)?, policy);
             let out = cli.out.clone().unwrap_or_else(|| exp.output.dir.clone());
             single(&exp, engine, flags, &out)
@@ -351,8 +365,8 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
             sweep.experiment = with_policy(sweep.experiment, policy);
             let engine = sweep.experiment.engine_kind(engine)?;
             let out = cli.out.clone().unwrap_or_else(|| match shard {
-                Some(s) => sweep.spec.output.join(s.dir_name()),
-                None => sweep.spec.output.clone(),
+                Some(s) => sweep.spec.output.dir.join(s.dir_name()),
+                None => sweep.spec.output.dir.clone(),
             });
             let report = run_sweep_part(&sweep, engine, &out, shard, !quiet)?;
             for note in &report.notes {
@@ -386,7 +400,10 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
             }
             let sweep = Sweep::load(file)?;
             let engine = sweep.experiment.engine_kind(engine)?;
-            let out = cli.out.clone().unwrap_or_else(|| sweep.spec.output.clone());
+            let out = cli
+                .out
+                .clone()
+                .unwrap_or_else(|| sweep.spec.output.dir.clone());
             let report = merge(&sweep, engine, dirs, &out)?;
             for note in &report.notes {
                 println!("note: {note}");
@@ -441,8 +458,8 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
     }
 }
 
-/// Whether `file` is a comparison (a top-level `kind`) rather than a sweep; an unreadable file
-/// is left to the sweep loader, which names the problem.
+/// Whether `file` is a comparison (a top-level `comparison`) rather than a sweep or a scenario; an
+/// unreadable file is left to the other loaders, which name the problem.
 #[cfg(feature = "ddp")]
 fn is_comparison_file(file: &Path) -> bool {
     mppi_sim::experiment::files::read_text(file, mppi_sim::experiment::files::TOML_LIMIT)

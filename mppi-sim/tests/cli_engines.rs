@@ -119,21 +119,22 @@ fn the_comparisons_run_on_the_batch_and_gpu_engines() {
     let forest = dir.join("forest.toml");
     std::fs::write(
         &forest,
-        "kind = \"fig7-8\"\nspacings = [5.0]\nforests = 1\nrollouts = 8\ntime_limit = 0.1\n\
-         path_spacing = 5.0\n",
+        "comparison = \"fig7-8\"\n[grid]\nspacings = [5.0]\nseeds = 1\n[controller]\n\
+         rollouts = 8\n[sim]\nduration = 0.1\n[output]\npath_spacing = 5.0\n",
     )
     .unwrap();
     let team = dir.join("team.toml");
     std::fs::write(
         &team,
-        "kind = \"fig9-10\"\nteams = [3]\nrollouts = [8]\nspeeds = [3.0]\nseeds = 1\n\
-         time_limit = 0.06\n",
+        "comparison = \"fig9-10\"\n[grid]\nteams = [3]\nrollouts = [8]\nspeeds = [3.0]\n\
+         seeds = 1\n[sim]\nduration = 0.06\n",
     )
     .unwrap();
     let race = dir.join("race.toml");
     std::fs::write(
         &race,
-        "kind = \"fig3\"\nduration = 0.1\nnu = [100.0]\nrollouts = [5]\nseeds = 1\n",
+        "comparison = \"fig3\"\n[grid]\nnu = [100.0]\nrollouts = [5]\nseeds = 1\n\
+         [sim]\nduration = 0.1\n",
     )
     .unwrap();
     let run = |engine: &str, file: &std::path::Path| {

@@ -402,7 +402,7 @@ fn compare_refuses_what_is_not_a_bounded_regular_file() {
     let fifo = d.join("fifo.toml");
     let made = Command::new("mkfifo").arg(&fifo).status();
     let big = d.join("big.toml");
-    let mut text = "kind = \"fig3\"\n".to_string();
+    let mut text = "comparison = \"fig3\"\n".to_string();
     while text.len() <= 2 << 20 {
         text.push_str(&format!("# {}\n", "x".repeat(1000)));
     }

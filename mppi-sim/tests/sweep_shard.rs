@@ -29,7 +29,7 @@ fn setup(tag: &str) -> PathBuf {
     std::fs::write(
         d.join("sweep.toml"),
         format!(
-            "experiment = \"base.toml\"\noutput = {:?}\n[grid]\n{GRID}\n",
+            "experiment = \"base.toml\"\n[output]\ndir = {:?}\n[grid]\n{GRID}\n",
             out.to_str().unwrap()
         ),
     )
@@ -330,15 +330,15 @@ fn bad_shard_values_are_refused_naming_the_flag() {
 
 /// The team comparison through the CLI: `compare --shard i/n` into the default shard
 /// directories, `merge` of the comparison file joins them into the single-machine summary, and
-/// `--shard` on a kind that runs whole is refused naming the flag.
+/// `--shard` on a comparison that runs whole is refused naming the flag.
 #[test]
 fn team_comparison_shards_merge_through_the_cli() {
     let d = setup("team");
     let file = d.join("team.toml");
     std::fs::write(
         &file,
-        "kind = \"fig9-10\"\nteams = [1]\nrollouts = [4]\nspeeds = [0.0, 3.0]\nseeds = 2\n\
-         time_limit = 0.04\n",
+        "comparison = \"fig9-10\"\n[grid]\nteams = [1]\nrollouts = [4]\nspeeds = [0.0, 3.0]\n\
+         seeds = 2\n[sim]\nduration = 0.04\n",
     )
     .unwrap();
     let out = d.join("team-out");
@@ -401,7 +401,7 @@ fn team_comparison_shards_merge_through_the_cli() {
     assert!(d.join("partial").join("fig9-10_runs.csv").is_file());
     // A race-car comparison runs whole.
     let race = d.join("race.toml");
-    std::fs::write(&race, "kind = \"fig3\"\n").unwrap();
+    std::fs::write(&race, "comparison = \"fig3\"\n").unwrap();
     let o = mppi_sim(&[
         "compare".as_ref(),
         race.as_os_str(),

@@ -1,21 +1,24 @@
 //! The MPPI controller of the comparisons, one definition for Figs. 3-5, 7-8 and 9-10: the
-//! `[controller]` table of their files (the paper's settings when it is absent), built into the
-//! closed loop's [`MppiController`] on the chosen CPU engine.
+//! averaging controller's keys of their files (the paper's settings when they are absent;
+//! [`mod@super::file`] reads them), built into the closed loop's [`MppiController`] on the chosen
+//! engine.
 //!
 //! ```toml
+//! engine = "cpu"           # or "reference" (the default); "batch" or "gpu" for Figs. 7-10
+//!
 //! [controller]
 //! ess_fraction = 0.02      # adaptive temperature (none: lambda, the paper's)
-//! engine = "cpu"           # or "reference" (the default); "batch" or "gpu" for Figs. 7-10
-//! iterations = 1           # optimisation passes per tick
 //! smoothing_window = 15    # Savitzky-Golay of the plan after the passes (none: off)
 //! smoothing_order = 2
 //! noise_correlation = 0.0  # AR(1) time correlation of the exploration noise
 //! control_rate_weight = 0.0
 //! weights = "joint"        # or "per-vehicle" for the teams of Figs. 9-10 (any engine)
+//!
+//! [sim]
+//! iterations = 1           # optimisation passes per tick
 //! ```
 //!
-//! The keys mean what they mean in a scenario file's `[controller]` (see
-//! `docs/averaging.md`).
+//! The keys mean what they mean in a scenario file (see `docs/averaging.md`).
 
 use mppi_core::update::{EssTarget, Temperature};
 use mppi_core::{Cost, Dynamics, Mppi, MppiParams, ReferenceEngine, RolloutEngine};
@@ -29,10 +32,10 @@ use crate::sim::{MppiController, Passes};
 use crate::smoothing::PlanSmoother;
 use mppi_host_gpu::gpu::GpuModel;
 
-/// The `[controller]` table: the settings of the averaging controller (issue 12) that differ
-/// from the paper's. Every default is the paper's.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
-#[serde(default, deny_unknown_fields)]
+/// The settings of the averaging controller (issue 12) that differ from the paper's: the file's
+/// `engine`, its `[controller]` keys of the averaging controller and `[sim] iterations`. Every
+/// default is the paper's.
+#[derive(Clone, Debug, PartialEq)]
 pub struct ControllerSettings {
     /// An adaptive temperature of the weights: each iteration, the one whose effective sample
     /// size is this fraction of `K` (none: `lambda`, the paper's).
@@ -110,7 +113,7 @@ impl ControllerSettings {
                 | EngineKind::Gpu),
             ) => Ok(kind),
             _ => Err(CompareError::Run(format!(
-                "controller.engine: `{}`: expected reference, cpu, batch or gpu",
+                "engine: `{}`: expected reference, cpu, batch or gpu",
                 self.engine
             ))),
         }
@@ -129,7 +132,7 @@ impl ControllerSettings {
             ),
         };
         let passes = Passes::new(self.iterations, smoother)
-            .map_err(|e| CompareError::Run(format!("controller.{e}")))?;
+            .map_err(|e| CompareError::Run(format!("sim.{e}")))?;
         let mppi = Mppi::new(self.apply(params))
             .map_err(|e| CompareError::Run(format!("controller: {e}")))?;
         let engine = self.engine_kind()?;
@@ -196,7 +199,7 @@ impl<const NX: usize, const NU: usize, const N: usize> MppiSetup<NX, NU, N> {
             EngineKind::Reference | EngineKind::Cpu => self.engine(dynamics, cost),
             kind => make_engine(kind, dynamics, cost, self.params(), plant)
                 .map(|built| built.engine)
-                .map_err(|e| CompareError::Run(format!("controller.engine: {e}"))),
+                .map_err(|e| CompareError::Run(format!("engine: {e}"))),
         }
     }
 
@@ -215,7 +218,7 @@ impl<const NX: usize, const NU: usize, const N: usize> MppiSetup<NX, NU, N> {
             EngineKind::Reference => Ok(Box::new(CpuEngine(ReferenceEngine::new(dynamics, cost)))),
             EngineKind::Cpu => Ok(cpu_engine(dynamics, cost)),
             other => Err(CompareError::Run(format!(
-                "controller.engine: `{other}` runs plants, and no plant was given for this \
+                "engine: `{other}` runs plants, and no plant was given for this \
                  model; expected reference or cpu"
             ))),
         }
@@ -233,23 +236,33 @@ impl<const NX: usize, const NU: usize, const N: usize> MppiSetup<NX, NU, N> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::compare::racecar::RaceConfig;
+    use crate::compare::{Comparison, ComparisonFile};
 
-    fn race(controller: &str) -> Result<RaceConfig, toml::de::Error> {
-        toml::from_str(&format!("kind = \"fig3\"\n[controller]\n{controller}\n"))
+    /// The controller settings of a race-car comparison file with `top` (top-level keys and
+    /// sections) after its `comparison` key.
+    fn race(top: &str) -> Result<ControllerSettings, CompareError> {
+        match ComparisonFile::parse(&format!("comparison = \"fig3\"\n{top}\n"))?.settings {
+            Comparison::Race(c) => Ok(c.controller),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    /// [`race`] with `keys` in its `[controller]` table.
+    fn table(keys: &str) -> Result<ControllerSettings, CompareError> {
+        race(&format!("[controller]\n{keys}"))
     }
 
     #[test]
     fn the_table_sets_the_controller_and_its_absence_is_the_papers() {
-        let paper: RaceConfig = toml::from_str("kind = \"fig3\"\n").unwrap();
-        assert_eq!(paper.controller, ControllerSettings::default());
-        assert_eq!(paper.controller.temperature(), Temperature::Coupled);
+        let paper = race("").unwrap();
+        assert_eq!(paper, ControllerSettings::default());
+        assert_eq!(paper.temperature(), Temperature::Coupled);
         let c = race(
-            "ess_fraction = 0.02\nengine = \"cpu\"\niterations = 3\nsmoothing_window = 9\n\
-             noise_correlation = 0.5\ncontrol_rate_weight = 0.1",
+            "engine = \"cpu\"\n[controller]\ness_fraction = 0.02\nsmoothing_window = 9\n\
+             noise_correlation = 0.5\ncontrol_rate_weight = 0.1\n[sim]\niterations = 3",
         )
-        .unwrap()
-        .controller;
+        .unwrap();
+        assert_eq!((c.iterations, c.smoothing_window), (3, Some(9)));
         assert_eq!(
             c.temperature(),
             Temperature::Adaptive(EssTarget::Fraction(0.02))
@@ -269,9 +282,10 @@ mod tests {
         assert_eq!(ControllerSettings::default().weights, Weights::Joint);
         let p = MppiParams::<f64, 2>::isotropic(0.1, 1.0, 0.02, 100, 1.0);
         for engine in ["reference", "cpu", "batch", "gpu"] {
-            let c = race(&format!("weights = \"per-vehicle\"\nengine = \"{engine}\""))
-                .unwrap()
-                .controller;
+            let c = race(&format!(
+                "engine = \"{engine}\"\n[controller]\nweights = \"per-vehicle\""
+            ))
+            .unwrap();
             let setup = c.build::<8, 2, 10>(p).unwrap();
             assert_eq!(setup.weights(), Weights::PerVehicle, "{engine}");
             match setup.joint_only("the race car") {
@@ -279,7 +293,7 @@ mod tests {
                 other => panic!("{other:?}"),
             }
         }
-        let joint = race("weights = \"joint\"").unwrap().controller;
+        let joint = table("weights = \"joint\"").unwrap();
         assert!(
             joint
                 .build::<8, 2, 10>(p)
@@ -287,27 +301,30 @@ mod tests {
                 .joint_only("the race car")
                 .is_ok()
         );
-        let e = race("weights = \"each\"").unwrap_err().to_string();
+        let e = table("weights = \"each\"").unwrap_err().to_string();
         assert!(e.contains("per-vehicle"), "{e}");
     }
 
     #[test]
     fn bad_settings_name_their_key() {
         assert!(
-            race("ess_fractoin = 0.1").is_err(),
+            table("ess_fractoin = 0.1").is_err(),
             "unknown keys are refused"
         );
         let p = MppiParams::<f64, 2>::isotropic(0.1, 1.0, 0.02, 100, 1.0);
         for (table, key) in [
-            ("engine = \"tpu\"", "controller.engine"),
-            ("engine = \"auto\"", "controller.engine"),
-            ("iterations = 0", "controller.iterations"),
-            ("iterations = 65", "controller.iterations"),
-            ("smoothing_window = 4", "controller.smoothing_window"),
-            ("noise_correlation = 1.0", "noise_correlation"),
-            ("ess_fraction = 1.5", "ess_fraction"),
+            ("engine = \"tpu\"", "engine"),
+            ("engine = \"auto\"", "engine"),
+            ("[sim]\niterations = 0", "sim.iterations"),
+            ("[sim]\niterations = 65", "sim.iterations"),
+            (
+                "[controller]\nsmoothing_window = 4",
+                "controller.smoothing_window",
+            ),
+            ("[controller]\nnoise_correlation = 1.0", "noise_correlation"),
+            ("[controller]\ness_fraction = 1.5", "ess_fraction"),
         ] {
-            let c = race(table).unwrap().controller;
+            let c = race(table).unwrap();
             match c.build::<8, 2, 40>(p) {
                 Err(CompareError::Run(m)) => assert!(m.contains(key), "{table}: {m}"),
                 other => panic!("{table}: {other:?}"),

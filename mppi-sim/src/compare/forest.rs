@@ -14,7 +14,6 @@ use std::path::Path;
 use mppi_core::{MppiParams, Weighting};
 use mppi_host_gpu::gpu::Launch;
 use nalgebra::{SMatrix, SVector, Vector3};
-use serde::Deserialize;
 
 use super::controller::ControllerSettings;
 use super::stats::{summarize, wilson};
@@ -35,42 +34,42 @@ use crate::sim::{Controller, Monitor, SimError, SimSettings, run_episode};
 /// Planning horizon of both controllers: 50 steps = 1 s at 50 Hz.
 pub const FOREST_N: usize = 50;
 
-/// The forest experiment's settings (`fig7-8.toml`).
-#[derive(Clone, Debug, Deserialize, PartialEq)]
-#[serde(default, deny_unknown_fields)]
+/// The forest experiment's settings (`fig7-8.toml`), each with its key in the comparison file
+/// ([`mod@super::file`]).
+#[derive(Clone, Debug, PartialEq)]
 pub struct ForestExperiment {
-    /// Experiment kind (`fig7-8`).
+    /// `comparison`: the comparison (`fig7-8`).
     pub kind: String,
-    /// Average trunk spacings \[m\].
+    /// `grid.spacings`: average trunk spacings \[m\].
     pub spacings: Vec<f64>,
-    /// Forests (generator seeds) per spacing; MPPI noise seed = forest seed.
+    /// `grid.seeds`: forests (generator seeds) per spacing; MPPI noise seed = forest seed.
     pub forests: u64,
-    /// Length of the forest along `x` \[m\].
+    /// `forest.length`: length of the forest along `x` \[m\].
     pub length: f64,
-    /// Time limit per run \[s\].
+    /// `sim.duration`: time limit per run \[s\].
     pub time_limit: f64,
-    /// Control period \[s\].
+    /// `controller.dt`: control period \[s\].
     pub dt: f64,
-    /// RK4 substeps of the plant per period.
+    /// `sim.substeps`: RK4 substeps of the plant per period.
     pub plant_substeps: usize,
-    /// MPPI rollouts.
+    /// `controller.rollouts`: MPPI rollouts.
     pub rollouts: usize,
-    /// MPPI exploration factor.
+    /// `controller.nu`: MPPI exploration factor.
     pub nu: f64,
-    /// MPPI temperature.
+    /// `controller.lambda`: MPPI temperature.
     pub lambda: f64,
-    /// Natural rotor-command noise standard deviation \[rpm sqrt(s)\].
+    /// `controller.noise_std`: natural rotor-command noise standard deviation \[rpm sqrt(s)\].
     pub sigma_rpm: f64,
-    /// Largest rotor command \[rpm\] (the smallest is 0).
+    /// `controller.rpm_max`: largest rotor command \[rpm\] (the smallest is 0).
     pub rpm_max: f64,
-    /// MPC-DDP iterations per tick.
+    /// `ddp.iterations`: MPC-DDP iterations per tick.
     pub ddp_iterations: usize,
-    /// Spacing whose paths are plotted (Fig. 7).
+    /// `output.path_spacing`: spacing whose paths are plotted (Fig. 7).
     pub path_spacing: f64,
-    /// The collective part of MPPI's rotor noise: `Sigma_u = sigma^2 (I + c 1 1^T)` (0: the
-    /// paper's independent rotors). DDP's `R` stays `lambda / sigma^2 I`.
+    /// `controller.collective`: the collective part of MPPI's rotor noise: `Sigma_u = sigma^2 (I +
+    /// c 1 1^T)` (0: the paper's independent rotors). DDP's `R` stays `lambda / sigma^2 I`.
     pub collective: f64,
-    /// MPPI's settings beyond the paper's (`[controller]`; absent: the paper's).
+    /// MPPI's settings beyond the paper's (absent: the paper's; [`ControllerSettings`]).
     pub controller: ControllerSettings,
 }
 

@@ -1,25 +1,26 @@
 //! The paper's MPPI-vs-MPC-DDP comparisons (Figs. 3-5, 7-8) and the team success rates
 //! (Figs. 9-10), as library functions driven by TOML files in `mppi-sim/experiments/compare/`.
 //!
-//! Each runner writes CSV files and plots (PNG and SVG, [`crate::plot::Chart`]) into an output
-//! folder and returns a short CSV
-//! summary. `mppi-sim compare <file.toml>` (or `mppi-compare <file.toml>`) runs one file.
+//! The files are in the sections of every experiment file ([`mod@file`]: `comparison = "fig3"`,
+//! `[grid]`, `[controller]`, `[sim]`, ...). Each runner writes CSV files and plots (PNG and SVG,
+//! [`crate::plot::Chart`]) into an output folder and returns a short CSV summary.
+//! `mppi-sim compare <file.toml>` (or `mppi-sim run <file.toml>`) runs one file.
 
 pub mod controller;
+pub mod file;
 pub mod forest;
 pub mod racecar;
 pub mod stats;
 pub mod team;
 pub mod team_runs;
 
-use std::path::Path;
-
-use serde::Deserialize;
+use std::path::{Path, PathBuf};
 
 use crate::engine::EngineKind;
 use crate::experiment::Shard;
 use crate::experiment::files::{self, FileError, TOML_LIMIT, read_text};
 use crate::plot::Chart;
+pub use file::{Comparison, ComparisonFile};
 
 /// An experiment failed: its file could not be read, a bad setting, or an I/O error.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -77,75 +78,43 @@ fn draw(chart: &Chart, stem: &Path) -> Result<(), CompareError> {
         .map_err(CompareError::File)
 }
 
-#[derive(Deserialize)]
-struct Kind {
-    kind: String,
-}
-
 /// Parses a TOML document into its experiment's settings without running it.
 pub fn check_toml(text: &str) -> Result<(), CompareError> {
-    let parse_err = |e: toml::de::Error| CompareError::Run(format!("experiment file: {e}"));
-    let kind: Kind = toml::from_str(text).map_err(parse_err)?;
-    match kind.kind.as_str() {
-        "fig3" | "fig4-5" => toml::from_str::<racecar::RaceConfig>(text).map(drop),
-        "fig7-8" => toml::from_str::<forest::ForestExperiment>(text).map(drop),
-        "fig9-10" => toml::from_str::<team::TeamExperiment>(text).map(drop),
-        other => {
-            return Err(CompareError::Run(format!(
-                "experiment kind `{other}` unknown"
-            )));
-        }
-    }
-    .map_err(parse_err)
+    ComparisonFile::parse(text).map(drop)
 }
 
-/// Runs the experiment a TOML document describes (its `kind` picks the runner), writing into
-/// `out`. Returns the summary CSV.
+/// Runs the experiment a TOML document describes (its `comparison` picks the runner), writing
+/// into `out`. Returns the summary CSV.
 pub fn run_toml(text: &str, out: &Path) -> Result<String, CompareError> {
-    run_toml_part(text, out, None)
+    run(&ComparisonFile::parse(text)?.settings, out, None)
 }
 
-/// [`run_toml`], or with `shard` one share of the runs ([`team_runs`]; the team runs of
-/// Figs. 9-10 only, the other kinds are refused naming the flag).
-pub fn run_toml_part(text: &str, out: &Path, shard: Option<Shard>) -> Result<String, CompareError> {
-    let parse_err = |e: toml::de::Error| CompareError::Run(format!("experiment file: {e}"));
-    let kind: Kind = toml::from_str(text).map_err(parse_err)?;
-    if shard.is_some() && kind.kind != "fig9-10" {
+/// Runs `settings`, or with `shard` one share of the runs ([`team_runs`]; the team runs of
+/// Figs. 9-10 only, the other comparisons are refused naming the flag), writing into `out`.
+/// Returns the summary CSV.
+pub fn run(
+    settings: &Comparison,
+    out: &Path,
+    shard: Option<Shard>,
+) -> Result<String, CompareError> {
+    if shard.is_some() && !matches!(settings, Comparison::Team(_)) {
         return Err(CompareError::Run(format!(
-            "--shard: splits the team runs (kind fig9-10); kind `{}` runs on one machine",
-            kind.kind
+            "--shard: splits the team runs (comparison fig9-10); comparison `{}` runs on one \
+             machine",
+            settings.kind()
         )));
     }
-    match kind.kind.as_str() {
-        "fig3" => racecar::fig3(&toml::from_str(text).map_err(parse_err)?, out),
-        "fig4-5" => racecar::fig4_5(&toml::from_str(text).map_err(parse_err)?, out),
-        "fig7-8" => forest::fig7_8(&toml::from_str(text).map_err(parse_err)?, out),
-        "fig9-10" => team::fig9_10_part(&toml::from_str(text).map_err(parse_err)?, out, shard),
-        other => Err(CompareError::Run(format!(
-            "experiment kind `{other}` unknown (expected fig3, fig4-5, fig7-8, fig9-10)"
-        ))),
+    match settings {
+        Comparison::Race(c) if c.kind == "fig3" => racecar::fig3(c, out),
+        Comparison::Race(c) => racecar::fig4_5(c, out),
+        Comparison::Forest(c) => forest::fig7_8(c, out),
+        Comparison::Team(c) => team::fig9_10_part(c, out, shard),
     }
 }
 
-/// `text` with its `[controller] engine` set to `engine` (the CLI's `--engine`, which overrides
-/// the file's).
-fn with_engine(text: &str, engine: EngineKind) -> Result<String, CompareError> {
-    let parse_err = |e: toml::de::Error| CompareError::Run(format!("experiment file: {e}"));
-    let mut doc: toml::Table = toml::from_str(text).map_err(parse_err)?;
-    let controller = doc
-        .entry("controller")
-        .or_insert_with(|| toml::Value::Table(toml::Table::new()));
-    let Some(table) = controller.as_table_mut() else {
-        return Err(CompareError::Run(
-            "experiment file: `controller` is not a table".into(),
-        ));
-    };
-    table.insert("engine".into(), toml::Value::String(engine.name().into()));
-    toml::to_string(&doc).map_err(|e| CompareError::Run(format!("experiment file: {e}")))
-}
-
-/// Runs the experiment file `path` on its `[controller] engine` or on `engine` when given,
-/// writing into `out` (default `target/experiments/<file stem>`). Returns the summary CSV.
+/// Runs the experiment file `path` on its `engine` or on `engine` when given, writing into
+/// `out` (default: the file's `[output] dir`, else `target/experiments/<file stem>`). Returns the
+/// summary CSV.
 ///
 /// The file is read like every experiment file ([`read_text`]): only a regular file of at most
 /// [`TOML_LIMIT`] bytes, so a FIFO, a directory or `/dev/zero` is refused
@@ -159,62 +128,67 @@ pub fn run_file(
 }
 
 /// [`run_file`], or with `shard` one share of the team runs, into `out` or
-/// `target/experiments/<file stem>/shard-i-of-n`.
+/// `<output>/shard-i-of-n`.
 pub fn run_file_part(
     path: &Path,
     out: Option<&Path>,
     engine: Option<EngineKind>,
     shard: Option<Shard>,
 ) -> Result<String, CompareError> {
-    let text = read_with_engine(path, engine)?;
+    let (file, default) = load(path, engine)?;
     let out = match (out, shard) {
         (Some(out), _) => out.to_path_buf(),
-        (None, None) => default_out(path),
-        (None, Some(s)) => default_out(path).join(s.dir_name()),
+        (None, None) => default,
+        (None, Some(s)) => default.join(s.dir_name()),
     };
-    run_toml_part(&text, &out, shard)
+    run(&file.settings, &out, shard)
 }
 
-/// The comparison file `path`, with `--engine` applied when given.
-fn read_with_engine(path: &Path, engine: Option<EngineKind>) -> Result<String, CompareError> {
-    let text = read_text(path, TOML_LIMIT)?;
-    match engine {
-        Some(engine) => with_engine(&text, engine),
-        None => Ok(text),
+/// The comparison file `path`, with `--engine` applied when given, and its output folder.
+fn load(
+    path: &Path,
+    engine: Option<EngineKind>,
+) -> Result<(ComparisonFile, PathBuf), CompareError> {
+    let mut file = ComparisonFile::parse(&read_text(path, TOML_LIMIT)?)?;
+    if let Some(engine) = engine {
+        file.settings = file.settings.with_engine(engine);
     }
+    let out = file.output.clone().unwrap_or_else(|| default_out(path));
+    Ok((file, out))
 }
 
 /// `target/experiments/<file stem>`.
-fn default_out(path: &Path) -> std::path::PathBuf {
+fn default_out(path: &Path) -> PathBuf {
     let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned());
-    std::path::PathBuf::from("target/experiments").join(stem.unwrap_or_else(|| "out".into()))
+    PathBuf::from("target/experiments").join(stem.unwrap_or_else(|| "out".into()))
 }
 
-/// Whether `text` is a comparison file (a top-level `kind`), not a sweep.
+/// Whether `text` is a comparison file (a top-level `comparison`, or the flat layout's `kind`,
+/// which [`ComparisonFile::parse`] refuses saying where its keys went), not a sweep or a
+/// scenario.
 pub fn is_comparison(text: &str) -> bool {
-    toml::from_str::<Kind>(text).is_ok()
+    toml::from_str::<toml::Table>(text)
+        .is_ok_and(|t| t.contains_key("comparison") || t.contains_key("kind"))
 }
 
 /// Merges the shards' team runs of the comparison file `path` ([`team_runs::merge`]) into `out`
-/// (default `target/experiments/<file stem>`), with the engine the shards ran (`--engine`).
+/// (default: the file's output folder), with the engine the shards ran (`--engine`).
 pub fn merge_file(
     path: &Path,
-    inputs: &[std::path::PathBuf],
+    inputs: &[PathBuf],
     out: Option<&Path>,
     engine: Option<EngineKind>,
-) -> Result<(std::path::PathBuf, team_runs::TeamMerge), CompareError> {
-    let text = read_with_engine(path, engine)?;
-    let parse_err = |e: toml::de::Error| CompareError::Run(format!("experiment file: {e}"));
-    let kind: Kind = toml::from_str(&text).map_err(parse_err)?;
-    if kind.kind != "fig9-10" {
+) -> Result<(PathBuf, team_runs::TeamMerge), CompareError> {
+    let (file, default) = load(path, engine)?;
+    let Comparison::Team(exp) = &file.settings else {
         return Err(CompareError::Run(format!(
-            "merge: joins the team runs (kind fig9-10); kind `{}` runs on one machine",
-            kind.kind
+            "merge: joins the team runs (comparison fig9-10); comparison `{}` runs on one \
+             machine",
+            file.settings.kind()
         )));
-    }
-    let exp: team::TeamExperiment = toml::from_str(&text).map_err(parse_err)?;
-    let out = out.map_or_else(|| default_out(path), Path::to_path_buf);
-    let report = team_runs::merge(&exp, inputs, &out)?;
+    };
+    let out = out.map_or(default, Path::to_path_buf);
+    let report = team_runs::merge(exp, inputs, &out)?;
     Ok((out, report))
 }
 
@@ -230,19 +204,19 @@ mod tests {
     fn every_kind_runs_a_tiny_file_and_writes_its_outputs() {
         let cases = [
             (
-                "kind = \"fig3\"\nduration = 0.1\nnu = [100.0]\nrollouts = [5]\nseeds = 2\n",
+                "comparison = \"fig3\"\n[grid]\nnu = [100.0]\nrollouts = [5]\nseeds = 2\n[sim]\nduration = 0.1\n",
                 &["fig3.png", "fig3.svg", "fig3_summary.csv", "fig3_runs.csv"][..],
             ),
             (
-                "kind = \"fig4-5\"\nduration = 0.1\nnu = [100.0]\nrollouts = [5]\n",
+                "comparison = \"fig4-5\"\n[grid]\nnu = [100.0]\nrollouts = [5]\n[sim]\nduration = 0.1\n",
                 &["fig4.png", "fig4.svg", "fig5.svg", "fig4-5_traj.csv"][..],
             ),
             (
-                "kind = \"fig7-8\"\nspacings = [5.0]\nforests = 1\nrollouts = 5\ntime_limit = 0.1\npath_spacing = 5.0\n",
+                "comparison = \"fig7-8\"\n[grid]\nspacings = [5.0]\nseeds = 1\n[controller]\nrollouts = 5\n[sim]\nduration = 0.1\n[output]\npath_spacing = 5.0\n",
                 &["fig7.svg", "fig8.png", "fig8.svg", "fig8_summary.csv"][..],
             ),
             (
-                "kind = \"fig9-10\"\nteams = [3]\nrollouts = [5]\nspeeds = [0.0, 3.0]\nseeds = 1\ntime_limit = 0.1\n",
+                "comparison = \"fig9-10\"\n[grid]\nteams = [3]\nrollouts = [5]\nspeeds = [0.0, 3.0]\nseeds = 1\n[sim]\nduration = 0.1\n",
                 &["fig9.png", "fig9.svg", "fig10.svg", "fig10_summary.csv"][..],
             ),
         ];
@@ -297,48 +271,45 @@ mod tests {
     }
 
     #[test]
-    fn unknown_kind_and_unknown_field_are_errors() {
+    fn unknown_comparison_and_unknown_field_are_errors() {
         let out = tmp("bad");
-        assert!(
-            run_toml("kind = \"fig99\"\n", &out)
-                .unwrap_err()
-                .to_string()
-                .contains("fig99")
-        );
-        assert!(
-            run_toml("kind = \"fig3\"\nnuu = [1.0]\n", &out)
-                .unwrap_err()
-                .to_string()
-                .contains("nuu")
-        );
+        let err = |text: &str| run_toml(text, &out).unwrap_err().to_string();
+        assert!(err("comparison = \"fig99\"\n").contains("fig99"));
+        let e = err("comparison = \"fig3\"\n[grid]\nnuu = [1.0]\n");
+        assert!(e.contains("nuu") && e.contains("line 3"), "{e}");
+        let e = err("kind = \"fig3\"\n");
+        assert!(e.contains("kind"), "the old flat schema is refused: {e}");
     }
 
     #[test]
     fn the_cli_engine_overrides_the_files_and_each_figure_names_what_it_runs_on() {
-        let table = |text: &str| -> toml::Table { toml::from_str(text).unwrap() };
-        let engine_of = |text: &str| table(text)["controller"]["engine"].clone();
-        let with = with_engine("kind = \"fig3\"\n", EngineKind::Reference).unwrap();
-        assert_eq!(engine_of(&with), toml::Value::from("reference"));
-        let file = "kind = \"fig3\"\n[controller]\nengine = \"cpu\"\niterations = 2\n";
-        let with = with_engine(file, EngineKind::Batch).unwrap();
-        assert_eq!(engine_of(&with), toml::Value::from("batch"));
-        assert_eq!(
-            table(&with)["controller"]["iterations"],
-            toml::Value::from(2)
-        );
+        let parse = |text: &str| ComparisonFile::parse(text).unwrap().settings;
+        let engine_of = |mut c: Comparison| c.controller_mut().engine.clone();
+        let with = parse("comparison = \"fig3\"\n").with_engine(EngineKind::Reference);
+        assert_eq!(engine_of(with), "reference");
+        let file = parse("comparison = \"fig3\"\nengine = \"cpu\"\n[sim]\niterations = 2\n");
+        assert_eq!(engine_of(file.clone()), "cpu");
+        let mut with = file.with_engine(EngineKind::Batch);
+        assert_eq!(with.controller_mut().engine, "batch");
+        assert_eq!(with.controller_mut().iterations, 2);
         let out = tmp("engines");
-        let tiny_race =
-            "kind = \"fig3\"\nduration = 0.1\nnu = [100.0]\nrollouts = [5]\nseeds = 1\n";
-        let err = run_toml(&with_engine(tiny_race, EngineKind::Auto).unwrap(), &out).unwrap_err();
+        let tiny_race = parse(
+            "comparison = \"fig3\"\n[grid]\nnu = [100.0]\nrollouts = [5]\nseeds = 1\n\
+             [sim]\nduration = 0.1\n",
+        );
+        let err = run(&tiny_race.clone().with_engine(EngineKind::Auto), &out, None).unwrap_err();
         assert!(
             err.to_string()
                 .contains("expected reference, cpu, batch or gpu"),
             "{err}"
         );
-        let summary = run_toml(&with_engine(tiny_race, EngineKind::Batch).unwrap(), &out).unwrap();
+        let summary = run(&tiny_race.with_engine(EngineKind::Batch), &out, None).unwrap();
         assert!(summary.starts_with("controller,nu,rollouts"), "{summary}");
-        let tiny_team = "kind = \"fig9-10\"\nteams = [3]\nrollouts = [8]\nspeeds = [3.0]\nseeds = 1\ntime_limit = 0.06\n";
-        let summary = run_toml(&with_engine(tiny_team, EngineKind::Batch).unwrap(), &out).unwrap();
+        let tiny_team = parse(
+            "comparison = \"fig9-10\"\n[grid]\nteams = [3]\nrollouts = [8]\nspeeds = [3.0]\n\
+             seeds = 1\n[sim]\nduration = 0.06\n",
+        );
+        let summary = run(&tiny_team.with_engine(EngineKind::Batch), &out, None).unwrap();
         assert_eq!(summary.lines().count(), 2, "{summary}");
         let _ = std::fs::remove_dir_all(&out);
     }

@@ -12,7 +12,6 @@ use std::path::Path;
 use mppi_core::{Cost, MppiParams, Weighting};
 use mppi_host_gpu::gpu::{Launch, WgslPlant};
 use nalgebra::{SMatrix, SVector};
-use serde::Deserialize;
 
 use super::controller::ControllerSettings;
 use super::stats::summarize;
@@ -31,41 +30,43 @@ use crate::sim::{Controller, Monitor, SimError, SimSettings, run_episode};
 /// corner entry to exit; a shorter horizon keeps the CPU sweep affordable).
 pub const RACE_N: usize = 75;
 
-/// The race-car experiment's settings (`fig3.toml`, `fig4-5.toml`).
-#[derive(Clone, Debug, Deserialize, PartialEq)]
-#[serde(default, deny_unknown_fields)]
+/// The race-car experiment's settings (`fig3.toml`, `fig4-5.toml`), each with its key in
+/// the comparison file ([`mod@super::file`]).
+#[derive(Clone, Debug, PartialEq)]
 pub struct RaceConfig {
-    /// Experiment kind (`fig3` or `fig4-5`).
+    /// `comparison`: the comparison (`fig3` or `fig4-5`).
     pub kind: String,
-    /// Simulated time per run \[s\].
+    /// `sim.duration`: simulated time per run \[s\].
     pub duration: f64,
-    /// Control period \[s\] (0.02: 50 Hz).
+    /// `controller.dt`: control period \[s\] (0.02: 50 Hz).
     pub dt: f64,
-    /// RK4 substeps of the plant per control period.
+    /// `sim.substeps`: RK4 substeps of the plant per control period.
     pub plant_substeps: usize,
-    /// MPPI temperature `lambda`.
+    /// `controller.lambda`: MPPI temperature `lambda`.
     pub lambda: f64,
-    /// Natural noise standard deviation of the steering command \[rad sqrt(s)\].
+    /// `controller.noise_std[0]`: natural noise standard deviation of the steering command \[rad
+    /// sqrt(s)\].
     pub sigma_steer: f64,
-    /// Natural noise standard deviation of the drive-force command \[N sqrt(s)\].
+    /// `controller.noise_std[1]`: natural noise standard deviation of the drive-force command \[N
+    /// sqrt(s)\].
     pub sigma_force: f64,
-    /// Steering command bound \[rad\].
+    /// `controller.steer_max`: steering command bound \[rad\].
     pub steer_max: f64,
-    /// Drive-force command bound \[N\].
+    /// `controller.force_max`: drive-force command bound \[N\].
     pub force_max: f64,
-    /// Initial state `(x, y, psi, v_x, v_y, r, delta, F_x)`.
+    /// `sim.initial_state`: initial state `(x, y, psi, v_x, v_y, r, delta, F_x)`.
     pub x0: [f64; 8],
-    /// Exploration factors `nu` of the sweep.
+    /// `grid.nu`: exploration factors `nu` of the sweep.
     pub nu: Vec<f64>,
-    /// Rollout counts `K` of the sweep.
+    /// `grid.rollouts`: rollout counts `K` of the sweep.
     pub rollouts: Vec<usize>,
-    /// Seeded repetitions per `(nu, K)`.
+    /// `grid.seeds`: seeded repetitions per `(nu, K)`.
     pub seeds: u64,
-    /// MPC-DDP iterations per control tick.
+    /// `ddp.iterations`: MPC-DDP iterations per control tick.
     pub ddp_iterations: usize,
-    /// Cap on a run's average cost (Fig. 3).
+    /// `output.cap`: cap on a run's average cost (Fig. 3).
     pub cap: f64,
-    /// MPPI's settings beyond the paper's (`[controller]`; absent: the paper's).
+    /// MPPI's settings beyond the paper's (absent: the paper's; [`ControllerSettings`]).
     pub controller: ControllerSettings,
 }
 
@@ -403,10 +404,15 @@ mod tests {
     #[test]
     fn the_race_car_runs_on_the_simd_engine_as_on_the_cpu_engine() {
         let file = |engine: &str| -> RaceConfig {
-            toml::from_str(&format!(
-                "kind = \"fig3\"\nduration = 0.1\n[controller]\nengine = \"{engine}\"\n"
-            ))
-            .unwrap()
+            let text =
+                format!("comparison = \"fig3\"\nengine = \"{engine}\"\n[sim]\nduration = 0.1\n");
+            match crate::compare::ComparisonFile::parse(&text)
+                .unwrap()
+                .settings
+            {
+                crate::compare::Comparison::Race(c) => c,
+                other => panic!("{other:?}"),
+            }
         };
         let (cpu, simd) = (file("cpu"), file("batch"));
         let a = run_mppi(&cpu, 10.0, 256, 3).unwrap();

@@ -293,11 +293,15 @@ mod tests {
 
     /// Eight one-vehicle flights of three ticks: two speeds, two `K`, two seeds.
     fn tiny() -> TeamExperiment {
-        toml::from_str(
-            "kind = \"fig9-10\"\nteams = [1]\nrollouts = [4, 6]\nspeeds = [0.0, 3.0]\n\
-             seeds = 2\ntime_limit = 0.06\n",
-        )
-        .unwrap()
+        let text = "comparison = \"fig9-10\"\n[grid]\nteams = [1]\nrollouts = [4, 6]\n\
+                    speeds = [0.0, 3.0]\nseeds = 2\n[sim]\nduration = 0.06\n";
+        match crate::compare::ComparisonFile::parse(text)
+            .unwrap()
+            .settings
+        {
+            crate::compare::Comparison::Team(t) => t,
+            other => panic!("{other:?}"),
+        }
     }
 
     fn read(path: &Path) -> String {

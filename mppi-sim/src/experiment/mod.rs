@@ -2,6 +2,15 @@
 //! ([`scenarios`]) and parameter sweeps ([`sweep`], resumed from their CSV by [`resume`] with
 //! rows keyed on [`hash`], in a directory held by [`lock`], split over machines and merged back
 //! by [`shard`]); file access ([`files`]) and size limits ([`limits`]).
+//!
+//! Every experiment file has one schema. Its top-level key says what it is: `scenario` (one
+//! closed-loop run, [`config`]), `experiment` (a sweep of that scenario file over a `[grid]`,
+//! [`sweep`]) or `comparison` (MPPI against MPC-DDP and the team success rates of Figs. 3-10,
+//! `mppi_sim::compare::file`). The settings sit in the same sections with the same meaning in
+//! each: `[controller]` (the MPPI parameters), `[sim]` (the closed loop), `[grid]` (the points
+//! swept), the model's section and `[forest]`, `[ddp]` (the baseline) and `[output]` (where the
+//! results go: `dir`, and the plots). `mppi-sim run <file>` runs a scenario or comparison file,
+//! `mppi-sim sweep <file>` a sweep.
 
 pub mod config;
 pub mod files;

@@ -64,12 +64,30 @@ pub struct SweepToml {
     pub experiment: PathBuf,
     /// The grid.
     pub grid: GridToml,
-    /// Output directory (the CLI's `--out` overrides it).
+    /// `[output]`: where and how the results go.
+    #[serde(default)]
+    pub output: SweepOutputToml,
+}
+
+/// `[output]` of a sweep file.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepOutputToml {
+    /// Output directory (default `out/sweep`; the CLI's `--out` overrides it).
     #[serde(default = "default_out")]
-    pub output: PathBuf,
+    pub dir: PathBuf,
     /// Plot title.
     #[serde(default)]
     pub title: Option<String>,
+}
+
+impl Default for SweepOutputToml {
+    fn default() -> Self {
+        Self {
+            dir: default_out(),
+            title: None,
+        }
+    }
 }
 
 fn default_out() -> PathBuf {
@@ -375,6 +393,7 @@ pub(crate) fn write_summary(
             .collect();
         let title = sweep
             .spec
+            .output
             .title
             .clone()
             .unwrap_or_else(|| format!("{} sweep", sweep.experiment.scenario.name()));

@@ -61,10 +61,10 @@ fn per_vehicle_engine<'a, const M: usize, const NX: usize, const NU: usize>(
     if setup.kind() == EngineKind::Gpu {
         let model = gpu_team::<_, M, NX, NU>(quad, &cost).map_err(CompareError::Run)?;
         let selection = select_engine(DeviceChoice::Gpu)
-            .map_err(|e| CompareError::Run(format!("controller.engine = \"gpu\": {e}")))?;
+            .map_err(|e| CompareError::Run(format!("engine = \"gpu\": {e}")))?;
         let Selection::Gpu(ctx) = &selection else {
             return Err(CompareError::Run(
-                "controller.engine = \"gpu\": no GPU was selected".into(),
+                "engine = \"gpu\": no GPU was selected".into(),
             ));
         };
         let adapter = GpuGroupAdapter::<_, _, NX, NU, TEAM_N, M, QUAD_NU>::new(

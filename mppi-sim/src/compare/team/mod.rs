@@ -11,8 +11,6 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use serde::Deserialize;
-
 use super::controller::ControllerSettings;
 use super::stats::wilson;
 use super::team_runs::{RUNS_FILE, RunRow, runs_csv};
@@ -32,45 +30,46 @@ pub use flight::{TeamFlight, fly_team};
 /// Planning horizon: 50 steps = 1 s at 50 Hz.
 pub const TEAM_N: usize = 50;
 
-/// The team experiment's settings (`fig9-10.toml`).
-#[derive(Clone, Debug, Deserialize, PartialEq)]
-#[serde(default, deny_unknown_fields)]
+/// The team experiment's settings (`fig9-10.toml`), each with its key in the comparison file
+/// ([`crate::compare::file`]).
+#[derive(Clone, Debug, PartialEq)]
 pub struct TeamExperiment {
-    /// Experiment kind (`fig9-10`).
+    /// `comparison`: the comparison (`fig9-10`).
     pub kind: String,
-    /// Team sizes to run (3 and/or 9).
+    /// `grid.teams`: team sizes to run (3 and/or 9).
     pub teams: Vec<usize>,
-    /// Rollout counts.
+    /// `grid.rollouts`: rollout counts.
     pub rollouts: Vec<usize>,
-    /// Trunk speeds \[m/s\] (0: static; the paper: 3).
+    /// `grid.speeds`: trunk speeds \[m/s\] (0: static; the paper: 3).
     pub speeds: Vec<f64>,
-    /// Seeded runs per point.
+    /// `grid.seeds`: seeded runs per point.
     pub seeds: u64,
-    /// Average trunk spacing \[m\].
+    /// `forest.spacing`: average trunk spacing \[m\].
     pub spacing: f64,
-    /// Forest length along `x` \[m\].
+    /// `forest.length`: forest length along `x` \[m\].
     pub length: f64,
-    /// Time limit per run \[s\].
+    /// `sim.duration`: time limit per run \[s\].
     pub time_limit: f64,
-    /// Control period \[s\].
+    /// `controller.dt`: control period \[s\].
     pub dt: f64,
-    /// RK4 substeps of the plant.
+    /// `sim.substeps`: RK4 substeps of the plant.
     pub plant_substeps: usize,
-    /// Exploration factor.
+    /// `controller.nu`: exploration factor.
     pub nu: f64,
-    /// Temperature.
+    /// `controller.lambda`: temperature.
     pub lambda: f64,
-    /// Natural rotor-command noise \[rpm sqrt(s)\].
+    /// `controller.noise_std`: natural rotor-command noise \[rpm sqrt(s)\].
     pub sigma_rpm: f64,
-    /// Largest rotor command \[rpm\].
+    /// `controller.rpm_max`: largest rotor command \[rpm\].
     pub rpm_max: f64,
-    /// The collective part of each vehicle's rotor noise: `Sigma_v = sigma^2 (I + c 1 1^T)` for
-    /// its four rotors (0: independent rotors, the paper's); vehicles stay independent.
+    /// `controller.collective`: the collective part of each vehicle's rotor noise: `Sigma_v =
+    /// sigma^2 (I + c 1 1^T)` for its four rotors (0: independent rotors, the paper's); vehicles
+    /// stay independent.
     pub collective: f64,
-    /// Whether to write every flight's paths (`fig9-10_paths.csv`: each vehicle's position at
-    /// each tick); they change no result, so the settings hash leaves them out.
+    /// `output.paths`: whether to write every flight's paths (`fig9-10_paths.csv`: each vehicle's
+    /// position at each tick); they change no result, so the settings hash leaves them out.
     pub paths: bool,
-    /// MPPI's settings beyond the paper's (`[controller]`; absent: the paper's).
+    /// MPPI's settings beyond the paper's (absent: the paper's; [`ControllerSettings`]).
     pub controller: ControllerSettings,
 }
 

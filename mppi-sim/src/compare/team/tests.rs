@@ -5,6 +5,7 @@ use nalgebra::{SVector, Vector3};
 
 use super::flight::TeamMonitor;
 use super::*;
+use crate::compare::controller::{ControllerSettings, Weights};
 use crate::costs::quadrotor::ForestScene;
 use crate::costs::team::TeamForestCost;
 use crate::integrate::rk4;
@@ -88,10 +89,15 @@ fn per_vehicle_weights_fly_the_same_on_the_reference_and_threaded_engines() {
         speeds: vec![3.0],
         seeds: 1,
         time_limit: 0.2,
-        controller: toml::from_str(&format!(
-            "engine = \"{engine}\"\nweights = \"{weights}\"\ness_fraction = 0.1"
-        ))
-        .unwrap(),
+        controller: ControllerSettings {
+            engine: engine.into(),
+            weights: match weights {
+                "per-vehicle" => Weights::PerVehicle,
+                _ => Weights::Joint,
+            },
+            ess_fraction: Some(0.1),
+            ..ControllerSettings::default()
+        },
         ..TeamExperiment::default()
     };
     let fly = |engine: &str, weights: &str| {
