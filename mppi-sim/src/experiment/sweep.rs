@@ -47,13 +47,33 @@ pub struct GridToml {
     pub nu: Vec<f64>,
     /// Rollout counts.
     pub rollouts: Vec<usize>,
-    /// Seeds (controller noise and process noise).
-    #[serde(default = "default_seeds")]
+    /// Seeds (controller noise and process noise): a list, or a count `n` for the seeds
+    /// `0 .. n` (what `seeds = n` means in a comparison file's `[grid]` too).
+    #[serde(default = "default_seeds", deserialize_with = "count_or_list")]
     pub seeds: Vec<u64>,
 }
 
 fn default_seeds() -> Vec<u64> {
     vec![0]
+}
+
+/// `seeds = n` as `0 .. n` (at most [`MAX_GRID_POINTS`]), or the list as given.
+fn count_or_list<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<u64>, D::Error> {
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Seeds {
+        Count(u64),
+        List(Vec<u64>),
+    }
+    match Seeds::deserialize(d).map_err(|_| {
+        serde::de::Error::custom("expected a count of seeds or a list of seeds (integers)")
+    })? {
+        Seeds::Count(n) if n > MAX_GRID_POINTS as u64 => Err(serde::de::Error::custom(format!(
+            "{n} seeds: at most {MAX_GRID_POINTS}"
+        ))),
+        Seeds::Count(n) => Ok((0..n).collect()),
+        Seeds::List(v) => Ok(v),
+    }
 }
 
 /// A sweep file.
@@ -575,5 +595,22 @@ mod tests {
         assert!(err.message.contains("1000 x 101 x 1"), "{err}");
         assert_eq!(err.field.as_deref(), Some("grid.nu"));
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn seeds_are_a_list_or_a_count_from_zero() {
+        let grid = |seeds: &str| {
+            toml::from_str::<GridToml>(&format!("nu = [1.0]\nrollouts = [4]\n{seeds}"))
+                .map(|g| g.seeds)
+                .map_err(|e| e.to_string())
+        };
+        assert_eq!(grid("seeds = 3").unwrap(), vec![0, 1, 2]);
+        assert_eq!(grid("seeds = [5, 9]").unwrap(), vec![5, 9]);
+        assert_eq!(grid("").unwrap(), vec![0]);
+        assert_eq!(grid("seeds = 0").unwrap(), Vec::<u64>::new());
+        let e = grid(&format!("seeds = {}", MAX_GRID_POINTS + 1)).unwrap_err();
+        assert!(e.contains("at most"), "{e}");
+        let e = grid("seeds = \"all\"").unwrap_err();
+        assert!(e.contains("count of seeds or a list"), "{e}");
     }
 }
