@@ -135,8 +135,8 @@ impl DiffCost<QUAD_NX> for DdpForestCost {
 
 #[cfg(test)]
 mod tests {
-    use super::super::derivs::{central_jacobian, relative_gap};
     use super::*;
+    use crate::ddp::derivs::{central_jacobian, relative_gap};
 
     #[test]
     fn gradient_and_hessian_match_central_differences_near_trunks() {

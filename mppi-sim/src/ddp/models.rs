@@ -65,8 +65,8 @@ rescaled_cost!(RaceTrackCost, 8);
 
 #[cfg(test)]
 mod tests {
-    use super::super::derivs::{DiffCost, DiffDynamics, central_jacobian, relative_gap};
     use super::*;
+    use crate::ddp::derivs::{DiffCost, DiffDynamics, central_jacobian, relative_gap};
     use mppi_core::{Cost, Dynamics};
     use nalgebra::SVector;
 

@@ -378,7 +378,7 @@ mod tests {
                 legend_left: log_y,
                 ..Chart::default()
             };
-            let files = super::super::render(&chart, &dir.join(format!("chart{i}"))).unwrap();
+            let files = crate::plot::render(&chart, &dir.join(format!("chart{i}"))).unwrap();
             for f in &files {
                 let len = std::fs::metadata(f).unwrap().len();
                 assert!(len > 500 && len < 300_000, "{} is {len} bytes", f.display());

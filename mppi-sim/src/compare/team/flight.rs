@@ -4,9 +4,9 @@
 use mppi_core::{MppiParams, Weighting};
 use nalgebra::{SMatrix, SVector, Vector3};
 
-use super::super::CompareError;
-use super::super::controller::{MppiSetup, Weights};
 use super::{TEAM_N, TeamExperiment};
+use crate::compare::CompareError;
+use crate::compare::controller::{MppiSetup, Weights};
 use crate::costs::quadrotor::ForestScene;
 use crate::costs::team::TeamForestCost;
 use crate::engine::batch::GroupAdapter;
