@@ -3,7 +3,7 @@
 //! ```text
 //! mppi-sim cartpole                      # the Sec. VI.A swing-up: plots + summary in out/
 //! mppi-sim racecar | quadrotor | team    # the other Sec. VI platforms
-//! mppi-sim run experiments/x.toml        # any experiment file
+//! mppi-sim run experiments/x.toml        # any experiment file: scenario, sweep or comparison
 //! mppi-sim sweep experiments/fig2.toml   # a sweep: CSV, table, plot; resumable
 //! mppi-sim sweep x.toml --shard 2/8      # one machine's share of it (1-based i/n)
 //! mppi-sim merge x.toml out/shard-*      # the shards' CSVs as one sweep's
@@ -71,7 +71,8 @@ enum Command {
     Quadrotor(ScenarioArgs),
     /// Team of quadrotors through a forest (Sec. VI.D).
     Team(ScenarioArgs),
-    /// Run an experiment file: a scenario file, or a comparison file (as `compare` does).
+    /// Run an experiment file: a scenario file, a sweep file (as `sweep` does) or a comparison
+    /// file (as `compare` does).
     Run {
         /// The experiment TOML.
         file: PathBuf,
@@ -345,6 +346,14 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
                 );
                 return Ok(());
             }
+            if is_sweep_file(file) {
+                if flags.rollouts.is_some() || flags.nu.is_some() || flags.seed.is_some() {
+                    return Err("run: --rollouts, --nu and --seed set a scenario file's \
+                                [controller]; a sweep file sweeps its [grid]"
+                        .into());
+                }
+                return sweep_file(file, false, None, engine, policy, cli.out.as_deref());
+            }
             let exp = with_policy(Experiment::load(file)?, policy);
             let out = cli.out.clone().unwrap_or_else(|| exp.output.dir.clone());
             single(&exp, engine, flags, &out)
@@ -361,33 +370,7 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
         Command::Sweep { file, quiet, shard } => {
             // Checked before the sweep loads: a bad flag is refused at once.
             let shard: Option<Shard> = shard.as_deref().map(str::parse).transpose()?;
-            let mut sweep = Sweep::load(file)?;
-            sweep.experiment = with_policy(sweep.experiment, policy);
-            let engine = sweep.experiment.engine_kind(engine)?;
-            let out = cli.out.clone().unwrap_or_else(|| match shard {
-                Some(s) => sweep.spec.output.dir.join(s.dir_name()),
-                None => sweep.spec.output.dir.clone(),
-            });
-            let report = run_sweep_part(&sweep, engine, &out, shard, !quiet)?;
-            for note in &report.notes {
-                println!("note: {note}");
-            }
-            if let Some(s) = shard {
-                let points = sweep.points(engine).len();
-                println!(
-                    "shard {s}: {} of the grid's {points} points",
-                    s.share(points)
-                );
-            }
-            println!(
-                "{} runs done, {} already in the CSV",
-                report.ran, report.skipped
-            );
-            print!("{}", report.markdown());
-            for f in &report.files {
-                println!("wrote {}", f.display());
-            }
-            Ok(())
+            sweep_file(file, *quiet, shard, engine, policy, cli.out.as_deref())
         }
         Command::Merge {
             file,
@@ -456,6 +439,55 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
         }
         Command::Bench { .. } | Command::GpuBench { .. } => Ok(()),
     }
+}
+
+/// `sweep`: runs (or resumes) the sweep file `file`, or its shard.
+fn sweep_file(
+    file: &Path,
+    quiet: bool,
+    shard: Option<Shard>,
+    engine: Option<EngineKind>,
+    policy: Option<&str>,
+    out: Option<&Path>,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let mut sweep = Sweep::load(file)?;
+    sweep.experiment = with_policy(sweep.experiment, policy);
+    let engine = sweep.experiment.engine_kind(engine)?;
+    let out = out.map_or_else(
+        || match shard {
+            Some(s) => sweep.spec.output.dir.join(s.dir_name()),
+            None => sweep.spec.output.dir.clone(),
+        },
+        Path::to_path_buf,
+    );
+    let report = run_sweep_part(&sweep, engine, &out, shard, !quiet)?;
+    for note in &report.notes {
+        println!("note: {note}");
+    }
+    if let Some(s) = shard {
+        let points = sweep.points(engine).len();
+        println!(
+            "shard {s}: {} of the grid's {points} points",
+            s.share(points)
+        );
+    }
+    println!(
+        "{} runs done, {} already in the CSV",
+        report.ran, report.skipped
+    );
+    print!("{}", report.markdown());
+    for f in &report.files {
+        println!("wrote {}", f.display());
+    }
+    Ok(())
+}
+
+/// Whether `file` is a sweep (a top-level `experiment`); an unreadable file is left to the
+/// scenario loader, which names the problem.
+fn is_sweep_file(file: &Path) -> bool {
+    mppi_sim::experiment::files::read_text(file, mppi_sim::experiment::files::TOML_LIMIT).is_ok_and(
+        |t| toml::from_str::<toml::Table>(&t).is_ok_and(|t| t.contains_key("experiment")),
+    )
 }
 
 /// Whether `file` is a comparison (a top-level `comparison`) rather than a sweep or a scenario; an

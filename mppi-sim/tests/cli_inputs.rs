@@ -434,3 +434,54 @@ fn compare_refuses_what_is_not_a_bounded_regular_file() {
     }
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// `run` takes every kind of experiment file: a scenario, a sweep (as `sweep` runs it) and a
+/// comparison (as `compare` runs it); the flags that set a scenario's `[controller]` are refused
+/// for the other two, naming them.
+#[cfg(feature = "ddp")]
+#[test]
+fn run_takes_a_scenario_a_sweep_or_a_comparison_file() {
+    let (d, sweep_file) = sweep_dir("run-any", "nu = [10.0]\nrollouts = [8]\nseeds = 2");
+    let race = d.join("race.toml");
+    std::fs::write(
+        &race,
+        "comparison = \"fig3\"\n[grid]\nnu = [100.0]\nrollouts = [5]\nseeds = 1\n\
+         [sim]\nduration = 0.04\n",
+    )
+    .unwrap();
+    let limit = Duration::from_secs(120);
+    for (file, wrote) in [
+        (d.join("base.toml"), "episode.csv"),
+        (sweep_file.clone(), "results.csv"),
+        (race.clone(), "fig3_summary.csv"),
+    ] {
+        let out = d.join(format!("out-{wrote}"));
+        let o = mppi_sim(
+            &[
+                "--engine".as_ref(),
+                "cpu".as_ref(),
+                "--out".as_ref(),
+                out.as_os_str(),
+                "run".as_ref(),
+                file.as_os_str(),
+            ],
+            limit,
+        );
+        assert!(o.status.success(), "{}: {o:?}", file.display());
+        assert!(out.join(wrote).is_file(), "{}: no {wrote}", file.display());
+    }
+    for file in [&sweep_file, &race] {
+        let o = mppi_sim(
+            &[
+                "run".as_ref(),
+                file.as_os_str(),
+                "--nu".as_ref(),
+                "3".as_ref(),
+            ],
+            limit,
+        );
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains("--nu"), "{err}");
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}
