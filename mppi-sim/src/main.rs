@@ -335,11 +335,7 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
         Command::Run { file, flags } => {
             #[cfg(feature = "ddp")]
             if is_comparison_file(file) {
-                if flags.rollouts.is_some() || flags.nu.is_some() || flags.seed.is_some() {
-                    return Err("run: --rollouts, --nu and --seed set a scenario file's \
-                                [controller]; a comparison file sweeps its [grid]"
-                        .into());
-                }
+                refuse_scenario_flags(flags, "comparison")?;
                 print!(
                     "{}",
                     mppi_sim::compare::run_file(file, cli.out.as_deref(), engine)?
@@ -347,11 +343,7 @@ fn real_main() -> Result<(), Box<dyn std::error::Error>> {
                 return Ok(());
             }
             if is_sweep_file(file) {
-                if flags.rollouts.is_some() || flags.nu.is_some() || flags.seed.is_some() {
-                    return Err("run: --rollouts, --nu and --seed set a scenario file's \
-                                [controller]; a sweep file sweeps its [grid]"
-                        .into());
-                }
+                refuse_scenario_flags(flags, "sweep")?;
                 return sweep_file(file, false, None, engine, policy, cli.out.as_deref());
             }
             let exp = with_policy(Experiment::load(file)?, policy);
@@ -478,6 +470,18 @@ fn sweep_file(
     print!("{}", report.markdown());
     for f in &report.files {
         println!("wrote {}", f.display());
+    }
+    Ok(())
+}
+
+/// Refuses `run`'s flags that set a scenario file's `[controller]` for a `what` file, which
+/// sweeps its `[grid]` instead.
+fn refuse_scenario_flags(flags: &ScenarioArgs, what: &str) -> Result<(), String> {
+    if flags.rollouts.is_some() || flags.nu.is_some() || flags.seed.is_some() {
+        return Err(format!(
+            "run: --rollouts, --nu and --seed set a scenario file's [controller]; a {what} file \
+             sweeps its [grid]"
+        ));
     }
     Ok(())
 }

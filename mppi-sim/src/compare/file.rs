@@ -221,16 +221,14 @@ fn run_error(message: String) -> CompareError {
 }
 
 /// Refuses a key of the schema that the comparison `kind` does not take.
-fn check_applicable(text: &str, kind: &str) -> Result<(), CompareError> {
+fn check_applicable(table: &toml::Table, kind: &str) -> Result<(), CompareError> {
     let Some(own) = settings_of(kind) else {
         return Err(run_error(format!(
             "comparison: `{kind}` unknown (expected {})",
             COMPARISONS.join(", ")
         )));
     };
-    let table: toml::Table =
-        toml::from_str(text).map_err(|e| run_error(format!("experiment file: {e}")))?;
-    for (section, value) in &table {
+    for (section, value) in table {
         let Some(keys) = value.as_table() else {
             continue;
         };
@@ -250,10 +248,7 @@ fn check_applicable(text: &str, kind: &str) -> Result<(), CompareError> {
 
 /// Refuses a file of the flat layout that came before the sections (a top-level `kind`), saying
 /// where its keys went.
-fn refuse_flat(text: &str) -> Result<(), CompareError> {
-    let Ok(table) = toml::from_str::<toml::Table>(text) else {
-        return Ok(());
-    };
+fn refuse_flat(table: &toml::Table) -> Result<(), CompareError> {
     if table.contains_key("kind") && !table.contains_key("comparison") {
         return Err(run_error(
             "kind: a comparison file names its comparison with `comparison = \"fig3\"` (or \
@@ -325,10 +320,15 @@ impl ComparisonFile {
     /// line (from `toml`); a key the comparison does not take, or a list of the wrong length,
     /// names the key.
     pub fn parse(text: &str) -> Result<Self, CompareError> {
-        refuse_flat(text)?;
-        let file: FileToml =
-            toml::from_str(text).map_err(|e| run_error(format!("experiment file: {e}")))?;
-        check_applicable(text, &file.comparison)?;
+        let parse_error = |e: toml::de::Error| run_error(format!("experiment file: {e}"));
+        // The text's keys, for the two checks by name; the typed parse below reports a syntax
+        // error with its line, so it is the one that names it.
+        let table = toml::from_str::<toml::Table>(text);
+        if let Ok(table) = &table {
+            refuse_flat(table)?;
+        }
+        let file: FileToml = toml::from_str(text).map_err(parse_error)?;
+        check_applicable(&table.map_err(parse_error)?, &file.comparison)?;
         let (g, c, s) = (&file.grid, &file.controller, &file.sim);
         let controller = c.settings(s.iterations, file.engine.as_ref());
         let settings = match file.comparison.as_str() {
